@@ -1,0 +1,26 @@
+# Quick start (README): `make demo` runs the main job, `make test` runs the tests.
+# Both set up .venv/ and the colcon build from nothing when needed (tools/setup.sh).
+
+PY      := .venv/bin/python
+PENDUBOT := .venv/bin/pendubot
+PYTEST_ARGS ?=
+
+.PHONY: setup demo test test-fast firmware bench clean
+
+setup:
+	@bash tools/setup.sh
+
+demo: setup
+	$(PENDUBOT) demo
+
+test: setup
+	$(PY) -m pytest tests $(PYTEST_ARGS)
+
+firmware:
+	$(MAKE) -C firmware host-test avr
+
+bench: setup
+	$(PENDUBOT) bench all
+
+clean:
+	rm -rf build .venv runs

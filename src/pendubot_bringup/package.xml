@@ -1,0 +1,26 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>pendubot_bringup</name>
+  <version>0.1.0</version>
+  <description>Pendubot bring-up: launch descriptions, configuration, bag record/replay, plots, identification, benchmarks and the pendubot command.</description>
+  <maintainer email="pendubot@example.org">pendubot maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>pendubot_model</exec_depend>
+  <exec_depend>pendubot_control</exec_depend>
+  <exec_depend>pendubot_sim</exec_depend>
+  <exec_depend>pendubot_driver</exec_depend>
+  <exec_depend>pendubot_msgs</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>launch</exec_depend>
+  <exec_depend>launch_ros</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,47 @@
+"""The ``pendubot`` command: one entry point for the project's tools.
+
+On a stock ROS 2 install ``ros2 run`` / ``ros2 launch`` / ``ros2 param`` / ``ros2 bag`` do the
+same jobs; on a pip-only machine these subcommands use the same ROS mechanisms (the nodes'
+executables with ``--ros-args``, parameter services, topics, rosbag2-layout MCAP).
+Each subcommand lives in its own module exposing ``main(argv)``; it is imported only when used.
+"""
+import importlib
+import sys
+
+COMMANDS = {
+    'design': ('pendubot_bringup.design_cli', 'compute balance gains at an equilibrium'),
+    'up': ('pendubot_bringup.up', 'start the node graph (sim or rig) as separate processes'),
+    'demo': ('pendubot_bringup.demo', 'the main job: swing up, balance, cycle setpoints, bag + plot'),
+    'run': ('pendubot_bringup.run', 'run one node executable, like `ros2 run PKG EXE`'),
+    'param': ('pendubot_bringup.param_cli', 'get/set/list parameters over the parameter services'),
+    'topic': ('pendubot_bringup.topic_cli', 'list / echo / hz of topics'),
+    'service': ('pendubot_bringup.service_cli', 'call the pendubot services (arm, mode, setpoint, reset)'),
+    'bag': ('pendubot_bringup.bag.cli', 'record / play / info / reindex rosbag2-layout MCAP bags'),
+    'plot': ('pendubot_bringup.plot', 'plot a run from a bag'),
+    'identify': ('pendubot_bringup.identify_cli', 'fit theta1..theta5 (and friction) from a bag'),
+    'bench': ('pendubot_bringup.bench', 'benchmarks: loop, sim, quality, robustness'),
+}
+
+
+def usage() -> str:
+    lines = ['usage: pendubot COMMAND [ARGS...]', '', 'commands:']
+    lines += [f'  {name:<10} {help_}' for name, (_, help_) in COMMANDS.items()]
+    lines += ['', "`pendubot COMMAND --help` for a command's options."]
+    return '\n'.join(lines)
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ('-h', '--help', 'help'):
+        print(usage())
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f'pendubot: unknown command {name!r}\n\n{usage()}', file=sys.stderr)
+        return 2
+    module = importlib.import_module(COMMANDS[name][0])
+    return int(module.main(rest) or 0)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,26 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>pendubot_control</name>
+  <version>0.1.0</version>
+  <description>Pendubot controllers (balance, swing-up, sub-optimal law, velocity estimation, mode state machine, identification) and the controller and supervisor nodes.</description>
+  <maintainer email="pendubot@example.org">pendubot maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>pendubot_model</exec_depend>
+  <exec_depend>pendubot_msgs</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

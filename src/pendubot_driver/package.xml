@@ -1,0 +1,22 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>pendubot_driver</name>
+  <version>0.1.0</version>
+  <description>Pendubot serial protocol (framing, CRC, scaling) and the lifecycle driver node for the Arduino Mega I/O module.</description>
+  <maintainer email="pendubot@example.org">pendubot maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>pendubot_msgs</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>lifecycle_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>diagnostic_msgs</exec_depend>
+  <exec_depend>python3-serial</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,23 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>pendubot_sim</name>
+  <version>0.1.0</version>
+  <description>Pendubot simulator node (the model at a fixed step, publishing what the driver publishes) and a virtual Arduino on a pseudo-terminal.</description>
+  <maintainer email="pendubot@example.org">pendubot maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>pendubot_model</exec_depend>
+  <exec_depend>pendubot_msgs</exec_depend>
+  <exec_depend>pendubot_driver</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,69 @@
+"""The `pendubot param/topic/service/run` tools against a real node in another process."""
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+HERE = Path(__file__).parent
+PENDUBOT = [sys.executable, '-m', 'pendubot_bringup.cli']
+
+
+def pendubot(env, *args, timeout=30):
+    return subprocess.run(PENDUBOT + list(args), env=env, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture
+def param_node(ros_env):
+    proc = subprocess.Popen([sys.executable, str(HERE / 'nodes' / 'param_node.py')], env=ros_env)
+    try:
+        yield proc
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+
+
+def test_param_set_get_and_refusal_keeps_old_value(ros_env, param_node):
+    assert pendubot(ros_env, 'param', 'get', '/param_node', 'gain').stdout.strip() == '1.5'
+    ok = pendubot(ros_env, 'param', 'set', '/param_node', 'gain', '3')  # an int, sent as a double
+    assert ok.returncode == 0, ok.stderr
+    assert pendubot(ros_env, 'param', 'get', '/param_node', 'gain').stdout.strip() == '3.0'
+
+    refused = pendubot(ros_env, 'param', 'set', '/param_node', 'gain', '-2')
+    assert refused.returncode == 1
+    assert 'gain must be >= 0' in refused.stderr
+    assert pendubot(ros_env, 'param', 'get', '/param_node', 'gain').stdout.strip() == '3.0'
+
+    short = pendubot(ros_env, 'param', 'set', '/param_node', 'weights', '[1, 2]')
+    assert short.returncode == 1 and 'needs 4 values' in short.stderr
+    dump = pendubot(ros_env, 'param', 'dump', '/param_node').stdout
+    assert 'weights:' in dump and '- 1.0' in dump and 'gain: 3.0' in dump
+    described = pendubot(ros_env, 'param', 'describe', '/param_node', 'gain').stdout
+    assert 'double' in described and 'range: [-10.0, 10.0]' in described
+
+
+def test_param_unknown_node_is_a_clear_error(ros_env):
+    out = pendubot(ros_env, 'param', '--timeout', '0.5', 'get', '/nobody_here', 'gain')
+    assert out.returncode == 2 and 'not found' in out.stderr
+
+
+def test_topic_echo_hz_and_service_call(ros_env, param_node):
+    echo = pendubot(ros_env, 'topic', 'echo', '/gain_echo', '--once', '--timeout', '10')
+    assert echo.returncode == 0 and 'data: 1.5' in echo.stdout
+    hz = pendubot(ros_env, 'topic', 'hz', '/gain_echo', '--window', '1.0', '--timeout', '10')
+    rate = float(hz.stdout.split('average rate:')[1].split()[0])
+    assert 10 < rate < 80  # published at 50 Hz; wide band: this is not a timing test
+    call = pendubot(ros_env, 'service', 'call', '/toggle', 'std_srvs/srv/SetBool', '{data: true}')
+    assert call.returncode == 0 and 'toggled to True' in call.stdout
+    inferred = pendubot(ros_env, 'service', 'call', '/toggle', '{data: false}')
+    assert inferred.returncode == 0 and 'toggled to False' in inferred.stdout
+    bad = pendubot(ros_env, 'service', 'call', '/toggle', 'std_srvs/srv/SetBool', '{nope: 1}')
+    assert bad.returncode == 2 and 'no field' in bad.stderr
+
+
+def test_run_finds_installed_executables(ros_env):
+    out = pendubot(ros_env, 'run', 'pendubot_bringup', 'no_such_exe')
+    assert out.returncode == 2 and 'no executable' in out.stderr
+    listing = pendubot(ros_env, 'run', 'pendubot_control')
+    assert 'controller' in listing.stdout and 'supervisor' in listing.stdout
