@@ -1,0 +1,148 @@
+"""``pendubot design``: balance gain at an equilibrium of a configured plant.
+
+    pendubot design --plant NAME (--q1 RAD [--branch up|down] | --at top|mid|down)
+                    --method dlqr|lqrd|lqr|place|acker [--Ts S] [--Q d1,d2,d3,d4] [--R r]
+                    [--poles p1,p2,p3,p4] [--json]
+
+Prints a human summary; with --json the LAST line is one JSON object with keys plant,
+state_order, q_eq, u_eq, A, B, K (for u = u_eq - K (x - x_eq)), input_unit, method, Ts,
+closed_loop_poles, controllability_margin and, when a continuous design is given --Ts,
+K_discrete (average-gain method). Matrices are in the plant's native input unit.
+Errors print "pendubot design: error: ..." on stderr and exit with code 2.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from typing import List, Optional
+
+import numpy as np
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse already exits 2; keep one message format
+        self.print_usage(sys.stderr)
+        raise _CliError(message)
+
+
+class _CliError(Exception):
+    pass
+
+
+def _floats(text: str, name: str, n: Optional[int]) -> List[float]:
+    try:
+        vals = [float(v) for v in text.split(",") if v.strip() != ""]
+    except ValueError:
+        raise _CliError(f"{name}: expected comma-separated numbers, got {text!r}")
+    if n is not None and len(vals) != n:
+        raise _CliError(f"{name}: expected {n} numbers, got {len(vals)}")
+    if any(not math.isfinite(v) for v in vals):
+        raise _CliError(f"{name}: values must be finite")
+    return vals
+
+
+def _complexes(text: str) -> List[complex]:
+    try:
+        vals = [complex(v.strip().replace(" ", "").replace("i", "j")) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise _CliError(f"--poles: expected comma-separated complex numbers such as "
+                        f"-7.5+2j,-7.5-2j,-8.5,-8, got {text!r}")
+    if len(vals) != 4:
+        raise _CliError(f"--poles: expected 4 poles, got {len(vals)}")
+    return vals
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = _Parser(prog="pendubot design", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--plant", required=True, help="plant name in config/plants or a YAML path")
+    where = ap.add_mutually_exclusive_group(required=True)
+    where.add_argument("--q1", type=float, help="shoulder angle of the equilibrium (rad, project convention)")
+    where.add_argument("--at", choices=("top", "mid", "down"), help="named equilibrium")
+    ap.add_argument("--branch", choices=("up", "down"), default="up",
+                    help="with --q1: link 2 up (q1+q2=pi) or down (q1+q2=0)")
+    ap.add_argument("--method", required=True, choices=("dlqr", "lqrd", "lqr", "place", "acker"))
+    ap.add_argument("--Ts", type=float, help="sample period (s); required for dlqr/lqrd")
+    ap.add_argument("--Q", help="diagonal of Q in state order q1,q2,dq1,dq2 (default 1,1,1,1)")
+    ap.add_argument("--R", help="R (scalar, default 1)")
+    ap.add_argument("--poles", help="4 continuous poles, e.g. --poles=-7.5+2j,-7.5-2j,-8.5,-8")
+    ap.add_argument("--json", action="store_true", help="print one JSON object as the last line")
+    return ap
+
+
+def _fmt(M) -> str:
+    return np.array2string(np.asarray(M), precision=5, suppress_small=True, max_line_width=100)
+
+
+def run(args):
+    """Compute the design; returns (json_dict, Design). Raises _CliError on user errors."""
+    from pendubot_model import controllability_margin, equilibrium, load_plant, named_equilibrium
+    from pendubot_control.design import design
+
+    try:
+        plant = load_plant(args.plant)
+    except (FileNotFoundError, ValueError) as exc:
+        raise _CliError(str(exc).strip("'\""))
+    if args.q1 is not None:
+        x_eq, u_eq = equilibrium(plant, args.q1, args.branch)
+    else:
+        x_eq, u_eq = named_equilibrium(plant, args.at)
+    Q = _floats(args.Q, "--Q", 4) if args.Q else None
+    R = _floats(args.R, "--R", 1) if args.R else None
+    poles = _complexes(args.poles) if args.poles else None
+    if args.method in ("dlqr", "lqrd", "lqr") and poles is not None:
+        raise _CliError(f"--poles: not used by method {args.method}")
+    if args.method in ("place", "acker") and (Q is not None or R is not None):
+        raise _CliError(f"--Q/--R: not used by method {args.method}")
+    try:
+        d = design(plant, x_eq, u_eq, method=args.method, Ts=args.Ts, Q=Q, R=R, poles=poles)
+    except ValueError as exc:
+        raise _CliError(str(exc))
+    out = {
+        "plant": plant.name,
+        "state_order": ["q1", "q2", "dq1", "dq2"],
+        "q_eq": [float(x_eq[0]), float(x_eq[1])],
+        "u_eq": float(u_eq),
+        "input_unit": plant.input_unit,
+        "input_gain": plant.input_gain,
+        "method": args.method,
+        "Ts": args.Ts,
+        "A": d.A.tolist(),
+        "B": d.B.ravel().tolist(),
+        "K": d.K.tolist(),
+        "closed_loop_poles": [[float(z.real), float(z.imag)] for z in d.closed_loop_poles()],
+        "controllability_margin": controllability_margin(d.A, d.B),
+    }
+    if d.K_discrete is not None and args.method in ("place", "acker", "lqr"):
+        out["K_discrete"] = d.K_discrete.tolist()
+    return out, d
+
+
+def main(argv: Optional[List[str]] = None) -> int:
+    """Entry point; returns the exit code (0 ok, 2 on any user error)."""
+    try:
+        args = build_parser().parse_args(argv)
+        out, d = run(args)
+    except _CliError as exc:
+        print(f"pendubot design: error: {exc}", file=sys.stderr)
+        return 2
+    unit = out["input_unit"]
+    print(f"plant {out['plant']}  method {out['method']}"
+          + (f"  Ts {out['Ts']} s" if out["Ts"] else ""))
+    print(f"equilibrium q = ({out['q_eq'][0]:.6f}, {out['q_eq'][1]:.6f}) rad, "
+          f"u_eq = {out['u_eq']:.6g} {unit}  (controllability margin {out['controllability_margin']:.3g})")
+    print("state order [q1, q2, dq1, dq2]; law u = u_eq - K (x - x_eq)")
+    print("A =\n" + _fmt(d.A))
+    print("B = " + _fmt(d.B.ravel()))
+    print("K = " + _fmt(d.K) + f"   ({unit} per rad, rad/s)")
+    if "K_discrete" in out:
+        print("K_discrete (average gain) = " + _fmt(d.K_discrete))
+    print("closed-loop poles (continuous, A - B K): " + _fmt(d.closed_loop_poles()))
+    if args.json:
+        print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,202 @@
+"""Balance gain design at an equilibrium (pure: numpy, scipy, python-control; no ROS).
+
+Control law, project state order x = [q1, q2, dq1, dq2]:
+
+    u = u_eq - K (x - x_eq)                         (Kourtikakis eq. 12; Block's u = -K x)
+
+Methods
+- 'dlqr':  zero-order-hold discretisation at Ts, then the discrete Riccati equation with
+           per-sample weights Q, R (control.dlqr, method='scipy').
+- 'lqrd':  MATLAB ``lqrd``: the CONTINUOUS cost int(x'Qx + u'Ru) dt sampled exactly over one
+           ZOH period (Van Loan), giving Qd, Rd and a cross term Nd, then dlqr. This is what
+           Block's thesis used (ch. 6) and reproduces its K_top / K_mid.
+- 'lqr':   continuous LQR.
+- 'place' / 'acker': continuous pole placement (control.place / control.acker).
+
+For continuous designs with Ts given, K_discrete is the average-gain equivalent of
+Kourtikakis eq. (13) (Kleinman & Rao 1977):
+
+    K~ = K [ (1/Ts) int_0^Ts exp((A - B K) t) dt ]  ~=  K + (Ts/2) K (A - B K)
+
+computed exactly by default (the bracket via the exponential of an augmented matrix);
+``average_gain(..., exact=False)`` gives the first-order form printed in the paper.
+Note the closed-loop matrix A - BK (not A) in the exponent.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+import scipy.linalg
+
+METHODS = ("dlqr", "lqrd", "lqr", "place", "acker")
+# Block's thesis orders the state [q1, dq1, q2, dq2]; ours is [q1, q2, dq1, dq2].
+THESIS_TO_PROJECT = (0, 2, 1, 3)  # ours[i] = thesis[THESIS_TO_PROJECT[i]]
+
+
+@dataclass(frozen=True)
+class Design:
+    """Result of ``design``: u = u_eq - K (x - x_eq); for a sampled controller use
+    K_discrete (equal to K for the discrete methods dlqr/lqrd; None if no Ts)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    K: np.ndarray
+    K_discrete: Optional[np.ndarray]
+    x_eq: np.ndarray
+    u_eq: float
+    method: str
+    Ts: Optional[float]
+    Q: Optional[np.ndarray] = None
+    R: Optional[np.ndarray] = None
+    poles: Optional[np.ndarray] = None
+
+    def closed_loop_poles(self) -> np.ndarray:
+        """Eigenvalues of A - B K (continuous closed loop with the continuous-time view of K)."""
+        return np.linalg.eigvals(self.A - self.B @ self.K.reshape(1, -1))
+
+    def control(self, x) -> float:
+        """u = u_eq - K_used (x - x_eq), with K_used = K_discrete if present else K."""
+        K = self.K_discrete if self.K_discrete is not None else self.K
+        return float(self.u_eq - K @ (np.asarray(x, dtype=float) - self.x_eq))
+
+
+def thesis_to_project(v) -> np.ndarray:
+    """Reorder a vector (gain row, state) from Block's [q1, dq1, q2, dq2] to [q1, q2, dq1, dq2]."""
+    return np.asarray(v, dtype=float)[list(THESIS_TO_PROJECT)]
+
+
+def thesis_matrix_to_project(M) -> np.ndarray:
+    """Similarity permutation of a 4x4 matrix (A, Q) from Block's state order to ours."""
+    idx = list(THESIS_TO_PROJECT)
+    return np.asarray(M, dtype=float)[np.ix_(idx, idx)]
+
+
+thesis_gain_to_project = thesis_to_project
+
+
+def zoh(A, B, Ts: float):
+    """Zero-order-hold discretisation (Ad, Bd) via the augmented matrix exponential."""
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A, B
+    E = scipy.linalg.expm(M * Ts)
+    return E[:n, :n], E[:n, n:]
+
+
+def lqrd_weights(A, B, Q, R, Ts: float):
+    """Discrete weights (Qd, Rd, Nd) equivalent to the continuous cost over one ZOH sample
+    (Van Loan 1978), as MATLAB's lqrd."""
+    n, m = B.shape
+    F = np.zeros((n + m, n + m))
+    F[:n, :n], F[:n, n:] = A, B
+    W = scipy.linalg.block_diag(Q, R)
+    big = np.block([[-F.T, W], [np.zeros_like(F), F]]) * Ts
+    E = scipy.linalg.expm(big)
+    phi22 = E[n + m:, n + m:]
+    Wd = phi22.T @ E[:n + m, n + m:]
+    Wd = 0.5 * (Wd + Wd.T)
+    return Wd[:n, :n], Wd[n:, n:], Wd[:n, n:]
+
+
+def dlqr_gain(Ad, Bd, Q, R, N=None) -> np.ndarray:
+    """Discrete LQR gain for u_k = -K x_k (scipy DARE; no slycot)."""
+    n, m = Bd.shape
+    N = np.zeros((n, m)) if N is None else N
+    P = scipy.linalg.solve_discrete_are(Ad, Bd, Q, R, s=N)
+    return np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad + N.T)
+
+
+def average_gain(A, B, K, Ts: float, exact: bool = True) -> np.ndarray:
+    """Kourtikakis eq. (13): K~ = K (1/Ts) int_0^Ts exp((A-BK)t) dt (exact), or the
+    first-order form K + Ts/2 K (A - B K) with exact=False."""
+    K = np.asarray(K, dtype=float).reshape(1, -1)
+    Acl = A - B @ K
+    if not exact:
+        return (K + 0.5 * Ts * K @ Acl).ravel()
+    n = A.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n], M[:n, n:] = Acl, np.eye(n)
+    integral = scipy.linalg.expm(M * Ts)[:n, n:]  # int_0^Ts exp(Acl t) dt
+    return (K @ integral / Ts).ravel()
+
+
+def _diag_or_matrix(M, n, name):
+    M = np.atleast_1d(np.asarray(M, dtype=float))
+    if M.ndim == 1:
+        if M.size != n:
+            raise ValueError(f"{name}: need {n} diagonal entries, got {M.size}")
+        M = np.diag(M)
+    if M.shape != (n, n):
+        raise ValueError(f"{name}: need shape ({n}, {n}), got {M.shape}")
+    return M
+
+
+def design(plant, x_eq, u_eq: float, method: str = "dlqr", Ts: Optional[float] = None,
+           Q=None, R=None, poles: Optional[Sequence[complex]] = None,
+           min_margin: float = 1e-3, exact_average: bool = True) -> Design:
+    """Design a balance gain K for u = u_eq - K (x - x_eq) at the equilibrium (x_eq, u_eq).
+
+    Q (4 diagonal entries or 4x4, project state order; default identity) and R (default 1)
+    for the LQR methods; poles (4 continuous-time poles) for place/acker. Ts is required
+    for dlqr/lqrd and optional otherwise (gives K_discrete by the average-gain method).
+    Raises ValueError for bad arguments or when the linearisation's controllability margin
+    is below min_margin (the margin grows ~0.4 * |q2 -+ pi/2| near the singular points, so
+    the default 1e-3 refuses setpoints within a few mrad of q2 = +-pi/2).
+    """
+    from pendubot_model import controllability_margin, linearize
+
+    if method not in METHODS:
+        raise ValueError(f"method: must be one of {METHODS}, got {method!r}")
+    x_eq = np.asarray(x_eq, dtype=float)
+    A, B = linearize(plant, x_eq, u_eq)
+    margin = controllability_margin(A, B)
+    if margin < min_margin:
+        raise ValueError(f"equilibrium q = ({x_eq[0]:.4f}, {x_eq[1]:.4f}) is (nearly) "
+                         f"uncontrollable: margin {margin:.2e} < {min_margin:.0e}")
+    if Ts is not None and not Ts > 0:
+        raise ValueError("Ts: must be positive")
+    try:
+        return _design(A, B, x_eq, u_eq, method, Ts, Q, R, poles, exact_average)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        if isinstance(exc, ValueError) and str(exc).split(":")[0] in ("Q", "R", "Ts", "poles"):
+            raise
+        raise ValueError(f"{method}: design failed at q = ({x_eq[0]:.4f}, {x_eq[1]:.4f}): {exc}") from exc
+
+
+def _design(A, B, x_eq, u_eq, method, Ts, Q, R, poles, exact_average) -> Design:
+    Qm = Rm = P = None
+    K_discrete = None
+    if method in ("dlqr", "lqrd", "lqr"):
+        Qm = _diag_or_matrix(np.ones(4) if Q is None else Q, 4, "Q")
+        Rm = _diag_or_matrix(1.0 if R is None else R, 1, "R")
+        if method == "lqr":
+            S = scipy.linalg.solve_continuous_are(A, B, Qm, Rm)
+            K = np.linalg.solve(Rm, B.T @ S).ravel()
+        else:
+            if Ts is None:
+                raise ValueError(f"Ts: required for method {method!r}")
+            Ad, Bd = zoh(A, B, Ts)
+            if method == "dlqr":
+                K = dlqr_gain(Ad, Bd, Qm, Rm).ravel()
+            else:
+                Qd, Rd, Nd = lqrd_weights(A, B, Qm, Rm, Ts)
+                K = dlqr_gain(Ad, Bd, Qd, Rd, Nd).ravel()
+            K_discrete = K
+    else:
+        if poles is None:
+            raise ValueError(f"poles: required for method {method!r}")
+        P = np.asarray(poles, dtype=complex)
+        if P.size != 4:
+            raise ValueError(f"poles: need 4 poles, got {P.size}")
+        if np.any(P.real >= 0):
+            raise ValueError("poles: must all have negative real part")
+        import control
+
+        fn = control.place if method == "place" else control.acker
+        K = np.real(np.asarray(fn(A, B, P), dtype=complex)).ravel()
+    if K_discrete is None and Ts is not None:
+        K_discrete = average_gain(A, B, K, Ts, exact=exact_average)
+    return Design(A=A, B=B, K=K, K_discrete=K_discrete, x_eq=x_eq, u_eq=float(u_eq),
+                  method=method, Ts=Ts, Q=Qm, R=Rm, poles=P)

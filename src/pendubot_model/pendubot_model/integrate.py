@@ -1,0 +1,89 @@
+"""Fixed-step RK4 with input saturation (zero-order hold over the step).
+
+The hot path uses dynamics.f_scalar on plain floats (>= 100k steps/s in CPython); the
+numpy ``dynamics.f`` is the reference the tests compare it against.
+"""
+from __future__ import annotations
+
+from typing import Callable, Optional
+
+import numpy as np
+
+from .dynamics import f_scalar, scalar_params
+from .params import Plant
+
+
+def saturate(p: Plant, u: float) -> float:
+    """Clip u to [-u_max, u_max] (native unit)."""
+    m = p.u_max
+    return m if u > m else (-m if u < -m else float(u))
+
+
+class Integrator:
+    """RK4 stepper bound to one plant (precomputes the scalar constants).
+
+    ``step(x, u, h)`` takes and returns a 4-tuple of floats [q1, q2, dq1, dq2]; u is
+    saturated at the plant's u_max and held constant over the step.
+    """
+
+    __slots__ = ("plant", "_k", "_umax")
+
+    def __init__(self, plant: Plant):
+        self.plant = plant
+        self._k = scalar_params(plant)
+        self._umax = plant.u_max
+
+    def step(self, x, u: float, h: float, _f=f_scalar) -> tuple:
+        m = self._umax
+        if u > m:
+            u = m
+        elif u < -m:
+            u = -m
+        k = self._k
+        q1, q2, w1, w2 = x
+        a1, a2 = _f(k, q1, q2, w1, w2, u)
+        hh = 0.5 * h
+        b1, b2 = _f(k, q1 + hh * w1, q2 + hh * w2, w1 + hh * a1, w2 + hh * a2, u)
+        v1, v2 = w1 + hh * a1, w2 + hh * a2
+        c1, c2 = _f(k, q1 + hh * v1, q2 + hh * v2, w1 + hh * b1, w2 + hh * b2, u)
+        u1, u2 = w1 + hh * b1, w2 + hh * b2
+        s1, s2 = w1 + h * c1, w2 + h * c2
+        d1, d2 = _f(k, q1 + h * u1, q2 + h * u2, s1, s2, u)
+        h6 = h / 6.0
+        return (q1 + h6 * (w1 + 2.0 * (v1 + u1) + s1),
+                q2 + h6 * (w2 + 2.0 * (v2 + u2) + s2),
+                w1 + h6 * (a1 + 2.0 * (b1 + c1) + d1),
+                w2 + h6 * (a2 + 2.0 * (b2 + c2) + d2))
+
+
+def rk4_step(p: Plant, x, u: float, h: float) -> np.ndarray:
+    """One RK4 step of x' = f(p, x, sat(u)). Convenience wrapper (builds an Integrator each
+    call); loops should hold an Integrator and call .step."""
+    return np.array(Integrator(p).step(tuple(float(v) for v in x), float(u), float(h)))
+
+
+def simulate(p: Plant, x0, policy: Callable[[float, np.ndarray], float], T: float,
+             h: float = 1e-3, control_period: Optional[float] = None):
+    """Simulate for T seconds with step h.
+
+    policy(t, x) -> u (native unit) is sampled every control_period (default: every step,
+    must be a multiple of h) and held (ZOH); the applied input is saturated.
+    Returns (t (N+1,), X (N+1, 4), U (N,)) where U[i] is the saturated input on step i.
+    """
+    n = int(round(T / h))
+    every = 1 if control_period is None else int(round(control_period / h))
+    if every < 1 or abs(every * h - (control_period or h)) > 1e-9 * max(h, 1.0):
+        raise ValueError("control_period: must be a positive multiple of h")
+    integ = Integrator(p)
+    X = np.empty((n + 1, 4))
+    U = np.empty(n)
+    x = tuple(float(v) for v in x0)
+    X[0] = x
+    u = 0.0
+    for i in range(n):
+        if i % every == 0:
+            u = saturate(p, float(policy(i * h, X[i])))
+        x = integ.step(x, u, h)
+        X[i + 1] = x
+        U[i] = u
+    return np.arange(n + 1) * h, X, U

@@ -1,0 +1,289 @@
+"""Plant parameters: the five lumped parameters of Block (1996) eq. (3.5) plus rig data.
+
+Project convention (docs/conventions.md): q1 from the DOWNWARD vertical, counter-clockwise
+positive, q2 relative to link 1; state x = [q1, q2, dq1, dq2]. A plant YAML in
+``config/plants/<name>.yaml`` may be written in its seed's own convention; every conversion
+happens here, at load time, never inside the model math.
+
+theta1..theta3 carry units of (input unit)*s^2, theta4/theta5 (input unit)*s^2/m, so that
+D q'' + C q' + g + F = [u, 0] holds with u in the plant's native input unit (volts for the
+thesis rig, whose identified thetas include the amplifier and motor gains).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Optional, Sequence, Tuple
+
+INCH = 0.0254  # m
+_INPUT_UNITS = ("V", "N*m")
+_CONVENTIONS = ("down_vertical", "horizontal")
+
+
+@dataclass(frozen=True)
+class Plant:
+    """One pendubot rig in the project convention, SI units except the input.
+
+    theta: (th1..th5) of Block eq. (3.5); th4, th5 WITHOUT gravity (gravity is separate).
+    fv, fc: viscous and Coulomb friction per joint (native input unit * s / rad and native
+    input unit); Coulomb is smoothed as fc*tanh(dq/friction_eps) (see dynamics.friction).
+    u_max: input saturation in the native unit; input_gain: N*m per native input unit.
+    counts_per_rev: encoder counts per revolution AFTER x4 quadrature (shoulder, elbow).
+    assumed: names of fields whose values are assumptions, not taken from the source.
+    """
+
+    name: str
+    theta: Tuple[float, float, float, float, float]
+    gravity: float = 9.81
+    fv: Tuple[float, float] = (0.0, 0.0)
+    fc: Tuple[float, float] = (0.0, 0.0)
+    friction_eps: float = 0.01
+    u_max: float = math.inf
+    input_unit: str = "N*m"
+    input_gain: float = 1.0
+    counts_per_rev: Tuple[int, int] = (4096, 4096)
+    sample_period: float = 0.005
+    link_lengths: Tuple[float, float] = (0.2, 0.2)
+    source: str = ""
+    convention: str = "project: q1 from downward vertical, CCW, q2 relative"
+    assumed: Tuple[str, ...] = field(default_factory=tuple)
+
+    def __post_init__(self) -> None:
+        def setf(name, value):
+            object.__setattr__(self, name, value)
+
+        setf("theta", tuple(float(t) for t in self.theta))
+        setf("fv", tuple(float(v) for v in self.fv))
+        setf("fc", tuple(float(v) for v in self.fc))
+        setf("counts_per_rev", tuple(int(c) for c in self.counts_per_rev))
+        setf("link_lengths", tuple(float(v) for v in self.link_lengths))
+        setf("assumed", tuple(self.assumed))
+        if len(self.theta) != 5:
+            raise ValueError(f"theta: need 5 values, got {len(self.theta)}")
+        th1, th2, th3 = self.theta[:3]
+        if not (th1 > 0 and th2 > 0):
+            raise ValueError("theta: theta1 and theta2 must be positive")
+        if th1 * th2 <= th3 * th3:
+            # det D = th1 th2 - th3^2 cos^2 q2 > 0 for all q2 iff th1 th2 > th3^2
+            raise ValueError("theta: inertia matrix not positive definite (need th1*th2 > th3^2)")
+        for name in ("fv", "fc", "counts_per_rev", "link_lengths"):
+            if len(getattr(self, name)) != 2:
+                raise ValueError(f"{name}: need 2 values")
+        if any(v < 0 for v in self.fv + self.fc):
+            raise ValueError("fv/fc: friction coefficients must be >= 0")
+        if not self.gravity > 0:
+            raise ValueError("gravity: must be positive")
+        if not self.u_max > 0:
+            raise ValueError("u_max: must be positive")
+        if self.input_unit not in _INPUT_UNITS:
+            raise ValueError(f"input_unit: must be one of {_INPUT_UNITS}")
+        if not self.input_gain > 0:
+            raise ValueError("input_gain: must be positive")
+        if not self.sample_period > 0:
+            raise ValueError("sample_period: must be positive")
+        if not self.friction_eps > 0:
+            raise ValueError("friction_eps: must be positive")
+
+    # -- constructors -------------------------------------------------------------------
+    @classmethod
+    def from_physical(cls, m1: float, l1: float, lc1: float, I1: float,
+                      m2: float, l2: float, lc2: float, I2: float, *,
+                      name: str = "physical", input_gain: float = 1.0,
+                      **kwargs: Any) -> "Plant":
+        """Plant from link parameters (SI; I1, I2 about each link's centre of mass).
+
+        Block eq. (3.5): th1 = m1 lc1^2 + m2 l1^2 + I1, th2 = m2 lc2^2 + I2,
+        th3 = m2 l1 lc2, th4 = m1 lc1 + m2 l1, th5 = m2 lc2 (all in N*m units). For a plant
+        whose native input is not N*m the thetas are divided by input_gain (N*m per unit),
+        which is how the thesis's V*s^2 values arise.
+        """
+        th = (m1 * lc1 ** 2 + m2 * l1 ** 2 + I1, m2 * lc2 ** 2 + I2, m2 * l1 * lc2,
+              m1 * lc1 + m2 * l1, m2 * lc2)
+        th = tuple(t / input_gain for t in th)
+        kwargs.setdefault("link_lengths", (l1, l2))
+        return cls(name=name, theta=th, input_gain=input_gain, **kwargs)
+
+    def replace(self, **changes: Any) -> "Plant":
+        """A copy with some fields changed (dataclasses.replace)."""
+        return dataclasses.replace(self, **changes)
+
+    # -- derived quantities -------------------------------------------------------------
+    @property
+    def u_max_nm(self) -> float:
+        """Input saturation in N*m."""
+        return self.u_max * self.input_gain
+
+    @property
+    def has_friction(self) -> bool:
+        return any(self.fv) or any(self.fc)
+
+
+# ---------------------------------------------------------------------------------------
+# config directory and YAML loading
+# ---------------------------------------------------------------------------------------
+def config_dir() -> Path:
+    """The project's config directory (contains ``plants/``).
+
+    Order: $PENDUBOT_CONFIG_DIR; the installed share dir of pendubot_bringup (only when
+    ament_index_python is importable and AMENT_PREFIX_PATH is set); else walk up from this
+    file to the first directory holding ``config/plants``.
+    """
+    env = os.environ.get("PENDUBOT_CONFIG_DIR")
+    if env:
+        return Path(env)
+    if os.environ.get("AMENT_PREFIX_PATH"):
+        try:
+            from ament_index_python.packages import get_package_share_directory
+            share = Path(get_package_share_directory("pendubot_bringup")) / "config"
+            if (share / "plants").is_dir():
+                return share
+        except Exception:  # not importable / package not installed
+            pass
+    here = Path(__file__).resolve()
+    for parent in here.parents:
+        if (parent / "config" / "plants").is_dir():
+            return parent / "config"
+    raise FileNotFoundError("no config/plants directory found; set PENDUBOT_CONFIG_DIR")
+
+
+def list_plants() -> list:
+    """Names of the plant YAMLs in config_dir()/plants, sorted."""
+    return sorted(p.stem for p in (config_dir() / "plants").glob("*.yaml"))
+
+
+def load_plant(name_or_path: str | os.PathLike) -> Plant:
+    """Load a Plant from ``config/plants/<name>.yaml`` or from a YAML path.
+
+    Raises FileNotFoundError for an unknown plant and ValueError (naming the field) for a
+    malformed file.
+    """
+    import yaml
+
+    text = str(name_or_path)
+    is_name = not (text.endswith((".yaml", ".yml")) or "/" in text or os.sep in text)
+    path = config_dir() / "plants" / f"{text}.yaml" if is_name else Path(text)
+    if not path.is_file():
+        hint = f" (known: {', '.join(list_plants())})" if is_name else ""
+        raise FileNotFoundError(f"unknown plant {text!r}{hint}")
+    with open(path, encoding="utf-8") as fh:
+        try:
+            data = yaml.safe_load(fh)
+        except yaml.YAMLError as exc:
+            raise ValueError(f"{path}: not valid YAML: {exc}") from exc
+    try:
+        return plant_from_dict(data, default_name=path.stem)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from exc
+
+
+def _floats(data: Mapping, key: str, n: Optional[int] = None, required: bool = True,
+            default: Any = None):
+    if key not in data:
+        if required:
+            raise ValueError(f"{key}: missing")
+        return default
+    val = data[key]
+    try:
+        if n is None:
+            out = float(val)
+            if math.isnan(out):
+                raise TypeError
+            return out
+        if isinstance(val, (int, float)):
+            val = [val] * n
+        out = tuple(float(v) for v in val)
+    except (TypeError, ValueError):
+        raise ValueError(f"{key}: expected {'a number' if n is None else f'{n} numbers'}, got {val!r}")
+    if len(out) != n:
+        raise ValueError(f"{key}: expected {n} numbers, got {len(out)}")
+    return out
+
+
+def plant_from_dict(data: Any, default_name: str = "plant") -> Plant:
+    """Build a Plant from a parsed YAML mapping (see config/plants/*.yaml for the schema).
+
+    ``convention: horizontal`` (q1 from the horizontal) or ``down_vertical`` only changes
+    how the angle-valued entries are read; the lumped/physical parameters are the same
+    in both, because g(q) in the horizontal convention, cos(q1_h), equals sin(q1) with
+    q1 = q1_h + pi/2 (Block eq. 3.8). ``length_unit: in`` converts theta4/theta5 given per
+    inch (and a gravity in in/s^2) to per metre.
+    """
+    if not isinstance(data, Mapping):
+        raise ValueError("top level: expected a mapping")
+    known = {"name", "source", "convention", "input_unit", "input_gain", "u_max", "lumped",
+             "physical", "friction", "counts_per_rev", "sample_period", "link_lengths",
+             "assumed", "notes", "conversion"}
+    unknown = set(data) - known
+    if unknown:
+        raise ValueError(f"{sorted(unknown)[0]}: unknown field")
+    conv = data.get("convention", "down_vertical")
+    if conv not in _CONVENTIONS:
+        raise ValueError(f"convention: must be one of {_CONVENTIONS}, got {conv!r}")
+    unit = data.get("input_unit", "N*m")
+    if unit not in _INPUT_UNITS:
+        raise ValueError(f"input_unit: must be one of {_INPUT_UNITS}, got {unit!r}")
+    input_gain = _floats(data, "input_gain", required=unit != "N*m", default=1.0)
+    if unit == "N*m" and input_gain != 1.0:
+        raise ValueError("input_gain: must be 1.0 for an N*m plant")
+    kw: dict = dict(
+        name=str(data.get("name", default_name)),
+        source=str(data.get("source", "")),
+        convention=f"given as {conv}; converted to project convention at load",
+        input_unit=unit, input_gain=input_gain,
+        u_max=_floats(data, "u_max"),
+        sample_period=_floats(data, "sample_period"),
+    )
+    cpr = data.get("counts_per_rev")
+    if cpr is None:
+        raise ValueError("counts_per_rev: missing")
+    kw["counts_per_rev"] = _floats(data, "counts_per_rev", 2)
+    if any(c <= 0 or c != int(c) for c in kw["counts_per_rev"]):
+        raise ValueError("counts_per_rev: must be positive integers")
+    assumed = data.get("assumed", []) or []
+    if not isinstance(assumed, (list, tuple)) or not all(isinstance(a, str) for a in assumed):
+        raise ValueError("assumed: expected a list of field names")
+    fields = {f.name for f in dataclasses.fields(Plant)}
+    bad = [a for a in assumed if a not in fields and a not in ("lumped", "physical", "gravity")]
+    if bad:
+        raise ValueError(f"assumed: unknown field name {bad[0]!r}")
+    kw["assumed"] = tuple(assumed)
+    fr = data.get("friction") or {}
+    if not isinstance(fr, Mapping):
+        raise ValueError("friction: expected a mapping with fv, fc")
+    kw["fv"] = _floats(fr, "fv", 2, required=False, default=(0.0, 0.0))
+    kw["fc"] = _floats(fr, "fc", 2, required=False, default=(0.0, 0.0))
+    if "eps" in fr:
+        kw["friction_eps"] = _floats(fr, "eps")
+
+    has_l, has_p = "lumped" in data, "physical" in data
+    if has_l == has_p:
+        raise ValueError("lumped/physical: give exactly one of them")
+    if has_l:
+        lp = data["lumped"]
+        if not isinstance(lp, Mapping):
+            raise ValueError("lumped: expected a mapping theta1..theta5, gravity")
+        th = [_floats(lp, f"theta{i}") for i in range(1, 6)]
+        grav = _floats(lp, "gravity")
+        lu = lp.get("length_unit", "m")
+        if lu not in ("m", "in"):
+            raise ValueError(f"lumped.length_unit: must be 'm' or 'in', got {lu!r}")
+        if lu == "in":  # theta4,5 per inch -> per metre; gravity in/s^2 -> m/s^2
+            th[3] /= INCH
+            th[4] /= INCH
+            grav *= INCH
+        if lp.get("includes_gravity", False):  # a4, a5 given as a*g
+            th[3] /= grav
+            th[4] /= grav
+        ll = _floats(data, "link_lengths", 2)
+        return Plant(theta=tuple(th), gravity=grav, link_lengths=ll, **kw)
+    ph = data["physical"]
+    if not isinstance(ph, Mapping):
+        raise ValueError("physical: expected a mapping m1, l1, lc1, I1, m2, l2, lc2, I2")
+    vals = {k: _floats(ph, k) for k in ("m1", "l1", "lc1", "I1", "m2", "l2", "lc2", "I2")}
+    grav = _floats(ph, "gravity", required=False, default=9.81)
+    if "link_lengths" in data:
+        raise ValueError("link_lengths: implied by physical.l1/l2, do not repeat")
+    return Plant.from_physical(**vals, gravity=grav, **kw)
