@@ -1,0 +1,36 @@
+"""The Arduino firmware cross-compiles for the ATmega2560 and fits, and its sample ISR's
+worst-case cycle count fits the 0.8 ms period (seed 001's 1.25 kHz). CI installs gcc-avr
+(tools/ci-deps.sh); where the toolchain is missing these tests say so and skip."""
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+FIRMWARE = Path(__file__).resolve().parents[1] / 'firmware'
+pytestmark = pytest.mark.skipif(shutil.which('avr-gcc') is None, reason='avr-gcc not installed')
+
+
+def make(tmp_path, target):
+    out = subprocess.run(['make', '-C', str(FIRMWARE), f'BUILD={tmp_path}', target],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    print(out.stdout)
+    return out.stdout
+
+
+def test_firmware_cross_compiles_and_fits(tmp_path):
+    text = make(tmp_path, 'avr')
+    m = re.search(r'flash (\d+) B .* RAM (\d+) B', text)
+    assert m, text
+    flash, ram = int(m.group(1)), int(m.group(2))
+    assert 1000 < flash < 262144 and 0 < ram < 8192 - 1024  # leave room for the stack
+    assert (tmp_path / 'pendubot.hex').stat().st_size > 0
+
+
+def test_sample_isr_fits_the_period(tmp_path):
+    text = make(tmp_path, 'cycles')
+    cycles = [int(c) for c in re.findall(r'(\d+)\s*cycles', text)]
+    assert cycles, text
+    assert max(cycles) < 0.8e-3 * 16e6 / 4  # under a quarter of the 800 us period at 16 MHz
