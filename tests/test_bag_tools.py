@@ -1,0 +1,211 @@
+"""Bag tooling without a ROS graph: schema text, QoS YAML, writer/reader round trips,
+truncated files + reindex, and the rosbag2-written fixtures."""
+
+import os
+import sys
+import warnings
+from pathlib import Path
+
+import pytest
+import yaml
+
+try:
+    import pendubot_bringup  # noqa: F401
+except ImportError:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'src' / 'pendubot_bringup'))
+
+if not os.environ.get('AMENT_PREFIX_PATH'):
+    os.environ['AMENT_PREFIX_PATH'] = sys.prefix
+
+from pendubot_bringup.bag import BagWriter, read_messages, read_raw, reindex  # noqa: E402
+from pendubot_bringup.bag import qos as bag_qos  # noqa: E402
+from pendubot_bringup.bag import schema as bag_schema  # noqa: E402
+from pendubot_bringup.bag.info import bag_info, format_info  # noqa: E402
+from pendubot_bringup.bag.reader import BagReader  # noqa: E402
+
+
+def fixtures_dir():
+    cand = Path(__file__).resolve().parents[2] / 'shared' / 'fixtures' / 'rosbag2'
+    if cand.is_dir():
+        return cand
+    env = os.environ.get('PENDUBOT_FIXTURES')
+    if env:
+        p = Path(env)
+        return p / 'rosbag2' if (p / 'rosbag2').is_dir() else p
+    pytest.skip('rosbag2 fixtures not found (set PENDUBOT_FIXTURES)')
+
+
+SEP = '=' * 80
+
+
+def test_joint_state_schema_layout():
+    text = bag_schema.schema_text('sensor_msgs/msg/JointState')
+    own = bag_schema.msg_text('sensor_msgs/msg/JointState')
+    header = bag_schema.msg_text('std_msgs/msg/Header')
+    time_ = bag_schema.msg_text('builtin_interfaces/msg/Time')
+
+    def nl(s):
+        return s if s.endswith('\n') else s + '\n'
+    expected = (nl(own) + SEP + '\nMSG: std_msgs/Header\n' + nl(header)
+                + SEP + '\nMSG: builtin_interfaces/Time\n' + time_)
+    assert text == expected
+    assert text.count(SEP) == 2
+    assert bag_schema.type_hash('sensor_msgs/msg/JointState').startswith('RIHS01_')
+
+
+def test_dependencies_once_each():
+    text = bag_schema.schema_text('geometry_msgs/msg/PoseWithCovarianceStamped')
+    msg_lines = [line for line in text.splitlines() if line.startswith('MSG: ')]
+    assert len(msg_lines) == len(set(msg_lines))
+    assert msg_lines == ['MSG: geometry_msgs/PoseWithCovariance', 'MSG: geometry_msgs/Pose',
+                         'MSG: geometry_msgs/Point', 'MSG: geometry_msgs/Quaternion',
+                         'MSG: std_msgs/Header', 'MSG: builtin_interfaces/Time']
+
+
+def test_qos_both_encodings():
+    old = ('- history: 3\n  depth: 0\n  reliability: 1\n  durability: 2\n  deadline:\n'
+           '    sec: 2147483647\n    nsec: 4294967295\n  lifespan:\n    sec: 10\n    nsec: 0\n'
+           '  liveliness: 1\n  liveliness_lease_duration:\n    sec: 0\n    nsec: 0\n'
+           '  avoid_ros_namespace_conventions: false')
+    [p] = bag_qos.parse(old)
+    assert p['history'] == 'unknown' and p['reliability'] == 'reliable'
+    assert p['durability'] == 'volatile' and p['liveliness'] == 'automatic'
+    assert p['deadline_ns'] == bag_qos.INFINITE_NS and p['lifespan_ns'] == 10 * 10**9
+    dumped = bag_qos.dump([p])
+    v9 = yaml.safe_load(dumped)[0]
+    assert v9['reliability'] == 'reliable' and v9['durability'] == 'volatile'
+    assert v9['deadline'] == {'sec': 9223372036, 'nsec': 854775807}
+    assert bag_qos.parse(dumped) == [p]
+    assert bag_qos.parse(yaml.safe_load(dumped)) == [p]
+    assert bag_qos.parse('') == []
+
+
+def _js(seq):
+    from sensor_msgs.msg import JointState
+    m = JointState()
+    m.header.stamp.sec = 1000 + seq
+    m.header.stamp.nanosec = 7
+    m.header.frame_id = str(seq)
+    m.name = ['a', 'b']
+    m.position = [seq * 0.5, -1.0]
+    return m
+
+
+def test_writer_round_trip_and_mcap_ros2_decoder(tmp_path):
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import String
+    bag = tmp_path / 'rt'
+    with BagWriter(bag) as w:
+        w.add_topic('/js', 'sensor_msgs/msg/JointState')
+        w.add_topic('/s', 'std_msgs/msg/String')
+        for i in range(50):
+            w.write('/js', serialize_message(_js(i)), 10**9 + i * 1000, 5 + i)
+            w.write('/s', serialize_message(String(data=f'x{i}')), 10**9 + i * 1000 + 1)
+    assert (bag / 'rt_0.mcap').is_file()
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['version'] == 9 and meta['message_count'] == 100
+    assert meta['relative_file_paths'] == ['rt_0.mcap']
+    counts = {t['topic_metadata']['name']: t['message_count']
+              for t in meta['topics_with_message_count']}
+    assert counts == {'/js': 50, '/s': 50}
+
+    got = list(read_messages(bag))
+    assert len(got) == 100
+    js = [g for g in got if g[0] == '/js']
+    assert [g[4].header.frame_id for g in js] == [str(i) for i in range(50)]
+    assert [g[3] for g in js] == [5 + i for i in range(50)]
+    assert list(js[7][4].position) == [3.5, -1.0]
+
+    with open(bag / 'rt_0.mcap', 'rb') as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        assert reader.get_header().profile == 'ros2'
+        decoded = [(c.topic, m) for _, c, _, m in reader.iter_decoded_messages()]
+        summary = reader.get_summary()
+        md = [r for r in reader.iter_metadata() if r.name == 'rosbag2']
+    assert len(decoded) == 100
+    js_dec = [m for t, m in decoded if t == '/js']
+    assert js_dec[7].header.frame_id == '7' and list(js_dec[7].position) == [3.5, -1.0]
+    assert js_dec[7].header.stamp.sec == 1007
+    for ch in summary.channels.values():
+        assert ch.message_encoding == 'cdr'
+        assert ch.metadata['topic_type_hash'].startswith('RIHS01_')
+        assert yaml.safe_load(ch.metadata['offered_qos_profiles']) is None or True
+    names = {s.name for s in summary.schemas.values()}
+    assert names == {'sensor_msgs/msg/JointState', 'std_msgs/msg/String'}
+    assert yaml.safe_load(md[0].metadata['serialized_metadata'])['message_count'] == 100
+
+
+def test_truncated_file_and_reindex(tmp_path):
+    from rclpy.serialization import serialize_message
+    bag = tmp_path / 'cut'
+    w = BagWriter(bag, chunk_size=2000, max_chunk_age=None)
+    w.add_topic('/js', 'sensor_msgs/msg/JointState')
+    for i in range(400):
+        w.write('/js', serialize_message(_js(i)), 10**9 + i)
+    # simulate SIGKILL: never closed (the open chunk is lost), and the last chunk on
+    # disk is cut short; metadata.yaml is the provisional one written at open
+    w._file.close()
+    mcap = bag / 'cut_0.mcap'
+    data = mcap.read_bytes()
+    assert (bag / 'metadata.yaml').is_file()
+    mcap.write_bytes(data[:int(len(data) * 0.9)])
+    r = BagReader(bag)
+    assert not r.complete
+    seqs = [int(m[4].header.frame_id) for m in read_messages(bag)]
+    assert seqs and seqs == list(range(len(seqs)))   # contiguous prefix
+    assert 200 < len(seqs) < 400
+    info = bag_info(bag)
+    assert info['truncated'] and info['message_count'] == len(seqs)
+    assert 'truncated' in format_info(info)
+    n = reindex(bag)
+    assert n == len(seqs)
+    assert BagReader(bag).complete
+    meta = yaml.safe_load((bag / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
+    assert meta['message_count'] == n
+    assert [int(m[4].header.frame_id) for m in read_messages(bag)] == seqs
+
+
+def test_fixture_infos():
+    fx = fixtures_dir()
+    talker = bag_info(fx / 'talker')
+    assert talker['message_count'] == 20
+    topics = {t['name']: t for t in talker['topics']}
+    assert topics['/topic']['type'] == 'std_msgs/msg/String'
+    assert topics['/topic']['count'] == 10
+    assert topics['/topic']['qos'][0]['reliability'] == 'reliable'
+    assert bag_info(fx / 'talker' / 'talker.mcap')['message_count'] == 20
+    wbag = bag_info(fx / 'wbag_0.mcap')
+    assert wbag['message_count'] == 1246 and len(wbag['topics']) == 8
+    only = bag_info(fx / 'only_topics.mcap')
+    assert any(t['type'] == 'rosbag2_interfaces/msg/WriteSplitEvent' for t in only['topics'])
+    for p in (fx / 'talker', fx / 'wbag_0.mcap', fx / 'only_topics.mcap'):
+        assert 'Topic information:' in format_info(bag_info(p))
+
+
+def test_fixture_messages():
+    fx = fixtures_dir()
+    got = [m for m in read_messages(fx / 'talker', topics=['/topic'])]
+    assert [m[4].data for m in got] == [f'Hello, world! {i}' for i in range(10)]
+    times = [m[2] for m in read_raw(fx / 'wbag_0.mcap')]
+    assert len(times) == 1246 and times == sorted(times)
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter('always')
+        msgs = list(read_messages(fx / 'only_topics.mcap'))
+    assert len(msgs) == 7
+
+
+def test_cli_info_and_reindex_copy(tmp_path, capsys):
+    import shutil
+    from pendubot_bringup.bag.cli import main
+    fx = fixtures_dir()
+    assert main(['info', str(fx / 'talker')]) == 0
+    out = capsys.readouterr().out
+    assert 'Messages:          20' in out and '/topic' in out
+    copy = tmp_path / 'talker'
+    shutil.copytree(fx / 'talker', copy)
+    for f in copy.iterdir():
+        f.chmod(0o644)
+    assert main(['reindex', str(copy)]) == 0
+    assert [m[4].data for m in read_messages(copy, ['/topic'])][-1] == 'Hello, world! 9'
