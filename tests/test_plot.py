@@ -1,0 +1,112 @@
+"""``pendubot plot`` / plot_run: a PNG of a run from a small synthetic bag."""
+import os
+import sys
+
+_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+for _pkg, _dir in (("pendubot_model", "pendubot_model"), ("pendubot_control", "pendubot_control"),
+                   ("pendubot_bringup", "pendubot_bringup")):
+    try:
+        __import__(_pkg)
+    except ImportError:
+        sys.path.insert(0, os.path.join(_ROOT, "src", _dir))
+
+if not os.environ.get("AMENT_PREFIX_PATH"):
+    os.environ["AMENT_PREFIX_PATH"] = sys.prefix
+
+import numpy as np
+import pytest
+
+from pendubot_bringup import plot
+from pendubot_bringup.rundata import read_run, write_run_bag
+from pendubot_control import excitation as ex
+from pendubot_control import identification as idn
+from pendubot_model import load_plant
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def _synthetic(duration=4.0):
+    p = load_plant("block1996_energy")
+
+    def sig(t):
+        return ex.chirp(t - 0.5, 1.0, 0.2, 3.0, 3.0) if 0.5 <= t < 3.5 else 0.0
+    d = idn.simulate_excitation(p, sig, duration)
+    t = d["t"]
+    modes = np.where(t < 0.5, "idle", np.where(t < 3.5, "excitation", "balance")).astype(object)
+    xs = np.zeros((len(t), 4))
+    xs[t >= 3.5, 0] = 0.1
+    state = dict(t=t, mode=modes, x_hat=d["x"], x_setpoint=xs, u=d["u"], effort=d["effort"],
+                 saturated=np.abs(d["u"]) > 0.98)
+    return d, state
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory):
+    d, state = _synthetic()
+    path = tmp_path_factory.mktemp("plot") / "run_bag"
+    write_run_bag(path, d["t"], d["q"], d["effort"], state=state)
+    return path, d, state
+
+
+def test_read_run_round_trip(bag):
+    path, d, state = bag
+    run = read_run(path)
+    np.testing.assert_allclose(run["t"], d["t"] - d["t"][0], atol=1e-9)
+    np.testing.assert_allclose(run["q"], d["q"])
+    np.testing.assert_allclose(run["effort"], d["effort"])
+    assert run["dq"] is None                     # like the rig: no velocities published
+    assert list(run["mode"][:2]) == ["idle", "idle"] and run["mode"][-1] == "balance"
+    np.testing.assert_allclose(run["x_hat"], d["x"])
+    assert run["x_setpoint"][-1, 0] == pytest.approx(0.1)
+
+
+def test_plot_cli_writes_png(bag, tmp_path):
+    path, _, _ = bag
+    out = tmp_path / "run.png"
+    assert plot.main([str(path), "-o", str(out)]) == 0
+    data = out.read_bytes()
+    assert data[:8] == PNG
+    assert 20_000 < len(data) < 3_000_000
+    w, h = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    assert w >= 800 and h >= 600
+
+
+def test_plot_run_panels(bag, tmp_path):
+    path, _, _ = bag
+    fig = plot.plot_run(read_run(path), tmp_path / "p.png")
+    axes = {ax.get_label(): ax for ax in fig.axes}
+    assert set(plot.PANELS) <= set(axes)
+    assert "angle" in axes["angles"].get_ylabel()
+    assert "velocity" in axes["velocities"].get_ylabel()
+    assert "N·m" in axes["input"].get_ylabel()
+    assert axes["mode"].get_xlabel() == "time (s)"
+    labels = {ln.get_label() for ln in axes["angles"].get_lines()}
+    assert {"q1", "q2", "q1 setpoint", "q2 setpoint"} <= labels
+    vlabels = [ln.get_label() for ln in axes["velocities"].get_lines()]
+    assert any("x_hat" in s for s in vlabels)
+    ilabels = {ln.get_label() for ln in axes["input"].get_lines()}
+    assert {"applied (joint_states)", "controller command"} <= ilabels
+    mode_texts = {t.get_text() for t in axes["mode"].texts}
+    assert {"idle", "excitation", "balance"} <= mode_texts
+    # shaded mode bands on the data panels (one per mode run)
+    assert len(axes["angles"].patches) == 3
+    # all panels share the time axis
+    assert axes["mode"].get_shared_x_axes().joined(axes["mode"], axes["angles"])
+
+
+def test_plot_without_controller_state(tmp_path):
+    d, _ = _synthetic(2.0)
+    fig = plot.plot_run({"t": d["t"], "q": d["q"], "effort": d["effort"]}, tmp_path / "q.png")
+    axes = {ax.get_label(): ax for ax in fig.axes}
+    vlabels = [ln.get_label() for ln in axes["velocities"].get_lines()]
+    assert any("differentiated" in s for s in vlabels)
+    # the differentiated velocity tracks the true one
+    v = axes["velocities"].get_lines()[0].get_ydata()
+    assert np.sqrt(np.mean((v - d["x"][:, 2]) ** 2)) < 0.05
+    assert (tmp_path / "q.png").read_bytes()[:8] == PNG
+
+
+def test_mode_intervals():
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    assert plot.mode_intervals(t, ["idle", "idle", "swingup", "balance"], 4.0) == [
+        ("idle", 0.0, 2.0), ("swingup", 2.0, 3.0), ("balance", 3.0, 4.0)]
