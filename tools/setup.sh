@@ -27,8 +27,11 @@ make_venv() {
     command -v "$py" >/dev/null || py=python3
     log "creating $venv with $("$py" --version)"
     [ -x "$venv/bin/python" ] || "$py" -m venv "$venv"
+    # (this machine's pip configuration names two local index folders that may not exist:
+    # pip warns once per package about them; those lines are noise)
     "$venv/bin/python" -m pip install --quiet --disable-pip-version-check \
-        -r "$root/requirements.txt" -c "$root/constraints.txt"
+        -r "$root/requirements.txt" -c "$root/constraints.txt" \
+        2> >(grep -v 'is ignored: it is neither a file nor a directory' >&2)
     fix_cmake_exports
     echo "$want" > "$stamp"
 }

@@ -1,0 +1,52 @@
+# Controller node parameters (defaults), generated: python -m pendubot_control.parameters yaml
+# Launcher: --ros-args --params-file config/controller.yaml -p plant:=NAME
+controller:
+  ros__parameters:
+    plant: 'block1996_energy'
+    rate: 500.0
+    start_mode: 'swingup'
+    target: 'top'
+    setpoint_q1: .nan
+    setpoint_branch: 'up'
+    setpoint_margin: 0.35
+    setpoint_slew: 0.0
+    estimator: 'kalman'
+    kalman_accel_noise: 50.0
+    kalman_use_model: true
+    swingup_method: 'energy'
+    pfl_top_kp: 150.0
+    pfl_top_kd: 21.7
+    pfl_mid_kp: 32.0
+    pfl_mid_kd: 4.85
+    pfl_mid_amplitude: 1.4
+    pfl_mid_frequency: 5.0
+    kick_duration: 0.0
+    kick_amplitude: 0.0
+    pfl_energy_ke: 0.0
+    energy_kp: 60.0
+    energy_kd: 8.0
+    energy_ke: 30.0
+    catch_window: 'thesis'
+    catch_q1: 0.1
+    catch_q2: 0.2
+    catch_u_fraction: 0.9
+    fall_q1: 1.0
+    fall_q2: 1.0
+    dither_amplitude: 0.0
+    dither_frequency: 40.0
+    balance_method: 'lqrd'
+    balance_Q: [1.0, 1.0, 0.0, 0.0]
+    balance_R: 1.0
+    balance_poles_real: [-7.5, -7.5, -8.5, -8.0]
+    balance_poles_imag: [2.0, -2.0, 0.0, 0.0]
+    balance_K: [0.0, 0.0, 0.0, 0.0]
+    balance_K_convention: 'project'
+    suboptimal_Q: [8.0, 11.5, 5.0, 5.0]
+    suboptimal_R: 2.5
+    suboptimal_kE: 49.8
+    excitation_type: 'step'
+    excitation_amplitude: .nan
+    excitation_frequency: 7.7
+    chirp_f0: 0.2
+    chirp_f1: 5.0
+    chirp_duration: 20.0

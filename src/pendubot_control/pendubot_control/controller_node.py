@@ -1,0 +1,245 @@
+"""The controller node: a thin ROS shell around pendubot_control.state_machine.
+
+Parameters: declared from pendubot_control.parameters.PARAMETERS (descriptors with ranges,
+choices in additional_constraints, read_only for ``plant``); every set goes through an
+on-set callback that calls the pure ``PendubotController.validate``/``update`` (all changes
+of one request validated first, applied atomically; refusals come back with the reason and
+the old values stay). ``rate`` may change live: the timer is re-created.
+
+Topics (docs/interfaces.md):
+  sub joint_states (sensor_msgs/JointState; joints 'shoulder', 'elbow' found by name)
+      QoS best-effort keep_last 5: compatible with reliable and best-effort publishers, and
+      a late sample is worth nothing to a control loop
+  pub controller/command (pendubot_msgs/EffortCommand, N*m = u * plant.input_gain,
+      header.stamp = stamp of the joint sample used)   QoS reliable keep_last 10
+  pub controller/state (pendubot_msgs/ControllerState)  QoS reliable keep_last 10
+Services: controller/set_mode (SetMode), controller/set_setpoint (SetSetpoint; implemented
+as an atomic set of the parameters setpoint_q1/setpoint_branch, so they stay in sync).
+Nothing is published before the first joint sample. Executor: EventsExecutor (falls back
+to SingleThreadedExecutor); never multi-threaded.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from typing import Any, Dict, List, Optional
+
+import rclpy
+from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
+                                SetParametersResult)
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from pendubot_msgs.msg import ControllerState, EffortCommand
+from pendubot_msgs.srv import SetMode, SetSetpoint
+
+from .parameters import PARAMETERS, SPECS
+from .state_machine import MODE_IDS, PendubotController
+
+_PTYPE = {"double": ParameterType.PARAMETER_DOUBLE, "integer": ParameterType.PARAMETER_INTEGER,
+          "string": ParameterType.PARAMETER_STRING, "bool": ParameterType.PARAMETER_BOOL,
+          "double_array": ParameterType.PARAMETER_DOUBLE_ARRAY}
+
+CMD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                     reliability=ReliabilityPolicy.RELIABLE)
+JOINT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                       reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+def descriptor(spec) -> ParameterDescriptor:
+    d = ParameterDescriptor(name=spec.name, type=_PTYPE[spec.type],
+                            description=spec.description, read_only=spec.read_only)
+    if spec.type == "double":
+        # doubles accept integer overrides (-p rate:=500); the on-set callback checks types
+        d.dynamic_typing = True
+        if spec.range is not None and not spec.nan_ok:
+            d.floating_point_range = [FloatingPointRange(
+                from_value=float(spec.range[0]), to_value=float(spec.range[1]),
+                step=float(spec.range[2]))]
+    cons = []
+    if spec.choices:
+        cons.append("one of: " + ", ".join(spec.choices))
+    if spec.length:
+        cons.append("length " + " or ".join(str(n) for n in spec.length))
+    if spec.type == "double_array" and spec.range is not None:
+        cons.append(f"elements in [{spec.range[0]}, {spec.range[1]}]")
+    if spec.nan_ok:
+        cons.append(f"nan or in [{spec.range[0]}, {spec.range[1]}]")
+    d.additional_constraints = "; ".join(cons)
+    return d
+
+
+def _pyval(v: Any) -> Any:
+    if hasattr(v, "tolist"):
+        return v.tolist()
+    if isinstance(v, (tuple, list)) or type(v).__name__ == "array":
+        return list(v)
+    return v
+
+
+class ControllerNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__("controller", **kwargs)
+        for spec in PARAMETERS:
+            self.declare_parameter(spec.name, spec.default, descriptor(spec))
+        values = {s.name: _pyval(self.get_parameter(s.name).value) for s in PARAMETERS}
+        from pendubot_model import load_plant
+
+        self.plant = load_plant(values["plant"])
+        self.ctl = PendubotController(self.plant, values)  # ValueError -> exit with reason
+        self.add_on_set_parameters_callback(self._on_set)
+        self._sample = None  # (t_stamp_s, stamp_msg, q, dq, recv_latency)
+        self._idx: Optional[tuple] = None
+        self._names: Optional[List[str]] = None
+        self._steps = 0
+        self._last_step_wall: Optional[float] = None
+        self.pub_cmd = self.create_publisher(EffortCommand, "controller/command", CMD_QOS)
+        self.pub_state = self.create_publisher(ControllerState, "controller/state", CMD_QOS)
+        self.sub = self.create_subscription(JointState, "joint_states", self._on_joints, JOINT_QOS)
+        self.srv_mode = self.create_service(SetMode, "controller/set_mode", self._srv_mode)
+        self.srv_sp = self.create_service(SetSetpoint, "controller/set_setpoint", self._srv_setpoint)
+        self.timer = None
+        self._make_timer(self.ctl.config.rate)
+        x_sp, u_eq = self.ctl.setpoint
+        self.get_logger().info(
+            f"plant {self.plant.name}, {self.ctl.config.rate:g} Hz, mode {self.ctl.mode}, "
+            f"setpoint {[round(v, 4) for v in x_sp]}, u_eq {u_eq:.4f} {self.plant.input_unit}")
+
+    # -- parameters -----------------------------------------------------------------------
+    def _on_set(self, params: List[Parameter]) -> SetParametersResult:
+        changes: Dict[str, Any] = {}
+        for p in params:
+            if p.name not in SPECS:
+                continue  # use_sim_time etc.
+            changes[p.name] = _pyval(p.value)
+        if not changes:
+            return SetParametersResult(successful=True)
+        old_rate = self.ctl.config.rate
+        try:
+            self.ctl.update(changes)
+        except ValueError as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        if self.ctl.config.rate != old_rate:
+            self._make_timer(self.ctl.config.rate)
+        return SetParametersResult(successful=True)
+
+    def _make_timer(self, rate: float) -> None:
+        if self.timer is not None:
+            self.destroy_timer(self.timer)
+        self.timer = self.create_timer(1.0 / rate, self._tick)
+
+    # -- services -------------------------------------------------------------------------
+    def _srv_mode(self, req, resp):
+        try:
+            self.ctl.set_mode(req.mode)
+            resp.success, resp.message = True, f"mode {req.mode}"
+        except ValueError as exc:
+            resp.success, resp.message = False, str(exc)
+        return resp
+
+    def _srv_setpoint(self, req, resp):
+        res = self.set_parameters_atomically([
+            Parameter("setpoint_q1", Parameter.Type.DOUBLE, float(req.q1)),
+            Parameter("setpoint_branch", Parameter.Type.STRING, req.branch)])
+        resp.success = bool(res.successful)
+        x_sp, u_eq = self.ctl.setpoint
+        resp.message = res.reason if not res.successful else "ok"
+        resp.x_setpoint = [float(v) for v in x_sp]
+        resp.u_eq = float(u_eq)
+        return resp
+
+    # -- loop -----------------------------------------------------------------------------
+    def _on_joints(self, msg: JointState) -> None:
+        if self._names != list(msg.name):
+            try:
+                self._idx = (msg.name.index("shoulder"), msg.name.index("elbow"))
+                self._names = list(msg.name)
+            except ValueError:
+                self.get_logger().warn("joint_states without 'shoulder'/'elbow'",
+                                       throttle_duration_sec=5.0)
+                return
+        i, j = self._idx
+        try:
+            q = (float(msg.position[i]), float(msg.position[j]))
+        except IndexError:
+            return
+        dq = None
+        if len(msg.velocity) > max(i, j):
+            dq = (float(msg.velocity[i]), float(msg.velocity[j]))
+        st = msg.header.stamp
+        t = st.sec + 1e-9 * st.nanosec
+        now = self.get_clock().now().nanoseconds * 1e-9
+        self._sample = (t, st, q, dq, now - t)
+
+    def _tick(self) -> None:
+        s = self._sample
+        if s is None:
+            return
+        t0 = time.perf_counter()
+        period = 0.0 if self._last_step_wall is None else t0 - self._last_step_wall
+        self._last_step_wall = t0
+        t, stamp, q, dq, latency = s
+        r = self.ctl.step(t, q, dq)
+        effort = r.u * self.plant.input_gain
+        cmd = EffortCommand()
+        cmd.header.stamp = stamp
+        cmd.effort = float(effort)
+        self.pub_cmd.publish(cmd)
+        self._steps += 1
+        m = ControllerState()
+        m.header.stamp = stamp
+        m.mode_id = MODE_IDS[r.mode]
+        m.mode = r.mode
+        m.swingup_method = self.ctl.config.swingup_method
+        m.x_setpoint = [float(v) for v in r.x_setpoint]
+        m.u_eq = float(r.u_eq)
+        m.x_hat = [float(v) for v in r.x_hat]
+        m.energy = float(r.energy)
+        m.energy_setpoint = float(r.energy_setpoint)
+        m.u = float(r.u)
+        m.u_unsaturated = float(r.u_unsat) if math.isfinite(r.u_unsat) else 0.0
+        m.effort = float(effort)
+        m.saturated = bool(r.saturated)
+        m.period = float(period)
+        m.latency = float(latency)
+        m.step = self._steps
+        m.compute_time = time.perf_counter() - t0
+        self.pub_state.publish(m)
+
+
+def main(args=None) -> int:
+    rclpy.init(args=args)
+    try:
+        node = ControllerNode()
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"controller: {exc}", file=sys.stderr)
+        rclpy.try_shutdown()
+        return 2
+    try:
+        from rclpy.experimental import EventsExecutor
+
+        executor = EventsExecutor()
+    except Exception:  # pragma: no cover
+        from rclpy.executors import SingleThreadedExecutor
+
+        executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    try:
+        # spin_once in a loop: the EventsExecutor's spin() does not return when rclpy's
+        # SIGINT/SIGTERM handler shuts the context down; rclpy.ok() does see it.
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,163 @@
+"""Joint velocity from encoder positions only (pure; no ROS).
+
+``FiniteDifference3`` - Block's thesis eqs. (7.1)-(7.2): backward difference, then the mean
+of the last three differences (= (q_k - q_{k-3}) / (t_k - t_{k-3}) for a uniform clock).
+Lag of about 1.5 sample periods and noise of one encoder count per 3 Ts.
+
+``KalmanVelocity`` - the better estimator, and the default. A linear Kalman filter per joint
+on the state [q, dq] with a KNOWN acceleration input: with ``use_model`` the prediction uses
+the plant model's acceleration ddq = f(x_hat, u_applied) (the input applied over the last
+period is known exactly: it is what the controller sent), so the filter only has to absorb
+the model error, specified as white acceleration noise of std ``accel_noise`` (rad/s^2).
+The measurement noise is the encoder quantisation, variance delta^2/12 with
+delta = 2 pi / counts_per_rev. Why this one: the swing-up makes accelerations of hundreds of
+rad/s^2, which a model-free alpha-beta filter or a filtered differentiator can only follow
+with a wide bandwidth (= quantisation noise) or with lag; feeding the model acceleration
+removes that trade-off, while the per-joint structure keeps it two 2x2 covariance updates
+per sample (a few microseconds in CPython) and robust: with use_model off it degrades to the
+classic constant-velocity (white-acceleration) Kalman filter, i.e. a time-varying alpha-beta
+filter. The gain is recomputed from the actual sample interval, so a jittery timer is fine.
+
+``MeasuredVelocity`` - pass through velocities when the plant publishes them (sim with
+publish_velocity), falling back to the Kalman filter when a sample has none.
+
+Positions are differenced with wrap-around ((-pi, pi]) so a publisher that wraps angles does
+not produce velocity spikes; the estimators return continuous (unwrapped) positions.
+"""
+from __future__ import annotations
+
+import math
+from typing import Optional, Sequence, Tuple
+
+
+def _wrap(a: float) -> float:
+    return math.remainder(a, 2.0 * math.pi)
+
+
+class FiniteDifference3:
+    """Thesis (7.1)-(7.2): v_k = mean of the last three backward differences."""
+
+    name = "fd3"
+
+    def __init__(self, plant=None):
+        self.reset()
+
+    def reset(self) -> None:
+        self._q: Optional[list] = None
+        self._t: Optional[float] = None
+        self._hist: list = []  # last 3 backward differences per sample, [(v1, v2), ...]
+
+    def update(self, t: float, q: Sequence[float], u_prev: float = 0.0,
+               dq: Optional[Sequence[float]] = None) -> Tuple[Tuple[float, float], Tuple[float, float]]:
+        if self._q is None:
+            self._q = [float(q[0]), float(q[1])]
+            self._t = t
+            return (self._q[0], self._q[1]), (0.0, 0.0)
+        dt = t - self._t
+        q1 = self._q[0] + _wrap(q[0] - self._q[0])
+        q2 = self._q[1] + _wrap(q[1] - self._q[1])
+        if dt > 0:
+            self._hist.append(((q1 - self._q[0]) / dt, (q2 - self._q[1]) / dt))
+            if len(self._hist) > 3:
+                del self._hist[0]
+            self._t = t
+        self._q = [q1, q2]
+        if not self._hist:
+            return (q1, q2), (0.0, 0.0)
+        n = len(self._hist)
+        return (q1, q2), (sum(h[0] for h in self._hist) / n, sum(h[1] for h in self._hist) / n)
+
+
+class KalmanVelocity:
+    """Per-joint [q, dq] Kalman filter with the model acceleration as known input
+    (see module docstring)."""
+
+    name = "kalman"
+
+    def __init__(self, plant, accel_noise: float = 50.0, use_model: bool = True):
+        from pendubot_model import scalar_params
+
+        self.plant = plant
+        self._k = scalar_params(plant)
+        self.accel_noise = float(accel_noise)
+        self.use_model = bool(use_model)
+        cpr = plant.counts_per_rev
+        self._r = [(2.0 * math.pi / c) ** 2 / 12.0 for c in cpr]
+        self.reset()
+
+    def reset(self) -> None:
+        self._x: Optional[list] = None  # [q1, q2, dq1, dq2]
+        self._P = None
+        self._t: Optional[float] = None
+
+    def update(self, t: float, q: Sequence[float], u_prev: float = 0.0,
+               dq: Optional[Sequence[float]] = None):
+        if self._x is None:
+            self._x = [float(q[0]), float(q[1]), 0.0, 0.0]
+            # prior: position within a count, velocity unknown (assume at rest +- 1 rad/s)
+            self._P = [[r, 0.0, 0.0, 1.0] for r in self._r]  # [Ppp, Ppv, Pvp(unused), Pvv]
+            self._t = t
+            return (self._x[0], self._x[1]), (0.0, 0.0)
+        dt = t - self._t
+        x = self._x
+        if dt > 0:
+            self._t = t
+            if self.use_model:
+                from pendubot_model import f_scalar
+
+                a = f_scalar(self._k, x[0], x[1], x[2], x[3], u_prev)
+                # a model-predicted acceleration beyond physical sense (diverged estimate)
+                # is not trusted
+                a = [ai if abs(ai) < 1e4 else 0.0 for ai in a]
+            else:
+                a = (0.0, 0.0)
+            s2 = self.accel_noise ** 2
+            for j in range(2):
+                p, v = x[j], x[2 + j]
+                p = p + v * dt + 0.5 * a[j] * dt * dt
+                v = v + a[j] * dt
+                Ppp, Ppv, _, Pvv = self._P[j]
+                # P = F P F' + Qd, F = [[1, dt], [0, 1]], Qd = s2 [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]
+                Ppp = Ppp + 2 * dt * Ppv + dt * dt * Pvv + s2 * dt ** 4 / 4
+                Ppv = Ppv + dt * Pvv + s2 * dt ** 3 / 2
+                Pvv = Pvv + s2 * dt * dt
+                # update with z = q_j (innovation wrapped)
+                S = Ppp + self._r[j]
+                kp, kv = Ppp / S, Ppv / S
+                y = _wrap(q[j] - p)
+                p += kp * y
+                v += kv * y
+                Pvv = Pvv - kv * Ppv
+                Ppv = (1 - kp) * Ppv
+                Ppp = (1 - kp) * Ppp
+                self._P[j] = [Ppp, Ppv, Ppv, Pvv]
+                x[j], x[2 + j] = p, v
+        return (x[0], x[1]), (x[2], x[3])
+
+
+class MeasuredVelocity:
+    """Use measured velocities when given (positions as measured); else a KalmanVelocity."""
+
+    name = "measured"
+
+    def __init__(self, plant, accel_noise: float = 50.0, use_model: bool = True):
+        self._kf = KalmanVelocity(plant, accel_noise, use_model)
+
+    def reset(self) -> None:
+        self._kf.reset()
+
+    def update(self, t, q, u_prev=0.0, dq=None):
+        qe, dqe = self._kf.update(t, q, u_prev)  # keep it warm for samples without velocity
+        if dq is not None and len(dq) >= 2:
+            return (float(q[0]), float(q[1])), (float(dq[0]), float(dq[1]))
+        return qe, dqe
+
+
+def make_estimator(kind: str, plant, accel_noise: float = 50.0, use_model: bool = True):
+    if kind == "fd3":
+        return FiniteDifference3(plant)
+    if kind == "kalman":
+        return KalmanVelocity(plant, accel_noise, use_model)
+    if kind == "measured":
+        return MeasuredVelocity(plant, accel_noise, use_model)
+    raise ValueError(f"estimator: must be fd3, kalman or measured; got {kind!r}")

@@ -1,0 +1,99 @@
+"""Setpoints along the continuum of equilibria with gains per setpoint (pure; no ROS).
+
+Equilibria (Block 6.2-6.3): branch 'up' q1 + q2 = pi, branch 'down' q1 + q2 = 0,
+u_eq = th4 g0 sin q1. The linearisation loses controllability where q2 = +-pi/2
+(seed 002; Block: q2 = +-pi/2 with q1 = 0 or -pi in his convention), so setpoints whose q2
+is within ``margin`` rad of +-pi/2 are refused with a ValueError carrying the reason.
+
+Gains are recomputed by design() per setpoint (about a millisecond) and cached on a grid of
+``grid`` rad: the gain at an arbitrary q1 is the linear interpolation of the two neighbouring
+grid designs, so a slewing setpoint costs no design in the loop after the first pass.
+Thesis practice: step 5 degrees every 2 s; about 40 degrees from top/mid was its limit.
+"""
+from __future__ import annotations
+
+import math
+from typing import Dict, Optional, Sequence, Tuple
+
+from pendubot_model import equilibrium
+
+from .design import design
+
+
+def wrap(a: float) -> float:
+    w = math.remainder(a, 2.0 * math.pi)
+    return math.pi if w == -math.pi else w
+
+
+def check_setpoint(plant, q1: float, branch: str, margin: float):
+    """(x_eq, u_eq) or ValueError(reason) when within margin of q2 = +-pi/2 or bad branch."""
+    if branch not in ("up", "down"):
+        raise ValueError(f"branch: must be 'up' or 'down', got {branch!r}")
+    if not math.isfinite(q1):
+        raise ValueError("setpoint q1: must be finite")
+    x_eq, u_eq = equilibrium(plant, q1, branch)
+    d = abs(abs(wrap(x_eq[1])) - math.pi / 2)
+    if d < margin:
+        raise ValueError(
+            f"setpoint q1 = {q1:.4f} rad on branch {branch!r} gives q2 = {x_eq[1]:.4f} rad, "
+            f"{d:.3f} rad from the uncontrollable q2 = +-pi/2 (margin {margin:.3f} rad)")
+    if abs(u_eq) > plant.u_max:
+        raise ValueError(f"setpoint q1 = {q1:.4f}: holding input {u_eq:.3f} exceeds "
+                         f"u_max {plant.u_max}")
+    return [float(v) for v in x_eq], float(u_eq)
+
+
+class GainScheduler:
+    """Gains K(q1, branch) for u = u_eq - K (x - x_eq); explicit K overrides the design."""
+
+    def __init__(self, plant, method: str = "lqrd", Ts: Optional[float] = None, Q=None, R=None,
+                 poles=None, margin: float = 0.35, grid: float = 0.01,
+                 K_explicit: Optional[Sequence[float]] = None):
+        self.plant = plant
+        self.method, self.Ts, self.Q, self.R, self.poles = method, Ts, Q, R, poles
+        self.margin = margin
+        self.grid = grid
+        self.K_explicit = None if K_explicit is None else [float(k) for k in K_explicit]
+        self._cache: Dict[Tuple[int, str], list] = {}
+
+    def _design(self, q1: float, branch: str) -> list:
+        x_eq, u_eq = equilibrium(self.plant, q1, branch)
+        d = design(self.plant, x_eq, u_eq, method=self.method, Ts=self.Ts, Q=self.Q, R=self.R,
+                   poles=self.poles)
+        K = d.K_discrete if d.K_discrete is not None else d.K
+        return [float(k) for k in K]
+
+    def exact(self, q1: float, branch: str) -> list:
+        """Gain designed exactly at q1 (no cache)."""
+        if self.K_explicit is not None:
+            return list(self.K_explicit)
+        return self._design(q1, branch)
+
+    def _grid_gain(self, i: int, branch: str) -> list:
+        key = (i, branch)
+        K = self._cache.get(key)
+        if K is None:
+            K = self._design(i * self.grid, branch)
+            self._cache[key] = K
+        return K
+
+    def gain(self, q1: float, branch: str) -> list:
+        """Gain at q1: exact on grid points, else interpolated between grid designs."""
+        if self.K_explicit is not None:
+            return list(self.K_explicit)
+        s = q1 / self.grid
+        i = math.floor(s)
+        w = s - i
+        if w < 1e-9:
+            return list(self._grid_gain(i, branch))
+        a, b = self._grid_gain(i, branch), self._grid_gain(i + 1, branch)
+        return [(1 - w) * ka + w * kb for ka, kb in zip(a, b)]
+
+    def setpoint(self, q1: float, branch: str):
+        """(x_eq, u_eq, K) after the margin check; ValueError(reason) if refused."""
+        x_eq, u_eq = check_setpoint(self.plant, q1, branch, self.margin)
+        try:
+            K = self.exact(q1, branch)
+        except ValueError as exc:
+            raise ValueError(f"setpoint q1 = {q1:.4f} ({branch}): design failed: {exc}") from exc
+        return x_eq, u_eq, K

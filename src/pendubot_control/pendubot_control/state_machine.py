@@ -1,0 +1,325 @@
+"""The controller: modes, switching, setpoint, estimation (pure; no ROS).
+
+    ctl = PendubotController(load_plant("block1996_energy"), {"rate": 500.0})
+    r = ctl.step(t, (q1, q2))          # -> StepResult; r.u in the plant's native unit
+
+Modes (``MODES``):
+  idle        u = 0
+  swingup     swing-up (swingup_method pfl | energy) toward the setpoint; when the catch test
+              passes the mode becomes 'balance' (auto); if the arm then leaves the basin it
+              returns to 'swingup' (with the PFL method first a 'settle' phase drains the
+              energy back to hanging at rest, because the PFL trajectories start from rest)
+  balance     u = u_eq - K (x - x_sp) (+ dither); set explicitly it only holds: leaving the
+              basin goes to idle
+  suboptimal  seed 003's non-switching law, swing-up and balance in one
+  excitation  identification input: step / sine / chirp
+Every input is saturated at plant.u_max (native unit).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
+
+from pendubot_model import energy_top
+
+from .balance import BalanceController, error, thesis_gain_to_project
+from .estimator import make_estimator
+from .parameters import MODES, ControllerConfig, SPECS
+from .scheduling import GainScheduler, check_setpoint
+from .suboptimal import SubOptimal
+from .swingup import EnergySwingup, PFLSwingup, lift_nearest
+from .switching import SwitchLogic, dither
+
+MODE_IDS = {"idle": 0, "swingup": 1, "balance": 2, "suboptimal": 3, "excitation": 4, "fault": 5}
+
+
+@dataclass
+class StepResult:
+    u: float                 # applied (saturated), native unit
+    u_unsat: float
+    saturated: bool
+    mode: str
+    x_hat: Tuple[float, float, float, float]
+    x_setpoint: Tuple[float, float, float, float]
+    u_eq: float
+    energy: float
+    energy_setpoint: float
+    phase: str = ""          # swingup sub-phase: swing | settle | kick ('' otherwise)
+
+
+class _Built:
+    """Everything derived from a config (built fully before it replaces the old one)."""
+
+    def __init__(self, plant, cfg: ControllerConfig, old: Optional["_Built"] = None):
+        p = plant
+        self.cfg = cfg
+        Ts = 1.0 / cfg.rate
+        self.Ts = Ts
+        # setpoint
+        if math.isnan(cfg.setpoint_q1):
+            q1s, br = (math.pi, "up") if cfg.target == "top" else (0.0, "up")
+        else:
+            q1s, br = cfg.setpoint_q1, cfg.setpoint_branch
+        self.sp_q1, self.sp_branch = q1s, br
+        poles = [complex(a, b) for a, b in zip(cfg.balance_poles_real, cfg.balance_poles_imag)]
+        K_exp = None
+        if any(cfg.balance_K):
+            K_exp = (thesis_gain_to_project(cfg.balance_K)
+                     if cfg.balance_K_convention == "thesis" else list(cfg.balance_K))
+        same_design = (old is not None and all(
+            old.cfg[k] == cfg[k] for k in ("balance_method", "balance_Q", "balance_R",
+                                           "balance_poles_real", "balance_poles_imag",
+                                           "balance_K", "balance_K_convention", "rate")))
+        if same_design:
+            self.sched = old.sched
+            self.sched.margin = cfg.setpoint_margin
+        else:
+            self.sched = GainScheduler(p, method=cfg.balance_method, Ts=Ts, Q=cfg.balance_Q,
+                                       R=cfg.balance_R, poles=poles, margin=cfg.setpoint_margin,
+                                       K_explicit=K_exp)
+        # raises ValueError (uncontrollable / design failure) -> update refused
+        self.x_sp, self.u_eq, self.K = self.sched.setpoint(q1s, br)
+        self.kind = "top" if abs(math.remainder(q1s - math.pi, 2 * math.pi)) < \
+            abs(math.remainder(q1s, 2 * math.pi)) else "mid"
+        if self.kind == "top":
+            self.pfl = PFLSwingup(p, "top", cfg.pfl_top_kp, cfg.pfl_top_kd,
+                                  kick_duration=cfg.kick_duration,
+                                  kick_amplitude=cfg.kick_amplitude, ke=cfg.pfl_energy_ke)
+        else:
+            self.pfl = PFLSwingup(p, "mid", cfg.pfl_mid_kp, cfg.pfl_mid_kd,
+                                  cfg.pfl_mid_amplitude, cfg.pfl_mid_frequency,
+                                  ke=cfg.pfl_energy_ke)
+        self.energy_sw = EnergySwingup(p, cfg.energy_kp, cfg.energy_kd, cfg.energy_ke)
+        self.settle = EnergySwingup(p, 16.0, 6.0, 4.0)  # toward hanging at rest, E_sp = 0
+        self.switch = SwitchLogic(cfg.catch_window, cfg.catch_q1, cfg.catch_q2,
+                                  cfg.catch_u_fraction, p.u_max, cfg.fall_q1, cfg.fall_q2)
+        same_sub = (old is not None and old.sp_q1 == q1s and old.sp_branch == br and all(
+            old.cfg[k] == cfg[k] for k in ("suboptimal_Q", "suboptimal_R", "suboptimal_kE")))
+        if same_sub:
+            self.sub = old.sub
+        else:
+            try:
+                self.sub = SubOptimal(p, self.x_sp, self.u_eq, cfg.suboptimal_Q,
+                                      cfg.suboptimal_R, cfg.suboptimal_kE)
+            except (ValueError, ArithmeticError, Exception) as exc:  # Riccati failure
+                raise ValueError(f"suboptimal_Q/R: Riccati solution failed: {exc}") from exc
+        same_est = (old is not None and all(old.cfg[k] == cfg[k] for k in (
+            "estimator", "kalman_accel_noise", "kalman_use_model")))
+        self.est = old.est if same_est else make_estimator(
+            cfg.estimator, p, cfg.kalman_accel_noise, cfg.kalman_use_model)
+        A = cfg.excitation_amplitude
+        if math.isnan(A):
+            A = (0.25 if cfg.excitation_type == "step" else 0.05) * p.u_max
+        self.exc_amp = A
+
+
+class PendubotController:
+    """See module docstring. ``config``: a ControllerConfig or a flat dict of parameters
+    (keys exactly the node's parameter names; missing keys take their defaults)."""
+
+    def __init__(self, plant, config: Optional[Mapping[str, Any] | ControllerConfig] = None):
+        if isinstance(plant, str):
+            from pendubot_model import load_plant
+
+            plant = load_plant(plant)
+        if isinstance(config, ControllerConfig):
+            config = config.as_dict()
+        config = dict(config or {})
+        if config.get("plant", plant.name) != plant.name:
+            raise ValueError(f"plant: config names {config['plant']!r}, plant is {plant.name!r}")
+        config["plant"] = plant.name
+        cfg = ControllerConfig(config)
+        self.plant = plant
+        self.E_top = energy_top(plant)
+        self._b = _Built(plant, cfg)
+        self.reset()
+
+    # -- properties -----------------------------------------------------------------------
+    @property
+    def config(self) -> ControllerConfig:
+        return self._b.cfg
+
+    @property
+    def mode(self) -> str:
+        return self._mode
+
+    @property
+    def setpoint(self) -> Tuple[list, float]:
+        """(x_setpoint commanded, u_eq)."""
+        return list(self._b.x_sp), self._b.u_eq
+
+    # -- commands -------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the estimator and swing-up state; enter start_mode."""
+        self._b.est.reset()
+        self._u_prev = 0.0
+        self._t_last = None
+        self._cur_q1 = self._b.sp_q1  # slewing setpoint
+        self._cur = (list(self._b.x_sp), self._b.u_eq, list(self._b.K))
+        self._enter(self._b.cfg.start_mode)
+
+    def _enter(self, mode: str, auto: bool = False) -> None:
+        self._mode = mode
+        self._t_mode = None  # set on the next step
+        self._phase = ""
+        self._auto = auto
+        self._swing_started = False
+
+    def set_mode(self, name: str) -> None:
+        """Change mode; ValueError for an unknown name."""
+        if name not in MODES:
+            raise ValueError(f"mode: must be one of {', '.join(MODES)}; got {name!r}")
+        self._enter(name)
+
+    def set_setpoint(self, q1: float, branch: str = "up") -> Tuple[list, float]:
+        """Move the balance setpoint along the equilibria; ValueError(reason) if refused.
+        Returns (x_setpoint, u_eq)."""
+        self.update({"setpoint_q1": float(q1), "setpoint_branch": branch})
+        return self.setpoint
+
+    def validate(self, changes: Mapping[str, Any]) -> None:
+        """Raise ValueError(reason) if ``update(changes)`` would be refused."""
+        self._prepare(changes)
+
+    def _prepare(self, changes: Mapping[str, Any]) -> _Built:
+        for k in changes:
+            if k not in SPECS:
+                raise ValueError(f"unknown parameter {k!r}")
+            if SPECS[k].read_only and changes[k] != self._b.cfg[k]:
+                raise ValueError(f"{k}: read-only (fixed at start-up)")
+        cfg = self._b.cfg.replaced(changes)
+        return _Built(self.plant, cfg, self._b)
+
+    def update(self, changes: Mapping[str, Any]) -> None:
+        """Validate ALL changes and apply them atomically, or raise ValueError(reason)
+        leaving everything unchanged."""
+        nb = self._prepare(changes)
+        old = self._b
+        self._b = nb
+        if nb.sp_q1 != old.sp_q1 or nb.sp_branch != old.sp_branch or nb.sched is not old.sched:
+            if nb.cfg.setpoint_slew <= 0 or nb.sp_branch != old.sp_branch:
+                self._cur_q1 = nb.sp_q1
+                self._cur = (list(nb.x_sp), nb.u_eq, list(nb.K))
+        if nb.est is not old.est:
+            nb.est.reset()
+
+    # -- the loop -------------------------------------------------------------------------
+    def _slew(self, dt: float) -> None:
+        b = self._b
+        if self._cur_q1 == b.sp_q1:
+            return
+        step = b.cfg.setpoint_slew * dt
+        d = b.sp_q1 - self._cur_q1
+        if abs(d) <= step:
+            self._cur_q1 = b.sp_q1
+            self._cur = (list(b.x_sp), b.u_eq, list(b.K))
+            return
+        self._cur_q1 += math.copysign(step, d)
+        x, ue = check_setpoint(self.plant, self._cur_q1, b.sp_branch, 0.0)
+        self._cur = (x, ue, b.sched.gain(self._cur_q1, b.sp_branch))
+
+    def _energy(self, x) -> float:
+        th1, th2, th3, th4, th5 = self.plant.theta
+        q1, q2, w1, w2 = x
+        c2 = math.cos(q2)
+        d11 = th1 + th2 + 2 * th3 * c2
+        d12 = th2 + th3 * c2
+        return (0.5 * (d11 * w1 * w1 + 2 * d12 * w1 * w2 + th2 * w2 * w2)
+                + self.plant.gravity * (th4 * (1 - math.cos(q1)) + th5 * (1 - math.cos(q1 + q2))))
+
+    def step(self, t: float, q: Sequence[float], dq: Optional[Sequence[float]] = None) -> StepResult:
+        """One control step with the joint sample (t, q[, dq]); returns the input to hold
+        until the next step."""
+        b = self._b
+        cfg = b.cfg
+        qe, dqe = b.est.update(t, q, self._u_prev, dq)
+        x = (qe[0], qe[1], dqe[0], dqe[1])
+        dt = 0.0 if self._t_last is None else max(0.0, t - self._t_last)
+        self._t_last = t
+        self._slew(dt)
+        x_sp, u_eq, K = self._cur
+        E = self._energy(x)
+        E_sp = self._energy(x_sp)
+        if self._t_mode is None:
+            self._t_mode = t
+        e = error(x, x_sp)
+
+        def u_balance():
+            return u_eq - (K[0] * e[0] + K[1] * e[1] + K[2] * e[2] + K[3] * e[3])
+
+        mode = self._mode
+        u = 0.0
+        if mode == "swingup":
+            ub = u_balance()
+            if self._phase != "settle" and b.switch.can_catch(e, ub):
+                self._enter("balance", auto=True)
+                self._t_mode = t
+                mode = "balance"
+            else:
+                u = self._swingup(t, x, E, E_sp, b)
+        if mode == "balance":
+            if b.switch.has_fallen(e):
+                if self._auto:
+                    self._enter("swingup")
+                    self._t_mode = t
+                    u = self._swingup(t, x, E, E_sp, b)
+                    mode = "swingup"
+                else:
+                    self._enter("idle")
+                    mode = "idle"
+                    u = 0.0
+            else:
+                u = u_balance() + dither(t, cfg.dither_amplitude, cfg.dither_frequency)
+        elif mode == "suboptimal":
+            u = b.sub(x, E)
+        elif mode == "excitation":
+            u = self._excitation(t - self._t_mode, b)
+        m = self.plant.u_max
+        us = m if u > m else (-m if u < -m else u)
+        if not math.isfinite(us):
+            us = 0.0
+        self._u_prev = us
+        return StepResult(u=us, u_unsat=u, saturated=us != u, mode=self._mode, x_hat=x,
+                          x_setpoint=tuple(x_sp), u_eq=u_eq, energy=E, energy_setpoint=E_sp,
+                          phase=self._phase if self._mode == "swingup" else "")
+
+    def _swingup(self, t, x, E, E_sp, b: _Built) -> float:
+        cfg = b.cfg
+        if cfg.swingup_method == "energy":
+            self._phase = "swing"
+            b.energy_sw.q1f = b.sp_q1
+            return b.energy_sw(t, x, E, E_sp)[0]
+        # PFL: starts from hanging at rest; otherwise settle first
+        at_rest = (E < 0.01 * self.E_top and abs(math.remainder(x[0], 2 * math.pi)) < 0.15
+                   and abs(x[2]) < 0.5 and abs(x[3]) < 0.5)
+        if not self._swing_started:
+            if at_rest:
+                self._swing_started = True
+                self._phase = "swing"
+                b.pfl.start(t, x, b.sp_q1)
+            else:
+                self._phase = "settle"
+                b.settle.q1f = lift_nearest(0.0, x[0])
+                return b.settle(t, x, E, 0.0)[0]
+        u, _ = b.pfl(t, x, E, E_sp)
+        self._phase = "kick" if (b.pfl.kind == "top" and t - b.pfl.t0 < b.pfl.kick_duration) \
+            else "swing"
+        # a swing that has clearly failed (trajectory done long ago): settle and retry
+        if t - b.pfl.t0 > 15.0 + b.pfl.kick_duration:
+            self._swing_started = False
+        return u
+
+    def _excitation(self, tau: float, b: _Built) -> float:
+        cfg = b.cfg
+        A = b.exc_amp
+        if cfg.excitation_type == "step":
+            return A
+        if cfg.excitation_type == "sine":
+            return A * math.sin(cfg.excitation_frequency * tau)
+        T = cfg.chirp_duration
+        tt = tau % T
+        f0, f1 = cfg.chirp_f0, cfg.chirp_f1
+        phase = 2 * math.pi * (f0 * tt + 0.5 * (f1 - f0) / T * tt * tt)
+        return A * math.sin(phase)

@@ -1,0 +1,136 @@
+"""Swing-up by collocated partial feedback linearisation (Block's thesis 5.3-5.9; pure).
+
+From D q'' + h = [u, 0] with h = C q' + g + F (friction included when the plant has it):
+the second row gives q2'' = -(d21 q1'' + h2) / d22, and substituting into the first,
+
+    u = (d11 - d12 d21 / d22) v + h1 - d12 h2 / d22            (thesis 5.6-5.9)
+
+makes q1'' = v exactly (up to saturation and model error). Outer loops v:
+
+* ``PFLSwingup`` (method 'pfl'), PD + feedforward on a trajectory q1d(t):
+      v = q1d'' + Kd (q1d' - q1') + Kp (q1d - q1)
+  - top: a step q1d = pi (thesis pi/2 in its horizontal convention), Kp = 150, Kd = 21.7,
+    optionally preceded by a short open-loop negative kick u = -kick_amplitude for
+    kick_duration s (the thesis's trick when torque is short);
+  - mid: q1d = 1.4 sin(5 t) for t < 2 pi / 5, then 0 (thesis -pi/2 + 1.4 sin 5t), Kp = 32,
+    Kd = 4.85.
+  Addition (``pfl_energy_ke``, 0 = the thesis law exactly): the energy-regulating term
+  ke (E_sp - E) / E_top * q1' of the energy method below is added to v. The open-loop
+  "shot" of the step trajectory then no longer has to deliver exactly the right energy: the
+  term corrects it, link 1 stays at the setpoint angle and link 2 settles on the orbit that
+  passes slowly through upright, where the catch test (switching.py) takes over. In pure
+  simulation this turned a narrow, plant- and rate-specific tuning of Kp/Kd/kick into a
+  swing-up that works with the thesis gains on all rigs.
+  The final q1d is the setpoint's q1, lifted by a multiple of 2 pi to the copy the arm swings
+  to counter-clockwise from where it is at the start (encoder angles are continuous).
+
+* ``EnergySwingup`` (method 'energy'), Spong-style: same inner loop, outer loop
+      v = -Kd q1' - Kp (q1 - q1d) + Ke (E_sp - E) / E_sp * q1'
+  With q1'' = v the input adds d11_bar * v * q1' to dE/dt = u q1', so the last term pumps
+  energy while E < E_sp and removes it above, while the PD keeps link 1 near the setpoint
+  angle; the balance catch (switching.py) takes over once the arm passes close to it.
+
+Both saturate at the plant limit in the state machine (u_max, native unit).
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence, Tuple
+
+from pendubot_model import scalar_params
+
+
+def pfl_input(k: tuple, x: Sequence[float], v: float) -> float:
+    """Input giving q1'' = v; k = pendubot_model.scalar_params(plant)."""
+    th1, th2, th3, a, b, fv1, fv2, fc1, fc2, ieps = k
+    q1, q2, dq1, dq2 = x
+    c2 = math.cos(q2)
+    hs = th3 * math.sin(q2)
+    s12 = b * math.sin(q1 + q2)
+    h1 = -hs * dq2 * (2.0 * dq1 + dq2) + a * math.sin(q1) + s12 + fv1 * dq1
+    h2 = hs * dq1 * dq1 + s12 + fv2 * dq2
+    if fc1:
+        h1 += fc1 * math.tanh(dq1 * ieps)
+    if fc2:
+        h2 += fc2 * math.tanh(dq2 * ieps)
+    d11 = th1 + th2 + 2.0 * th3 * c2
+    d12 = th2 + th3 * c2
+    return (d11 - d12 * d12 / th2) * v + h1 - d12 * h2 / th2
+
+
+def lift_ccw(q1_final: float, q1_now: float) -> float:
+    """The copy q1_final + 2 pi n that is the first at or above q1_now (counter-clockwise)."""
+    n = math.ceil((q1_now - q1_final) / (2 * math.pi) - 1e-9)
+    return q1_final + 2 * math.pi * n
+
+
+def lift_nearest(q1_final: float, q1_now: float) -> float:
+    return q1_final + 2 * math.pi * round((q1_now - q1_final) / (2 * math.pi))
+
+
+class PFLSwingup:
+    """Collocated PFL with the thesis trajectories (see module docstring)."""
+
+    def __init__(self, plant, kind: str, kp: float, kd: float, mid_amplitude: float = 1.4,
+                 mid_frequency: float = 5.0, kick_duration: float = 0.0,
+                 kick_amplitude: float = 0.0, ke: float = 0.0):
+        from pendubot_model import energy_top
+
+        self.ke = ke
+        self.E_scale = energy_top(plant)
+        if kind not in ("top", "mid"):
+            raise ValueError(f"kind: top or mid, got {kind!r}")
+        self.k = scalar_params(plant)
+        self.kind, self.kp, self.kd = kind, kp, kd
+        self.A, self.w = mid_amplitude, mid_frequency
+        self.kick_duration, self.kick_amplitude = kick_duration, kick_amplitude
+        self.t0 = None
+        self.q1f = 0.0
+
+    def start(self, t: float, x: Sequence[float], q1_final: float) -> None:
+        self.t0 = t
+        self.q1f = (lift_ccw(q1_final, x[0]) if self.kind == "top"
+                    else lift_nearest(q1_final, x[0]))
+
+    def trajectory(self, t: float) -> Tuple[float, float, float]:
+        """(q1d, dq1d, ddq1d) at time t."""
+        tau = t - self.t0
+        if self.kind == "mid" and 0.0 <= tau < 2 * math.pi / self.w:
+            s, c = math.sin(self.w * tau), math.cos(self.w * tau)
+            return (self.q1f + self.A * s, self.A * self.w * c, -self.A * self.w * self.w * s)
+        return self.q1f, 0.0, 0.0
+
+    def __call__(self, t: float, x: Sequence[float], E: float = 0.0,
+                 E_sp: float = 0.0) -> Tuple[float, float]:
+        """(u, q1d)."""
+        if self.t0 is None:
+            self.start(t, x, self.q1f)
+        tau = t - self.t0
+        if self.kind == "top" and tau < self.kick_duration:
+            return -self.kick_amplitude, x[0]
+        qd, dqd, ddqd = self.trajectory(t - (self.kick_duration if self.kind == "top" else 0.0))
+        v = ddqd + self.kd * (dqd - x[2]) + self.kp * (qd - x[0])
+        if self.ke:
+            v += self.ke * (E_sp - E) / self.E_scale * x[2]
+        return pfl_input(self.k, x, v), qd
+
+
+class EnergySwingup:
+    """PFL inner loop + energy-pumping outer loop (see module docstring)."""
+
+    def __init__(self, plant, kp: float, kd: float, ke: float):
+        from pendubot_model import energy_top
+
+        self.plant = plant
+        self.k = scalar_params(plant)
+        self.kp, self.kd, self.ke = kp, kd, ke
+        self.E_scale = energy_top(plant)
+        self.q1f = 0.0
+
+    def start(self, t: float, x: Sequence[float], q1_final: float) -> None:
+        self.q1f = lift_nearest(q1_final, x[0])
+
+    def __call__(self, t: float, x: Sequence[float], E: float, E_sp: float) -> Tuple[float, float]:
+        q1f = lift_nearest(self.q1f, x[0])
+        v = -self.kd * x[2] - self.kp * (x[0] - q1f) + self.ke * (E_sp - E) / self.E_scale * x[2]
+        return pfl_input(self.k, x, v), q1f

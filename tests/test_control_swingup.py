@@ -1,0 +1,97 @@
+"""Regression tests of the control quality: pure closed-loop simulations (RK4 at <= 1 ms,
+controller at its rate with ZOH, encoder quantisation, positions only)."""
+import math
+
+import pytest
+
+from pendubot_model import load_plant
+from pendubot_control import sim
+from pendubot_control.state_machine import PendubotController
+
+
+@pytest.mark.parametrize("rate", [200.0, 500.0, 1250.0])
+def test_block_top_swingup_and_balance(rate):
+    p = load_plant("block1996_energy")
+    c = PendubotController(p, {"rate": rate, "target": "top"})
+    r = sim.run(p, c, T=5.0)
+    ts = sim.settled_time(r, c.setpoint[0])
+    assert ts is not None and ts < 5.0
+    assert r["mode"][-1] == "balance"
+    assert max(abs(u) for u in r["u"]) <= p.u_max
+
+
+def test_setpoints_off_upright_in_small_steps():
+    """Thesis practice: from the top, step the setpoint every 2 s along the up branch."""
+    p = load_plant("block1996_energy")
+    c = PendubotController(p, {"rate": 500.0, "start_mode": "balance"})
+    steps = [math.pi + 0.075, math.pi + 0.15, math.pi - 0.075, math.pi - 0.15]
+
+    def ev(t, ctl):
+        i = int(t // 1.5)
+        if 1 <= i <= len(steps) and abs(t - 1.5 * i) < 1e-9:
+            ctl.set_setpoint(steps[i - 1], "up")
+
+    r = sim.run(p, c, x0=(math.pi, 0.0, 0.0, 0.0), T=1.5 * (len(steps) + 1), events=ev)
+    assert r["mode"][-1] == "balance"
+    x_sp = c.setpoint[0]
+    assert abs(x_sp[0] - (math.pi - 0.15)) < 1e-12
+    assert sim.settled_time(r, x_sp) is not None
+
+
+def test_uncontrollable_setpoint_refused_state_unchanged():
+    p = load_plant("block1996_energy")
+    c = PendubotController(p, {})
+    before = c.config.as_dict()
+    with pytest.raises(ValueError, match="uncontrollable"):
+        c.set_setpoint(math.pi / 2 + 0.1, "up")
+    with pytest.raises(ValueError, match="need 4"):
+        c.update({"balance_Q": [1.0, 2.0], "balance_R": 3.0})
+    with pytest.raises(ValueError, match="outside"):
+        c.update({"rate": 1e6})
+    with pytest.raises(ValueError, match="unknown"):
+        c.update({"no_such": 1})
+    assert c.config.as_dict() == before
+
+
+def test_thesis_gain_converter_matches_design():
+    """Block's published K_top (his order, energy-method parameters, lqrd at 5 ms, Q =
+    diag(1,0,1,0), R = 1) equals our design after reordering."""
+    from pendubot_control.balance import thesis_gain_to_project
+    from pendubot_control.scheduling import GainScheduler
+
+    p = load_plant("block1996_energy")
+    K = GainScheduler(p, "lqrd", 0.005, [1, 1, 0, 0], 1.0).exact(math.pi, "up")
+    K_th = thesis_gain_to_project([-32.68, -7.14, -32.76, -4.88])
+    assert max(abs(a - b) / abs(b) for a, b in zip(K, K_th)) < 0.03
+
+
+def test_estimators_track_velocity():
+    from pendubot_control.estimator import FiniteDifference3, KalmanVelocity
+
+    p = load_plant("block1996_energy")
+    for est in (FiniteDifference3(p), KalmanVelocity(p, use_model=False)):
+        for k in range(200):
+            t = k * 0.002
+            est.update(t, (sim.quantise(2.0 * t, 4096), 0.0))
+        _, dq = est.update(0.4, (sim.quantise(0.8, 4096), 0.0))
+        assert abs(dq[0] - 2.0) < 0.3
+
+
+def test_excitation_and_idle():
+    p = load_plant("block1996_energy")
+    c = PendubotController(p, {"start_mode": "excitation", "excitation_type": "step"})
+    assert c.step(0.0, (0.0, 0.0)).u == pytest.approx(2.5)
+    c.set_mode("idle")
+    assert c.step(0.002, (0.0, 0.0)).u == 0.0
+    with pytest.raises(ValueError):
+        c.set_mode("dance")
+
+
+def test_block_mid_swingup_and_balance():
+    p = load_plant("block1996_energy")
+    c = PendubotController(p, {"rate": 500.0, "target": "mid", "swingup_method": "pfl",
+                               "pfl_energy_ke": 10.0, "catch_window": "kourtikakis"})
+    r = sim.run(p, c, T=5.0)
+    assert c.setpoint[0][:2] == [0.0, math.pi]
+    ts = sim.settled_time(r, c.setpoint[0])
+    assert ts is not None and ts < 5.0

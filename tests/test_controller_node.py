@@ -1,0 +1,164 @@
+"""Controller node as a separate process: commands answer joint samples with their stamps;
+parameters set through AsyncParameterClient (what `ros2 param set` does) are validated."""
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+EXE = ROOT / ".venv" / "lib" / "pendubot_control" / "controller"
+
+rclpy = pytest.importorskip("rclpy")
+
+
+@pytest.fixture
+def graph(ros_env):
+    proc = subprocess.Popen(
+        [str(EXE), "--ros-args", "--params-file", str(ROOT / "config" / "controller.yaml"),
+         "-p", "plant:=block1996_energy", "-p", "rate:=500.0", "-p", "start_mode:=balance"],
+        env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    import rclpy
+    from rclpy.node import Node
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = Node("test_controller_node", context=ctx)
+    from rclpy.executors import SingleThreadedExecutor
+
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    yield node, ex, proc
+    proc.send_signal(signal.SIGINT)
+    try:
+        proc.wait(timeout=5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+    node.destroy_node()
+    ex.shutdown()
+    rclpy.shutdown(context=ctx)
+
+
+def _spin_until(ex, cond, timeout):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.02)
+        if cond():
+            return True
+    return False
+
+
+def test_commands_and_parameters(graph):
+    from builtin_interfaces.msg import Time
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    from sensor_msgs.msg import JointState
+
+    from pendubot_msgs.msg import ControllerState, EffortCommand
+    from pendubot_msgs.srv import SetSetpoint
+
+    node, ex, proc = graph
+    cmds, states = [], []
+    node.create_subscription(EffortCommand, "controller/command", cmds.append, 10)
+    node.create_subscription(ControllerState, "controller/state", states.append, 10)
+    pub = node.create_publisher(JointState, "joint_states", 10)
+
+    def send(k, q1=math.pi + 0.02, q2=-0.01):
+        m = JointState()
+        m.header.stamp = Time(sec=1000 + k // 500, nanosec=(k % 500) * 2_000_000)
+        m.name = ["elbow", "shoulder"]  # order must not matter
+        m.position = [q2, q1]
+        pub.publish(m)
+
+    # wait for discovery: keep sending until commands come back
+    k = 0
+    end = time.monotonic() + 20
+    while not cmds and time.monotonic() < end:
+        send(k)
+        k += 1
+        ex.spin_once(timeout_sec=0.01)
+    assert cmds, proc.stdout.read1().decode() if proc.poll() is not None else "no command"
+    # stamps of commands are stamps of samples we sent
+    sent = {(1000 + i // 500, (i % 500) * 2_000_000) for i in range(k + 200)}
+    for _ in range(100):
+        send(k)
+        k += 1
+        ex.spin_once(timeout_sec=0.003)
+    _spin_until(ex, lambda: False, 0.2)
+    assert all((c.header.stamp.sec, c.header.stamp.nanosec) in sent for c in cmds)
+    last = cmds[-1]
+    assert (last.header.stamp.sec, last.header.stamp.nanosec) == (1000 + (k - 1) // 500,
+                                                                  ((k - 1) % 500) * 2_000_000)
+    # balance at top with q1 error +0.02: effort finite, in N*m within the plant limit
+    assert abs(last.effort) <= 10.0 * 0.48072 + 1e-9
+    st = states[-1]
+    assert st.mode == "balance" and st.period > 0 and st.compute_time > 0
+    assert abs(st.x_setpoint[0] - math.pi) < 1e-9
+    assert abs(st.effort - st.u * 0.48072) < 1e-9
+
+    client = AsyncParameterClient(node, "controller")
+    assert client.wait_for_services(timeout_sec=10)
+
+    def set_params(params):
+        fut = client.set_parameters(params)
+        assert _spin_until(ex, fut.done, 10)
+        return fut.result().results
+
+    def get(names):
+        fut = client.get_parameters(names)
+        assert _spin_until(ex, fut.done, 10)
+        return [v for v in fut.result().values]
+
+    # good value
+    r = set_params([Parameter("balance_R", Parameter.Type.DOUBLE, 2.0)])
+    assert r[0].successful, r[0].reason
+    assert get(["balance_R"])[0].double_value == 2.0
+    # bad: wrong vector length
+    r = set_params([Parameter("balance_Q", Parameter.Type.DOUBLE_ARRAY, [1.0, 2.0])])
+    assert not r[0].successful and "4" in r[0].reason
+    assert list(get(["balance_Q"])[0].double_array_value) == [1.0, 1.0, 0.0, 0.0]
+    # bad: out of range
+    r = set_params([Parameter("rate", Parameter.Type.DOUBLE, 1e6)])
+    assert not r[0].successful and r[0].reason
+    assert get(["rate"])[0].double_value == 500.0
+    # bad: uncontrollable setpoint (q1 = pi/2 on the up branch gives q2 = pi/2)
+    r = set_params([Parameter("setpoint_q1", Parameter.Type.DOUBLE, math.pi / 2)])
+    assert not r[0].successful and "uncontrollable" in r[0].reason
+    assert math.isnan(get(["setpoint_q1"])[0].double_value)
+    # read-only
+    r = set_params([Parameter("plant", Parameter.Type.STRING, "quanser_mck")])
+    assert not r[0].successful
+
+    # good setpoint through the parameter: visible in behaviour (state's x_setpoint)
+    r = set_params([Parameter("setpoint_q1", Parameter.Type.DOUBLE, math.pi + 0.1)])
+    assert r[0].successful, r[0].reason
+    n0 = len(states)
+    for _ in range(50):
+        send(k)
+        k += 1
+        ex.spin_once(timeout_sec=0.003)
+    _spin_until(ex, lambda: len(states) > n0 + 5, 2)
+    assert abs(states[-1].x_setpoint[0] - (math.pi + 0.1)) < 1e-9
+    assert abs(states[-1].x_setpoint[1] + 0.1) < 1e-9
+
+    # the service keeps the parameters in sync, refuses with a reason
+    cli = node.create_client(SetSetpoint, "controller/set_setpoint")
+    assert cli.wait_for_service(timeout_sec=5)
+    fut = cli.call_async(SetSetpoint.Request(q1=math.pi - 0.1, branch="up"))
+    assert _spin_until(ex, fut.done, 5)
+    assert fut.result().success, fut.result().message
+    assert abs(get(["setpoint_q1"])[0].double_value - (math.pi - 0.1)) < 1e-12
+    fut = cli.call_async(SetSetpoint.Request(q1=3 * math.pi / 2, branch="up"))
+    assert _spin_until(ex, fut.done, 5)
+    assert not fut.result().success and "uncontrollable" in fut.result().message
+    assert abs(get(["setpoint_q1"])[0].double_value - (math.pi - 0.1)) < 1e-12
+
+    # rate retunable live (timer re-created)
+    r = set_params([Parameter("rate", Parameter.Type.DOUBLE, 200.0)])
+    assert r[0].successful, r[0].reason
+    assert proc.poll() is None
