@@ -1,0 +1,190 @@
+"""``pendubot bench {loop,sim,quality,robustness,all}``: print tables; ``--json`` adds one
+JSON line (the full result). See docs/benchmarks.md."""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import sys
+from typing import Dict, List
+
+
+def machine() -> Dict:
+    cpu = ""
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"nproc": os.cpu_count(), "cpu": cpu, "python": platform.python_version(),
+            "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+            "loadavg": os.getloadavg()}
+
+
+def _kv(items: List[str]) -> Dict:
+    out = {}
+    for it in items or []:
+        k, _, v = it.partition("=")
+        try:
+            out[k] = json.loads(v)
+        except ValueError:
+            out[k] = v
+    return out
+
+
+def _emit(name: str, text: str, result: Dict, as_json: bool) -> None:
+    m = machine()
+    print(f"== pendubot bench {name}  ({m['nproc']} x {m['cpu']}, Python {m['python']}, "
+          f"{m['date']}, load {m['loadavg'][0]:.2f})")
+    print(text)
+    if as_json:
+        print(json.dumps({"bench": name, "machine": m, "result": result}, default=str))
+
+
+def cmd_loop(a) -> int:
+    from . import loopbench
+
+    rates = [float(r) for r in a.rates.split(",")]
+    res = loopbench.run(rates, a.seconds)
+    _emit("loop", loopbench.table(res), res, a.json)
+    return 0
+
+
+def cmd_sim(a) -> int:
+    from . import simbench
+
+    p = simbench.pure(a.plant, seconds=a.pure_seconds)
+    lines = [f"pure model, h = 1 ms, plant {p['plant']}:",
+             f"  Integrator.step (scalar RK4): {p['integrator_steps_per_s']:10.0f} steps/s = "
+             f"{p['integrator_rtf']:6.1f} x real time",
+             f"  plain numpy RK4 (linalg.solve): {p['numpy_steps_per_s']:8.0f} steps/s = "
+             f"{p['numpy_rtf']:6.1f} x real time   (speed-up {p['speedup']:.1f}x)",
+             f"  target >= 200 x real time: {'MET' if p['met'] else 'NOT MET'}"]
+    res = {"pure": p}
+    if not a.no_node:
+        n = simbench.node(a.plant, seconds=a.seconds)
+        res["node"] = n
+        if "error" in n:
+            lines.append(f"sim node: ERROR {n['error']}")
+        else:
+            d = n["diagnostics"][-1] if n["diagnostics"] else {}
+            lines += [f"sim node ({n.get('mode', '')}), {n['window_s']:.1f} s window:",
+                      f"  joint_states {n['sample_rate']:.1f} Hz (median period "
+                      f"{1e3 * n['median_sample_period']:.3f} ms), missed samples "
+                      f"{n['missed_samples']}, max gap {1e3 * n['max_gap']:.2f} ms, CPU "
+                      f"{100 * n['cpu_sim']:.1f} %",
+                      f"  /diagnostics: step_rate_achieved {d.get('step_rate_achieved', '-')} of "
+                      f"{d.get('step_rate_nominal', '-')}, late_steps {d.get('late_steps', '-')}, "
+                      f"dropped_steps {d.get('dropped_steps', '-')}, rtf "
+                      f"{d.get('real_time_factor_achieved', '-')}"]
+    _emit("sim", "\n".join(lines), res, a.json)
+    return 0
+
+
+def cmd_quality(a) -> int:
+    from . import quality
+
+    res = quality.run(a.plants.split(","), a.targets.split(","), a.seconds,
+                      with_ros=not a.no_ros, config=_kv(a.set))
+    _emit("quality", quality.table(res), res, a.json)
+    return 0
+
+
+def robustness_table(summary: Dict) -> str:
+    from .robustness import CRITERIA
+
+    lines = []
+    for (rig, tgt), crits in sorted(summary["fractions"].items()):
+        lines.append(f"{rig} / {tgt}: score {summary['scores'][(rig, tgt)]:.2f}")
+        for crit in ["nominal"] + list(CRITERIA):
+            if crit not in crits:
+                continue
+            cells = "  ".join(f"{lv:g}:{f:.2f}" for lv, f in crits[crit].items())
+            fails = [lv for lv, f in crits[crit].items() if f < 1.0]
+            lines.append(f"  {crit:<12} {cells}" + (f"   <- fails at {fails}" if fails else ""))
+    lines.append(f"OVERALL SCORE (mean success fraction over all points): {summary['overall']:.3f}")
+    return "\n".join(lines)
+
+
+def cmd_robustness(a) -> int:
+    from . import robustness
+
+    kw = {}
+    if a.plants:
+        kw["rigs"] = a.plants.split(",")
+        kw["physical_rigs"] = [r for r in robustness.PHYSICAL_RIGS if r in kw["rigs"]]
+    if a.targets:
+        kw["targets"] = a.targets.split(",")
+    if a.criteria:
+        kw["criteria"] = a.criteria.split(",")
+    res = robustness.sweep(a.runs_per_point, a.workers, a.seconds, _kv(a.set), **kw)
+    summary = robustness.summarise(res["results"])
+    files = robustness.plot(summary, a.plot_dir) if a.plot_dir else []
+    text = robustness_table(summary)
+    text += (f"\n{res['runs']} runs on {res['workers']} workers in {res['wall_s']:.1f} s "
+             f"(CPU {res['cpu_s']:.1f} s; target < 120 s: "
+             f"{'MET' if res['wall_s'] < 120 else 'NOT MET'}); plots: {a.plot_dir or '-'}")
+    errs = [r for r in res["results"] if r["error"]]
+    if errs:
+        text += f"\n{len(errs)} runs raised, e.g. {errs[0]['rig']} {errs[0]['criterion']} " \
+                f"{errs[0]['level']}: {errs[0]['error']}"
+    out = {"summary": {"fractions": {f"{k[0]}/{k[1]}": v for k, v in summary["fractions"].items()},
+                       "scores": {f"{k[0]}/{k[1]}": v for k, v in summary["scores"].items()},
+                       "overall": summary["overall"]},
+           "wall_s": res["wall_s"], "runs": res["runs"], "config": res["config"], "plots": files}
+    _emit("robustness", text, out, a.json)
+    return 0
+
+
+def cmd_all(a) -> int:
+    rc = 0
+    for argv in (["sim"], ["loop"], ["quality"], ["robustness", "--plot-dir", a.plot_dir]):
+        rc |= main(argv + (["--json"] if a.json else []))
+    return rc
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="pendubot bench", description=__doc__)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+
+    def add(name, fn, help_):
+        p = sub.add_parser(name, help=help_)
+        p.add_argument("--json", action="store_true", help="also print one JSON line")
+        p.set_defaults(fn=fn)
+        return p
+
+    p = add("loop", cmd_loop, "sensor -> command latency and jitter: controller vs bare echo")
+    p.add_argument("--rates", default="200,500,1000,1250")
+    p.add_argument("--seconds", type=float, default=5.0, help="measurement window per path")
+    p = add("sim", cmd_sim, "RK4 speed vs numpy; sim node achieved rate")
+    p.add_argument("--plant", default="block1996_energy")
+    p.add_argument("--seconds", type=float, default=5.0)
+    p.add_argument("--pure-seconds", type=float, default=2.0)
+    p.add_argument("--no-node", action="store_true")
+    p = add("quality", cmd_quality, "swing-up/settling/effort metrics, pure and ROS graph")
+    p.add_argument("--plants", default="block1996_energy,kourtikakis2014,quanser_mck")
+    p.add_argument("--targets", default="top,mid")
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--no-ros", action="store_true")
+    p.add_argument("--set", action="append", help="controller parameter KEY=VALUE")
+    p = add("robustness", cmd_robustness, "success fraction under perturbations (pure, parallel)")
+    p.add_argument("--runs-per-point", type=int, default=2)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--plants", default="")
+    p.add_argument("--targets", default="")
+    p.add_argument("--criteria", default="")
+    p.add_argument("--plot-dir", default="runs/bench")
+    p.add_argument("--set", action="append", help="controller parameter KEY=VALUE")
+    p = add("all", cmd_all, "sim, loop, quality, robustness with defaults")
+    p.add_argument("--plot-dir", default="runs/bench")
+    a = ap.parse_args(argv)
+    return a.fn(a)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,143 @@
+"""Pure trajectory metrics for the quality benchmark (no ROS; numpy only).
+
+All functions take sampled arrays: t (N,), x (N, 4) = [q1, q2, dq1, dq2], u (N,) where u[k]
+is the input held from t[k] to t[k+1] (zero-order hold; the last sample's hold time is the
+median step). Inputs are in whatever unit the caller passes (the bench passes N*m).
+Angle errors against the target are wrapped into (-pi, pi].
+"""
+from __future__ import annotations
+
+import math
+from typing import Dict, Optional, Sequence
+
+import numpy as np
+
+
+def wrap(a):
+    """Angles wrapped into [-pi, pi)."""
+    return np.remainder(np.asarray(a, dtype=float) + np.pi, 2 * np.pi) - np.pi
+
+
+def hold_times(t) -> np.ndarray:
+    """Duration each sample is held: t[k+1] - t[k], the last one the median step."""
+    t = np.asarray(t, dtype=float)
+    if len(t) < 2:
+        return np.zeros(len(t))
+    d = np.diff(t)
+    return np.append(d, np.median(d))
+
+
+def in_region(x, x_sp, tol_q1: float, tol_q2: float, tol_dq: float = math.inf) -> np.ndarray:
+    """Boolean per sample: |wrapped q1 - q1_sp| < tol_q1, |q2 - q2_sp| < tol_q2 and both
+    |dq| < tol_dq."""
+    x = np.asarray(x, dtype=float)
+    e1 = np.abs(wrap(x[:, 0] - x_sp[0]))
+    e2 = np.abs(wrap(x[:, 1] - x_sp[1]))
+    ok = (e1 < tol_q1) & (e2 < tol_q2)
+    if math.isfinite(tol_dq):
+        ok &= (np.abs(x[:, 2] - x_sp[2]) < tol_dq) & (np.abs(x[:, 3] - x_sp[3]) < tol_dq)
+    return ok
+
+
+def entry_time_staying(t, ok) -> Optional[float]:
+    """First time from which ``ok`` holds for every later sample (to the end); None if the
+    last sample is not ok."""
+    ok = np.asarray(ok, dtype=bool)
+    if len(ok) == 0 or not ok[-1]:
+        return None
+    bad = np.nonzero(~ok)[0]
+    i = 0 if len(bad) == 0 else bad[-1] + 1
+    return float(np.asarray(t)[i])
+
+
+def swingup_time(t, x, x_sp, tol_q1: float = 0.35, tol_q2: float = 0.45) -> Optional[float]:
+    """Time (from t[0]) after which the arm STAYS in the balance region until the end
+    (seed 001's window by default); None if it is not there at the end."""
+    te = entry_time_staying(t, in_region(x, x_sp, tol_q1, tol_q2))
+    return None if te is None else te - float(np.asarray(t)[0])
+
+
+def settling_time(t, x, x_sp, tol_q: float = 0.05, tol_dq: float = 0.5) -> Optional[float]:
+    """Time (from t[0]) after which |angle errors| < tol_q and |dq| < tol_dq until the end."""
+    te = entry_time_staying(t, in_region(x, x_sp, tol_q, tol_q, tol_dq))
+    return None if te is None else te - float(np.asarray(t)[0])
+
+
+def max_abs_u(u) -> float:
+    u = np.asarray(u, dtype=float)
+    return float(np.max(np.abs(u))) if len(u) else 0.0
+
+
+def energy_abs_work(x, u) -> float:
+    """Sum over steps of |u_k (q1_{k+1} - q1_k)|: the actuator's absolute mechanical work
+    (N*m * rad = J when u is in N*m)."""
+    x = np.asarray(x, dtype=float)
+    u = np.asarray(u, dtype=float)
+    if len(u) < 2:
+        return 0.0
+    dq1 = np.diff(x[:, 0])
+    return float(np.sum(np.abs(dq1 * u[:-1])))
+
+
+def integral_abs_u(t, u) -> float:
+    """Integral of |u| dt (ZOH)."""
+    return float(np.sum(np.abs(np.asarray(u, dtype=float)) * hold_times(t)))
+
+
+def integral_u2(t, u) -> float:
+    """Sum of u^2 dt (ZOH)."""
+    u = np.asarray(u, dtype=float)
+    return float(np.sum(u * u * hold_times(t)))
+
+
+def torque_smoothness(u) -> float:
+    """Standard deviation of the per-step input change du_k = u_{k+1} - u_k."""
+    u = np.asarray(u, dtype=float)
+    if len(u) < 3:
+        return 0.0
+    return float(np.std(np.diff(u)))
+
+
+def velocity_cost(t, x) -> float:
+    """Sum of (dq1^2 + dq2^2) dt."""
+    x = np.asarray(x, dtype=float)
+    return float(np.sum((x[:, 2] ** 2 + x[:, 3] ** 2) * hold_times(t)))
+
+
+METRIC_NAMES = ("swingup_time", "settling_time", "max_abs_u", "energy_abs_work",
+                "integral_abs_u", "integral_u2", "torque_smoothness", "velocity_cost")
+
+
+def all_metrics(t, x, u, x_sp, region=(0.35, 0.45)) -> Dict[str, Optional[float]]:
+    """Every metric of METRIC_NAMES for one run."""
+    return {
+        "swingup_time": swingup_time(t, x, x_sp, *region),
+        "settling_time": settling_time(t, x, x_sp),
+        "max_abs_u": max_abs_u(u),
+        "energy_abs_work": energy_abs_work(x, u),
+        "integral_abs_u": integral_abs_u(t, u),
+        "integral_u2": integral_u2(t, u),
+        "torque_smoothness": torque_smoothness(u),
+        "velocity_cost": velocity_cost(t, x),
+    }
+
+
+def agreement(a: Optional[float], b: Optional[float]) -> Optional[float]:
+    """Relative difference |a - b| / max(|a|, |b|) (0 = identical); None when one is None
+    and the other is not (1.0 is returned for that case as 'total disagreement')."""
+    if a is None and b is None:
+        return 0.0
+    if a is None or b is None:
+        return 1.0
+    m = max(abs(a), abs(b))
+    return 0.0 if m == 0 else abs(a - b) / m
+
+
+def percentiles(values: Sequence[float]) -> Dict[str, float]:
+    """p50, p99, max, mean, n of a sample (nan when empty)."""
+    v = np.asarray(list(values), dtype=float)
+    if len(v) == 0:
+        return {"n": 0, "p50": math.nan, "p99": math.nan, "max": math.nan, "mean": math.nan}
+    return {"n": int(len(v)), "p50": float(np.percentile(v, 50)),
+            "p99": float(np.percentile(v, 99)), "max": float(np.max(v)),
+            "mean": float(np.mean(v))}

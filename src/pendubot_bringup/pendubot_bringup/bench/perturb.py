@@ -1,0 +1,229 @@
+"""Perturbations for the robustness benchmark, as pure functions, and the closed loop that
+applies them (no ROS).
+
+The CONTROLLER always keeps the nominal model (it is built on the nominal Plant); only the
+simulated plant, the measurement path and the input path are perturbed:
+
+* ``perturb_lumped(plant, i, frac)``      theta_{i+1} * (1 + frac)
+* ``perturb_physical(phys, name, frac)``  one of m1 l1 lc1 I1 m2 lc2 I2 * (1 + frac) -> Plant
+* ``add_friction(plant, level)``          viscous + Coulomb at both joints, ``level`` times a
+                                          reference (Block's assumed friction scaled to the rig)
+* actuator gain ``gain``                  applied input = gain * commanded (gain 0 = dead motor)
+* velocity-measurement noise              the controller gets measured velocity + N(0, sigma)
+                                          (estimator 'measured')
+* input noise                             N(0, sigma) added to the applied input
+* first-order input lag                   ``lag_step``: tau du/dt = u_cmd - u
+* measurement delay                       ``DelayLine``: samples reach the controller d s late
+* random input pulses                     ``pulse_train`` / ``pulse_value``: Gaussian-shaped
+                                          torque disturbances at the shoulder (not saturated)
+
+``run(...)`` is the closed loop: the controller's step() at its rate with zero-order hold, the
+true plant by pendubot_model's RK4 at <= 1 ms, encoder quantisation as the rig.
+"""
+from __future__ import annotations
+
+import math
+import random
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Dict, List, Optional, Sequence, Tuple
+
+PHYSICAL_NAMES = ("m1", "l1", "lc1", "I1", "m2", "lc2", "I2")
+LUMPED_NAMES = ("theta1", "theta2", "theta3", "theta4", "theta5")
+
+
+# -- plant perturbations --------------------------------------------------------------------
+def perturb_lumped(plant, index: int, frac: float):
+    """The plant with theta[index] scaled by (1 + frac). ValueError if D is no longer
+    positive definite (th1 th2 > th3^2 violated)."""
+    th = list(plant.theta)
+    th[index] *= 1.0 + frac
+    return plant.replace(theta=tuple(th), name=f"{plant.name}[{LUMPED_NAMES[index]}{frac:+.0%}]")
+
+
+def physical_params(plant_name: str) -> Optional[Dict[str, float]]:
+    """The ``physical:`` block of config/plants/<name>.yaml, or None for a lumped-only plant."""
+    import yaml
+    from pendubot_model import config_dir
+
+    path = config_dir() / "plants" / f"{plant_name}.yaml"
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError):
+        return None
+    ph = (data or {}).get("physical")
+    if not isinstance(ph, dict):
+        return None
+    return {k: float(v) for k, v in ph.items()}
+
+
+def perturb_physical(plant, phys: Dict[str, float], name: str, frac: float):
+    """The plant rebuilt (Block eq. 3.5) from the physical parameters with ``name`` scaled by
+    (1 + frac); everything else (u_max, encoders, friction) as ``plant``."""
+    v = dict(phys)
+    v[name] *= 1.0 + frac
+    m1, l1, lc1, I1, m2, lc2, I2 = (v[k] for k in PHYSICAL_NAMES)
+    th = (m1 * lc1 ** 2 + m2 * l1 ** 2 + I1, m2 * lc2 ** 2 + I2, m2 * l1 * lc2,
+          m1 * lc1 + m2 * l1, m2 * lc2)
+    th = tuple(t / plant.input_gain for t in th)
+    return plant.replace(theta=th, name=f"{plant.name}[{name}{frac:+.0%}]")
+
+
+def reference_friction(plant) -> Tuple[Tuple[float, float], Tuple[float, float]]:
+    """(fv, fc) of 'level 1' friction: Block's assumed values (block1996_friction.yaml:
+    fv = (0.010, 0.0010), fc = (0.100, 0.0050) on a 10 V rig with th5 g = 1.04) scaled to the
+    rig: the shoulder by u_max / 10, the elbow by th5 g / 1.04 (its gravity torque)."""
+    s1 = plant.u_max / 10.0
+    s2 = plant.theta[4] * plant.gravity / (0.0027 / 0.0254 * 9.8044)
+    return (0.010 * s1, 0.0010 * s2), (0.100 * s1, 0.0050 * s2)
+
+
+def add_friction(plant, level: float):
+    """The plant with ``level`` x reference_friction added to its own friction."""
+    (v1, v2), (c1, c2) = reference_friction(plant)
+    fv = (plant.fv[0] + level * v1, plant.fv[1] + level * v2)
+    fc = (plant.fc[0] + level * c1, plant.fc[1] + level * c2)
+    return plant.replace(fv=fv, fc=fc, name=f"{plant.name}[friction x{level:g}]")
+
+
+# -- input / measurement path ---------------------------------------------------------------
+def lag_step(y: float, u: float, h: float, tau: float) -> float:
+    """One exact ZOH step of tau y' = u - y (tau <= 0: no lag, returns u)."""
+    if tau <= 0.0:
+        return u
+    a = math.exp(-h / tau)
+    return a * y + (1.0 - a) * u
+
+
+class DelayLine:
+    """Delivers what was pushed ``n`` pushes ago (the first value until the line fills)."""
+
+    def __init__(self, n: int):
+        self.n = max(0, int(n))
+        self._q: deque = deque()
+
+    def push(self, v):
+        self._q.append(v)
+        if len(self._q) > self.n + 1:
+            self._q.popleft()
+        return self._q[0]
+
+
+def pulse_train(rng: random.Random, T: float, n: int, amplitude: float, width: float = 0.05,
+                t_min: float = 0.5) -> List[Tuple[float, float, float]]:
+    """``n`` Gaussian pulses (centre, signed peak, sigma) at uniform random times in
+    [t_min, T - 3 width], random sign, peak ``amplitude`` (N*m or native, the caller's)."""
+    out = []
+    for _ in range(n):
+        tc = rng.uniform(t_min, max(t_min, T - 3 * width))
+        out.append((tc, amplitude * rng.choice((-1.0, 1.0)), width))
+    return sorted(out)
+
+
+def pulse_value(pulses: Sequence[Tuple[float, float, float]], t: float) -> float:
+    """Sum of the pulses at time t (each a * exp(-(t - tc)^2 / (2 w^2)), cut at 4 w)."""
+    s = 0.0
+    for tc, a, w in pulses:
+        d = t - tc
+        if -4 * w < d < 4 * w:
+            s += a * math.exp(-0.5 * (d / w) ** 2)
+    return s
+
+
+@dataclass
+class Perturbation:
+    """Everything perturbed in one run. Inputs in the plant's native unit."""
+
+    plant_true: object = None        # simulated plant (None = nominal)
+    gain: float = 1.0                # actuator gain factor
+    vel_noise: Optional[float] = None  # rad/s std; not None -> controller gets measured velocity
+    input_noise: float = 0.0         # native-unit std, per control step
+    lag_tau: float = 0.0             # s
+    delay: float = 0.0               # s (rounded to control periods)
+    pulses: List[Tuple[float, float, float]] = field(default_factory=list)  # native unit
+
+
+def quantise(q: float, cpr: int) -> float:
+    d = 2.0 * math.pi / cpr
+    return math.floor(q / d + 0.5) * d
+
+
+def run(plant, ctl, pert: Perturbation, x0=(0.0, 0.0, 0.0, 0.0), T: float = 10.0,
+        h_max: float = 1e-3, seed: int = 0, record: bool = True):
+    """Closed loop with the perturbation. Returns dict t, x (lists of the state at each
+    control step), u (applied native input incl. noise/lag/pulses averaged over the step is
+    not kept: the commanded saturated u), mode."""
+    from pendubot_model import Integrator
+
+    rng = random.Random(seed)
+    Ts = 1.0 / ctl.config.rate
+    n_sub = max(1, math.ceil(Ts / h_max - 1e-9))
+    h = Ts / n_sub
+    true = pert.plant_true or plant
+    # integrate with no saturation inside: saturation is applied to the command here, the
+    # disturbance pulses act on top of it
+    integ = Integrator(true.replace(u_max=math.inf))
+    step = integ.step
+    umax = plant.u_max
+    cpr1, cpr2 = plant.counts_per_rev
+    delay = DelayLine(int(round(pert.delay / Ts)))
+    x = tuple(float(v) for v in x0)
+    N = int(round(T / Ts))
+    ts, X, U, M = [], [], [], []
+    y = 0.0  # lagged input
+    gauss = rng.gauss
+    vn = pert.vel_noise
+    pulses = pert.pulses
+    for k in range(N):
+        t = k * Ts
+        meas = (quantise(x[0], cpr1), quantise(x[1], cpr2), x[2], x[3])
+        meas = delay.push(meas)
+        if vn is not None:
+            dq = (meas[2] + (gauss(0.0, vn) if vn else 0.0), meas[3] + (gauss(0.0, vn) if vn else 0.0))
+            r = ctl.step(t, meas[:2], dq)
+        else:
+            r = ctl.step(t, meas[:2])
+        uc = r.u * pert.gain
+        if pert.input_noise:
+            uc += gauss(0.0, pert.input_noise)
+        if uc > umax:
+            uc = umax
+        elif uc < -umax:
+            uc = -umax
+        if record:
+            ts.append(t)
+            X.append(x)
+            U.append(r.u)
+            M.append(r.mode)
+        for i in range(n_sub):
+            if pert.lag_tau > 0.0:
+                y = lag_step(y, uc, h, pert.lag_tau)
+            else:
+                y = uc
+            ua = y
+            if pulses:
+                ua += pulse_value(pulses, t + (i + 0.5) * h)
+            x = step(x, ua, h)
+        if not (abs(x[0]) < 1e6 and abs(x[1]) < 1e6 and abs(x[2]) < 1e6 and abs(x[3]) < 1e6):
+            break  # diverged (NaN compares false)
+    return {"t": ts, "x": X, "u": U, "mode": M, "x_end": x, "T": T}
+
+
+def success(res, x_sp, tol_q: float = 0.35, tol_dq: float = 1.0, hold: float = 0.5) -> bool:
+    """Ends within tol_q (both wrapped angles) and tol_dq (both velocities) of the target,
+    and stays there for the last ``hold`` s of the run."""
+    t, X = res["t"], res["x"]
+    if not t or abs(t[-1] + (t[1] - t[0] if len(t) > 1 else 0) - res["T"]) > 1e-6:
+        return False  # diverged early
+    t_end = t[-1]
+    for tk, xk in zip(reversed(t), reversed(X)):
+        if t_end - tk > hold:
+            break
+        e1 = abs(math.remainder(xk[0] - x_sp[0], 2 * math.pi))
+        e2 = abs(math.remainder(xk[1] - x_sp[1], 2 * math.pi))
+        if e1 >= tol_q or e2 >= tol_q or abs(xk[2]) >= tol_dq or abs(xk[3]) >= tol_dq:
+            return False
+    xe = res["x_end"]
+    e1 = abs(math.remainder(xe[0] - x_sp[0], 2 * math.pi))
+    e2 = abs(math.remainder(xe[1] - x_sp[1], 2 * math.pi))
+    return e1 < tol_q and e2 < tol_q and abs(xe[2]) < tol_dq and abs(xe[3]) < tol_dq

@@ -1,0 +1,210 @@
+"""Robustness sweep on the pure closed loop (no ROS), parallel over processes.
+
+A point = (rig, target, criterion, level); each point runs ``runs_per_point`` times from
+hanging down with a small random initial offset (and fresh noise / pulse draws). Success:
+after T = 10 s the arm is within 0.35 rad (both angles) and 1 rad/s (both velocities) of the
+target, and has been for the last 0.5 s. The controller is always built on the NOMINAL plant.
+"""
+from __future__ import annotations
+
+import math
+import os
+import random
+import time
+import zlib
+from concurrent.futures import ProcessPoolExecutor
+from typing import Dict, List, Optional, Sequence, Tuple
+
+from . import perturb
+
+SEED_RIGS = ("block1996_energy", "kourtikakis2014", "quanser_mck")
+PHYSICAL_RIGS = ("kourtikakis2014_physical",)
+TARGETS = ("top", "mid")
+FRACS = (-0.25, -0.125, 0.125, 0.25)
+
+# criterion -> (levels, unit label)
+CRITERIA: Dict[str, Tuple[Tuple[float, ...], str]] = {
+    **{n: (FRACS, "fraction") for n in perturb.LUMPED_NAMES},
+    **{n: (FRACS, "fraction") for n in perturb.PHYSICAL_NAMES},
+    "actuator": ((-1.0, -0.25, -0.125, 0.125, 0.25), "gain error (fraction)"),
+    "friction": ((1.0, 2.0, 5.0, 10.0), "x reference friction"),
+    "vel_noise": ((0.0, 0.05, 0.1, 0.2, 0.5), "sigma rad/s (estimator measured)"),
+    "input_noise": ((0.02, 0.05, 0.1, 0.2), "sigma / u_max"),
+    "input_lag": ((0.005, 0.01, 0.02, 0.04), "tau s"),
+    "delay": ((0.005, 0.01, 0.02, 0.04), "s"),
+    "pulses": ((0.5, 1.0, 2.0, 3.5, 5.0), "peak N*m (x u_max/4.81 N*m)"),
+}
+PULSES_PER_RUN = 3
+PULSE_WIDTH = 0.02  # s, sigma of each Gaussian pulse
+REF_UMAX_NM = 10.0 * 0.48072  # Block's rig, the scale of the 0.5-5 N*m pulses
+
+
+def points(rigs: Sequence[str] = SEED_RIGS, targets: Sequence[str] = TARGETS,
+           physical_rigs: Sequence[str] = PHYSICAL_RIGS,
+           criteria: Optional[Sequence[str]] = None) -> List[Tuple[str, str, str, float]]:
+    """All sweep points: (rig, target, criterion, level); criterion 'nominal' level 0."""
+    out = []
+    want = set(criteria) if criteria else None
+    for rig in list(rigs) + [r for r in physical_rigs if r not in rigs]:
+        for tgt in targets:
+            out.append((rig, tgt, "nominal", 0.0))
+            for crit, (levels, _) in CRITERIA.items():
+                if want is not None and crit not in want:
+                    continue
+                is_phys = crit in perturb.PHYSICAL_NAMES
+                if is_phys != (rig in physical_rigs):
+                    continue
+                out += [(rig, tgt, crit, lv) for lv in levels]
+    return out
+
+
+def make_perturbation(plant, criterion: str, level: float, rng: random.Random,
+                      T: float, phys=None) -> Tuple[perturb.Perturbation, Dict]:
+    """(Perturbation, controller-config overrides) for one point (pure given rng)."""
+    p = perturb.Perturbation()
+    extra: Dict = {}
+    if criterion in perturb.LUMPED_NAMES:
+        p.plant_true = perturb.perturb_lumped(plant, perturb.LUMPED_NAMES.index(criterion), level)
+    elif criterion in perturb.PHYSICAL_NAMES:
+        p.plant_true = perturb.perturb_physical(plant, phys, criterion, level)
+    elif criterion == "actuator":
+        p.gain = 1.0 + level
+    elif criterion == "friction":
+        p.plant_true = perturb.add_friction(plant, level)
+    elif criterion == "vel_noise":
+        p.vel_noise = level
+        extra["estimator"] = "measured"
+    elif criterion == "input_noise":
+        p.input_noise = level * plant.u_max
+    elif criterion == "input_lag":
+        p.lag_tau = level
+    elif criterion == "delay":
+        p.delay = level
+    elif criterion == "pulses":
+        amp = level * (plant.u_max * plant.input_gain / REF_UMAX_NM) / plant.input_gain
+        p.pulses = perturb.pulse_train(rng, T, PULSES_PER_RUN, amp, PULSE_WIDTH)
+    elif criterion != "nominal":
+        raise ValueError(f"unknown criterion {criterion!r}")
+    return p, extra
+
+
+_CACHE: Dict = {}
+
+
+def _controller(rig: str, cfg: Dict):
+    from pendubot_control.state_machine import PendubotController
+    from pendubot_model import load_plant
+
+    key = (rig, tuple(sorted((k, repr(v)) for k, v in cfg.items())))
+    ctl = _CACHE.get(key)
+    if ctl is None:
+        plant = load_plant(rig)
+        ctl = PendubotController(plant, cfg)
+        _CACHE[key] = ctl
+    ctl.reset()
+    return ctl
+
+
+def run_point(job) -> Dict:
+    """One run (picklable job tuple); returns a result dict."""
+    rig, target, criterion, level, run_idx, T, base_cfg = job
+    seed = zlib.crc32(f"{rig}|{target}|{criterion}|{level}|{run_idx}".encode())
+    rng = random.Random(seed)
+    t0 = time.perf_counter()
+    cfg = dict(base_cfg)
+    cfg["target"] = target
+    try:
+        from pendubot_model import load_plant
+
+        plant = load_plant(rig)
+        phys = perturb.physical_params(rig) if criterion in perturb.PHYSICAL_NAMES else None
+        pert, extra = make_perturbation(plant, criterion, level, rng, T, phys)
+        cfg.update(extra)
+        ctl = _controller(rig, cfg)
+        x0 = (rng.gauss(0.0, 0.02), rng.gauss(0.0, 0.02), 0.0, 0.0)
+        res = perturb.run(plant, ctl, pert, x0=x0, T=T, seed=seed)
+        x_sp = ctl.setpoint[0]
+        ok = perturb.success(res, x_sp)
+        xe = res["x_end"]
+        err = None
+    except Exception as exc:  # a perturbed plant can be invalid (e.g. D not pos. def.)
+        ok, xe, err = False, None, f"{type(exc).__name__}: {exc}"
+    return {"rig": rig, "target": target, "criterion": criterion, "level": level,
+            "run": run_idx, "success": bool(ok), "x_end": list(xe) if xe else None,
+            "error": err, "seconds": time.perf_counter() - t0}
+
+
+def sweep(runs_per_point: int = 2, workers: int = 2, T: float = 10.0,
+          config: Optional[Dict] = None, rigs=SEED_RIGS, targets=TARGETS,
+          physical_rigs=PHYSICAL_RIGS, criteria=None) -> Dict:
+    base = {"rate": 500.0}
+    base.update(config or {})
+    jobs = [(r, t, c, lv, i, T, base)
+            for (r, t, c, lv) in points(rigs, targets, physical_rigs, criteria)
+            for i in range(runs_per_point)]
+    t0 = time.perf_counter()
+    if workers <= 1:
+        results = [run_point(j) for j in jobs]
+    else:
+        with ProcessPoolExecutor(max_workers=workers) as ex:
+            results = list(ex.map(run_point, jobs, chunksize=4))
+    wall = time.perf_counter() - t0
+    return {"results": results, "wall_s": wall, "runs": len(jobs), "workers": workers,
+            "config": base, "T": T, "cpu_s": sum(r["seconds"] for r in results)}
+
+
+def summarise(results: List[Dict]) -> Dict:
+    """{(rig, target): {criterion: {level: fraction}}} plus per-(rig, target) scores."""
+    table: Dict = {}
+    for r in results:
+        d = table.setdefault((r["rig"], r["target"]), {}).setdefault(r["criterion"], {})
+        d.setdefault(r["level"], []).append(r["success"])
+    frac = {k: {c: {lv: sum(v) / len(v) for lv, v in sorted(levels.items())}
+                for c, levels in crits.items()} for k, crits in table.items()}
+    scores = {}
+    for k, crits in frac.items():
+        allv = [f for c in crits.values() for f in c.values()]
+        scores[k] = sum(allv) / len(allv) if allv else math.nan
+    allf = [f for crits in frac.values() for c in crits.values() for f in c.values()]
+    overall = sum(allf) / len(allf) if allf else math.nan
+    return {"fractions": frac, "scores": scores, "overall": overall}
+
+
+def plot(summary: Dict, outdir: str) -> List[str]:
+    """One PNG per criterion: success fraction vs level, a line per (rig, target)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    os.makedirs(outdir, exist_ok=True)
+    files = []
+    frac = summary["fractions"]
+    for crit, (levels, unit) in CRITERIA.items():
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        any_line = False
+        for (rig, tgt), crits in sorted(frac.items()):
+            if crit not in crits:
+                continue
+            d = dict(crits[crit])
+            nominal = crits.get("nominal", {}).get(0.0)
+            if crit not in ("actuator", "vel_noise", "pulses") and nominal is not None:
+                d.setdefault(0.0, nominal)
+            xs = sorted(d)
+            ax.plot(xs, [d[v] for v in xs], marker="o", label=f"{rig} {tgt}")
+            any_line = True
+        if not any_line:
+            plt.close(fig)
+            continue
+        ax.set_xlabel(f"{crit} ({unit})")
+        ax.set_ylabel("success fraction")
+        ax.set_ylim(-0.05, 1.05)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize=7)
+        ax.set_title(f"robustness: {crit}")
+        fig.tight_layout()
+        path = os.path.join(outdir, f"robustness_{crit}.png")
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        files.append(path)
+    return files

@@ -1,0 +1,66 @@
+"""Bench metric functions on hand-computed trajectories (pendubot_bringup.bench.metrics)."""
+import math
+
+import numpy as np
+import pytest
+
+from pendubot_bringup.bench import metrics as m
+
+T = np.array([0.0, 0.1, 0.2, 0.3, 0.4])
+SP = [math.pi, 0.0, 0.0, 0.0]
+
+
+def traj(q1, q2=None, dq1=None, dq2=None):
+    n = len(q1)
+    z = [0.0] * n
+    return np.array([q1, q2 or z, dq1 or z, dq2 or z]).T
+
+
+def test_hold_times_last_is_median():
+    assert m.hold_times(T) == pytest.approx([0.1] * 5)
+
+
+def test_swingup_time_requires_staying():
+    # in region at 0.1, leaves at 0.2, back from 0.3 to the end -> 0.3
+    x = traj([math.pi, math.pi - 0.1, 2.0, math.pi + 0.2, math.pi - 0.3])
+    assert m.swingup_time(T, x, SP) == pytest.approx(0.3)
+    # wrapped: -pi is the same as pi
+    x = traj([0.0, 0.0, -math.pi, -math.pi, math.pi])
+    assert m.swingup_time(T, x, SP) == pytest.approx(0.2)
+    # not in the region at the end -> None
+    x = traj([math.pi, math.pi, math.pi, math.pi, 0.0])
+    assert m.swingup_time(T, x, SP) is None
+
+
+def test_settling_time_uses_velocity():
+    x = traj([math.pi] * 5, dq1=[0.0, 0.0, 0.9, 0.4, 0.1])
+    assert m.settling_time(T, x, SP) == pytest.approx(0.3)
+
+
+def test_effort_metrics_by_hand():
+    u = np.array([1.0, -2.0, 0.0, 3.0, 1.0])
+    x = traj([0.0, 0.5, 0.25, 0.25, 1.25])
+    assert m.max_abs_u(u) == 3.0
+    # sum |u_k (q1_{k+1} - q1_k)| = |1*0.5| + |-2*-0.25| + |0*0| + |3*1.0| = 4.0
+    assert m.energy_abs_work(x, u) == pytest.approx(4.0)
+    # sum |u| dt = (1 + 2 + 0 + 3 + 1) * 0.1
+    assert m.integral_abs_u(T, u) == pytest.approx(0.7)
+    # sum u^2 dt = (1 + 4 + 0 + 9 + 1) * 0.1
+    assert m.integral_u2(T, u) == pytest.approx(1.5)
+    # du = [-3, 2, 3, -2]: mean 0, std sqrt((9 + 4 + 9 + 4) / 4)
+    assert m.torque_smoothness(u) == pytest.approx(math.sqrt(6.5))
+
+
+def test_velocity_cost_by_hand():
+    x = traj([0.0] * 5, dq1=[1.0, 2.0, 0.0, 0.0, 0.0], dq2=[0.0, 1.0, 0.0, 3.0, 0.0])
+    # (1 + 4 + 1 + 0 + 9) * 0.1
+    assert m.velocity_cost(T, x) == pytest.approx(1.5)
+
+
+def test_agreement_and_percentiles():
+    assert m.agreement(2.0, 1.0) == pytest.approx(0.5)
+    assert m.agreement(None, None) == 0.0
+    assert m.agreement(None, 1.0) == 1.0
+    p = m.percentiles([1.0, 2.0, 3.0])
+    assert p["p50"] == 2.0 and p["max"] == 3.0 and p["n"] == 3
+    assert math.isnan(m.percentiles([])["p99"])

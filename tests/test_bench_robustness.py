@@ -1,0 +1,73 @@
+"""Robustness-bench perturbations (pure functions) and a handful of closed-loop points.
+
+Behaviour that can fail: the nominal plant must be caught and held, a dead actuator must not
+be; the perturbation helpers are checked against hand-computed values. No timing asserts.
+"""
+import math
+import random
+
+import pytest
+
+from pendubot_bringup.bench import perturb
+from pendubot_control.state_machine import PendubotController
+from pendubot_model import load_plant
+
+
+def test_lumped_and_friction_perturbations():
+    p = load_plant("kourtikakis2014")
+    q = perturb.perturb_lumped(p, 2, -0.25)
+    assert q.theta[2] == pytest.approx(0.75 * p.theta[2])
+    assert q.theta[:2] == p.theta[:2]
+    f = perturb.add_friction(p, 2.0)
+    (v1, v2), (c1, c2) = perturb.reference_friction(p)
+    assert f.fv == pytest.approx((2 * v1, 2 * v2)) and f.fc == pytest.approx((2 * c1, 2 * c2))
+
+
+def test_physical_perturbation_matches_yaml_at_zero():
+    p = load_plant("kourtikakis2014_physical")
+    phys = perturb.physical_params("kourtikakis2014_physical")
+    assert phys is not None and perturb.physical_params("kourtikakis2014") is None
+    same = perturb.perturb_physical(p, phys, "m2", 0.0)
+    assert same.theta == pytest.approx(p.theta)
+    heavier = perturb.perturb_physical(p, phys, "m2", 0.25)
+    assert heavier.theta[4] == pytest.approx(1.25 * p.theta[4])  # th5 = m2 lc2
+
+
+def test_lag_delay_pulses():
+    # tau y' = u - y from 0 with u = 1 over h = tau: 1 - e^-1
+    assert perturb.lag_step(0.0, 1.0, 0.01, 0.01) == pytest.approx(1 - math.exp(-1))
+    assert perturb.lag_step(0.3, 1.0, 0.01, 0.0) == 1.0
+    d = perturb.DelayLine(2)
+    assert [d.push(v) for v in range(5)] == [0, 0, 0, 1, 2]
+    pulses = perturb.pulse_train(random.Random(1), 10.0, 3, 2.0, 0.05)
+    assert len(pulses) == 3 and all(abs(a) == 2.0 for _, a, _ in pulses)
+    tc, a, w = pulses[0]
+    assert perturb.pulse_value([(tc, a, w)], tc) == pytest.approx(a)
+    assert perturb.pulse_value([(tc, a, w)], tc + w) == pytest.approx(a * math.exp(-0.5))
+    assert perturb.pulse_value([(tc, a, w)], tc + 5 * w) == 0.0
+
+
+def _balance_run(gain=1.0, delay=0.0, T=3.0):
+    """Start 0.05 rad off the top in balance mode (independent of the swing-up tuning)."""
+    p = load_plant("block1996_energy")
+    ctl = PendubotController(p, {"rate": 500.0, "start_mode": "balance", "target": "top"})
+    pert = perturb.Perturbation(gain=gain, delay=delay)
+    res = perturb.run(p, ctl, pert, x0=(math.pi + 0.05, -0.05, 0.0, 0.0), T=T)
+    return perturb.success(res, ctl.setpoint[0])
+
+
+def test_nominal_balance_succeeds_and_dead_actuator_fails():
+    assert _balance_run(gain=1.0)
+    assert not _balance_run(gain=0.0)  # -100 % actuator: the arm falls
+
+
+def test_sweep_points_and_runner():
+    from pendubot_bringup.bench import robustness as rb
+
+    pts = rb.points()
+    assert ("block1996_energy", "top", "nominal", 0.0) in pts
+    assert not any(c in perturb.PHYSICAL_NAMES for r, _, c, _ in pts if r == "quanser_mck")
+    res = rb.run_point(("block1996_energy", "top", "actuator", -1.0, 0, 2.0, {"rate": 200.0}))
+    assert res["error"] is None and res["success"] is False
+    s = rb.summarise([res, dict(res, success=True, run=1)])
+    assert s["fractions"][("block1996_energy", "top")]["actuator"][-1.0] == 0.5
