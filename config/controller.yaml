@@ -27,6 +27,10 @@ controller:
     energy_kd: 8.0
     energy_ke: 30.0
     catch_window: 'thesis'
+    catch_level: 1.0
+    catch_angle: 0.3
+    catch_velocity: 3.0
+    catch_window_mid: 'kourtikakis'
     catch_q1: 0.1
     catch_q2: 0.2
     catch_u_fraction: 0.9
@@ -36,7 +40,7 @@ controller:
     dither_frequency: 40.0
     balance_method: 'lqrd'
     balance_Q: [1.0, 1.0, 0.0, 0.0]
-    balance_R: 1.0
+    balance_R: .nan
     balance_poles_real: [-7.5, -7.5, -8.5, -8.0]
     balance_poles_imag: [2.0, -2.0, 0.0, 0.0]
     balance_K: [0.0, 0.0, 0.0, 0.0]

@@ -6,7 +6,54 @@ import pytest
 
 from pendubot_model import load_plant
 from pendubot_control import sim
+from pendubot_control.parameters import ControllerConfig
 from pendubot_control.state_machine import PendubotController
+
+
+def _swing(rig, rate=500.0, target="top", T=5.0, plant_true=None, **extra):
+    p = load_plant(rig)
+    extra.update({"rate": rate, "target": target})
+    c = PendubotController(p, ControllerConfig.for_plant(rig, extra))
+    r = sim.run(p, c, T=T, plant_true=plant_true)
+    return p, c, r
+
+
+@pytest.mark.parametrize("rig", ["kourtikakis2014", "quanser_mck"])
+def test_other_rigs_top_swingup_with_overlay(rig):
+    """config/controller/<rig>.yaml on top of the defaults (as pendubot up passes it)."""
+    p, c, r = _swing(rig)
+    ts = sim.settled_time(r, c.setpoint[0])
+    assert ts is not None and ts < 5.0
+    assert r["mode"][-1] == "balance"
+    assert max(abs(u) for u in r["u"]) <= p.u_max
+
+
+def test_block_mid_with_default_method():
+    """Default config (energy method): toward mid it uses the thesis trajectory + energy."""
+    p, c, r = _swing("block1996_energy", target="mid")
+    ts = sim.settled_time(r, c.setpoint[0])
+    assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"
+
+
+def test_overlay_loader():
+    assert ControllerConfig.for_plant("block1996_energy").catch_window == "thesis"
+    assert ControllerConfig.for_plant("quanser_mck").catch_window == "lqr"
+    assert ControllerConfig.for_plant("kourtikakis2014", {"rate": 200.0}).rate == 200.0
+
+
+def test_lqr_catch_level_set():
+    """The cost-to-go catch: inside the level set the linear law stays below the limit."""
+    import numpy as np
+
+    p = load_plant("quanser_mck")
+    c = PendubotController(p, ControllerConfig.for_plant("quanser_mck"))
+    sw = c._b.switch
+    P, lev = np.array(sw.P), sw.level
+    K = np.array(c._b.K)
+    # the largest |K e| on {e' P e = lev} is sqrt(lev K P^-1 K')
+    assert math.sqrt(lev * K @ np.linalg.solve(P, K)) <= 0.9 * p.u_max + 1e-9
+    assert sw.can_catch([0.0, 0.0, 0.0, 0.0], 0.0)
+    assert not sw.can_catch([0.5, 0.0, 0.0, 0.0], 0.0)
 
 
 @pytest.mark.parametrize("rate", [200.0, 500.0, 1250.0])
@@ -80,7 +127,9 @@ def test_estimators_track_velocity():
 def test_excitation_and_idle():
     p = load_plant("block1996_energy")
     c = PendubotController(p, {"start_mode": "excitation", "excitation_type": "step"})
-    assert c.step(0.0, (0.0, 0.0)).u == pytest.approx(2.5)
+    assert c.step(0.0, (0.0, 0.0)).u == pytest.approx(2.5, rel=1e-3)
+    q = PendubotController(load_plant("quanser_mck"), {"start_mode": "excitation"})
+    assert q.step(0.0, (0.0, 0.0)).u < 0.2  # gravity-scaled, not 0.25 * 9.5 N*m
     c.set_mode("idle")
     assert c.step(0.002, (0.0, 0.0)).u == 0.0
     with pytest.raises(ValueError):

@@ -14,6 +14,7 @@ setup(
         ('share/' + package_name + '/launch', glob('launch/*.py')),
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/config/plants', glob('config/plants/*.yaml')),
+        ('share/' + package_name + '/config/controller', glob('config/controller/*.yaml')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

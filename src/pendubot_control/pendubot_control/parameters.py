@@ -83,7 +83,9 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     # --- swing-up ------------------------------------------------------------------------
     _P("swingup_method", "energy", "string",
        "pfl: collocated PFL + trajectory (thesis ch. 5); energy: PFL with an energy-pumping "
-       "outer loop (Spong-style)", choices=("pfl", "energy")),
+       "outer loop (Spong-style; toward mid: the thesis mid trajectory + energy term); "
+       "lyapunov: Fantoni-Lozano-Spong 2000 energy law (experimental)",
+       choices=("pfl", "energy", "lyapunov")),
     _P("pfl_top_kp", 150.0, "double", "PFL outer-loop Kp toward top (thesis 150)",
        range=(0.0, 1e4, 0.0)),
     _P("pfl_top_kd", 21.7, "double", "PFL outer-loop Kd toward top (thesis 21.7)",
@@ -111,8 +113,22 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        range=(0.0, 1e4, 0.0)),
     # --- switching -----------------------------------------------------------------------
     _P("catch_window", "thesis", "string",
-       "swing-up -> balance test: thesis (|dq1e|<0.10, |dq2e|<0.20 rad, ch. 7), kourtikakis "
-       "(0.35, 0.45), custom (catch_q1, catch_q2)", choices=("thesis", "kourtikakis", "custom")),
+       "swing-up -> balance test: lqr (cost-to-go e'Pe of the sampled balance loop below the "
+       "level set where the law stays unsaturated and |angle errors| < catch_angle, times "
+       "catch_level), thesis (|q1e|<0.10, |q2e|<0.20 rad, ch. 7), kourtikakis (0.35, 0.45), "
+       "custom (catch_q1, catch_q2)", choices=("lqr", "thesis", "kourtikakis", "custom")),
+    _P("catch_level", 1.0, "double",
+       "lqr catch: fraction of the unsaturated level set used", range=(0.0, 100.0, 0.0)),
+    _P("catch_angle", 0.3, "double",
+       "lqr catch: angle-error bound of the level set, rad (also the weight 1/angle^2)",
+       range=(0.01, 1.5, 0.0)),
+    _P("catch_velocity", 3.0, "double",
+       "lqr catch: velocity weight 1/velocity^2 of the cost-to-go, rad/s",
+       range=(0.01, 100.0, 0.0)),
+    _P("catch_window_mid", "kourtikakis", "string",
+       "catch test used when the setpoint is on the mid side (the PFL mid trajectory arrives "
+       "with more residual motion than the thesis window admits)",
+       choices=("lqr", "thesis", "kourtikakis", "custom")),
     _P("catch_q1", 0.10, "double", "custom window |q1 - q1_sp| bound, rad", range=(0.0, 3.2, 0.0)),
     _P("catch_q2", 0.20, "double", "custom window |q2 - q2_sp| bound, rad", range=(0.0, 3.2, 0.0)),
     _P("catch_u_fraction", 0.9, "double",
@@ -133,7 +149,10 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     _P("balance_Q", [1.0, 1.0, 0.0, 0.0], "double_array",
        "LQR state weights, project order [q1, q2, dq1, dq2] (thesis diag(1,0,1,0) reordered)",
        length=(4,), range=(0.0, 1e6, 0.0)),
-    _P("balance_R", 1.0, "double", "LQR input weight", range=(1e-9, 1e9, 0.0)),
+    _P("balance_R", float("nan"), "double",
+       "LQR input weight; nan = automatic: the thesis's R = 1 (V^-2, Block's rig) scaled by "
+       "(5.1724 V / (g0 (theta4 + theta5)))^2, i.e. the same weight relative to each rig's "
+       "gravity torque (1.0 on block1996_*)", range=(1e-9, 1e9, 0.0), nan_ok=True),
     _P("balance_poles_real", [-7.5, -7.5, -8.5, -8.0], "double_array",
        "place/acker: real parts of the 4 continuous poles (seed 001)", length=(4,),
        range=(-1e4, -1e-6, 0.0)),
@@ -157,8 +176,8 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        "step (thesis v = 2.5 V), sine (0.5 sin 7.7t), chirp (f0 -> f1 linear)",
        choices=("step", "sine", "chirp")),
     _P("excitation_amplitude", float("nan"), "double",
-       "plant unit; nan = 0.25 u_max (step) / 0.05 u_max (sine, chirp): the thesis's "
-       "2.5 V and 0.5 V of its 10 V", range=(0.0, 1e3, 0.0), nan_ok=True),
+       "plant unit; nan = excitation.thesis_amplitude: the thesis's 2.5 V (step) / 0.5 V "
+       "(sine, chirp) scaled by the rig's gravity torque theta4 g0", range=(0.0, 1e3, 0.0), nan_ok=True),
     _P("excitation_frequency", 7.7, "double", "sine angular frequency, rad/s (thesis 7.7)",
        range=(0.0, 1e4, 0.0)),
     _P("chirp_f0", 0.2, "double", "chirp start frequency, Hz", range=(0.0, 500.0, 0.0)),
@@ -266,6 +285,55 @@ class ControllerConfig:
 
     def __repr__(self) -> str:
         return f"ControllerConfig({self._v!r})"
+
+    @classmethod
+    def for_plant(cls, name: str, values: Optional[Mapping[str, Any]] = None
+                  ) -> "ControllerConfig":
+        """The node's configuration for plant ``name`` as ``pendubot up`` runs it: the defaults,
+        then the per-plant overlay config/controller/<name>.yaml (if any; the same file the
+        node gets as a second --params-file), then ``values``."""
+        d = dict(overlay(name))
+        d.update(values or {})
+        d["plant"] = name
+        return cls(d)
+
+
+def overlay_path(name: str):
+    """config/controller/<name>.yaml (installed share dir first, then the source tree), or
+    None when the plant has no overlay."""
+    from pathlib import Path
+
+    cands = []
+    try:
+        from pendubot_model.params import config_dir
+
+        cands.append(config_dir() / "controller" / f"{name}.yaml")
+    except Exception:
+        pass
+    for parent in Path(__file__).resolve().parents:
+        if (parent / "config" / "plants").is_dir():
+            cands.append(parent / "config" / "controller" / f"{name}.yaml")
+            break
+    for c in cands:
+        if c.is_file():
+            return c
+    return None
+
+
+def overlay(name: str) -> Dict[str, Any]:
+    """The ros__parameters of the per-plant overlay (``{}`` when there is none)."""
+    import yaml
+
+    path = overlay_path(name)
+    if path is None:
+        return {}
+    with open(path) as fh:
+        data = yaml.safe_load(fh) or {}
+    params = dict(data.get("controller", {}).get("ros__parameters", {}))
+    for k in params:
+        if k not in SPECS:
+            raise ValueError(f"{path}: unknown parameter {k!r}")
+    return params
 
 
 def _cross_check(v: Dict[str, Any]) -> None:

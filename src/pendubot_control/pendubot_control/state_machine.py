@@ -24,13 +24,30 @@ from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
 
 from pendubot_model import energy_top
 
+from . import excitation
 from .balance import BalanceController, error, thesis_gain_to_project
 from .estimator import make_estimator
 from .parameters import MODES, ControllerConfig, SPECS
 from .scheduling import GainScheduler, check_setpoint
 from .suboptimal import SubOptimal
-from .swingup import EnergySwingup, PFLSwingup, lift_nearest
-from .switching import SwitchLogic, dither
+from .swingup import EnergySwingup, LyapunovEnergySwingup, PFLSwingup, lift_nearest
+LYAP = [6.0, 0.7, 0.8]
+from .switching import SwitchLogic, catch_ellipsoid, dither
+
+# gravity torque g0 (theta4 + theta5) of Block's energy-method parameters, V: the reference
+# that scales the thesis's balance R = 1 to another rig (balance_R = nan)
+# toward mid the energy method cannot start from hanging at rest (q1 = q1d, E = 0 give
+# v = 0): it uses the thesis's mid trajectory with this energy-regulating term instead
+MID_ENERGY_KE = 10.0
+THESIS_GRAVITY_TORQUE_SUM = (0.0107 + 0.0027) * 386.0
+
+
+def auto_balance_R(plant, R: float) -> float:
+    """balance_R, with nan = the thesis's R = 1 scaled by (5.1724 / (g0 (th4 + th5)))^2."""
+    if not math.isnan(R):
+        return R
+    th = plant.theta
+    return (THESIS_GRAVITY_TORQUE_SUM / (plant.gravity * (th[3] + th[4]))) ** 2
 
 MODE_IDS = {"idle": 0, "swingup": 1, "balance": 2, "suboptimal": 3, "excitation": 4, "fault": 5}
 
@@ -77,7 +94,7 @@ class _Built:
             self.sched.margin = cfg.setpoint_margin
         else:
             self.sched = GainScheduler(p, method=cfg.balance_method, Ts=Ts, Q=cfg.balance_Q,
-                                       R=cfg.balance_R, poles=poles, margin=cfg.setpoint_margin,
+                                       R=auto_balance_R(p, cfg.balance_R), poles=poles, margin=cfg.setpoint_margin,
                                        K_explicit=K_exp)
         # raises ValueError (uncontrollable / design failure) -> update refused
         self.x_sp, self.u_eq, self.K = self.sched.setpoint(q1s, br)
@@ -90,11 +107,21 @@ class _Built:
         else:
             self.pfl = PFLSwingup(p, "mid", cfg.pfl_mid_kp, cfg.pfl_mid_kd,
                                   cfg.pfl_mid_amplitude, cfg.pfl_mid_frequency,
-                                  ke=cfg.pfl_energy_ke)
+                                  ke=cfg.pfl_energy_ke or (MID_ENERGY_KE if
+                                                           cfg.swingup_method == "energy" else 0.0))
         self.energy_sw = EnergySwingup(p, cfg.energy_kp, cfg.energy_kd, cfg.energy_ke)
+        self.lyap = LyapunovEnergySwingup(p, LYAP[0], LYAP[1], LYAP[2])
         self.settle = EnergySwingup(p, 16.0, 6.0, 4.0)  # toward hanging at rest, E_sp = 0
-        self.switch = SwitchLogic(cfg.catch_window, cfg.catch_q1, cfg.catch_q2,
+        win = cfg.catch_window if self.kind == "top" else cfg.catch_window_mid
+        self.switch = SwitchLogic(win, cfg.catch_q1, cfg.catch_q2,
                                   cfg.catch_u_fraction, p.u_max, cfg.fall_q1, cfg.fall_q2)
+        if win == "lqr":
+            try:
+                P, lev = catch_ellipsoid(p, self.x_sp, self.u_eq, self.K, Ts, cfg.catch_angle,
+                                         cfg.catch_velocity, cfg.catch_u_fraction * p.u_max)
+            except (ValueError, ArithmeticError) as exc:
+                raise ValueError(f"catch_window lqr: {exc}") from exc
+            self.switch.set_ellipsoid(P, cfg.catch_level * lev)
         same_sub = (old is not None and old.sp_q1 == q1s and old.sp_branch == br and all(
             old.cfg[k] == cfg[k] for k in ("suboptimal_Q", "suboptimal_R", "suboptimal_kE")))
         if same_sub:
@@ -111,8 +138,11 @@ class _Built:
             cfg.estimator, p, cfg.kalman_accel_noise, cfg.kalman_use_model)
         A = cfg.excitation_amplitude
         if math.isnan(A):
-            A = (0.25 if cfg.excitation_type == "step" else 0.05) * p.u_max
+            A = excitation.thesis_amplitude(cfg.excitation_type, p)
         self.exc_amp = A
+        self.exc_signal = excitation.signal(
+            cfg.excitation_type, A, u_max=p.u_max, frequency=cfg.excitation_frequency,
+            f0=cfg.chirp_f0, f1=cfg.chirp_f1, chirp_duration=cfg.chirp_duration)
 
 
 class PendubotController:
@@ -287,10 +317,14 @@ class PendubotController:
 
     def _swingup(self, t, x, E, E_sp, b: _Built) -> float:
         cfg = b.cfg
-        if cfg.swingup_method == "energy":
+        if cfg.swingup_method == "energy" and b.kind == "top":
             self._phase = "swing"
             b.energy_sw.q1f = b.sp_q1
             return b.energy_sw(t, x, E, E_sp)[0]
+        if cfg.swingup_method == "lyapunov":
+            self._phase = "swing"
+            b.lyap.q1f = b.sp_q1
+            return b.lyap(t, x, E, E_sp)[0]
         # PFL: starts from hanging at rest; otherwise settle first
         at_rest = (E < 0.01 * self.E_top and abs(math.remainder(x[0], 2 * math.pi)) < 0.15
                    and abs(x[2]) < 0.5 and abs(x[3]) < 0.5)
@@ -312,14 +346,4 @@ class PendubotController:
         return u
 
     def _excitation(self, tau: float, b: _Built) -> float:
-        cfg = b.cfg
-        A = b.exc_amp
-        if cfg.excitation_type == "step":
-            return A
-        if cfg.excitation_type == "sine":
-            return A * math.sin(cfg.excitation_frequency * tau)
-        T = cfg.chirp_duration
-        tt = tau % T
-        f0, f1 = cfg.chirp_f0, cfg.chirp_f1
-        phase = 2 * math.pi * (f0 * tt + 0.5 * (f1 - f0) / T * tt * tt)
-        return A * math.sin(phase)
+        return b.exc_signal(tau)

@@ -134,3 +134,54 @@ class EnergySwingup:
         q1f = lift_nearest(self.q1f, x[0])
         v = -self.kd * x[2] - self.kp * (x[0] - q1f) + self.ke * (E_sp - E) / self.E_scale * x[2]
         return pfl_input(self.k, x, v), q1f
+
+
+def pfl_terms(k: tuple, x: Sequence[float]) -> Tuple[float, float]:
+    """(d_bar, h_bar) with u = d_bar q1'' + h_bar (collocated reduction; pfl_input)."""
+    th1, th2, th3, a, b, fv1, fv2, fc1, fc2, ieps = k
+    q1, q2, dq1, dq2 = x
+    c2 = math.cos(q2)
+    hs = th3 * math.sin(q2)
+    s12 = b * math.sin(q1 + q2)
+    h1 = -hs * dq2 * (2.0 * dq1 + dq2) + a * math.sin(q1) + s12 + fv1 * dq1
+    h2 = hs * dq1 * dq1 + s12 + fv2 * dq2
+    if fc1:
+        h1 += fc1 * math.tanh(dq1 * ieps)
+    if fc2:
+        h2 += fc2 * math.tanh(dq2 * ieps)
+    d11 = th1 + th2 + 2.0 * th3 * c2
+    d12 = th2 + th3 * c2
+    return d11 - d12 * d12 / th2, h1 - d12 * h2 / th2
+
+
+class LyapunovEnergySwingup:
+    """Fantoni, Lozano & Spong (2000) energy-based Pendubot swing-up, PFL form.
+
+    V = kE/2 (E - E_sp)^2 + kD/2 q1'^2 + kP/2 (q1 - q1d)^2. With u = d_bar v + h_bar (the
+    collocated reduction), dV/dt = q1' [kE E~ u + kD v + kP q1~]; choosing
+        v = (-kV q1' - kP q1~ - kE E~ h_bar) / (kD + kE E~ d_bar)
+    gives dV/dt = -kV q1'^2 <= 0: the closed loop converges to q1 = q1d, q1' = 0, E = E_sp,
+    i.e. link 2 on its homoclinic orbit through upright (catch it there). Normalised here:
+    kE = c_e kD / (E_top * d_bar_max) with d_bar_max = theta1 so the denominator stays
+    >= kD (1 - c_e) > 0 for E >= 0; kP = wp^2 kD, kV = 2 zeta wp kD.
+    """
+
+    def __init__(self, plant, wp: float, zeta: float, c_e: float):
+        from pendubot_model import energy_top
+
+        self.k = scalar_params(plant)
+        self.th1 = plant.theta[0]
+        self.E_scale = energy_top(plant)
+        self.wp, self.zeta, self.c_e = wp, zeta, c_e
+        self.q1f = 0.0
+
+    def __call__(self, t: float, x: Sequence[float], E: float, E_sp: float) -> Tuple[float, float]:
+        q1f = lift_nearest(self.q1f, x[0])
+        db, hb = pfl_terms(self.k, x)
+        en = self.c_e * (E - E_sp) / self.E_scale / self.th1
+        num = -2.0 * self.zeta * self.wp * x[2] - self.wp ** 2 * (x[0] - q1f) - en * hb
+        den = 1.0 + en * db
+        if den < 0.05:
+            den = 0.05
+        v = num / den
+        return db * v + hb, q1f

@@ -7,6 +7,11 @@ Errors e = x - x_sp with wrapped angles, project order [q1, q2, dq1, dq2].
 * window 'kourtikakis' (seed 001): |theta1 - theta1d| <= 0.35, |theta2 - theta2d| <= 0.45,
   with the same |u| condition.
 * window 'custom': catch_q1, catch_q2.
+* window 'lqr' (default): catch when the cost-to-go e' P e of the sampled balance loop is
+  below a level set on which the linear law stays unsaturated and the angle errors stay
+  below catch_angle (``catch_ellipsoid``), scaled by catch_level; plus the |u| condition.
+  Plant-independent: the test follows the gains and the torque limit of each rig, instead of
+  fixed angle windows that ignore the velocities.
 * fall-back when |e_q1| > fall_q1 or |e_q2| > fall_q2 (seed 001 turns the motor off at
   |theta1 - theta1d| > 1 rad).
 """
@@ -17,21 +22,65 @@ import math
 WINDOWS = {"thesis": (0.10, 0.20), "kourtikakis": (0.35, 0.45)}
 
 
+def catch_ellipsoid(plant, x_eq, u_eq, K, Ts, angle=0.3, velocity=3.0, u_lim=None):
+    """(P, level) of the cost-to-go catch test 'lqr': V(e) = e' P e with P the discrete
+    Lyapunov matrix of the SAMPLED closed loop Ad - Bd K (ZOH at Ts, linearised at x_eq)
+    for the weight diag(1/angle^2, 1/angle^2, 1/velocity^2, 1/velocity^2). The level
+    c = min(c_u, c_q): inside {V <= c} the linear law never asks more than u_lim - |u_eq|
+    (c_u = (u_lim - |u_eq|)^2 / (K P^-1 K')) and both angle errors stay below ``angle``
+    (c_q = angle^2 / (P^-1)_ii), where the linearisation holds. The ellipsoid is invariant
+    for the unsaturated linear closed loop, so a catch inside it needs no saturation."""
+    import numpy as np
+    import scipy.linalg
+    from pendubot_model import linearize
+
+    from .design import zoh
+
+    A, B = linearize(plant, x_eq, u_eq)[:2]
+    Ad, Bd = zoh(np.asarray(A, float), np.asarray(B, float).reshape(4, 1), Ts)
+    Kr = np.asarray(K, float).reshape(1, 4)
+    Acl = Ad - Bd @ Kr
+    if max(abs(np.linalg.eigvals(Acl))) >= 1.0:
+        raise ValueError("balance gain does not stabilise the sampled linearisation")
+    W = np.diag([angle ** -2, angle ** -2, velocity ** -2, velocity ** -2])
+    P = scipy.linalg.solve_discrete_lyapunov(Acl.T, W)
+    Pi = np.linalg.inv(P)
+    lim = (u_lim if u_lim is not None else plant.u_max) - abs(u_eq)
+    c_u = lim * lim / float((Kr @ Pi @ Kr.T)[0, 0]) if lim > 0 else 0.0
+    c_q = min(angle * angle / Pi[0, 0], angle * angle / Pi[1, 1])
+    return P, min(c_u, c_q)
+
+
 class SwitchLogic:
     def __init__(self, window: str = "thesis", catch_q1: float = 0.10, catch_q2: float = 0.20,
                  u_fraction: float = 0.9, u_max: float = 10.0, fall_q1: float = 1.0,
                  fall_q2: float = 1.0):
-        if window == "custom":
+        self.P, self.level = None, 0.0
+        if window == "lqr":
+            self.tol = (math.inf, math.inf)
+        elif window == "custom":
             self.tol = (catch_q1, catch_q2)
         elif window in WINDOWS:
             self.tol = WINDOWS[window]
         else:
-            raise ValueError(f"catch_window: thesis, kourtikakis or custom; got {window!r}")
+            raise ValueError(f"catch_window: lqr, thesis, kourtikakis or custom; got {window!r}")
         self.u_lim = u_fraction * u_max
         self.fall = (fall_q1, fall_q2)
 
+    def set_ellipsoid(self, P, level: float) -> None:
+        """Use the cost-to-go test e' P e < level (window 'lqr'; see catch_ellipsoid)."""
+        self.P = [[float(v) for v in row] for row in P]
+        self.level = float(level)
+
+    def cost(self, e) -> float:
+        P = self.P
+        return sum(e[i] * P[i][j] * e[j] for i in range(4) for j in range(4))
+
     def can_catch(self, e, u_balance: float) -> bool:
-        return abs(e[0]) < self.tol[0] and abs(e[1]) < self.tol[1] and abs(u_balance) < self.u_lim
+        if not (abs(e[0]) < self.tol[0] and abs(e[1]) < self.tol[1]
+                and abs(u_balance) < self.u_lim):
+            return False
+        return self.P is None or self.cost(e) < self.level
 
     def has_fallen(self, e) -> bool:
         return abs(e[0]) > self.fall[0] or abs(e[1]) > self.fall[1]

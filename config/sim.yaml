@@ -1,0 +1,14 @@
+# Simulator node `sim` (pendubot_sim/sim_node.py, docs/sim.md).
+sim:
+  ros__parameters:
+    plant: block1996_energy       # config/plants/<name>.yaml; read-only
+    step_rate: 1000.0             # Hz, RK4 step
+    publish_rate: 0.0             # Hz; 0 = 1/plant.sample_period (what the rig publishes)
+    publish_velocity: false       # the rig publishes no velocity
+    command_timeout: 0.012        # s: zero torque when no effort_command for this long
+    initial_state: [0.0, 0.0, 0.0, 0.0]   # hanging down
+    publish_clock: false
+    real_time_factor: 1.0         # != 1 needs publish_clock: true
+    max_catchup: 0.05             # s
+    inject_nan_at: -1.0           # s of sim time; < 0 = no fault injection
+    diagnostics_period: 1.0       # s

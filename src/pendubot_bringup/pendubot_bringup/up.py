@@ -1,0 +1,332 @@
+"""``pendubot up``: start the node graph as separate processes, watch it, summarise the run.
+
+    pendubot up [--plant NAME] [--target top|mid] [--duration S] [--headless]
+                [--setpoints q1,q1,...] [--record DIR] [--domain-id N]
+
+Starts ``sim``, ``supervisor`` and ``controller`` (the same executables and ``--ros-args``
+``ros2 run`` would use; parameters from config/<node>.yaml plus ``-p plant:=NAME`` etc.),
+optionally the bag recorder, and watches ``controller/state`` and ``joint_states`` from a node
+of its own. At the end (duration, Ctrl-C, or a dead child) it stops the children (SIGINT,
+then SIGTERM/SIGKILL after a grace period) and prints a one-line JSON summary as its LAST
+line of stdout. Children's output goes to stderr (or DIR/logs with --record).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import sys
+import time
+from typing import List, Optional
+
+from pendubot_bringup.graph import Graph, config_file, ros_env, start_sim_graph
+
+MODE_BALANCE = 2
+BALANCED_TOL = 0.2   # rad, "within 0.2 rad of the setpoint"
+HOLD_S = 1.0         # s in balance within BALANCED_TOL for a setpoint to count as held
+
+
+def _wrap(a: float) -> float:
+    w = math.remainder(a, 2.0 * math.pi)
+    return math.pi if w == -math.pi else w
+
+
+def _sec(stamp) -> float:
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+class RunStats:
+    """What the summary needs, fed from joint_states and controller/state (pure)."""
+
+    def __init__(self):
+        self.t_first: Optional[float] = None   # stamp of the first joint sample
+        self.t_last: Optional[float] = None
+        self.q = None
+        self.max_abs_u = 0.0
+        self.samples = 0
+        self.mode_id = None
+        self.mode = ''
+        self.x_setpoint = None
+        self.balance_since: Optional[float] = None  # stamp of the latest entry into balance
+        self.held: List[float] = []
+        self._hold_key = None
+        self._hold_start = None
+        self.efforts = []  # (stamp, effort) for fault tests
+
+    def joint_state(self, stamp: float, position, effort, keep_efforts=False):
+        if self.t_first is None:
+            self.t_first = stamp
+        self.t_last = stamp
+        self.samples += 1
+        if len(position) >= 2:
+            self.q = [float(position[0]), float(position[1])]
+        if len(effort) >= 1 and math.isfinite(effort[0]):
+            self.max_abs_u = max(self.max_abs_u, abs(float(effort[0])))
+        if keep_efforts and len(effort) >= 1:
+            self.efforts.append((stamp, float(effort[0])))
+
+    def controller_state(self, stamp: float, mode_id: int, mode: str, x_setpoint):
+        if mode_id == MODE_BALANCE and self.mode_id != MODE_BALANCE:
+            self.balance_since = stamp
+        elif mode_id != MODE_BALANCE:
+            self.balance_since = None
+        self.mode_id, self.mode = mode_id, mode
+        self.x_setpoint = [float(v) for v in x_setpoint]
+        if self.within_tol():
+            key = round(self.x_setpoint[0], 4)
+            if key != self._hold_key:
+                self._hold_key, self._hold_start = key, stamp
+            elif stamp - self._hold_start >= HOLD_S and key not in self.held:
+                self.held.append(key)
+        else:
+            self._hold_key = None
+
+    def within_tol(self) -> bool:
+        if self.mode_id != MODE_BALANCE or self.q is None or self.x_setpoint is None:
+            return False
+        return all(math.isfinite(self.q[i]) and abs(_wrap(self.q[i] - self.x_setpoint[i])) < BALANCED_TOL
+                   for i in range(2))
+
+    def summary(self, plant: str, target: str) -> dict:
+        swing = None
+        if self.balance_since is not None and self.t_first is not None:
+            swing = round(self.balance_since - self.t_first, 4)
+        dur = (self.t_last - self.t_first) if self.t_first is not None else 0.0
+        return {
+            'swingup_s': swing,
+            'balanced': bool(self.within_tol()),
+            'max_abs_u': round(self.max_abs_u, 5),
+            'final_q': [round(v, 5) for v in self.q] if self.q else None,
+            'setpoints_held': self.held,
+            'plant': plant,
+            'target': target,
+            'duration_s': round(dur, 4),
+            'mode': self.mode,
+            'samples': self.samples,
+        }
+
+
+class Monitor:
+    """An rclpy node in this process feeding a RunStats (and optionally keeping the
+    supervisor status and every effort sample, for tests)."""
+
+    def __init__(self, name: str = 'pendubot_up', keep_efforts: bool = False, init: bool = True):
+        import rclpy
+        from rclpy.node import Node
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.signals import SignalHandlerOptions
+        from pendubot_msgs.msg import ControllerState, SupervisorStatus
+        from sensor_msgs.msg import JointState
+        self.rclpy = rclpy
+        if init:
+            rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
+        self._owns = init
+        self.node = Node(f'{name}_{os.getpid()}', start_parameter_services=False)
+        self.stats = RunStats()
+        self.status = None
+        self.statuses = []
+        self.keep = keep_efforts
+        be = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
+        rel = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        self.node.create_subscription(JointState, 'joint_states', self._js, rel)
+        self.node.create_subscription(ControllerState, 'controller/state', self._cs, rel)
+        self.node.create_subscription(SupervisorStatus, 'supervisor/status', self._ss, rel)
+        self._be = be
+        self.seen = set()  # topics that have delivered at least one message
+
+    def call(self, srv_type, name: str, request, timeout: float = 5.0):
+        """Call a service of the graph; returns the response or raises RuntimeError."""
+        client = self.node.create_client(srv_type, name)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                raise RuntimeError(f'service {name} not available')
+            future = client.call_async(request)
+            self.spin_for(timeout, until=future.done)
+            if not future.done():
+                raise RuntimeError(f'no answer from {name}')
+            return future.result()
+        finally:
+            self.node.destroy_client(client)
+
+    def wait_connected(self, timeout: float, subscribers: int, dead=lambda: False) -> bool:
+        """Until every stream has delivered and joint_states has `subscribers` subscribers
+        (discovery of a new process takes seconds on a loaded machine)."""
+        def ready():
+            return ({'joint_states', 'controller/state', 'supervisor/status'} <= self.seen
+                    and self.node.count_subscribers('joint_states') >= subscribers) or dead()
+        return self.spin_for(timeout, until=ready) and not dead()
+
+    def restart_stats(self):
+        self.stats = RunStats()
+
+    def _js(self, m):
+        self.seen.add('joint_states')
+        self.stats.joint_state(_sec(m.header.stamp), m.position, m.effort, self.keep)
+
+    def _cs(self, m):
+        self.seen.add('controller/state')
+        self.stats.controller_state(_sec(m.header.stamp), m.mode_id, m.mode, m.x_setpoint)
+
+    def _ss(self, m):
+        self.seen.add('supervisor/status')
+        self.status = m
+        if self.keep:
+            self.statuses.append(m)
+
+    def spin_for(self, seconds: float, until=None) -> bool:
+        end = time.time() + seconds
+        while time.time() < end:
+            self.rclpy.spin_once(self.node, timeout_sec=0.02)
+            if until is not None and until():
+                return True
+        return until() if until is not None else True
+
+    def close(self):
+        self.node.destroy_node()
+        if self._owns:
+            self.rclpy.try_shutdown()
+
+
+def parse_setpoints(text: Optional[str]) -> List[float]:
+    if not text:
+        return []
+    try:
+        return [float(v) for v in text.split(',') if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f'--setpoints: comma-separated numbers, got {text!r}')
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='pendubot up', description=__doc__.splitlines()[0])
+    p.add_argument('--plant', default='block1996_energy')
+    p.add_argument('--target', choices=('top', 'mid'), default='top')
+    p.add_argument('--duration', type=float, default=20.0, help='run time, s (wall); 0 = until Ctrl-C')
+    p.add_argument('--headless', action='store_true', help='no periodic status lines on stderr')
+    p.add_argument('--setpoints', type=parse_setpoints, default=[],
+                   help='q1 values to cycle through once balanced (supervisor)')
+    p.add_argument('--cycle-period', type=float, default=4.0,
+                   help='s each setpoint is held (with --setpoints)')
+    p.add_argument('--setpoint-step', type=float, default=0.0, help='rad per step toward a setpoint; 0 = jump')
+    p.add_argument('--record', metavar='DIR', help='record all topics to DIR/bag; logs in DIR/logs')
+    p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID for the graph (and this monitor)')
+    p.add_argument('--startup-timeout', type=float, default=30.0, help='s to wait for the first joint sample')
+    p.add_argument('-p', '--param', action='append', default=[], metavar='NODE.NAME=VALUE',
+                   help='extra parameter override, e.g. sim.publish_velocity=true (repeatable)')
+    return p
+
+
+def _extra_params(items):
+    import yaml
+    out = {'sim': {}, 'supervisor': {}, 'controller': {}}
+    for it in items:
+        try:
+            key, value = it.split('=', 1)
+            node, name = key.split('.', 1)
+            out[node][name] = yaml.safe_load(value)
+        except (ValueError, KeyError):
+            raise SystemExit(f'pendubot up: bad -p {it!r} (want NODE.NAME=VALUE, NODE in sim/supervisor/controller)')
+    return out
+
+
+def run(args, log=None) -> dict:
+    """Run the graph per parsed args; returns the summary dict (with 'dead' and 'bag')."""
+    log = log or (lambda msg: print(f'[up] {msg}', file=sys.stderr, flush=True))
+    if args.domain_id is not None:
+        os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
+    env = ros_env(localhost=os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST') == 'LOCALHOST')
+    log_dir = os.path.join(args.record, 'logs') if args.record else None
+    extra = _extra_params(args.param)
+    sup = dict(extra['supervisor'])
+    if args.setpoints:
+        sup.setdefault('cycle_period', float(args.cycle_period))
+        sup.setdefault('setpoint_step', float(args.setpoint_step))
+    graph = Graph(env=env, log_dir=log_dir)
+    bag = None
+    stop_reason = 'duration'
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
+
+    old_term = signal.signal(signal.SIGTERM, on_term)
+    mon = Monitor()
+    dead = []
+    try:
+        if args.record:
+            try:
+                from pendubot_bringup.graph import node_command  # noqa: F401
+                from pendubot_bringup.paths import find_executable
+                exe = find_executable('pendubot_bringup', 'bag_recorder')
+                bag = os.path.join(args.record, 'bag')
+                os.makedirs(args.record, exist_ok=True)
+                graph.start('bag_recorder', [str(exe), '-a', '-o', bag])
+            except FileNotFoundError as exc:
+                log(f'not recording: {exc}')
+                bag = None
+        # The controller starts idle; the trial begins once every process has discovered
+        # every other (so nothing of the run is lost to discovery): the sim is reset to
+        # hanging down, then the controller is switched to swing-up.
+        start_mode = extra['controller'].pop('start_mode', 'swingup')
+        start_sim_graph(graph, args.plant, args.target, args.setpoints,
+                        sim_params=extra['sim'],
+                        controller_params={**extra['controller'], 'start_mode': 'idle'},
+                        supervisor_params=sup)
+        log(f'started {", ".join(f"{n} (pid {c.pid})" for n, c in graph.children.items())}')
+        # joint_states subscribers: controller, supervisor, this monitor (+ the recorder)
+        if not mon.wait_connected(args.startup_timeout, 4 if bag else 3, dead=graph.dead):
+            raise RuntimeError(f'graph not connected within {args.startup_timeout} s'
+                               + (f' (dead: {graph.dead()})' if graph.dead() else ''))
+        from pendubot_msgs.srv import ResetState, SetMode
+        initial = extra['sim'].get('initial_state', [0.0, 0.0, 0.0, 0.0])
+        reset = mon.call(ResetState, 'sim/reset', ResetState.Request(x=[float(v) for v in initial]))
+        if not reset.success:
+            raise RuntimeError(f'sim/reset refused: {reset.message}')
+        mon.spin_for(0.1)
+        mon.restart_stats()
+        answer = mon.call(SetMode, 'controller/set_mode', SetMode.Request(mode=start_mode))
+        if not answer.success:
+            raise RuntimeError(f'controller/set_mode {start_mode} refused: {answer.message}')
+        log(f'trial started: {start_mode} toward {args.target}')
+        t_end = time.time() + args.duration if args.duration > 0 else math.inf
+        next_print = time.time() + 1.0
+        while time.time() < t_end:
+            mon.spin_for(0.05)
+            nd = graph.newly_dead()
+            if nd:
+                for n, rc in nd:
+                    log(f'child {n} died (exit code {rc}); see {graph[n].log or "stderr"}')
+                dead += nd
+                stop_reason = 'dead child'
+                break
+            if not args.headless and time.time() >= next_print:
+                next_print += 1.0
+                s = mon.stats
+                log(f't={s.t_last - s.t_first:6.2f} s  mode={s.mode or "-":9s} q={s.q}  '
+                    f'sp={s.x_setpoint[:2] if s.x_setpoint else None}')
+    except KeyboardInterrupt:
+        stop_reason = 'interrupted'
+    except RuntimeError as exc:
+        stop_reason = str(exc)
+        log(stop_reason)
+    finally:
+        summary = mon.stats.summary(args.plant, args.target)
+        rcs = graph.stop()
+        mon.close()
+        signal.signal(signal.SIGTERM, old_term)
+    summary['stop'] = stop_reason
+    summary['dead'] = [n for n, _ in dead]
+    summary['exit_codes'] = rcs
+    summary['bag'] = bag if bag and os.path.isdir(bag) else None
+    return summary
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(list(sys.argv[1:] if argv is None else argv))
+    summary = run(args)
+    print(json.dumps(summary), flush=True)
+    return 1 if summary['dead'] or summary['stop'] not in ('duration', 'interrupted') else 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

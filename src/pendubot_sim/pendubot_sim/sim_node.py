@@ -1,0 +1,348 @@
+"""Simulator node ``sim``: the pendubot model integrated at a fixed step in real time.
+
+Publishes what the driver publishes (docs/interfaces.md): ``joint_states`` at the rig's sample
+rate with encoder-quantised positions, the applied shoulder torque (N*m, after saturation) in
+``effort[0]``, header.stamp = the sample's time. Applies ``effort_command`` (N*m) converted to the
+plant's native unit and saturated at u_max, and applies ZERO when no command has arrived for
+``command_timeout``. All the math is pendubot_model's (Integrator = RK4, zero-order hold); this
+node is the shell: timing, topics, services, diagnostics. See docs/sim.md.
+
+Timing: one timer at ``step_rate`` on the STEADY clock. Each tick integrates as many steps as
+the wall clock demands since the start (catch-up without drift); a lag larger than
+``max_catchup`` is dropped (counted) instead of being raced through.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from pendubot_msgs.msg import EffortCommand
+from pendubot_msgs.srv import ResetState
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool
+
+from pendubot_model import Integrator, load_plant, saturate
+
+JOINT_NAMES = ['shoulder', 'elbow']
+TWO_PI = 2.0 * math.pi
+
+# name: (default, description, runtime-mutable)
+PARAMETERS = {
+    'plant': ('block1996_energy', 'plant parameter set (config/plants/<name>.yaml or a path); read-only', False),
+    'step_rate': (1000.0, 'integration rate, Hz (RK4 step h = 1/step_rate)', False),
+    'publish_rate': (0.0, 'joint_states rate, Hz; 0 = 1/plant.sample_period (the rig)', False),
+    'publish_velocity': (False, 'publish true joint velocities (the rig publishes none)', True),
+    'command_timeout': (0.012, 'apply zero when no effort_command for this long, s (sim time)', True),
+    'initial_state': ([0.0, 0.0, 0.0, 0.0], 'x0 = [q1, q2, dq1, dq2], rad and rad/s (floats)', False),
+    'publish_clock': (False, 'publish /clock (sim time) with each sample; stamps start at 0', False),
+    'real_time_factor': (1.0, 'sim seconds per wall second (> 1 faster); != 1 needs publish_clock', False),
+    'max_catchup': (0.05, 'largest lag integrated in one tick, s of sim time; more is dropped', False),
+    'inject_nan_at': (-1.0, 'fault injection: positions NaN from this sim time on (s since start; < 0 off)', True),
+    'diagnostics_period': (1.0, '/diagnostics period, s (wall)', False),
+}
+
+
+def quantise(q: float, counts_per_rev: int) -> float:
+    """Angle as an incremental encoder with counts_per_rev (after x4) reports it."""
+    step = TWO_PI / counts_per_rev
+    return round(q / step) * step
+
+
+def stamp_from_seconds(t: float) -> Time:
+    ns = int(round(t * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+class SimNode(Node):
+    def __init__(self, **kwargs):
+        super().__init__('sim', **kwargs)
+        for name, (default, desc, mutable) in PARAMETERS.items():
+            self.declare_parameter(name, default, ParameterDescriptor(
+                description=desc, read_only=(name == 'plant')))
+        gp = lambda n: self.get_parameter(n).value  # noqa: E731
+        self.plant = load_plant(gp('plant'))
+        self.integ = Integrator(self.plant)
+        step_rate = float(gp('step_rate'))
+        publish_rate = float(gp('publish_rate')) or 1.0 / self.plant.sample_period
+        self.rtf = float(gp('real_time_factor'))
+        self.publish_clock = bool(gp('publish_clock'))
+        x0 = [float(v) for v in gp('initial_state')]
+        problems = []
+        if not step_rate > 0:
+            problems.append('step_rate must be > 0')
+        if not 0 < publish_rate <= step_rate:
+            problems.append('publish_rate must be in (0, step_rate]')
+        if not self.rtf > 0:
+            problems.append('real_time_factor must be > 0')
+        if self.rtf != 1.0 and not self.publish_clock:
+            problems.append('real_time_factor != 1 needs publish_clock: true (stamps would '
+                            'not be wall time)')
+        if len(x0) != 4 or not all(math.isfinite(v) for v in x0):
+            problems.append('initial_state must be 4 finite numbers')
+        if problems:
+            raise ValueError('sim: ' + '; '.join(problems))
+        self.h = 1.0 / step_rate
+        self.step_rate = step_rate
+        self.pub_every = max(1, int(round(step_rate / publish_rate)))
+        if abs(self.pub_every * publish_rate - step_rate) > 1e-6 * step_rate:
+            self.get_logger().warn(
+                f'publish_rate {publish_rate} Hz is not step_rate/k: publishing every '
+                f'{self.pub_every} steps = {step_rate / self.pub_every:.3f} Hz')
+        self.publish_rate = step_rate / self.pub_every
+        self.max_catchup_steps = max(1, int(float(gp('max_catchup')) / self.h))
+        self.command_timeout = float(gp('command_timeout'))
+        self.publish_velocity = bool(gp('publish_velocity'))
+        self.inject_nan_at = float(gp('inject_nan_at'))
+        if self.get_parameter('use_sim_time').value:
+            self.get_logger().warn('use_sim_time is ignored by the sim: it is the clock')
+
+        # state
+        self.x = tuple(x0)
+        self.n = 0                      # steps integrated
+        self.t = 0.0                    # time of self.x, s since start (the stamp time base)
+        self.cmd_native = 0.0           # last command, native unit (unsaturated)
+        self.cmd_time = None            # self.t when it arrived
+        self.cmd_active = False
+        self.u_applied = 0.0            # native, saturated
+        self.nan_active = False
+        self.nan_fired = False
+        # statistics
+        self.late_steps = 0             # steps integrated later than one tick after due
+        self.dropped_steps = 0          # steps skipped because the lag exceeded max_catchup
+        self.commands_received = 0
+        self.bad_commands = 0
+        self.command_timeouts = 0
+        self.samples_published = 0
+        self._win = (time.monotonic(), 0, 0.0, 0, 0)   # wall, n, t, samples, dropped
+
+        # time base: stamps are epoch + self.t; epoch = ROS time now, or 0 with /clock
+        self.epoch = 0.0 if self.publish_clock else self.get_clock().now().nanoseconds * 1e-9
+
+        self.js_pub = self.create_publisher(JointState, 'joint_states', 10)
+        self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
+        self.clock_pub = self.create_publisher(ClockMsg, '/clock', 10) if self.publish_clock else None
+        self.create_subscription(EffortCommand, 'effort_command', self._on_command, 10)
+        self.create_service(ResetState, 'sim/reset', self._on_reset)
+        self.create_service(SetBool, 'sim/inject_nan', self._on_inject_nan)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self._loop_clock = Clock(clock_type=ClockType.SYSTEM_TIME) if os.environ.get("PENDUBOT_SIM_CLOCK", "system") == "system" else Clock(clock_type=ClockType.STEADY_TIME)
+        self.t0_mono = time.monotonic()
+        if not self.publish_clock:
+            self.epoch = self.get_clock().now().nanoseconds * 1e-9
+        self.create_timer(self.h, self._tick, clock=self._loop_clock)
+        self.create_timer(float(gp("diagnostics_period")), self._publish_diagnostics, clock=self._loop_clock)
+        self.get_logger().info(
+            f'plant {self.plant.name}: step {step_rate:g} Hz, joint_states {self.publish_rate:g} Hz, '
+            f'command_timeout {self.command_timeout * 1e3:g} ms, '
+            + (f'/clock at x{self.rtf:g}' if self.publish_clock else 'real time'))
+
+    # -- loop ---------------------------------------------------------------------------
+    def _tick(self):
+        due = int((time.monotonic() - self.t0_mono) * self.rtf / self.h) - self.n
+        if due <= 0:
+            return
+        if due > self.max_catchup_steps:
+            drop = due - self.max_catchup_steps
+            self.dropped_steps += drop
+            if self.publish_clock:
+                # sim time is the clock: fall behind instead of jumping
+                self.t0_mono += drop * self.h / self.rtf
+            else:
+                # stamps stay wall time: the physics pauses for `drop` steps (gap in samples)
+                self.n += drop
+                self.t = self.n * self.h
+            due = self.max_catchup_steps
+        self.late_steps += due - 1
+        for _ in range(due):
+            self._step()
+
+    def _step(self):
+        if self.cmd_time is not None and self.t - self.cmd_time <= self.command_timeout + 1e-9:
+            u = self.cmd_native
+            self.cmd_active = True
+        else:
+            if self.cmd_active:
+                self.command_timeouts += 1
+                self.cmd_active = False
+            u = 0.0
+        u = saturate(self.plant, u)
+        self.u_applied = u
+        if not self.nan_fired and 0.0 <= self.inject_nan_at <= self.t:
+            self.nan_fired = self.nan_active = True
+            self.get_logger().warn(f'fault injection: NaN positions from t = {self.t:.3f} s')
+        if self.n % self.pub_every == 0:
+            self._publish_sample(u)
+        self.x = self.integ.step(self.x, u, self.h)
+        self.n += 1
+        self.t = self.n * self.h
+
+    def _publish_sample(self, u):
+        stamp = stamp_from_seconds(self.epoch + self.t)
+        if self.clock_pub is not None:
+            self.clock_pub.publish(ClockMsg(clock=stamp))
+        msg = JointState()
+        msg.header.stamp = stamp
+        msg.name = JOINT_NAMES
+        q1, q2, dq1, dq2 = self.x
+        if self.nan_active:
+            msg.position = [math.nan, math.nan]
+        else:
+            cpr = self.plant.counts_per_rev
+            msg.position = [quantise(q1, cpr[0]), quantise(q2, cpr[1])]
+        msg.velocity = [dq1, dq2] if self.publish_velocity else []
+        msg.effort = [u * self.plant.input_gain, 0.0]
+        self.js_pub.publish(msg)
+        self.samples_published += 1
+
+    # -- inputs -------------------------------------------------------------------------
+    def _on_command(self, msg: EffortCommand):
+        e = msg.effort
+        self.commands_received += 1
+        if not math.isfinite(e):
+            self.bad_commands += 1
+            e = 0.0
+        self.cmd_native = e / self.plant.input_gain
+        self.cmd_time = self.t
+
+    def _on_reset(self, req, resp):
+        x = [float(v) for v in req.x]
+        if not all(math.isfinite(v) for v in x):
+            resp.success, resp.message = False, 'x must be finite'
+            return resp
+        self.x = tuple(x)
+        self.cmd_time = None
+        self.cmd_active = False
+        self.nan_active = False
+        self.nan_fired = True  # inject_nan_at fires once; reset clears it
+        resp.success, resp.message = True, f'state reset at t = {self.t:.3f} s'
+        self.get_logger().info(f'reset to {x}')
+        return resp
+
+    def _on_inject_nan(self, req, resp):
+        self.nan_active = bool(req.data)
+        self.nan_fired = True
+        resp.success = True
+        resp.message = 'positions NaN from the next sample' if req.data else 'NaN injection cleared'
+        self.get_logger().warn(resp.message)
+        return resp
+
+    def _on_set_parameters(self, params):
+        for p in params:
+            if p.name not in PARAMETERS:
+                continue
+            if not PARAMETERS[p.name][2]:
+                return SetParametersResult(successful=False,
+                                           reason=f'{p.name} is fixed at start: restart the sim')
+            if p.name == 'command_timeout':
+                try:
+                    v = float(p.value)
+                except (TypeError, ValueError):
+                    return SetParametersResult(successful=False, reason='command_timeout: number')
+                if not v >= 0.0:
+                    return SetParametersResult(successful=False, reason='command_timeout must be >= 0')
+        for p in params:
+            if p.name == 'command_timeout':
+                self.command_timeout = float(p.value)
+            elif p.name == 'publish_velocity':
+                self.publish_velocity = bool(p.value)
+            elif p.name == 'inject_nan_at':
+                self.inject_nan_at = float(p.value)
+                self.nan_fired = False
+        return SetParametersResult(successful=True)
+
+    # -- diagnostics --------------------------------------------------------------------
+    def _publish_diagnostics(self):
+        now = time.monotonic()
+        w0, n0, t0, s0, d0 = self._win
+        self._win = (now, self.n, self.t, self.samples_published, self.dropped_steps)
+        dt = max(now - w0, 1e-9)
+        integrated = (self.n - n0) - (self.dropped_steps - d0) * (0 if self.publish_clock else 1)
+        rate = integrated / dt
+        rtf = (self.t - t0) / dt
+        pub_rate = (self.samples_published - s0) / dt
+        nominal = self.step_rate * self.rtf
+        st = DiagnosticStatus(name='sim', hardware_id=self.plant.name)
+        finite = all(math.isfinite(v) for v in self.x)
+        if not finite or self.nan_active:
+            st.level, st.message = DiagnosticStatus.ERROR, (
+                'state not finite' if not finite else 'NaN positions injected')
+        elif self.dropped_steps > d0 or rate < 0.9 * nominal:
+            st.level, st.message = DiagnosticStatus.WARN, 'falling behind real time'
+        else:
+            st.level, st.message = DiagnosticStatus.OK, 'running'
+        age = (self.t - self.cmd_time) if self.cmd_time is not None else math.inf
+        kv = {
+            'plant': self.plant.name,
+            'sim_time': f'{self.t:.4f}',
+            'step_rate_nominal': f'{nominal:.1f}',
+            'step_rate_achieved': f'{rate:.1f}',
+            'real_time_factor_achieved': f'{rtf:.4f}',
+            'publish_rate_achieved': f'{pub_rate:.1f}',
+            'late_steps': str(self.late_steps),
+            'dropped_steps': str(self.dropped_steps),
+            'commands_received': str(self.commands_received),
+            'bad_commands': str(self.bad_commands),
+            'command_timeouts': str(self.command_timeouts),
+            'command_age': f'{age:.4f}',
+            'u_applied_nm': f'{self.u_applied * self.plant.input_gain:.4f}',
+            'x': '[' + ', '.join(f'{v:.4f}' for v in self.x) + ']',
+        }
+        st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.get_clock().now().to_msg()
+        self.diag_pub.publish(arr)
+
+
+def make_executor():
+    """EventsExecutor (lower latency and CPU, ros-on-pypi.md) unless PENDUBOT_EXECUTOR=single."""
+    import os
+    if os.environ.get('PENDUBOT_EXECUTOR', 'events') == 'single':
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+    try:
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    except Exception:  # pragma: no cover - older rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+
+
+def spin(executor):
+    """executor.spin() as a spin_once loop (EventsExecutor.spin() was seen to stall here)."""
+    while rclpy.ok():
+        executor.spin_once(timeout_sec=0.1)
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimNode()
+        executor = make_executor()
+        executor.add_node(node)
+        spin(executor)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        try:
+            rclpy.try_shutdown()
+        except Exception:  # noqa: BLE001
+            pass
+    return 0
+
+
+if __name__ == '__main__':
+    main()

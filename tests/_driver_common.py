@@ -1,0 +1,191 @@
+"""Shared helpers for tests/test_driver_*.py: the virtual Arduino and the driver as real
+processes on a real pty, and an in-test rclpy probe node."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import pytest
+
+LIB = os.path.join(sys.prefix, 'lib')
+
+
+def exe(pkg, name):
+    path = os.path.join(LIB, pkg, name)
+    if not os.access(path, os.X_OK):
+        pytest.skip(f'{pkg}/{name} not installed (run tools/setup.sh)')
+    return path
+
+
+class Proc:
+    def __init__(self, cmd, env):
+        self.p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                  stdin=subprocess.DEVNULL, text=True, start_new_session=True)
+        self.lines = []
+        self.status = []   # (monotonic, dict) from STATUS lines
+        threading.Thread(target=self._pump, daemon=True).start()
+
+    def _pump(self):
+        for line in self.p.stdout:
+            line = line.rstrip('\n')
+            if line.startswith('STATUS '):
+                self.status.append((time.monotonic(), json.loads(line[7:])))
+            else:
+                self.lines.append(line)
+
+    def wait_line(self, text, timeout=10.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if any(text in ln for ln in self.lines):
+                return True
+            time.sleep(0.02)
+        return False
+
+    def last_status(self):
+        return self.status[-1][1] if self.status else None
+
+    def status_since(self, t):
+        return [s for (ts, s) in self.status if ts >= t]
+
+    def signal(self, sig):
+        os.kill(self.p.pid, sig)
+
+    def stop(self):
+        if self.p.poll() is not None:
+            return
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGKILL):
+            try:
+                os.killpg(self.p.pid, sig)
+            except ProcessLookupError:
+                return
+            try:
+                self.p.wait(5)
+                return
+            except subprocess.TimeoutExpired:
+                continue
+
+    def log(self):
+        return '\n'.join(self.lines[-60:])
+
+
+def start_virtual(env, link, *extra):
+    p = Proc([exe('pendubot_sim', 'virtual_arduino'), '--link', link, '--status-rate', '50',
+              *extra], env)
+    assert p.wait_line('LINK', 10), p.log()
+    return p
+
+
+def start_driver(env, link, **params):
+    base = dict(port=link, plant='block1996_energy')
+    base.update(params)
+    args = []
+    for k, v in base.items():
+        if isinstance(v, bool):
+            v = 'true' if v else 'false'
+        args += ['-p', f'{k}:={v}']
+    return Proc([exe('pendubot_driver', 'driver'), '--ros-args', *args], env)
+
+
+class Probe:
+    """In-test node: counts joint_states, keeps the driver's last diagnostics, publishes
+    effort_command, calls the lifecycle services."""
+
+    def __init__(self):
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from lifecycle_msgs.srv import ChangeState, GetState
+        from pendubot_msgs.msg import EffortCommand
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import JointState
+
+        self.rclpy = rclpy
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node('driver_test_probe', context=self.ctx)
+        self.js = []          # (monotonic, msg)
+        self.diag = None
+        self.lock = threading.Lock()
+        self.node.create_subscription(JointState, 'joint_states', self._on_js, 50)
+        self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
+        self.pub = self.node.create_publisher(EffortCommand, 'effort_command', 10)
+        self.cs = self.node.create_client(ChangeState, 'driver/change_state')
+        self.gs = self.node.create_client(GetState, 'driver/get_state')
+        self.EffortCommand = EffortCommand
+        self.ChangeState, self.GetState = ChangeState, GetState
+        self.effort = None    # published at 500 Hz when not None
+        self.node.create_timer(0.002, self._tick)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        try:
+            self.ex.spin()
+        except Exception:  # noqa: BLE001 - shutdown
+            pass
+
+    def _on_js(self, msg):
+        with self.lock:
+            self.js.append((time.monotonic(), msg))
+
+    def _on_diag(self, msg):
+        for st in msg.status:
+            if st.name == 'driver':
+                d = {kv.key: kv.value for kv in st.values}
+                d['_level'] = st.level
+                d['_message'] = st.message
+                self.diag = d
+
+    def _tick(self):
+        if self.effort is not None:
+            m = self.EffortCommand()
+            m.header.stamp = self.node.get_clock().now().to_msg()
+            m.effort = float(self.effort)
+            self.pub.publish(m)
+
+    def count_js(self, t0, t1):
+        with self.lock:
+            return sum(1 for (t, _) in self.js if t0 <= t < t1)
+
+    def last_js(self):
+        with self.lock:
+            return self.js[-1][1] if self.js else None
+
+    def wait(self, pred, timeout=10.0, period=0.02):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                if pred():
+                    return True
+            except (KeyError, TypeError, IndexError):
+                pass
+            time.sleep(period)
+        return False
+
+    def _call(self, client, req, timeout=10.0):
+        if not client.wait_for_service(timeout_sec=timeout):
+            raise AssertionError(f'service {client.srv_name} not available')
+        fut = client.call_async(req)
+        deadline = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert fut.done(), f'{client.srv_name}: no answer'
+        return fut.result()
+
+    def transition(self, label):
+        req = self.ChangeState.Request()
+        req.transition.label = label
+        return self._call(self.cs, req).success
+
+    def state(self):
+        return self._call(self.gs, self.GetState.Request()).current_state.label
+
+    def close(self):
+        self.effort = None
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.ctx)

@@ -1,0 +1,107 @@
+"""Helpers for the graph tests: start nodes as processes, a test-side rclpy node."""
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+
+import rclpy  # noqa: E402
+
+from pendubot_bringup.graph import Graph, config_files, ros_env  # noqa: E402
+
+
+def sec(stamp):
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
+class GraphProbe:
+    """Test-side node: records joint_states / supervisor status; can play a fake controller."""
+
+    def __init__(self):
+        from rclpy.node import Node
+        from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from pendubot_msgs.msg import ControllerState, EffortCommand, SupervisorStatus
+        from sensor_msgs.msg import JointState
+        rclpy.init()
+        self.node = Node(f'graph_test_{os.getpid()}')
+        rel = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        self.js = []        # (stamp, receive_time, position, velocity, effort)
+        self.status = []
+        self.node.create_subscription(JointState, 'joint_states', lambda m: self.js.append(
+            (sec(m.header.stamp), time.time(), list(m.position), list(m.velocity), list(m.effort))), rel)
+        self.node.create_subscription(SupervisorStatus, 'supervisor/status', self.status.append, rel)
+        self.EffortCommand, self.ControllerState = EffortCommand, ControllerState
+        self.cmd_pub = self.node.create_publisher(EffortCommand, 'controller/command', rel)
+        self.cs_pub = self.node.create_publisher(ControllerState, 'controller/state', rel)
+        self.eff_pub = self.node.create_publisher(EffortCommand, 'effort_command', rel)
+        self.fake = None   # effort of the fake controller (None = silent)
+        self.fake_topic = 'controller/command'
+        self.node.create_timer(0.005, self._fake_tick)
+
+    def _fake_tick(self):
+        if self.fake is None:
+            return
+        m = self.EffortCommand()
+        if self.js:
+            s = self.js[-1][0]
+            m.header.stamp.sec, m.header.stamp.nanosec = int(s), int((s % 1) * 1e9)
+        m.effort = float(self.fake)
+        (self.cmd_pub if self.fake_topic == 'controller/command' else self.eff_pub).publish(m)
+        if self.fake_topic == 'controller/command':
+            cs = self.ControllerState()
+            cs.header.stamp = m.header.stamp
+            cs.mode_id, cs.mode = 1, 'swingup'
+            cs.x_setpoint = [math.pi, 0.0, 0.0, 0.0]
+            self.cs_pub.publish(cs)
+
+    def spin(self, seconds, until=None):
+        end = time.time() + seconds
+        while time.time() < end:
+            rclpy.spin_once(self.node, timeout_sec=0.005)
+            if until is not None and until():
+                return True
+        return until() if until is not None else True
+
+    def call(self, srv_type, name, request, timeout=20.0):
+        cli = self.node.create_client(srv_type, name)
+        assert cli.wait_for_service(timeout_sec=timeout), f'{name} not available'
+        fut = cli.call_async(request)
+        self.spin(timeout, until=fut.done)
+        assert fut.done(), f'{name}: no answer'
+        return fut.result()
+
+    def close(self):
+        self.node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def zero_after(js, t_event):
+    """Stamp of the first sample after t_event with effort exactly 0 from which every later
+    sample is 0 too; None if there is none."""
+    later = [(s, e[0]) for s, _, _, _, e in js if s >= t_event and e]
+    first = None
+    for s, u in later:
+        if u != 0.0:
+            first = None
+        elif first is None:
+            first = s
+    return first
+
+
+def start(graph, name, params=None):
+    pkg = {'sim': 'pendubot_sim', 'supervisor': 'pendubot_control',
+           'controller': 'pendubot_control'}[name]
+    plant = (params or {}).get('plant')
+    return graph.start_node(name, pkg, name, params_file=config_files(name, plant), params=params or {})
+
+
+def run_up(args, env, timeout):
+    """Run `pendubot up ARGS` as a process; returns (summary dict, stderr text)."""
+    cmd = [sys.executable, '-m', 'pendubot_bringup.cli', 'up', '--headless'] + list(args)
+    p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
+    lines = [ln for ln in p.stdout.splitlines() if ln.strip()]
+    assert lines, f'no output; stderr:\n{p.stderr[-4000:]}'
+    return json.loads(lines[-1]), p.stderr

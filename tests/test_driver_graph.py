@@ -1,0 +1,66 @@
+"""The full device graph: virtual Arduino + driver + supervisor + controller (real processes,
+real pty) swings up and balances at the top for block1996_energy, like the sim graph."""
+import os
+import sys
+import time
+
+import pytest
+
+pytest.importorskip('serial')
+pytest.importorskip('rclpy')
+
+SRC = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), 'src',
+                   'pendubot_bringup')
+try:
+    import pendubot_bringup.hardware  # noqa: F401
+except ImportError:
+    sys.path.insert(0, SRC)
+
+from pendubot_bringup.graph import Graph, ros_env as graph_env  # noqa: E402
+from pendubot_bringup.hardware import cleanup_link, start_device_graph  # noqa: E402
+from pendubot_bringup.paths import find_executable  # noqa: E402
+
+
+def test_driver_graph_balances(ros_env, tmp_path):
+    try:
+        find_executable('pendubot_control', 'supervisor')
+        find_executable('pendubot_control', 'controller')
+    except FileNotFoundError as exc:
+        pytest.skip(str(exc))
+    from pendubot_bringup.up import Monitor
+
+    g = Graph(env=graph_env(base=ros_env), log_dir=tmp_path / 'logs')
+    mon = None
+    try:
+        start_device_graph(g, 'virtual', 'block1996_energy', 'top',
+                           vdev_link=str(tmp_path / 'vdev'))
+        mon = Monitor(name='driver_graph_test')
+        assert mon.spin_for(30.0, until=lambda: mon.stats.samples > 0 or g.dead()), \
+            _logs(g)
+        assert not g.dead(), _logs(g)
+        balanced_for = 0.0
+        t_end = time.time() + 40.0
+        last = time.time()
+        while time.time() < t_end:
+            mon.spin_for(0.1)
+            now = time.time()
+            if mon.stats.within_tol():
+                balanced_for += now - last
+            else:
+                balanced_for = 0.0
+            last = now
+            assert not g.dead(), _logs(g)
+            if balanced_for >= 5.0:
+                break
+        s = mon.stats.summary('block1996_energy', 'top')
+        assert balanced_for >= 5.0, f'not balanced at the top for 5 s: {s}\n{_logs(g)}'
+        assert s['swingup_s'] is not None and s['mode'] == 'balance', s
+    finally:
+        if mon is not None:
+            mon.close()
+        g.stop()
+        cleanup_link(g)
+
+
+def _logs(g):
+    return '\n'.join(f'--- {n}\n{c.log_text()[-1500:]}' for n, c in g.children.items())

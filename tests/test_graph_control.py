@@ -1,0 +1,73 @@
+"""Full-graph tests: sim + supervisor + controller (real processes over DDS, localhost).
+
+Swing-up and balance, setpoint cycling, and the controller-kill safety deadline (the applied
+input is zero within 20 ms of a kill -9 of the controller, measured on sample stamps)."""
+import math
+import time
+
+import pytest
+
+from _graph_common import Graph, GraphProbe, run_up, start, zero_after
+from pendubot_bringup.paths import find_executable
+
+try:
+    find_executable('pendubot_control', 'controller')
+except FileNotFoundError:
+    pytest.skip('controller node not installed', allow_module_level=True)
+
+
+@pytest.mark.parametrize('plant,target', [('block1996_energy', 'top'), ('kourtikakis2014', 'top'),
+                                          ('quanser_mck', 'top'), ('block1996_energy', 'mid')])
+def test_swingup_and_balance(ros_env, plant, target):
+    s, err = run_up(['--plant', plant, '--target', target, '--duration', '12'], ros_env, 120)
+    assert not s['dead'], err[-3000:]
+    assert s['balanced'], (s, err[-3000:])
+    assert s['swingup_s'] is not None and s['swingup_s'] <= 5.0, s
+
+
+def test_setpoint_cycling(ros_env):
+    sps = [math.pi - 0.25, math.pi + 0.25, math.pi - 0.15]
+    s, err = run_up(['--plant', 'block1996_energy', '--target', 'top', '--duration', '30', '--setpoint-step', '0.05',
+                     '--setpoints', ','.join(f'{v:.4f}' for v in sps), '--cycle-period', '3'],
+                    ros_env, 150)
+    assert not s['dead'], err[-3000:]
+    held = s['setpoints_held']
+    for v in sps:
+        assert any(abs(h - round(v, 4)) < 1e-3 for h in held), (held, s)
+
+
+def test_controller_kill_zero_within_20ms(ros_env, tmp_path):
+    g = Graph(env=ros_env, log_dir=tmp_path / 'logs')
+    probe = GraphProbe()
+    cs = []
+    from pendubot_msgs.msg import ControllerState
+    probe.node.create_subscription(ControllerState, 'controller/state', cs.append, 50)
+    try:
+        start(g, 'sim', {'plant': 'block1996_energy'})
+        start(g, 'supervisor', {'plant': 'block1996_energy'})
+        start(g, 'controller', {'plant': 'block1996_energy', 'target': 'top'})
+        balanced_since = [None]
+
+        def balanced_1s():
+            if not cs or cs[-1].mode_id != 2:
+                balanced_since[0] = None
+                return False
+            if balanced_since[0] is None:
+                balanced_since[0] = time.time()
+            return time.time() - balanced_since[0] > 1.0
+
+        assert probe.spin(60.0, until=lambda: balanced_1s() or g.dead()) and not g.dead(), \
+            [(c.name, c.log_text()[-2000:]) for c in g.children.values()]
+        t_kill = g.kill('controller')
+        probe.spin(0.5)
+        t0 = zero_after(probe.js, t_kill)
+        assert t0 is not None
+        dt = t0 - t_kill
+        print(f'controller kill -> zero: {dt * 1e3:.1f} ms')
+        assert dt <= 0.020, dt
+        # and the supervisor reports the dead controller
+        assert probe.spin(5.0, until=lambda: probe.status and probe.status[-1].fault)
+        assert probe.status[-1].fault_reason.startswith('stale_controller_state')
+    finally:
+        g.stop()
+        probe.close()

@@ -1,0 +1,143 @@
+"""Graph tests of the sim and the supervisor with a fake controller (real processes, DDS on
+localhost, one ROS domain per test). Deadlines asserted are the spec's safety deadlines."""
+import math
+import signal
+import time
+
+import pytest
+
+from _graph_common import Graph, GraphProbe, ros_env, start, zero_after
+
+from pendubot_model import load_plant
+
+TWO_PI = 2 * math.pi
+
+
+@pytest.fixture
+def graph(ros_env, tmp_path):
+    g = Graph(env=ros_env, log_dir=tmp_path / 'logs')
+    yield g
+    g.stop()
+
+
+@pytest.fixture
+def tnode(ros_env):
+    n = GraphProbe()
+    yield n
+    n.close()
+
+
+def wait_samples(tnode, graph, n=20, timeout=30.0):
+    ok = tnode.spin(timeout, until=lambda: len(tnode.js) >= n or graph.dead())
+    assert ok and not graph.dead(), f'no joint_states; logs: {[(c.name, c.log_text()[-2000:]) for c in graph.children.values()]}'
+
+
+def test_sim_joint_states(graph, tnode):
+    p = load_plant('quanser_mck')
+    start(graph, 'sim', {'plant': 'quanser_mck', 'initial_state': [0.5, -0.2, 0.0, 0.0]})
+    wait_samples(tnode, graph, 100)
+    stamps = [s for s, *_ in tnode.js]
+    d = [b - a for a, b in zip(stamps, stamps[1:])]
+    assert min(d) > 0
+    # on a loaded machine samples may be lost in transport, but stamps sit on the 1/rate grid
+    k = [x / p.sample_period for x in d]
+    assert all(abs(v - round(v)) < 1e-3 for v in k)
+    for _, _, pos, vel, eff in tnode.js:
+        assert vel == [] and eff == [0.0, 0.0]
+        for q, cpr in zip(pos, p.counts_per_rev):
+            c = q / (TWO_PI / cpr)
+            assert abs(c - round(c)) < 1e-6
+    # it is falling from q1 = 0.5: positions change
+    assert tnode.js[-1][2] != tnode.js[0][2]
+
+
+def test_sim_applies_command_then_times_out(graph, tnode):
+    p = load_plant('block1996_energy')
+    start(graph, 'sim', {'plant': 'block1996_energy', 'publish_velocity': True})
+    wait_samples(tnode, graph)
+    tnode.fake_topic, tnode.fake = 'effort_command', 100.0  # far above u_max: saturates
+    tnode.spin(1.0)
+    eff = [e[0] for *_, e in tnode.js[-50:]]
+    assert max(eff) == pytest.approx(p.u_max_nm)
+    assert len(tnode.js[-1][3]) == 2  # publish_velocity
+    tnode.fake = None
+    t_stop = time.time()
+    tnode.spin(0.5)
+    t0 = zero_after(tnode.js, t_stop)
+    assert t0 is not None
+    # zero within the command timeout (+ one sample period, + 5 ms of transport slack)
+    assert t0 - t_stop <= 0.012 + p.sample_period + 0.005
+
+
+def test_sim_reset_and_nan_service(graph, tnode):
+    from pendubot_msgs.srv import ResetState
+    from std_srvs.srv import SetBool
+    start(graph, 'sim')
+    wait_samples(tnode, graph)
+    r = tnode.call(ResetState, 'sim/reset', ResetState.Request(x=[math.pi, 0.0, 0.0, 0.0]))
+    assert r.success
+    n = len(tnode.js)
+    tnode.spin(0.3)
+    assert abs(tnode.js[-1][2][0] - math.pi) < 0.2
+    assert tnode.call(SetBool, 'sim/inject_nan', SetBool.Request(data=True)).success
+    tnode.spin(0.3)
+    assert all(math.isnan(v) for v in tnode.js[-1][2])
+    r = tnode.call(ResetState, 'sim/reset', ResetState.Request(x=[0.0, 0.0, 0.0, 0.0]))
+    tnode.spin(0.3)
+    assert all(math.isfinite(v) for v in tnode.js[-1][2]) and len(tnode.js) > n
+
+
+def _armed_forwarding(graph, tnode, plant='block1996_energy', sim_params=None):
+    start(graph, 'sim', {'plant': plant, **(sim_params or {})})
+    start(graph, 'supervisor', {'plant': plant, 'startup_grace': 0.5})
+    wait_samples(tnode, graph)
+    tnode.fake = 0.5
+    assert tnode.spin(30.0, until=lambda: tnode.js and tnode.js[-1][4][0] == pytest.approx(0.5)), \
+        'supervisor does not forward'
+    tnode.spin(1.0)  # past the supervisor's start-up grace
+
+
+def test_nan_from_plant_zero_and_fault(graph, tnode):
+    _armed_forwarding(graph, tnode, sim_params={'inject_nan_at': 4.0})
+    assert tnode.spin(30.0, until=lambda: tnode.status and tnode.status[-1].fault)
+    st = tnode.status[-1]
+    assert st.fault_reason.startswith('nonfinite_joint_states'), st.fault_reason
+    t_fault = time.time()
+    tnode.spin(0.5)
+    assert all(e[0] == 0.0 for s, r, _, _, e in tnode.js if r > t_fault + 0.05)
+
+
+def test_stale_joint_states_latch(graph, tnode):
+    _armed_forwarding(graph, tnode)
+    graph.signal('sim', signal.SIGSTOP)     # the source the supervisor watches goes quiet
+    time.sleep(0.3)
+    graph.signal('sim', signal.SIGCONT)
+    assert tnode.spin(10.0, until=lambda: tnode.status and tnode.status[-1].fault)
+    assert tnode.status[-1].fault_reason.startswith('stale_joint_states'), tnode.status[-1].fault_reason
+    t = time.time()
+    tnode.spin(0.5)
+    later = [e[0] for s, r, _, _, e in tnode.js if r > t]
+    assert later and all(u == 0.0 for u in later)   # latched: the fake controller is ignored
+    # re-arming clears the fault and forwarding resumes
+    from std_srvs.srv import SetBool
+    assert tnode.call(SetBool, 'supervisor/arm', SetBool.Request(data=True)).success
+    assert tnode.spin(5.0, until=lambda: tnode.js[-1][4][0] == pytest.approx(0.5))
+
+
+def test_stale_controller_latch(graph, tnode):
+    _armed_forwarding(graph, tnode)
+    tnode.fake = None                       # the controller goes quiet
+    assert tnode.spin(10.0, until=lambda: tnode.status and tnode.status[-1].fault)
+    assert tnode.status[-1].fault_reason.startswith('stale_controller_state')
+
+
+def test_supervisor_kill_zero(graph, tnode):
+    _armed_forwarding(graph, tnode)
+    tnode.spin(0.5)
+    t_kill = graph.kill('supervisor')
+    tnode.spin(0.5)
+    t0 = zero_after(tnode.js, t_kill)
+    assert t0 is not None
+    dt = t0 - t_kill
+    print(f'supervisor kill -> zero: {dt * 1e3:.1f} ms')
+    assert dt <= 0.020 + 0.012, dt
