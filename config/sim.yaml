@@ -2,7 +2,7 @@
 sim:
   ros__parameters:
     plant: block1996_energy       # config/plants/<name>.yaml; read-only
-    step_rate: 1000.0             # Hz, RK4 step
+    step_rate: 0.0                # Hz, RK4 step; 0 = smallest multiple of publish_rate >= 1 kHz
     publish_rate: 0.0             # Hz; 0 = 1/plant.sample_period (what the rig publishes)
     publish_velocity: false       # the rig publishes no velocity
     command_timeout: 0.012        # s: zero torque when no effort_command for this long

@@ -11,6 +11,7 @@ import pytest
 import rclpy  # noqa: E402
 
 from pendubot_bringup.graph import Graph, config_files, ros_env  # noqa: E402
+from pendubot_common import make_executor, spin_for  # noqa: E402
 
 
 def sec(stamp):
@@ -27,6 +28,8 @@ class GraphProbe:
         from sensor_msgs.msg import JointState
         rclpy.init()
         self.node = Node(f'graph_test_{os.getpid()}')
+        self.executor = make_executor()
+        self.executor.add_node(self.node)
         rel = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.js = []        # (stamp, receive_time, position, velocity, effort)
         self.status = []
@@ -58,12 +61,7 @@ class GraphProbe:
             self.cs_pub.publish(cs)
 
     def spin(self, seconds, until=None):
-        end = time.time() + seconds
-        while time.time() < end:
-            rclpy.spin_once(self.node, timeout_sec=0.005)
-            if until is not None and until():
-                return True
-        return until() if until is not None else True
+        return spin_for(self.executor, seconds, until, slice_s=0.005)
 
     def call(self, srv_type, name, request, timeout=20.0):
         cli = self.node.create_client(srv_type, name)
@@ -74,6 +72,7 @@ class GraphProbe:
         return fut.result()
 
     def close(self):
+        self.executor.remove_node(self.node)
         self.node.destroy_node()
         rclpy.try_shutdown()
 

@@ -12,6 +12,7 @@
   <exec_depend>pendubot_sim</exec_depend>
   <exec_depend>pendubot_driver</exec_depend>
   <exec_depend>pendubot_msgs</exec_depend>
+  <exec_depend>pendubot_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

@@ -9,6 +9,7 @@
 
   <exec_depend>pendubot_model</exec_depend>
   <exec_depend>pendubot_msgs</exec_depend>
+  <exec_depend>pendubot_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>

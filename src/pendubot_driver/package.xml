@@ -8,6 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>pendubot_msgs</exec_depend>
+  <exec_depend>pendubot_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>

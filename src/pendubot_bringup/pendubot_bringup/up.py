@@ -21,6 +21,8 @@ import sys
 import time
 from typing import List, Optional
 
+from pendubot_common import make_executor, spin_for
+from pendubot_bringup.hardware import add_device_args, cleanup_link, start_device_graph
 from pendubot_bringup.graph import Graph, config_file, ros_env, start_sim_graph
 
 MODE_BALANCE = 2
@@ -135,6 +137,8 @@ class Monitor:
         self.node.create_subscription(SupervisorStatus, 'supervisor/status', self._ss, rel)
         self._be = be
         self.seen = set()  # topics that have delivered at least one message
+        self.executor = make_executor()
+        self.executor.add_node(self.node)
 
     def call(self, srv_type, name: str, request, timeout: float = 5.0):
         """Call a service of the graph; returns the response or raises RuntimeError."""
@@ -176,14 +180,10 @@ class Monitor:
             self.statuses.append(m)
 
     def spin_for(self, seconds: float, until=None) -> bool:
-        end = time.time() + seconds
-        while time.time() < end:
-            self.rclpy.spin_once(self.node, timeout_sec=0.02)
-            if until is not None and until():
-                return True
-        return until() if until is not None else True
+        return spin_for(self.executor, seconds, until)
 
     def close(self):
+        self.executor.remove_node(self.node)
         self.node.destroy_node()
         if self._owns:
             self.rclpy.try_shutdown()
@@ -214,19 +214,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--startup-timeout', type=float, default=30.0, help='s to wait for the first joint sample')
     p.add_argument('-p', '--param', action='append', default=[], metavar='NODE.NAME=VALUE',
                    help='extra parameter override, e.g. sim.publish_velocity=true (repeatable)')
+    add_device_args(p)
     return p
 
 
 def _extra_params(items):
     import yaml
-    out = {'sim': {}, 'supervisor': {}, 'controller': {}}
+    out = {'sim': {}, 'supervisor': {}, 'controller': {}, 'driver': {}}
     for it in items:
         try:
             key, value = it.split('=', 1)
             node, name = key.split('.', 1)
             out[node][name] = yaml.safe_load(value)
         except (ValueError, KeyError):
-            raise SystemExit(f'pendubot up: bad -p {it!r} (want NODE.NAME=VALUE, NODE in sim/supervisor/controller)')
+            raise SystemExit(f'pendubot up: bad -p {it!r} (want NODE.NAME=VALUE, NODE in sim/supervisor/controller/driver)')
     return out
 
 
@@ -268,20 +269,27 @@ def run(args, log=None) -> dict:
         # every other (so nothing of the run is lost to discovery): the sim is reset to
         # hanging down, then the controller is switched to swing-up.
         start_mode = extra['controller'].pop('start_mode', 'swingup')
-        start_sim_graph(graph, args.plant, args.target, args.setpoints,
-                        sim_params=extra['sim'],
-                        controller_params={**extra['controller'], 'start_mode': 'idle'},
-                        supervisor_params=sup)
+        controller_params = {**extra['controller'], 'start_mode': 'idle'}
+        if args.device == 'sim':
+            start_sim_graph(graph, args.plant, args.target, args.setpoints,
+                            sim_params=extra['sim'], controller_params=controller_params,
+                            supervisor_params=sup)
+        else:
+            start_device_graph(graph, args.device, args.plant, args.target, args.setpoints,
+                               driver_params=extra['driver'], controller_params=controller_params,
+                               supervisor_params=sup, vdev_link=args.vdev_link,
+                               vdev_args=args.vdev_arg)
         log(f'started {", ".join(f"{n} (pid {c.pid})" for n, c in graph.children.items())}')
         # joint_states subscribers: controller, supervisor, this monitor (+ the recorder)
         if not mon.wait_connected(args.startup_timeout, 4 if bag else 3, dead=graph.dead):
             raise RuntimeError(f'graph not connected within {args.startup_timeout} s'
                                + (f' (dead: {graph.dead()})' if graph.dead() else ''))
         from pendubot_msgs.srv import ResetState, SetMode
-        initial = extra['sim'].get('initial_state', [0.0, 0.0, 0.0, 0.0])
-        reset = mon.call(ResetState, 'sim/reset', ResetState.Request(x=[float(v) for v in initial]))
-        if not reset.success:
-            raise RuntimeError(f'sim/reset refused: {reset.message}')
+        if args.device == 'sim':  # a rig (or the virtual one) starts where the arm hangs
+            initial = extra['sim'].get('initial_state', [0.0, 0.0, 0.0, 0.0])
+            reset = mon.call(ResetState, 'sim/reset', ResetState.Request(x=[float(v) for v in initial]))
+            if not reset.success:
+                raise RuntimeError(f'sim/reset refused: {reset.message}')
         mon.spin_for(0.1)
         mon.restart_stats()
         answer = mon.call(SetMode, 'controller/set_mode', SetMode.Request(mode=start_mode))
@@ -312,6 +320,7 @@ def run(args, log=None) -> dict:
     finally:
         summary = mon.stats.summary(args.plant, args.target)
         rcs = graph.stop()
+        cleanup_link(graph)
         mon.close()
         signal.signal(signal.SIGTERM, old_term)
     summary['stop'] = stop_reason

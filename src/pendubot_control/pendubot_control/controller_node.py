@@ -15,11 +15,12 @@ Topics (docs/interfaces.md):
   pub controller/state (pendubot_msgs/ControllerState)  QoS reliable keep_last 10
 Services: controller/set_mode (SetMode), controller/set_setpoint (SetSetpoint; implemented
 as an atomic set of the parameters setpoint_q1/setpoint_branch, so they stay in sync).
-Nothing is published before the first joint sample. Executor: EventsExecutor (falls back
-to SingleThreadedExecutor); never multi-threaded.
+Nothing is published before the first joint sample. Executor and shutdown: pendubot_common.run_node
+(EventsExecutor, never multi-threaded).
 """
 from __future__ import annotations
 
+from pendubot_common import run_node
 import math
 import sys
 import time
@@ -182,7 +183,10 @@ class ControllerNode(Node):
         period = 0.0 if self._last_step_wall is None else t0 - self._last_step_wall
         self._last_step_wall = t0
         t, stamp, q, dq, latency = s
-        r = self.ctl.step(t, q, dq)
+        # t_now on the stamps' clock: the library predicts the estimate from the sample time
+        # to now + input_delay (delay compensation; also when no new sample arrived)
+        now = self.get_clock().now().nanoseconds * 1e-9
+        r = self.ctl.step(t, q, dq, t_now=now)
         effort = r.u * self.plant.input_gain
         cmd = EffortCommand()
         cmd.header.stamp = stamp
@@ -211,34 +215,7 @@ class ControllerNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = ControllerNode()
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"controller: {exc}", file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    try:
-        from rclpy.experimental import EventsExecutor
-
-        executor = EventsExecutor()
-    except Exception:  # pragma: no cover
-        from rclpy.executors import SingleThreadedExecutor
-
-        executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        # spin_once in a loop: the EventsExecutor's spin() does not return when rclpy's
-        # SIGINT/SIGTERM handler shuts the context down; rclpy.ok() does see it.
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(ControllerNode, args, name="controller")
 
 
 if __name__ == "__main__":

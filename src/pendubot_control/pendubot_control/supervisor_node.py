@@ -13,12 +13,12 @@ See docs/supervisor.md.
 """
 from __future__ import annotations
 
+from pendubot_common import run_node
 import math
 import sys
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -299,38 +299,7 @@ class SupervisorNode(Node):
 
 
 def main(args=None) -> int:
-    rclpy.init(args=args)
-    try:
-        node = SupervisorNode()
-    except (ValueError, FileNotFoundError) as exc:
-        print(f'supervisor: {exc}', file=sys.stderr)
-        rclpy.try_shutdown()
-        return 2
-    import os
-    if os.environ.get('PENDUBOT_EXECUTOR', 'events') == 'single':
-        from rclpy.executors import SingleThreadedExecutor
-        executor = SingleThreadedExecutor()
-    else:
-        try:
-            from rclpy.experimental import EventsExecutor
-            executor = EventsExecutor()
-        except Exception:  # pragma: no cover
-            from rclpy.executors import SingleThreadedExecutor
-            executor = SingleThreadedExecutor()
-    executor.add_node(node)
-    try:
-        # a spin_once loop rather than spin(): EventsExecutor.spin() was seen to stall
-        while rclpy.ok():
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        try:
-            rclpy.try_shutdown()
-        except Exception:  # noqa: BLE001 - already shut down by the signal handler
-            pass
-    return 0
+    return run_node(SupervisorNode, args, name='supervisor')
 
 
 if __name__ == '__main__':

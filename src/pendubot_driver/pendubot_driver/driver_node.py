@@ -7,12 +7,13 @@ has the parameters, lifecycle, zeroing and recovery rules and the diagnostics ke
 
 Threads: one serial thread owns reading (FrameDecoder) and publishes joint_states straight
 from there, answering every SAMPLE with one COMMAND (lowest latency: no executor hop).
-The executor thread (EventsExecutor) runs the effort_command subscription, the lifecycle
+The executor thread (SingleThreadedExecutor) runs the effort_command subscription, the lifecycle
 services, the rezero service and the diagnostics timer.  Writes to the port go through one
 lock; requests that need an ACK (ENABLE, DISABLE) are matched by the serial thread.
 """
 from __future__ import annotations
 
+from pendubot_common import run_node
 import math
 import random
 import sys
@@ -22,7 +23,6 @@ from typing import Optional
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -701,37 +701,19 @@ class DriverNode(LifecycleNode):
         arr.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(arr)
 
+    def on_exit(self):
+        """Process exit (SIGINT/SIGTERM): zero, disable, close, whatever state we are in."""
+        self.active = False
+        self._safe_output()
+        self._stop_thread()
+        self._close()
 
-def make_executor():
-    """SingleThreadedExecutor: the hot path (SAMPLE -> joint_states, COMMAND) is the serial
-    thread; the executor only carries effort_command, services and timers.  (rclpy 7.1's
-    EventsExecutor was seen to spin without ever running this LifecycleNode's timers.)"""
-    from rclpy.executors import SingleThreadedExecutor
-    return SingleThreadedExecutor()
 
-
-def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = DriverNode()
-        executor = make_executor()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            try:
-                node.active = False
-                node._safe_output()
-                node._stop_thread()
-                node._close()
-            except Exception as exc:  # noqa: BLE001
-                print(f'driver: shutdown: {exc}', file=sys.stderr)
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+def main(args=None) -> int:
+    # SingleThreadedExecutor: the hot path (SAMPLE -> joint_states, COMMAND) is the serial
+    # thread; the executor only carries effort_command, services and timers, and rclpy
+    # 7.1's EventsExecutor does not run a LifecycleNode's timers.
+    return run_node(DriverNode, args, name='driver', executor='single')
 
 
 if __name__ == '__main__':

@@ -13,6 +13,7 @@ the wall clock demands since the start (catch-up without drift); a lag larger th
 """
 from __future__ import annotations
 
+from pendubot_common import run_node
 import math
 import os
 import time
@@ -20,7 +21,6 @@ import time
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 
 from builtin_interfaces.msg import Time
@@ -39,7 +39,7 @@ TWO_PI = 2.0 * math.pi
 # name: (default, description, runtime-mutable)
 PARAMETERS = {
     'plant': ('block1996_energy', 'plant parameter set (config/plants/<name>.yaml or a path); read-only', False),
-    'step_rate': (1000.0, 'integration rate, Hz (RK4 step h = 1/step_rate)', False),
+    'step_rate': (0.0, 'integration rate, Hz (RK4 step h = 1/step_rate); 0 = the smallest multiple of publish_rate >= 1 kHz', False),
     'publish_rate': (0.0, 'joint_states rate, Hz; 0 = 1/plant.sample_period (the rig)', False),
     'publish_velocity': (False, 'publish true joint velocities (the rig publishes none)', True),
     'command_timeout': (0.012, 'apply zero when no effort_command for this long, s (sim time)', True),
@@ -63,6 +63,12 @@ def stamp_from_seconds(t: float) -> Time:
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
+def auto_step_rate(publish_rate: float, at_least: float = 1000.0) -> float:
+    """The smallest whole multiple of the publish rate that is at least `at_least` Hz
+    (1 kHz for the 200 Hz rigs, 1.25 kHz for seed 001's 0.8 ms rig)."""
+    return publish_rate * max(1, math.ceil(at_least / publish_rate - 1e-9))
+
+
 class SimNode(Node):
     def __init__(self, **kwargs):
         super().__init__('sim', **kwargs)
@@ -72,8 +78,8 @@ class SimNode(Node):
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         self.plant = load_plant(gp('plant'))
         self.integ = Integrator(self.plant)
-        step_rate = float(gp('step_rate'))
         publish_rate = float(gp('publish_rate')) or 1.0 / self.plant.sample_period
+        step_rate = float(gp('step_rate')) or auto_step_rate(publish_rate)
         self.rtf = float(gp('real_time_factor'))
         self.publish_clock = bool(gp('publish_clock'))
         x0 = [float(v) for v in gp('initial_state')]
@@ -304,44 +310,8 @@ class SimNode(Node):
         self.diag_pub.publish(arr)
 
 
-def make_executor():
-    """EventsExecutor (lower latency and CPU, ros-on-pypi.md) unless PENDUBOT_EXECUTOR=single."""
-    import os
-    if os.environ.get('PENDUBOT_EXECUTOR', 'events') == 'single':
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
-    try:
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor()
-    except Exception:  # pragma: no cover - older rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        return SingleThreadedExecutor()
-
-
-def spin(executor):
-    """executor.spin() as a spin_once loop (EventsExecutor.spin() was seen to stall here)."""
-    while rclpy.ok():
-        executor.spin_once(timeout_sec=0.1)
-
-
-def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimNode()
-        executor = make_executor()
-        executor.add_node(node)
-        spin(executor)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        try:
-            rclpy.try_shutdown()
-        except Exception:  # noqa: BLE001
-            pass
-    return 0
+def main(args=None) -> int:
+    return run_node(SimNode, args, name='sim')
 
 
 if __name__ == '__main__':

@@ -1,0 +1,93 @@
+"""How every pendubot node process runs: init, spin, and a quiet, safe shutdown.
+
+rclpy's own SIGINT handler shuts the context down while callbacks may still be running,
+which turns every stop into a cascade of "context is invalid" tracebacks, and
+EventsExecutor.spin() in rclpy 7.1 (Jazzy wheels) neither runs LifecycleNode timers nor
+returns on a signal. So the process owns SIGINT/SIGTERM: a signal only sets a flag, the
+executor spins in short slices until it is set, then the node's ``on_exit()`` (if it has
+one: send zero torque, disable the device, ...) runs before the node is destroyed.
+"""
+import os
+import signal
+import sys
+import threading
+from typing import Callable
+
+EXECUTOR_ENV = 'PENDUBOT_EXECUTOR'  # 'events' (default) or 'single'
+
+
+def make_executor(kind: str = None):
+    """The executor for a node process: rclpy's EventsExecutor (lower latency and a fraction
+    of the CPU, ros-on-pypi.md) unless PENDUBOT_EXECUTOR=single or ``kind='single'``. Never a
+    multi-threaded one: it costs tens of ms of latency here."""
+    kind = kind or os.environ.get(EXECUTOR_ENV, 'events')
+    from rclpy.executors import SingleThreadedExecutor
+    if kind == 'single':
+        return SingleThreadedExecutor()
+    try:
+        from rclpy.experimental import EventsExecutor
+    except ImportError:  # older rclpy
+        return SingleThreadedExecutor()
+    return EventsExecutor()
+
+
+def run_node(factory: Callable, args=None, name: str = None, executor: str = None,
+             slice_s: float = 0.1) -> int:
+    """Create the node with ``factory()`` and spin it until SIGINT/SIGTERM; returns an exit
+    code (2 when the node refused its configuration: the reason is printed, not a traceback).
+
+    ``executor``: 'events' | 'single' | None (environment default). A node whose timers must
+    run under a LifecycleNode should pass 'single' (see the module docstring).
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.signals import SignalHandlerOptions
+
+    stop = threading.Event()
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    node = None
+    code = 0
+    try:
+        try:
+            node = factory()
+        except (ValueError, FileNotFoundError, KeyError) as exc:
+            print(f'{name or "node"}: {exc}', file=sys.stderr)
+            return 2
+        ex = make_executor(executor)
+        ex.add_node(node)
+        never = rclpy.task.Future()
+        while not stop.is_set() and rclpy.ok():
+            # a slice of spinning: one call handles every event in it, unlike spin_once
+            ex.spin_until_future_complete(never, timeout_sec=slice_s)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            on_exit = getattr(node, 'on_exit', None)
+            if on_exit is not None:
+                try:
+                    on_exit()
+                except Exception as exc:  # noqa: BLE001 - shutdown must go on
+                    print(f'{name or "node"}: on_exit: {exc}', file=sys.stderr)
+            node.destroy_node()
+        rclpy.try_shutdown()
+        for s, h in previous.items():
+            signal.signal(s, h)
+    return code
+
+
+def spin_for(executor, seconds: float, until: Callable = None, slice_s: float = 0.01) -> bool:
+    """Spin ``executor`` for up to ``seconds``, in slices, until ``until()`` is true; returns
+    whether it became true (True when no condition is given). For tools and tests that run
+    a node in their own process: unlike ``rclpy.spin_once(node)`` it keeps one executor
+    (rclpy.spin_once adds and removes the node from a global executor on every call)."""
+    import time
+    import rclpy
+    never = rclpy.task.Future()
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        executor.spin_until_future_complete(never, timeout_sec=min(slice_s, max(0.0, end - time.monotonic())))
+        if until is not None and until():
+            return True
+    return bool(until()) if until is not None else True
