@@ -285,11 +285,17 @@ def run(args, log=None) -> dict:
             raise RuntimeError(f'graph not connected within {args.startup_timeout} s'
                                + (f' (dead: {graph.dead()})' if graph.dead() else ''))
         from pendubot_msgs.srv import ResetState, SetMode
+        from std_srvs.srv import SetBool
         if args.device == 'sim':  # a rig (or the virtual one) starts where the arm hangs
             initial = extra['sim'].get('initial_state', [0.0, 0.0, 0.0, 0.0])
             reset = mon.call(ResetState, 'sim/reset', ResetState.Request(x=[float(v) for v in initial]))
             if not reset.success:
                 raise RuntimeError(f'sim/reset refused: {reset.message}')
+        # arm now: clears whatever the supervisor latched while the graph was still
+        # discovering itself (seconds of start-up load), as an operator would before a run
+        armed = mon.call(SetBool, 'supervisor/arm', SetBool.Request(data=True))
+        if not armed.success:
+            raise RuntimeError(f'supervisor/arm refused: {armed.message}')
         mon.spin_for(0.1)
         mon.restart_stats()
         answer = mon.call(SetMode, 'controller/set_mode', SetMode.Request(mode=start_mode))

@@ -98,6 +98,10 @@ def make_run(t, q, u, *, resample: bool = True) -> Run:
     u = np.asarray(u, dtype=float).reshape(len(t))
     if len(t) < 20:
         raise ValueError(f"need at least 20 samples, got {len(t)}")
+    if not np.any(np.abs(u) > 0) or np.ptp(q[:, 0]) == 0:
+        # nothing to fit: the least squares would return theta ~ 0 and call it a success
+        raise ValueError("the record holds no excitation (the input is zero or link 1 never "
+                         "moved): record a run in the excitation mode with the supervisor armed")
     order = np.argsort(t, kind="stable")
     t, q, u = t[order], q[order], u[order]
     dt = np.diff(t)
