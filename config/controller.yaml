@@ -13,6 +13,11 @@ controller:
     estimator: 'kalman'
     kalman_accel_noise: 50.0
     kalman_use_model: true
+    delay_compensation: true
+    measurement_delay: 0.0
+    input_delay: 0.002
+    max_prediction: 0.1
+    prediction_step: 0.002
     swingup_method: 'energy'
     pfl_top_kp: 150.0
     pfl_top_kd: 21.7
@@ -26,6 +31,7 @@ controller:
     energy_kp: 60.0
     energy_kd: 8.0
     energy_ke: 30.0
+    energy_margin: 0.0
     catch_window: 'thesis'
     catch_level: 1.0
     catch_angle: 0.3

@@ -1,5 +1,7 @@
-"""Regression tests of the control quality: pure closed-loop simulations (RK4 at <= 1 ms,
-controller at its rate with ZOH, encoder quantisation, positions only)."""
+"""Regression tests of the control quality: pure closed-loop simulations with the ROS
+graph's timing (sim.run: RK4 at <= 1 ms, quantised samples at the plant's sample period,
+the controller at its own rate on the latest sample, 1.5 ms transport each way, ZOH,
+positions only, delay-compensated estimate)."""
 import math
 
 import pytest
@@ -18,14 +20,92 @@ def _swing(rig, rate=500.0, target="top", T=5.0, plant_true=None, **extra):
     return p, c, r
 
 
-@pytest.mark.parametrize("rig", ["kourtikakis2014", "quanser_mck"])
-def test_other_rigs_top_swingup_with_overlay(rig):
-    """config/controller/<rig>.yaml on top of the defaults (as pendubot up passes it)."""
-    p, c, r = _swing(rig)
+RIGS = ("block1996_energy", "kourtikakis2014", "quanser_mck")
+
+
+@pytest.mark.parametrize("rate", [200.0, 500.0, 1250.0])
+@pytest.mark.parametrize("rig", RIGS)
+def test_top_swingup_graph_timing(rig, rate):
+    """Every rig with its overlay (as pendubot up passes it), every tested rate."""
+    p, c, r = _swing(rig, rate=rate)
     ts = sim.settled_time(r, c.setpoint[0])
     assert ts is not None and ts < 5.0
     assert r["mode"][-1] == "balance"
     assert max(abs(u) for u in r["u"]) <= p.u_max
+
+
+@pytest.mark.parametrize("rate", [200.0, 500.0, 1250.0])
+def test_block_mid_graph_timing(rate):
+    p, c, r = _swing("block1996_energy", rate=rate, target="mid")
+    ts = sim.settled_time(r, c.setpoint[0])
+    assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"
+
+
+@pytest.mark.parametrize("rig", RIGS)
+def test_top_with_20ms_measurement_delay(rig):
+    """A 20 ms delay the stamps do not show, known to the controller (measurement_delay):
+    the estimate is predicted over it with the model and the applied-input history."""
+    p2 = load_plant(rig)
+    c2 = PendubotController(p2, ControllerConfig.for_plant(rig, {"measurement_delay": 0.02}))
+    r = sim.run(p2, c2, T=6.0, extra_delay=0.02)
+    ts = sim.settled_time(r, c2.setpoint[0], tol_q=0.1)
+    assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"
+
+
+def test_delay_uncompensated_fails_quanser():
+    """The graph's 1-3 ms is enough to break quanser_mck without the compensation (what
+    the graph showed before: it ended in swingup)."""
+    p, c, r = _swing("quanser_mck", delay_compensation=False)
+    assert sim.settled_time(r, c.setpoint[0]) is None
+
+
+@pytest.mark.parametrize("index", [3, 4])
+def test_block_top_with_25pc_mismatch(index):
+    """theta4 / theta5 of the simulated plant 25 % low, the controller on the nominal model."""
+    p = load_plant("block1996_energy")
+    th = list(p.theta)
+    th[index] *= 0.75
+    c = PendubotController(p, ControllerConfig.for_plant("block1996_energy"))
+    r = sim.run(p, c, T=6.0, plant_true=p.replace(theta=tuple(th)))
+    ts = sim.settled_time(r, c.setpoint[0], tol_q=0.1)
+    assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"
+
+
+def test_repeated_sample_is_predicted_not_refiltered():
+    """No new joint_states since the last step (same stamp): the estimate is predicted with
+    the model over the real elapsed time (not a dt = 0 filter step)."""
+    p = load_plant("block1996_energy")
+    c = PendubotController(p, {"start_mode": "idle", "input_delay": 0.0})
+    c.step(0.0, (2.0, 0.0))
+    c.step(0.005, (2.0, 0.0))
+    r1 = c.step(0.005, (2.0, 0.0), t_now=0.005)
+    r2 = c.step(0.005, (2.0, 0.0), t_now=0.025)
+    # gravity accelerates link 1 (q1 = 2 rad) back down: the prediction moves
+    assert r2.x_hat[2] < r1.x_hat[2] - 0.1
+    assert r2.x_hat != r1.x_hat
+
+
+def test_input_history_segments():
+    from pendubot_control.estimator import InputHistory
+
+    h = InputHistory()
+    h.push(0.0, 1.0)
+    h.push(0.01, 2.0)
+    h.push(0.02, 3.0)
+    assert h.value(0.015) == 2.0 and h.value(-1.0) == 0.0
+    assert h.segments(0.005, 0.025) == [(0.005, 0.01, 1.0), (0.01, 0.02, 2.0), (0.02, 0.025, 3.0)]
+
+
+def test_energy_setpoint_cached():
+    p = load_plant("block1996_energy")
+    c = PendubotController(p, {})
+    calls = []
+    orig = c._energy
+    c._energy = lambda x: calls.append(1) or orig(x)
+    for k in range(10):
+        E1 = c.step(0.002 * k, (0.0, 0.0)).energy_setpoint
+    assert len(calls) == 10  # the state's energy only; the setpoint's is cached
+    assert E1 == pytest.approx(2 * p.gravity * (p.theta[3] + p.theta[4]))
 
 
 def test_block_mid_with_default_method():
@@ -36,8 +116,9 @@ def test_block_mid_with_default_method():
 
 
 def test_overlay_loader():
-    assert ControllerConfig.for_plant("block1996_energy").catch_window == "thesis"
-    assert ControllerConfig.for_plant("quanser_mck").catch_window == "lqr"
+    assert ControllerConfig().catch_window == "thesis"
+    assert ControllerConfig.for_plant("block1996_energy").catch_window == "kourtikakis"
+    assert ControllerConfig.for_plant("quanser_mck").energy_margin == 0.01
     assert ControllerConfig.for_plant("kourtikakis2014", {"rate": 200.0}).rate == 200.0
 
 
@@ -46,7 +127,7 @@ def test_lqr_catch_level_set():
     import numpy as np
 
     p = load_plant("quanser_mck")
-    c = PendubotController(p, ControllerConfig.for_plant("quanser_mck"))
+    c = PendubotController(p, ControllerConfig.for_plant("quanser_mck", {"catch_window": "lqr"}))
     sw = c._b.switch
     P, lev = np.array(sw.P), sw.level
     K = np.array(c._b.K)
@@ -54,17 +135,6 @@ def test_lqr_catch_level_set():
     assert math.sqrt(lev * K @ np.linalg.solve(P, K)) <= 0.9 * p.u_max + 1e-9
     assert sw.can_catch([0.0, 0.0, 0.0, 0.0], 0.0)
     assert not sw.can_catch([0.5, 0.0, 0.0, 0.0], 0.0)
-
-
-@pytest.mark.parametrize("rate", [200.0, 500.0, 1250.0])
-def test_block_top_swingup_and_balance(rate):
-    p = load_plant("block1996_energy")
-    c = PendubotController(p, {"rate": rate, "target": "top"})
-    r = sim.run(p, c, T=5.0)
-    ts = sim.settled_time(r, c.setpoint[0])
-    assert ts is not None and ts < 5.0
-    assert r["mode"][-1] == "balance"
-    assert max(abs(u) for u in r["u"]) <= p.u_max
 
 
 def test_setpoints_off_upright_in_small_steps():

@@ -1,11 +1,12 @@
 # Per-plant overlay on config/controller.yaml for quanser_mck (second --params-file;
-# pure use: ControllerConfig.for_plant("quanser_mck")). Energy swing-up gains and the
-# cost-to-go catch tuned in the pure sim (RK4, ZOH, 4000-count quantisation, Kalman
-# estimator from positions) to reach the top within 5 s at 200, 500 and 1250 Hz.
+# pure use: ControllerConfig.for_plant("quanser_mck")). Energy swing-up gains, a 1 %
+# energy margin (link 2 goes slowly over the top instead of creeping toward it) and the
+# seed-001 catch window, tuned in the graph-timing pure sim (200 Hz quantised samples,
+# 1-3 ms transport each way, delay-compensated Kalman estimate) at 200, 500 and 1250 Hz.
 controller:
   ros__parameters:
     energy_kp: 60.0
     energy_kd: 6.0
     energy_ke: 30.0
-    catch_window: 'lqr'
-    catch_level: 1.0
+    energy_margin: 0.01
+    catch_window: 'kourtikakis'

@@ -27,11 +27,81 @@ not produce velocity spikes; the estimators return continuous (unwrapped) positi
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from typing import Optional, Sequence, Tuple
+
+from pendubot_model import Integrator  # bound once at import (RK4 on f_scalar)
 
 
 def _wrap(a: float) -> float:
     return math.remainder(a, 2.0 * math.pi)
+
+
+class InputHistory:
+    """The inputs the controller applied, as a piecewise-constant function of time:
+    ``push(t_effective, u)`` (u acts from t_effective, the command time plus the expected
+    input transport delay); ``value(t)``; ``segments(t0, t1)`` -> [(ta, tb, u), ...]
+    covering [t0, t1]. Keeps ``horizon`` s of history."""
+
+    def __init__(self, horizon: float = 0.5):
+        self.horizon = horizon
+        self.reset()
+
+    def reset(self) -> None:
+        self._t: list = []
+        self._u: list = []
+
+    def push(self, t: float, u: float) -> None:
+        while self._t and self._t[-1] >= t:  # a later command supersedes one not yet active
+            self._t.pop()
+            self._u.pop()
+        self._t.append(t)
+        self._u.append(u)
+        if len(self._t) > 64 and self._t[0] < t - self.horizon:
+            i = bisect_right(self._t, t - self.horizon) - 1
+            if i > 0:
+                del self._t[:i]
+                del self._u[:i]
+
+    def value(self, t: float) -> float:
+        i = bisect_right(self._t, t) - 1
+        return self._u[i] if i >= 0 else 0.0
+
+    def segments(self, t0: float, t1: float):
+        out = []
+        ts, us = self._t, self._u
+        i = bisect_right(ts, t0) - 1
+        ta = t0
+        u = us[i] if i >= 0 else 0.0
+        i += 1
+        while i < len(ts) and ts[i] < t1:
+            if ts[i] > ta:
+                out.append((ta, ts[i], u))
+                ta = ts[i]
+            u = us[i]
+            i += 1
+        if t1 > ta:
+            out.append((ta, t1, u))
+        return out
+
+
+def predict(integ: "Integrator", x, t0: float, t1: float, inputs, h_max: float = 0.001):
+    """The model state at t1 from x at t0 under ``inputs`` (InputHistory or a constant),
+    RK4 with steps <= h_max following the input segments. x = [q1, q2, dq1, dq2]."""
+    if t1 <= t0:
+        return tuple(x)
+    segs = inputs.segments(t0, t1) if isinstance(inputs, InputHistory) else [(t0, t1, inputs)]
+    x = tuple(x)
+    step = integ.step
+    for ta, tb, u in segs:
+        d = tb - ta
+        n = max(1, int(math.ceil(d / h_max - 1e-9)))
+        h = d / n
+        for _ in range(n):
+            x = step(x, u, h)
+        if not (abs(x[2]) < 1e4 and abs(x[3]) < 1e4):
+            return None  # diverged (estimate beyond physical sense)
+    return x
 
 
 class FiniteDifference3:
@@ -74,11 +144,11 @@ class KalmanVelocity:
 
     name = "kalman"
 
-    def __init__(self, plant, accel_noise: float = 50.0, use_model: bool = True):
-        from pendubot_model import scalar_params
+    h_max = 0.001  # s, RK4 step of the model prediction between samples
 
+    def __init__(self, plant, accel_noise: float = 50.0, use_model: bool = True):
         self.plant = plant
-        self._k = scalar_params(plant)
+        self._integ = Integrator(plant.replace(u_max=math.inf))
         self.accel_noise = float(accel_noise)
         self.use_model = bool(use_model)
         cpr = plant.counts_per_rev
@@ -90,8 +160,12 @@ class KalmanVelocity:
         self._P = None
         self._t: Optional[float] = None
 
-    def update(self, t: float, q: Sequence[float], u_prev: float = 0.0,
+    def update(self, t: float, q: Sequence[float], u_prev=0.0,
                dq: Optional[Sequence[float]] = None):
+        """Filter the position sample q taken at t. ``u_prev``: the input applied since the
+        last sample, a number or an InputHistory (then the prediction follows every input
+        change between the two samples). A repeated or older sample (dt <= 0) leaves the
+        estimate unchanged: predict it to the present with ``predict``."""
         if self._x is None:
             self._x = [float(q[0]), float(q[1]), 0.0, 0.0]
             # prior: position within a count, velocity unknown (assume at rest +- 1 rad/s)
@@ -101,21 +175,16 @@ class KalmanVelocity:
         dt = t - self._t
         x = self._x
         if dt > 0:
+            t_prev = self._t
             self._t = t
+            xm = None
             if self.use_model:
-                from pendubot_model import f_scalar
-
-                a = f_scalar(self._k, x[0], x[1], x[2], x[3], u_prev)
-                # a model-predicted acceleration beyond physical sense (diverged estimate)
-                # is not trusted
-                a = [ai if abs(ai) < 1e4 else 0.0 for ai in a]
-            else:
-                a = (0.0, 0.0)
+                xm = predict(self._integ, x, t_prev, t, u_prev, self.h_max)
+            if xm is None:  # no model, or the model prediction diverged: constant velocity
+                xm = (x[0] + x[2] * dt, x[1] + x[3] * dt, x[2], x[3])
             s2 = self.accel_noise ** 2
             for j in range(2):
-                p, v = x[j], x[2 + j]
-                p = p + v * dt + 0.5 * a[j] * dt * dt
-                v = v + a[j] * dt
+                p, v = xm[j], xm[2 + j]
                 Ppp, Ppv, _, Pvv = self._P[j]
                 # P = F P F' + Qd, F = [[1, dt], [0, 1]], Qd = s2 [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]
                 Ppp = Ppp + 2 * dt * Ppv + dt * dt * Pvv + s2 * dt ** 4 / 4

@@ -79,7 +79,22 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        "Kalman filter process noise: std of unmodelled acceleration, rad/s^2",
        range=(0.01, 1e5, 0.0)),
     _P("kalman_use_model", True, "bool",
-       "Kalman prediction uses the model acceleration with the last applied input"),
+       "Kalman prediction integrates the model with the inputs applied between samples"),
+    _P("delay_compensation", True, "bool",
+       "predict the estimate with the nominal model and the applied-input history from the "
+       "sample time (stamp - measurement_delay) to the time the input acts (step time + "
+       "input_delay); also covers steps without a new sample"),
+    _P("measurement_delay", 0.0, "double",
+       "known delay of the measurement not shown by its stamp, s (the sample with stamp t "
+       "was taken at t - measurement_delay)", range=(0.0, 0.5, 0.0)),
+    _P("input_delay", 0.002, "double",
+       "expected time from a control step to its input acting on the plant, s (transport + "
+       "the plant's next step: about 1-3 ms in the ROS graph)", range=(0.0, 0.5, 0.0)),
+    _P("max_prediction", 0.1, "double",
+       "longest prediction horizon of the delay compensation, s (a stale stamp beyond it is "
+       "not extrapolated further)", range=(0.0, 1.0, 0.0)),
+    _P("prediction_step", 0.002, "double",
+       "RK4 step of the delay-compensation prediction, s", range=(1e-5, 0.05, 0.0)),
     # --- swing-up ------------------------------------------------------------------------
     _P("swingup_method", "energy", "string",
        "pfl: collocated PFL + trajectory (thesis ch. 5); energy: PFL with an energy-pumping "
@@ -111,6 +126,10 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     _P("energy_ke", 30.0, "double",
        "energy swing-up: pumping gain on (E_sp - E) dq1 with E normalised by E_sp",
        range=(0.0, 1e4, 0.0)),
+    _P("energy_margin", 0.0, "double",
+       "energy swing-up toward top: pump to E_sp + energy_margin * E_top (> 0: link 2 goes "
+       "over the top slowly instead of creeping toward it, so it passes through the catch "
+       "region every revolution even with a model error in E)", range=(-0.5, 1.0, 0.0)),
     # --- switching -----------------------------------------------------------------------
     _P("catch_window", "thesis", "string",
        "swing-up -> balance test: lqr (cost-to-go e'Pe of the sampled balance loop below the "

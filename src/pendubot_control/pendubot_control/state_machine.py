@@ -26,7 +26,7 @@ from pendubot_model import energy_top
 
 from . import excitation
 from .balance import BalanceController, error, thesis_gain_to_project
-from .estimator import make_estimator
+from .estimator import InputHistory, make_estimator, predict
 from .parameters import MODES, ControllerConfig, SPECS
 from .scheduling import GainScheduler, check_setpoint
 from .suboptimal import SubOptimal
@@ -163,6 +163,10 @@ class PendubotController:
         cfg = ControllerConfig(config)
         self.plant = plant
         self.E_top = energy_top(plant)
+        from pendubot_model import Integrator
+
+        self._integ = Integrator(plant.replace(u_max=math.inf))  # nominal model, prediction
+        self._hist = InputHistory()
         self._b = _Built(plant, cfg)
         self.reset()
 
@@ -184,10 +188,13 @@ class PendubotController:
     def reset(self) -> None:
         """Forget the estimator and swing-up state; enter start_mode."""
         self._b.est.reset()
+        self._hist.reset()
         self._u_prev = 0.0
         self._t_last = None
+        self._t_sample = None  # stamp of the last sample filtered
+        self._x_meas = None    # estimate at that sample's time
         self._cur_q1 = self._b.sp_q1  # slewing setpoint
-        self._cur = (list(self._b.x_sp), self._b.u_eq, list(self._b.K))
+        self._set_cur(self._b.x_sp, self._b.u_eq, self._b.K)
         self._enter(self._b.cfg.start_mode)
 
     def _enter(self, mode: str, auto: bool = False) -> None:
@@ -231,9 +238,10 @@ class PendubotController:
         if nb.sp_q1 != old.sp_q1 or nb.sp_branch != old.sp_branch or nb.sched is not old.sched:
             if nb.cfg.setpoint_slew <= 0 or nb.sp_branch != old.sp_branch:
                 self._cur_q1 = nb.sp_q1
-                self._cur = (list(nb.x_sp), nb.u_eq, list(nb.K))
+                self._set_cur(nb.x_sp, nb.u_eq, nb.K)
         if nb.est is not old.est:
             nb.est.reset()
+            self._t_sample = None
 
     # -- the loop -------------------------------------------------------------------------
     def _slew(self, dt: float) -> None:
@@ -244,11 +252,16 @@ class PendubotController:
         d = b.sp_q1 - self._cur_q1
         if abs(d) <= step:
             self._cur_q1 = b.sp_q1
-            self._cur = (list(b.x_sp), b.u_eq, list(b.K))
+            self._set_cur(b.x_sp, b.u_eq, b.K)
             return
         self._cur_q1 += math.copysign(step, d)
         x, ue = check_setpoint(self.plant, self._cur_q1, b.sp_branch, 0.0)
-        self._cur = (x, ue, b.sched.gain(self._cur_q1, b.sp_branch))
+        self._set_cur(x, ue, b.sched.gain(self._cur_q1, b.sp_branch))
+
+    def _set_cur(self, x_sp, u_eq, K) -> None:
+        """The setpoint in use (x, u_eq, K) with its energy, computed once per setpoint."""
+        x_sp = list(x_sp)
+        self._cur = (x_sp, u_eq, list(K), self._energy(x_sp))
 
     def _energy(self, x) -> float:
         th1, th2, th3, th4, th5 = self.plant.theta
@@ -259,19 +272,39 @@ class PendubotController:
         return (0.5 * (d11 * w1 * w1 + 2 * d12 * w1 * w2 + th2 * w2 * w2)
                 + self.plant.gravity * (th4 * (1 - math.cos(q1)) + th5 * (1 - math.cos(q1 + q2))))
 
-    def step(self, t: float, q: Sequence[float], dq: Optional[Sequence[float]] = None) -> StepResult:
-        """One control step with the joint sample (t, q[, dq]); returns the input to hold
-        until the next step."""
+    def step(self, t: float, q: Sequence[float], dq: Optional[Sequence[float]] = None,
+             t_now: Optional[float] = None) -> StepResult:
+        """One control step with the joint sample (t = its stamp, q[, dq]); returns the input
+        to hold until the next step. ``t_now``: the time of this step on the stamps' clock
+        (default t). A sample already seen (same stamp: no new joint_states since the last
+        step) is not filtered again; the estimate is predicted with the model over the real
+        elapsed time instead.
+
+        Delay compensation (``delay_compensation``): the estimate at the sample time
+        (t - measurement_delay) is predicted with the nominal model and the inputs applied
+        since (the input history) to t_now + input_delay, when this step's input acts."""
         b = self._b
         cfg = b.cfg
-        qe, dqe = b.est.update(t, q, self._u_prev, dq)
-        x = (qe[0], qe[1], dqe[0], dqe[1])
-        dt = 0.0 if self._t_last is None else max(0.0, t - self._t_last)
-        self._t_last = t
+        if t_now is None:
+            t_now = t
+        ts = t - cfg.measurement_delay
+        if self._t_sample is None or t > self._t_sample:
+            self._t_sample = t
+            qe, dqe = b.est.update(ts, q, self._hist, dq)
+            self._x_meas = (qe[0], qe[1], dqe[0], dqe[1])
+        x = self._x_meas
+        t_act = t_now + cfg.input_delay
+        if cfg.delay_compensation:
+            t1 = min(t_act, ts + cfg.max_prediction)
+            xp = predict(self._integ, x, ts, t1, self._hist, cfg.prediction_step)
+            if xp is not None:
+                x = xp
+        dt = 0.0 if self._t_last is None else max(0.0, t_now - self._t_last)
+        self._t_last = t_now
         self._slew(dt)
-        x_sp, u_eq, K = self._cur
+        x_sp, u_eq, K, E_sp = self._cur
         E = self._energy(x)
-        E_sp = self._energy(x_sp)
+        t = t_now
         if self._t_mode is None:
             self._t_mode = t
         e = error(x, x_sp)
@@ -311,6 +344,7 @@ class PendubotController:
         if not math.isfinite(us):
             us = 0.0
         self._u_prev = us
+        self._hist.push(t_act, us)
         return StepResult(u=us, u_unsat=u, saturated=us != u, mode=self._mode, x_hat=x,
                           x_setpoint=tuple(x_sp), u_eq=u_eq, energy=E, energy_setpoint=E_sp,
                           phase=self._phase if self._mode == "swingup" else "")
@@ -320,7 +354,7 @@ class PendubotController:
         if cfg.swingup_method == "energy" and b.kind == "top":
             self._phase = "swing"
             b.energy_sw.q1f = b.sp_q1
-            return b.energy_sw(t, x, E, E_sp)[0]
+            return b.energy_sw(t, x, E, E_sp + cfg.energy_margin * self.E_top)[0]
         if cfg.swingup_method == "lyapunov":
             self._phase = "swing"
             b.lyap.q1f = b.sp_q1

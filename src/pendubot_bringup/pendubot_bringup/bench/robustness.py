@@ -80,6 +80,9 @@ def make_perturbation(plant, criterion: str, level: float, rng: random.Random,
         p.lag_tau = level
     elif criterion == "delay":
         p.delay = level
+        # the delay is a property of the rig the controller is told about (its stamps do
+        # not show it): it predicts over it (measurement_delay, delay compensation)
+        extra["measurement_delay"] = level
     elif criterion == "pulses":
         amp = level * (plant.u_max * plant.input_gain / REF_UMAX_NM) / plant.input_gain
         p.pulses = perturb.pulse_train(rng, T, PULSES_PER_RUN, amp, PULSE_WIDTH)
@@ -98,8 +101,11 @@ def _controller(rig: str, cfg: Dict):
     key = (rig, tuple(sorted((k, repr(v)) for k, v in cfg.items())))
     ctl = _CACHE.get(key)
     if ctl is None:
+        from pendubot_control.parameters import ControllerConfig
+
         plant = load_plant(rig)
-        ctl = PendubotController(plant, cfg)
+        # the configuration pendubot up runs: defaults, the per-plant overlay, then cfg
+        ctl = PendubotController(plant, ControllerConfig.for_plant(rig, cfg))
         _CACHE[key] = ctl
     ctl.reset()
     return ctl
