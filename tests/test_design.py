@@ -1,14 +1,4 @@
 """Balance gain design against Block ch. 6 and Kourtikakis sec. IV-B."""
-import os
-import sys
-
-_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-for _pkg, _dir in (("pendubot_model", "pendubot_model"), ("pendubot_control", "pendubot_control"),
-                   ("pendubot_bringup", "pendubot_bringup")):
-    try:
-        __import__(_pkg)
-    except ImportError:
-        sys.path.insert(0, os.path.join(_ROOT, "src", _dir))
 
 import math
 

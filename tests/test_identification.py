@@ -5,16 +5,6 @@ Recovered-parameter tolerances (issue 5): 2 % without friction and without quant
 quantisation. The runs are made by identification.simulate_excitation (what a bag of the sim
 graph in excitation mode holds: samples at 5 ms, ZOH input, RK4 at 1 ms).
 """
-import os
-import sys
-
-_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-for _pkg, _dir in (("pendubot_model", "pendubot_model"), ("pendubot_control", "pendubot_control"),
-                   ("pendubot_bringup", "pendubot_bringup")):
-    try:
-        __import__(_pkg)
-    except ImportError:
-        sys.path.insert(0, os.path.join(_ROOT, "src", _dir))
 
 import math
 

@@ -2,14 +2,6 @@
 import os
 import sys
 
-_ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-for _pkg, _dir in (("pendubot_model", "pendubot_model"), ("pendubot_control", "pendubot_control"),
-                   ("pendubot_bringup", "pendubot_bringup")):
-    try:
-        __import__(_pkg)
-    except ImportError:
-        sys.path.insert(0, os.path.join(_ROOT, "src", _dir))
-
 if not os.environ.get("AMENT_PREFIX_PATH"):
     os.environ["AMENT_PREFIX_PATH"] = sys.prefix
 
