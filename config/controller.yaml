@@ -32,6 +32,8 @@ controller:
     energy_kd: 8.0
     energy_ke: 30.0
     energy_margin: 0.0
+    energy_pump: 0.0
+    energy_pump_velocity: 1.0
     catch_window: 'thesis'
     catch_level: 1.0
     catch_angle: 0.3

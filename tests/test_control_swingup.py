@@ -214,3 +214,40 @@ def test_block_mid_swingup_and_balance():
     assert c.setpoint[0][:2] == [0.0, math.pi]
     ts = sim.settled_time(r, c.setpoint[0])
     assert ts is not None and ts < 5.0
+
+
+def _late_du_std(r, frac=0.8):
+    import numpy as np
+
+    u = np.asarray(r["u"])[int(len(r["u"]) * frac):]
+    return float(np.std(np.diff(u)))
+
+
+def test_block_balance_chatter_reduced():
+    """Encoder quantisation through the velocity estimate into the gain: the overlay's
+    kalman_accel_noise 10 cuts the balance input chatter (std of du) at 200 Hz."""
+    p = load_plant("block1996_energy")
+    out = {}
+    for an in (50.0, 10.0):
+        c = PendubotController(p, ControllerConfig.for_plant(
+            "block1996_energy", {"rate": 200.0, "start_mode": "balance",
+                                 "kalman_accel_noise": an}))
+        r = sim.run(p, c, x0=(math.pi + 0.02, -0.02, 0.0, 0.0), T=3.0)
+        assert r["mode"][-1] == "balance"
+        out[an] = _late_du_std(r)
+    assert out[10.0] < 0.5 * out[50.0], out
+
+
+def test_link2_pump_repumps_with_link1_held():
+    """The q1' pump stalls once the PD holds link 1 still at the top (link 2 swinging as
+    a free pendulum below upright, for ever). The link-2 pump (energy_pump) still drives
+    the energy to E_top and the arm is caught (this start stalls with the q1' pump)."""
+    p = load_plant("block1996_energy")
+    stalled = PendubotController(p, ControllerConfig.for_plant("block1996_energy"))
+    r0 = sim.run(p, stalled, x0=(0.02, 0.0, 0.0, 0.0), T=5.0)
+    assert r0["mode"][-1] == "swingup"
+    c = PendubotController(p, ControllerConfig.for_plant(
+        "block1996_energy", {"energy_ke": 0.0, "energy_pump": 200.0, "energy_margin": 0.01}))
+    r = sim.run(p, c, x0=(0.02, 0.0, 0.0, 0.0), T=5.0)
+    ts = sim.settled_time(r, c.setpoint[0])
+    assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"

@@ -14,6 +14,10 @@ def test_identify_from_a_recorded_graph_run(ros_env, tmp_path):
     run = subprocess.run(PENDUBOT + [
         'up', '--headless', '--plant', 'block1996_energy', '--duration', '10',
         '-p', 'controller.start_mode=excitation', '-p', 'controller.excitation_type=sine',
+        # the fit takes the sampled effort as held until the next sample: a command timeout
+        # between two samples (a scheduling hiccup of this shared machine) would break that,
+        # so the excitation run allows the longest timeout the sim accepts
+        '-p', 'sim.command_timeout=0.05',
         '--record', str(tmp_path / 'run')], env=ros_env, capture_output=True, text=True, timeout=180)
     assert run.returncode == 0, run.stderr[-3000:]
     fitted = tmp_path / 'fitted.yaml'

@@ -130,6 +130,15 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        "energy swing-up toward top: pump to E_sp + energy_margin * E_top (> 0: link 2 goes "
        "over the top slowly instead of creeping toward it, so it passes through the catch "
        "region every revolution even with a model error in E)", range=(-0.5, 1.0, 0.0)),
+    _P("energy_pump", 0.0, "double",
+       "energy swing-up: link-2 pump gain, rad/s^2 per unit (E_sp - E) / E_top: adds "
+       "-energy_pump (E_sp - E) / E_top sat(cos q2 (dq1 + dq2) / energy_pump_velocity) to "
+       "q1'' (moves the elbow against link 2's swing, like a pendulum with a driven pivot, "
+       "so energy enters even while the PD holds link 1 still; 0 = off)",
+       range=(0.0, 1e4, 0.0)),
+    _P("energy_pump_velocity", 1.0, "double",
+       "energy swing-up: link-2 absolute velocity, rad/s, at which the pump term saturates",
+       range=(0.01, 100.0, 0.0)),
     # --- switching -----------------------------------------------------------------------
     _P("catch_window", "thesis", "string",
        "swing-up -> balance test: lqr (cost-to-go e'Pe of the sampled balance loop below the "

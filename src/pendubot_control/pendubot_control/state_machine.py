@@ -109,7 +109,8 @@ class _Built:
                                   cfg.pfl_mid_amplitude, cfg.pfl_mid_frequency,
                                   ke=cfg.pfl_energy_ke or (MID_ENERGY_KE if
                                                            cfg.swingup_method == "energy" else 0.0))
-        self.energy_sw = EnergySwingup(p, cfg.energy_kp, cfg.energy_kd, cfg.energy_ke)
+        self.energy_sw = EnergySwingup(p, cfg.energy_kp, cfg.energy_kd, cfg.energy_ke,
+                                       cfg.energy_pump, cfg.energy_pump_velocity)
         self.lyap = LyapunovEnergySwingup(p, LYAP[0], LYAP[1], LYAP[2])
         self.settle = EnergySwingup(p, 16.0, 6.0, 4.0)  # toward hanging at rest, E_sp = 0
         win = cfg.catch_window if self.kind == "top" else cfg.catch_window_mid

@@ -14,13 +14,12 @@ See docs/supervisor.md.
 from __future__ import annotations
 
 from pendubot_common import run_node
+from pendubot_common.params import (ParamSpec, ParamTable, current_values, declare_all,
+                                     make_on_set)
 import math
 import sys
 
-import rclpy
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
-from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -36,24 +35,49 @@ RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 SENSOR = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                     reliability=ReliabilityPolicy.BEST_EFFORT)
 
-# name: (default, description, runtime-mutable)
-PARAMETERS = {
-    'plant': ('block1996_energy', 'plant parameter set, for the default effort_limit; read-only', False),
-    'effort_limit': (0.0, '|command| above this (N*m) is a fault; 0 = plant u_max*input_gain*(1+effort_margin)', True),
-    'effort_margin': (0.05, 'relative margin over the plant saturation for the default effort_limit', False),
-    'max_balance_error': (1.0, 'fault when in balance and |q1 - q1_setpoint| exceeds this, rad', True),
-    'stale_timeout': (0.05, 'fault when joint_states or controller/state is older than this, s', True),
-    'startup_grace': (2.0, 's after the first joint sample in which staleness blocks forwarding but does not latch', False),
-    'require_controller_state': (True, 'forward only after (and fault when stale) controller/state', False),
-    'arm_on_start': (True, 'armed at start (the demo); false: call supervisor/arm', False),
-    'watchdog_rate': (200.0, 'staleness check rate, Hz', False),
-    'status_rate': (20.0, 'supervisor/status rate, Hz', False),
-    'setpoints': (Parameter.Type.DOUBLE_ARRAY, 'q1 values (rad) to cycle through, on setpoint_branch; empty = no cycling', False),
-    'setpoint_branch': ('up', "branch of the setpoints: 'up' (q1 + q2 = pi) or 'down'", False),
-    'cycle_period': (0.0, 'hold each setpoint this long in balance, s; 0 = only on supervisor/cycle_setpoint', True),
-    'setpoint_step': (0.0, 'approach a new setpoint in steps of this size, rad; 0 = jump', True),
-    'setpoint_step_period': (0.5, 'time between those steps, s', True),
-}
+TWO_PI = 2.0 * math.pi
+
+PARAMETERS = ParamTable('supervisor', (
+    ParamSpec('plant', 'block1996_energy', 'string',
+              'plant parameter set, for the default effort_limit', read_only=True),
+    ParamSpec('effort_limit', 0.0, 'double',
+              '|command| above this is a fault, N*m; 0 = plant u_max * input_gain * (1 + '
+              'effort_margin) (also when set live)', range=(0.0, 1000.0)),
+    ParamSpec('effort_margin', 0.05, 'double',
+              'relative margin over the plant saturation for the default effort_limit',
+              range=(0.0, 1.0), read_only=True),
+    ParamSpec('max_balance_error', 1.0, 'double',
+              'fault when in balance and |wrap(q1 - q1_setpoint)| exceeds this, rad',
+              range=(0.0, TWO_PI), lo_open=True),
+    ParamSpec('stale_timeout', 0.05, 'double',
+              'fault when joint_states or controller/state is older than this, s',
+              range=(0.0, 1.0), lo_open=True),
+    ParamSpec('startup_grace', 2.0, 'double',
+              's after the first joint sample in which staleness blocks forwarding but does '
+              'not latch', range=(0.0, 60.0), read_only=True),
+    ParamSpec('require_controller_state', True, 'bool',
+              'forward only after (and fault when stale) controller/state', read_only=True),
+    ParamSpec('arm_on_start', True, 'bool',
+              'armed at start (the demo); false: call supervisor/arm', read_only=True),
+    ParamSpec('watchdog_rate', 200.0, 'double', 'staleness check rate, Hz',
+              range=(0.0, 2000.0), lo_open=True, read_only=True),
+    ParamSpec('status_rate', 20.0, 'double', 'supervisor/status rate, Hz',
+              range=(0.0, 1000.0), lo_open=True, read_only=True),
+    ParamSpec('setpoints', None, 'double_array',
+              'q1 values (rad, floats) to cycle through, on setpoint_branch; unset = no '
+              'cycling', range=(-TWO_PI, TWO_PI), read_only=True),
+    ParamSpec('setpoint_branch', 'up', 'string',
+              'branch of the setpoints: up (q1 + q2 = pi) or down (q1 + q2 = 0)',
+              choices=('up', 'down'), read_only=True),
+    ParamSpec('cycle_period', 0.0, 'double',
+              'hold each setpoint this long in balance before the next, s; 0 = only on '
+              'supervisor/cycle_setpoint', range=(0.0, 3600.0)),
+    ParamSpec('setpoint_step', 0.0, 'double',
+              "approach a new setpoint in steps of this size, rad; 0 = jump (Block's demo: "
+              '0.0873 every 2.0 s)', range=(0.0, math.pi)),
+    ParamSpec('setpoint_step_period', 0.5, 'double', 'time between those steps, s',
+              range=(0.0, 60.0), lo_open=True),
+))
 
 
 def _sec(stamp) -> float:
@@ -63,15 +87,9 @@ def _sec(stamp) -> float:
 class SupervisorNode(Node):
     def __init__(self, **kwargs):
         super().__init__('supervisor', **kwargs)
-        for name, (default, desc, _) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=desc, read_only=(name == 'plant')))
+        self.values = declare_all(self, PARAMETERS)  # ValueError(reason): exit 2
         self.plant = None
-        limit = float(self._p('effort_limit'))
-        if not limit > 0:
-            from pendubot_model import load_plant
-            self.plant = load_plant(self._p('plant'))
-            limit = self.plant.u_max_nm * (1.0 + float(self._p('effort_margin')))
+        limit = self._effort_limit(self.values['effort_limit'])
         self.safety = Safety(SafetyConfig(
             effort_limit=limit,
             max_balance_error=float(self._p('max_balance_error')),
@@ -79,8 +97,6 @@ class SupervisorNode(Node):
             require_controller_state=bool(self._p('require_controller_state')),
             startup_grace=float(self._p('startup_grace'))))
         self.branch = str(self._p('setpoint_branch'))
-        if self.branch not in ('up', 'down'):
-            raise ValueError("setpoint_branch must be 'up' or 'down'")
         self.cycler = SetpointCycler(self._p('setpoints') or [], float(self._p('cycle_period')),
                                      float(self._p('setpoint_step')), float(self._p('setpoint_step_period')))
         if bool(self._p('arm_on_start')):
@@ -102,7 +118,8 @@ class SupervisorNode(Node):
         self.create_service(SetBool, 'supervisor/arm', self._srv_arm)
         self.create_service(Trigger, 'supervisor/cycle_setpoint', self._srv_cycle)
         self.sp_client = self.create_client(SetSetpoint, 'controller/set_setpoint')
-        self.add_on_set_parameters_callback(self._on_set)
+        self.add_on_set_parameters_callback(make_on_set(
+            PARAMETERS, apply=self._apply_parameters, current=current_values(self, PARAMETERS)))
         self.create_timer(1.0 / float(self._p('watchdog_rate')), self._watchdog)
         self.create_timer(1.0 / float(self._p('status_rate')), self._publish_status)
         self.create_timer(0.05, self._cycle_tick)
@@ -113,10 +130,19 @@ class SupervisorNode(Node):
             f'{"armed" if self.safety.armed else "disarmed"}, setpoints {self.cycler.setpoints}')
 
     def _p(self, name):
-        try:
-            return self.get_parameter(name).value
-        except rclpy.exceptions.ParameterUninitializedException:
-            return None
+        return self.values[name]
+
+    def _effort_limit(self, value: float) -> float:
+        """effort_limit as given, or for 0 the plant's saturation times (1 + effort_margin)."""
+        if value > 0:
+            return float(value)
+        if self.plant is None:
+            from pendubot_model import load_plant
+            try:
+                self.plant = load_plant(self._p('plant'))
+            except (OSError, KeyError, ValueError) as exc:
+                raise ValueError(f'effort_limit 0 needs the plant {self._p("plant")!r}: {exc}') from None
+        return self.plant.u_max_nm * (1.0 + float(self._p('effort_margin')))
 
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
@@ -223,33 +249,25 @@ class SupervisorNode(Node):
         (self.get_logger().info if 'ok' in self.setpoint_result[-2:] else self.get_logger().warn)(
             f'set_setpoint {self.setpoint_result}')
 
-    def _on_set(self, params):
+    def _apply_parameters(self, changes):
+        """Live parameters, already checked against PARAMETERS (the others are read-only)."""
         c = self.safety.config
-        new = {}
-        for p in params:
-            if p.name not in PARAMETERS:
-                continue
-            if not PARAMETERS[p.name][2]:
-                return SetParametersResult(successful=False, reason=f'{p.name} is fixed at start')
-            v = p.value
-            if p.name in ('max_balance_error', 'stale_timeout', 'setpoint_step_period') and not (
-                    isinstance(v, (int, float)) and v > 0):
-                return SetParametersResult(successful=False, reason=f'{p.name} must be > 0')
-            if p.name in ('cycle_period', 'setpoint_step') and not (isinstance(v, (int, float)) and v >= 0):
-                return SetParametersResult(successful=False, reason=f'{p.name} must be >= 0')
-            if p.name == 'effort_limit' and not (isinstance(v, (int, float)) and 0 < v < math.inf):
-                return SetParametersResult(successful=False, reason='effort_limit must be > 0 (N*m)')
-            new[p.name] = float(v)
-        for k, v in new.items():
-            if k in ('effort_limit', 'max_balance_error', 'stale_timeout'):
-                setattr(c, k, v)
-            elif k == 'cycle_period':
-                self.cycler.cycle_period = v
-            elif k == 'setpoint_step':
-                self.cycler.step = v
-            elif k == 'setpoint_step_period':
-                self.cycler.step_period = v
-        return SetParametersResult(successful=True)
+        limit = self._effort_limit(changes['effort_limit']) if 'effort_limit' in changes else None
+        for k, v in changes.items():
+            self.values[k] = v
+        if limit is not None:
+            c.effort_limit = limit
+            self.get_logger().info(f'effort_limit {limit:.4g} N*m')
+        if 'max_balance_error' in changes:
+            c.max_balance_error = changes['max_balance_error']
+        if 'stale_timeout' in changes:
+            c.stale_timeout = changes['stale_timeout']
+        if 'cycle_period' in changes:
+            self.cycler.cycle_period = changes['cycle_period']
+        if 'setpoint_step' in changes:
+            self.cycler.step = changes['setpoint_step']
+        if 'setpoint_step_period' in changes:
+            self.cycler.step_period = changes['setpoint_step_period']
 
     # -- reporting ----------------------------------------------------------------------
     def _publish_status(self) -> None:

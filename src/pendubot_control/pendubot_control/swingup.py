@@ -29,6 +29,15 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
   With q1'' = v the input adds d11_bar * v * q1' to dE/dt = u q1', so the last term pumps
   energy while E < E_sp and removes it above, while the PD keeps link 1 near the setpoint
   angle; the balance catch (switching.py) takes over once the arm passes close to it.
+  That term needs q1' != 0: once the PD holds link 1 still at the setpoint, link 2 swings
+  as a free pendulum below the top and no energy enters (the lucky-first-pass failure).
+  ``pump`` (parameter energy_pump) adds the driven-pivot pump
+      v -= pump (E_sp - E) / E_top sat(cos q2 (q1' + q2') / pump_velocity)
+  The elbow's acceleration l1 q1'' acts on link 2 through th3 cos q2, so dE2/dt ~
+  -th3 cos q2 q1'' (q1' + q2'): the term moves the elbow against link 2's swing whenever
+  link 2 moves, pumping below E_sp and braking above, proportionally to the energy error
+  (gentle near the top, so the first pass is not overshot). It re-pumps after a failed
+  catch from wherever the arm is; rigs with it set energy_ke = 0.
 
 Both saturate at the plant limit in the state machine (u_max, native unit).
 """
@@ -118,12 +127,14 @@ class PFLSwingup:
 class EnergySwingup:
     """PFL inner loop + energy-pumping outer loop (see module docstring)."""
 
-    def __init__(self, plant, kp: float, kd: float, ke: float):
+    def __init__(self, plant, kp: float, kd: float, ke: float, pump: float = 0.0,
+                 pump_velocity: float = 1.0):
         from pendubot_model import energy_top
 
         self.plant = plant
         self.k = scalar_params(plant)
         self.kp, self.kd, self.ke = kp, kd, ke
+        self.pump, self.pump_velocity = pump, pump_velocity
         self.E_scale = energy_top(plant)
         self.q1f = 0.0
 
@@ -133,6 +144,10 @@ class EnergySwingup:
     def __call__(self, t: float, x: Sequence[float], E: float, E_sp: float) -> Tuple[float, float]:
         q1f = lift_nearest(self.q1f, x[0])
         v = -self.kd * x[2] - self.kp * (x[0] - q1f) + self.ke * (E_sp - E) / self.E_scale * x[2]
+        if self.pump:
+            Et = (E_sp - E) / self.E_scale
+            s = math.cos(x[1]) * (x[2] + x[3]) / self.pump_velocity
+            v -= self.pump * Et * (1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
         return pfl_input(self.k, x, v), q1f
 
 

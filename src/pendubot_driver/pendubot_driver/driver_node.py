@@ -14,6 +14,8 @@ lock; requests that need an ACK (ENABLE, DISABLE) are matched by the serial thre
 from __future__ import annotations
 
 from pendubot_common import run_node
+from pendubot_common.params import (ParamSpec, ParamTable, current_values, declare_all,
+                                     make_on_set)
 import math
 import random
 import sys
@@ -22,7 +24,6 @@ import time
 from typing import Optional
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -35,32 +36,80 @@ from . import protocol as P
 
 JOINT_NAMES = ['shoulder', 'elbow']
 
-# name: (default, description)
-PARAMETERS = {
-    'port': ('/dev/ttyACM0', 'serial device (or the virtual Arduino --link path)'),
-    'baud': (1000000, 'bit/s, 8N1 (the firmware runs 1 Mbit/s)'),
-    'sample_rate': (1000, 'device sample rate, Hz (50..2000, 1e6/rate integral)'),
-    'watchdog_timeout': (0.05, 'device command watchdog, s (1 ms..5 s)'),
-    'counts_per_rev': ([8192, 4096], 'encoder counts per rev after x4 [shoulder, elbow]'),
-    'joint_sign': ([1, 1], 'encoder direction -> model direction, +1/-1 per joint'),
-    'kt': (L.SEED001_KT, 'motor torque constant, N*m/A'),
-    'ka': (L.SEED001_KA, 'amplifier gain, A/V'),
-    'v_limit': (10.0, 'amplifier command limit, V (<= 10)'),
-    'command_timeout': (0.012, 'zero output when no effort_command for this long, s'),
-    'plant': ('', 'plant set: counts_per_rev and kt*ka taken from it (empty: the parameters)'),
-    'auto_activate': (False, 'configure + activate on start (retrying until the device answers)'),
-    'auto_rezero': (False, 'after a device reset, re-zero by itself once the arm has been at '
-                           'rest for rest_time (the rest pose is taken as hanging down)'),
-    'rest_time': (1.0, 's without encoder motion that counts as "at rest"'),
-    'rest_tolerance': (2, 'counts of motion still counted as at rest'),
-    'link_timeout': (0.25, 'link declared down after this long without a SAMPLE, s'),
-    'reconnect_period': (0.5, 'retry period for open + handshake while the link is down, s'),
-    'handshake_timeout': (1.0, 'PING/PONG + CONFIGURE budget per attempt, s'),
-    'reenable_after_trip': (True, 're-ENABLE after a device watchdog trip / supply sag while '
-                                  'active (output stays 0 until fresh commands)'),
-    'ping_period': (1.0, 'PING period for the round-trip measurement while up, s (0: off)'),
-    'diagnostics_period': (1.0, '/diagnostics period, s'),
-}
+
+
+def _sample_rate(rate):
+    if 1_000_000 % rate:
+        return f'{rate} Hz: 1e6/rate must be a whole number of microseconds'
+    return None
+
+
+def _not_empty(text):
+    return None if text else 'must not be empty'
+
+
+# "applies at configure": read by on_configure (or the serial thread it starts); refused
+# while configured (inactive/active) - cleanup, set, configure.  Live: put into effect at
+# once by _apply_parameters or read where used.  diagnostics_period: a timer made at start.
+PARAMETERS = ParamTable('driver', (
+    ParamSpec('port', '/dev/ttyACM0', 'string',
+              'serial device, or the virtual Arduino --link path', at_configure=True,
+              validator=_not_empty),
+    ParamSpec('baud', 1000000, 'integer', 'bit/s, 8N1 (the firmware runs 1 Mbit/s)',
+              range=(300, 4000000), at_configure=True),
+    ParamSpec('sample_rate', 1000, 'integer',
+              'device sample rate = joint_states rate, Hz (1e6/rate integral)',
+              range=(P.RATE_MIN_HZ, P.RATE_MAX_HZ), at_configure=True, validator=_sample_rate),
+    ParamSpec('watchdog_timeout', 0.05, 'double',
+              'device command watchdog, s (whole ms)',
+              range=(P.WATCHDOG_MIN_MS * 1e-3, P.WATCHDOG_MAX_MS * 1e-3), at_configure=True),
+    ParamSpec('counts_per_rev', [8192, 4096], 'integer_array',
+              'encoder counts per rev after x4 [shoulder, elbow] (seed 001); ignored when '
+              'plant is set', range=(1, 1 << 24), length=(2,), at_configure=True),
+    ParamSpec('joint_sign', [1, 1], 'integer_array',
+              'encoder direction -> model direction, +1/-1 per joint', length=(2,),
+              choices=(1, -1), at_configure=True),
+    ParamSpec('kt', L.SEED001_KT, 'double', 'motor torque constant, N*m/A (seed 001)',
+              range=(0.0, 100.0), lo_open=True, at_configure=True),
+    ParamSpec('ka', L.SEED001_KA, 'double', 'amplifier gain, A/V (seed 001); v = u/(kt*ka)',
+              range=(0.0, 100.0), lo_open=True, at_configure=True),
+    ParamSpec('v_limit', 10.0, 'double', 'amplifier command clamp, V',
+              range=(0.0, 10.0), lo_open=True),
+    ParamSpec('command_timeout', 0.012, 'double',
+              "zero output when no effort_command for this long, s; at most 50 ms (the graph's "
+              'safety deadline)', range=(0.0, 0.05), lo_open=True),
+    ParamSpec('plant', '', 'string',
+              "plant set: counts_per_rev from it, and for a volts-input plant kt*ka = "
+              "input_gain ('' = the parameters)", at_configure=True),
+    ParamSpec('auto_activate', False, 'bool',
+              'configure + activate on start (configure retried every reconnect_period until '
+              'the device answers); also re-activates after an automatic re-zero. Set live: '
+              'true starts that, false stops it'),
+    ParamSpec('auto_rezero', False, 'bool',
+              'after a device reset, re-zero by itself once the arm has been at rest for '
+              'rest_time (the rest pose is taken as hanging down)'),
+    ParamSpec('rest_time', 1.0, 'double', 's without encoder motion that counts as "at rest"',
+              range=(0.0, 60.0), lo_open=True, at_configure=True),
+    ParamSpec('rest_tolerance', 2, 'integer', 'counts of motion still counted as at rest',
+              range=(0, 1000), at_configure=True),
+    ParamSpec('link_timeout', 0.25, 'double',
+              'link declared down after this long without a SAMPLE, s', range=(0.0, 5.0),
+              lo_open=True, at_configure=True),
+    ParamSpec('reconnect_period', 0.5, 'double',
+              'retry period for open + handshake while the link is down, s',
+              range=(0.0, 60.0), lo_open=True, at_configure=True),
+    ParamSpec('handshake_timeout', 1.0, 'double',
+              'PING/PONG + CONFIGURE budget per attempt, s (used at the next attempt)',
+              range=(0.0, 60.0), lo_open=True),
+    ParamSpec('reenable_after_trip', True, 'bool',
+              're-ENABLE after a device watchdog trip / supply sag while active (output stays '
+              '0 until fresh commands)'),
+    ParamSpec('ping_period', 1.0, 'double',
+              'PING period for the round-trip measurement while up, s (0 = off)',
+              range=(0.0, 60.0), at_configure=True),
+    ParamSpec('diagnostics_period', 1.0, 'double', '/diagnostics period, s',
+              range=(0.0, 60.0), lo_open=True, read_only=True),
+))
 
 
 class LinkError(Exception):
@@ -70,8 +119,10 @@ class LinkError(Exception):
 class DriverNode(LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__('driver', **kwargs)
-        for name, (default, desc) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(description=desc))
+        declare_all(self, PARAMETERS)  # ValueError(reason): exit 2
+        self.add_on_set_parameters_callback(make_on_set(
+            PARAMETERS, apply=self._apply_parameters, current=current_values(self, PARAMETERS),
+            configured=lambda: self.lifecycle_state() != 'unconfigured'))
         self.log = self.get_logger()
         self.ser = None
         self.dec = P.FrameDecoder(accept=P.DEVICE_TO_HOST)
@@ -111,6 +162,18 @@ class DriverNode(LifecycleNode):
             self.auto_pending = True
 
     # ------------------------------------------------------------------ parameters ---
+    def _apply_parameters(self, changes):
+        """Live changes, checked against PARAMETERS; configure-time ones arrive here only
+        while unconfigured, and on_configure reads them."""
+        if 'command_timeout' in changes:
+            self.gate.timeout = changes['command_timeout']
+            if self.cfg is not None:
+                self.cfg['command_timeout'] = changes['command_timeout']
+        if 'v_limit' in changes and self.cfg is not None:
+            self.cfg['v_limit'] = changes['v_limit']
+        if 'auto_activate' in changes:
+            self.auto_pending = changes['auto_activate']
+
     def _read_params(self):
         gp = lambda n: self.get_parameter(n).value  # noqa: E731
         cpr = [int(v) for v in gp('counts_per_rev')]

@@ -14,12 +14,13 @@ the wall clock demands since the start (catch-up without drift); a lag larger th
 from __future__ import annotations
 
 from pendubot_common import run_node
+from pendubot_common.params import (ParamSpec, ParamTable, current_values, declare_all,
+                                     make_on_set)
 import math
 import os
 import time
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
@@ -36,20 +37,50 @@ from pendubot_model import Integrator, load_plant, saturate
 JOINT_NAMES = ['shoulder', 'elbow']
 TWO_PI = 2.0 * math.pi
 
-# name: (default, description, runtime-mutable)
-PARAMETERS = {
-    'plant': ('block1996_energy', 'plant parameter set (config/plants/<name>.yaml or a path); read-only', False),
-    'step_rate': (0.0, 'integration rate, Hz (RK4 step h = 1/step_rate); 0 = the smallest multiple of publish_rate >= 1 kHz', False),
-    'publish_rate': (0.0, 'joint_states rate, Hz; 0 = 1/plant.sample_period (the rig)', False),
-    'publish_velocity': (False, 'publish true joint velocities (the rig publishes none)', True),
-    'command_timeout': (0.012, 'apply zero when no effort_command for this long, s (sim time)', True),
-    'initial_state': ([0.0, 0.0, 0.0, 0.0], 'x0 = [q1, q2, dq1, dq2], rad and rad/s (floats)', False),
-    'publish_clock': (False, 'publish /clock (sim time) with each sample; stamps start at 0', False),
-    'real_time_factor': (1.0, 'sim seconds per wall second (> 1 faster); != 1 needs publish_clock', False),
-    'max_catchup': (0.05, 'largest lag integrated in one tick, s of sim time; more is dropped', False),
-    'inject_nan_at': (-1.0, 'fault injection: positions NaN from this sim time on (s since start; < 0 off)', True),
-    'diagnostics_period': (1.0, '/diagnostics period, s (wall)', False),
-}
+MAX_RATE = 20000.0   # Hz: step and publish rates above this are a typo, not a plant
+
+
+def _rtf_needs_clock(v):
+    if v['real_time_factor'] != 1.0 and not v['publish_clock']:
+        return ('real_time_factor != 1 needs publish_clock: true (stamps would not be wall '
+                'time)')
+    return None
+
+
+PARAMETERS = ParamTable('sim', (
+    ParamSpec('plant', 'block1996_energy', 'string',
+              'plant parameter set (config/plants/<name>.yaml or a path)', read_only=True),
+    ParamSpec('step_rate', 0.0, 'double',
+              'integration rate, Hz (RK4 step h = 1/step_rate); 0 = the smallest whole '
+              'multiple of publish_rate at or above 1 kHz (1 kHz for 200 Hz rigs, 1.25 kHz for '
+              'the 0.8 ms rig)', range=(0.0, MAX_RATE), read_only=True),
+    ParamSpec('publish_rate', 0.0, 'double',
+              'joint_states rate, Hz; 0 = 1/plant.sample_period (the rig); must be '
+              'step_rate/k', range=(0.0, MAX_RATE), read_only=True),
+    ParamSpec('publish_velocity', False, 'bool',
+              'publish true joint velocities (the rig publishes none)'),
+    ParamSpec('command_timeout', 0.012, 'double',
+              'apply zero when no effort_command for this long, s (sim time); at most 50 ms: '
+              "the graph's safety deadline (a dead controller or supervisor -> zero torque) "
+              'is this timeout', range=(0.0, 0.05), lo_open=True),
+    ParamSpec('initial_state', [0.0, 0.0, 0.0, 0.0], 'double_array',
+              'x0 = [q1, q2, dq1, dq2], rad and rad/s (floats); [0, 0, 0, 0] = hanging down',
+              range=(-100.0, 100.0), length=(4,), read_only=True),
+    ParamSpec('publish_clock', False, 'bool',
+              'publish /clock (sim time) with each sample; stamps then start at 0',
+              read_only=True),
+    ParamSpec('real_time_factor', 1.0, 'double',
+              'sim seconds per wall second (> 1 faster); != 1 needs publish_clock',
+              range=(0.0, 100.0), lo_open=True, read_only=True),
+    ParamSpec('max_catchup', 0.05, 'double',
+              'largest lag integrated in one tick, s of sim time; more is dropped (counted), '
+              'not raced through', range=(0.0, 1.0), lo_open=True, read_only=True),
+    ParamSpec('inject_nan_at', -1.0, 'double',
+              'fault injection: positions NaN from this sim time on (s since start; < 0 off); '
+              'setting it re-arms the injection', range=(-1.0, 1e6)),
+    ParamSpec('diagnostics_period', 1.0, 'double', '/diagnostics period, s (wall)',
+              range=(0.0, 60.0), lo_open=True, read_only=True),
+), check=_rtf_needs_clock)
 
 
 def quantise(q: float, counts_per_rev: int) -> float:
@@ -72,10 +103,8 @@ def auto_step_rate(publish_rate: float, at_least: float = 1000.0) -> float:
 class SimNode(Node):
     def __init__(self, **kwargs):
         super().__init__('sim', **kwargs)
-        for name, (default, desc, mutable) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(
-                description=desc, read_only=(name == 'plant')))
-        gp = lambda n: self.get_parameter(n).value  # noqa: E731
+        values = declare_all(self, PARAMETERS)  # ValueError(reason): exit 2
+        gp = values.__getitem__
         self.plant = load_plant(gp('plant'))
         self.integ = Integrator(self.plant)
         publish_rate = float(gp('publish_rate')) or 1.0 / self.plant.sample_period
@@ -83,20 +112,10 @@ class SimNode(Node):
         self.rtf = float(gp('real_time_factor'))
         self.publish_clock = bool(gp('publish_clock'))
         x0 = [float(v) for v in gp('initial_state')]
-        problems = []
-        if not step_rate > 0:
-            problems.append('step_rate must be > 0')
+        # ranges, types and real_time_factor/publish_clock: checked by declare_all
         if not 0 < publish_rate <= step_rate:
-            problems.append('publish_rate must be in (0, step_rate]')
-        if not self.rtf > 0:
-            problems.append('real_time_factor must be > 0')
-        if self.rtf != 1.0 and not self.publish_clock:
-            problems.append('real_time_factor != 1 needs publish_clock: true (stamps would '
-                            'not be wall time)')
-        if len(x0) != 4 or not all(math.isfinite(v) for v in x0):
-            problems.append('initial_state must be 4 finite numbers')
-        if problems:
-            raise ValueError('sim: ' + '; '.join(problems))
+            raise ValueError(f'sim: publish_rate {publish_rate:g} Hz must be in (0, step_rate '
+                             f'= {step_rate:g} Hz]')
         self.h = 1.0 / step_rate
         self.step_rate = step_rate
         self.pub_every = max(1, int(round(step_rate / publish_rate)))
@@ -140,7 +159,8 @@ class SimNode(Node):
         self.create_subscription(EffortCommand, 'effort_command', self._on_command, 10)
         self.create_service(ResetState, 'sim/reset', self._on_reset)
         self.create_service(SetBool, 'sim/inject_nan', self._on_inject_nan)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_on_set_parameters_callback(make_on_set(
+            PARAMETERS, apply=self._apply_parameters, current=current_values(self, PARAMETERS)))
 
         self._loop_clock = Clock(clock_type=ClockType.SYSTEM_TIME) if os.environ.get("PENDUBOT_SIM_CLOCK", "system") == "system" else Clock(clock_type=ClockType.STEADY_TIME)
         self.t0_mono = time.monotonic()
@@ -243,29 +263,15 @@ class SimNode(Node):
         self.get_logger().warn(resp.message)
         return resp
 
-    def _on_set_parameters(self, params):
-        for p in params:
-            if p.name not in PARAMETERS:
-                continue
-            if not PARAMETERS[p.name][2]:
-                return SetParametersResult(successful=False,
-                                           reason=f'{p.name} is fixed at start: restart the sim')
-            if p.name == 'command_timeout':
-                try:
-                    v = float(p.value)
-                except (TypeError, ValueError):
-                    return SetParametersResult(successful=False, reason='command_timeout: number')
-                if not v >= 0.0:
-                    return SetParametersResult(successful=False, reason='command_timeout must be >= 0')
-        for p in params:
-            if p.name == 'command_timeout':
-                self.command_timeout = float(p.value)
-            elif p.name == 'publish_velocity':
-                self.publish_velocity = bool(p.value)
-            elif p.name == 'inject_nan_at':
-                self.inject_nan_at = float(p.value)
-                self.nan_fired = False
-        return SetParametersResult(successful=True)
+    def _apply_parameters(self, changes):
+        """Live parameters, already checked against PARAMETERS (the others are read-only)."""
+        if 'command_timeout' in changes:
+            self.command_timeout = changes['command_timeout']
+        if 'publish_velocity' in changes:
+            self.publish_velocity = changes['publish_velocity']
+        if 'inject_nan_at' in changes:
+            self.inject_nan_at = changes['inject_nan_at']
+            self.nan_fired = False
 
     # -- diagnostics --------------------------------------------------------------------
     def _publish_diagnostics(self):

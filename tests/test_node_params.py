@@ -1,0 +1,362 @@
+"""Parameters of sim, supervisor and driver (pendubot_common.params): declared with
+descriptors, validated in the on-set callback; the docs tables and config/*.yaml agree with
+the tables.
+
+The node tests start each node as a real process and set values the way ``ros2 param set``
+does (rclpy's AsyncParameterClient from this process): a good value takes effect, a bad one
+(out of range, wrong type, read-only, configure-time while configured) is refused with the
+reason and the old value stays.
+"""
+import math
+import os
+import subprocess
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+import yaml
+
+from _driver_common import Proc, exe, start_virtual
+
+ROOT = Path(__file__).resolve().parents[1]
+TABLES = {
+    'sim': 'pendubot_sim.sim_node:PARAMETERS',
+    'supervisor': 'pendubot_control.supervisor_node:PARAMETERS',
+    'driver': 'pendubot_driver.driver_node:PARAMETERS',
+}
+PLANT = 'block1996_energy'
+
+
+def _table(node):
+    pytest.importorskip('rclpy')
+    from pendubot_common.params import load_table
+    return load_table(TABLES[node])
+
+
+# -- pure: the spec mechanism -------------------------------------------------------------
+def test_spec_validation_reasons():
+    from pendubot_common.params import ParamSpec, ParamTable
+
+    t = ParamTable('demo', (
+        ParamSpec('rate', 100.0, 'double', 'Hz', range=(0.0, 1000.0), lo_open=True),
+        ParamSpec('mode', 'a', 'string', 'mode', choices=('a', 'b')),
+        ParamSpec('plant', 'x', 'string', 'plant', read_only=True),
+        ParamSpec('port', 'p', 'string', 'port', at_configure=True),
+        ParamSpec('v', [1.0, 2.0], 'double_array', 'vec', length=(2,), range=(-5, 5)),
+        ParamSpec('n', 3, 'integer', 'count', range=(1, 10),
+                  validator=lambda n: 'must be odd' if n % 2 == 0 else None),
+    ), check=lambda v: 'mode b needs rate > 10' if v['mode'] == 'b' and v['rate'] <= 10 else None)
+    assert t.validate({'rate': 10}) is None                  # integer for a double
+    assert t.checked({'rate': 10})['rate'] == 10.0
+    assert 'outside (0.0, 1000.0]' in t.validate({'rate': 0.0})
+    assert 'nan' in t.validate({'rate': math.nan})
+    assert 'expected a number' in t.validate({'rate': 'fast'})
+    assert 'one of a, b' in t.validate({'mode': 'c'})
+    assert 'read-only' in t.validate({'plant': 'y'})
+    assert t.validate({'plant': 'y'}, live=False) is None    # start-up values may set it
+    assert t.validate({'port': 'q'}) is None
+    assert 'applies at configure: deactivate and cleanup first' in t.validate(
+        {'port': 'q'}, configured=True)
+    assert 'needs 2 values' in t.validate({'v': [1.0]})
+    assert 'v[1]' in t.validate({'v': [1.0, 6.0]})
+    assert 'must be odd' in t.validate({'n': 4})
+    assert 'expected an integer' in t.validate({'n': 3.0})
+    assert 'mode b needs rate' in t.validate({'mode': 'b'}, {'rate': 5.0, 'mode': 'a'})
+    assert t.validate({'mode': 'b'}, {'rate': 50.0, 'mode': 'a'}) is None
+    assert 'unknown parameter' in t.validate({'nope': 1})
+    with pytest.raises(ValueError):                           # a bad default fails at import
+        ParamSpec('bad', 2.0, 'double', '', range=(0.0, 1.0))
+
+
+@pytest.mark.parametrize('node', sorted(TABLES))
+def test_docs_table_matches_spec(node):
+    from pendubot_common.params import render_docs
+    path = ROOT / 'docs' / f'{node}.md'
+    text = path.read_text()
+    assert f'<!-- params-table {TABLES[node]} -->' in text, f'{path}: no generated table'
+    assert render_docs(text) == text, (
+        f'{path} is stale: .venv/bin/python -m pendubot_common.params docs {path}')
+    assert _table(node).markdown() in text
+
+
+@pytest.mark.parametrize('node', sorted(TABLES))
+def test_config_yaml_matches_defaults(node):
+    table = _table(node)
+    path = ROOT / 'config' / f'{node}.yaml'
+    params = yaml.safe_load(path.read_text())[node]['ros__parameters']
+    for name, value in params.items():
+        assert name in table, f'{path}: unknown parameter {name}'
+        default = table[name].default
+        assert value == default and type(value) is type(default), (
+            f'{path}: {name}: {value!r}, default {default!r}')
+    missing = [s.name for s in table if s.default is not None and s.name not in params]
+    assert not missing, f'{path} lacks {missing}'
+
+
+def test_descriptor_fields():
+    pytest.importorskip('rclpy')
+    from pendubot_common.params import descriptor
+    sim = _table('sim')
+    d = descriptor(sim['command_timeout'])
+    assert (d.floating_point_range[0].from_value, d.floating_point_range[0].to_value) == (0.0, 0.05)
+    assert not d.read_only and '(0.0, 0.05]' in d.additional_constraints
+    assert descriptor(sim['plant']).read_only
+    d = descriptor(_table('driver')['sample_rate'])
+    assert (d.integer_range[0].from_value, d.integer_range[0].to_value) == (50, 2000)
+    assert 'applies at configure' in d.additional_constraints
+
+
+# -- real processes -----------------------------------------------------------------------
+class ParamProbe:
+    """An rclpy node in this process with an AsyncParameterClient per target node."""
+
+    def __init__(self):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.rclpy = rclpy
+        self.ctx = rclpy.Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node('param_test_probe', context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.clients = {}
+        self.lock = threading.Lock()
+        self.thread = threading.Thread(target=self._spin, daemon=True)
+        self.thread.start()
+
+    def _spin(self):
+        try:
+            self.ex.spin()
+        except Exception:  # noqa: BLE001 - shutdown
+            pass
+
+    def client(self, target):
+        from rclpy.parameter_client import AsyncParameterClient
+        if target not in self.clients:
+            c = AsyncParameterClient(self.node, target)
+            assert c.wait_for_services(timeout_sec=20.0), f'{target}: no parameter services'
+            self.clients[target] = c
+        return self.clients[target]
+
+    @staticmethod
+    def _wait(fut, timeout=10.0):
+        deadline = time.monotonic() + timeout
+        while not fut.done() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert fut.done(), 'parameter service: no answer'
+        return fut.result()
+
+    def set(self, target, name, value):
+        """-> SetParametersResult of one parameter (what ros2 param set does)."""
+        from rclpy.parameter import Parameter
+        r = self._wait(self.client(target).set_parameters([Parameter(name, value=value)]))
+        return r.results[0]
+
+    def get(self, target, name):
+        from rclpy.parameter import parameter_value_to_python
+        r = self._wait(self.client(target).get_parameters([name]))
+        v = parameter_value_to_python(r.values[0])
+        return list(v) if hasattr(v, '__iter__') and not isinstance(v, str) else v
+
+    def describe(self, target, name):
+        return self._wait(self.client(target).describe_parameters([name])).descriptors[0]
+
+    def wait(self, pred, timeout=10.0):
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if pred():
+                return True
+            time.sleep(0.02)
+        return False
+
+    def close(self):
+        self.ex.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.ctx)
+
+
+@pytest.fixture
+def probe(ros_env):
+    pytest.importorskip('rclpy')
+    p = ParamProbe()
+    yield p
+    p.close()
+
+
+@pytest.fixture
+def procs():
+    started = []
+    yield started
+    for p in reversed(started):
+        p.stop()
+
+
+def start_node(env, pkg, name, procs, *params):
+    args = ['-p', f'plant:={PLANT}']
+    for p in params:
+        args += ['-p', p]
+    proc = Proc([exe(pkg, name), '--ros-args', *args], env)
+    procs.append(proc)
+    return proc
+
+
+def refused(probe, target, name, value, *words):
+    """Set a bad value: refused with a reason naming the parameter and ``words``; the
+    value is unchanged."""
+    before = probe.get(target, name)
+    r = probe.set(target, name, value)
+    assert not r.successful, f'{target}.{name} = {value!r} accepted'
+    # (rclpy's own type check, before the callback, does not name the parameter)
+    assert name in r.reason or r.reason.startswith('Wrong parameter type'), r.reason
+    for w in words:
+        assert w in r.reason, f'{w!r} not in {r.reason!r}'
+    assert probe.get(target, name) == before
+    return r.reason
+
+
+def accepted(probe, target, name, value, expect=None):
+    r = probe.set(target, name, value)
+    assert r.successful, r.reason
+    got = probe.get(target, name)
+    assert got == (value if expect is None else expect) and type(got) is type(
+        value if expect is None else expect), got
+    return got
+
+
+def test_sim_params(ros_env, probe, procs):
+    from pendubot_msgs.msg import EffortCommand
+    from sensor_msgs.msg import JointState
+
+    sim = start_node(ros_env, 'pendubot_sim', 'sim', procs)
+    assert probe.get('sim', 'command_timeout') == 0.012, sim.log()
+    d = probe.describe('sim', 'command_timeout')
+    assert d.floating_point_range[0].to_value == 0.05 and d.description
+    assert probe.describe('sim', 'step_rate').read_only
+
+    refused(probe, 'sim', 'command_timeout', 0.5, 'out of range')      # descriptor range
+    refused(probe, 'sim', 'command_timeout', 0.0, '(0.0, 0.05]')       # open lower bound
+    refused(probe, 'sim', 'command_timeout', 'soon', 'type')
+    refused(probe, 'sim', 'step_rate', 2000.0, 'read-only')
+    refused(probe, 'sim', 'plant', 'quanser_mck', 'read-only')
+    refused(probe, 'sim', 'inject_nan_at', math.nan)
+
+    # behaviour: one command is applied for command_timeout of sim time, then zero
+    samples = []
+    probe.node.create_subscription(
+        JointState, 'joint_states',
+        lambda m: samples.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec,
+                                  m.effort[0])), 50)
+    pub = probe.node.create_publisher(EffortCommand, 'effort_command', 10)
+    assert probe.wait(lambda: len(samples) > 20 and pub.get_subscription_count() > 0, 10)
+
+    def applied_for():
+        """Stamp span of the nonzero applied effort after one command."""
+        n0 = len(samples)
+        pub.publish(EffortCommand(effort=0.2))
+        time.sleep(0.4)
+        on = [t for (t, e) in samples[n0:] if e != 0.0]
+        assert on, 'command not applied'
+        return on[-1] - on[0]
+
+    short = applied_for()
+    accepted(probe, 'sim', 'command_timeout', 0.05)
+    long = applied_for()
+    assert short < 0.025 and 0.035 < long < 0.07, (short, long)
+    # an integer for a double is taken as the double
+    r = probe.set('sim', 'inject_nan_at', 100000)
+    assert r.successful, r.reason
+    assert probe.get('sim', 'inject_nan_at') == 100000.0
+    assert sim.p.poll() is None, sim.log()
+
+
+def test_supervisor_params(ros_env, probe, procs):
+    from pendubot_msgs.msg import EffortCommand, SupervisorStatus
+
+    sup = start_node(ros_env, 'pendubot_control', 'supervisor', procs)
+    assert probe.get('supervisor', 'effort_limit') == 0.0, sup.log()
+    refused(probe, 'supervisor', 'effort_limit', -1.0, 'out of range')
+    refused(probe, 'supervisor', 'effort_limit', 'big', 'type')
+    refused(probe, 'supervisor', 'stale_timeout', 0.0, '(0.0, 1.0]')
+    refused(probe, 'supervisor', 'stale_timeout', 2.0, 'out of range')
+    refused(probe, 'supervisor', 'setpoint_branch', 'down', 'read-only')
+    refused(probe, 'supervisor', 'watchdog_rate', 100.0, 'read-only')
+
+    status = []
+    probe.node.create_subscription(SupervisorStatus, 'supervisor/status', status.append, 10)
+    pub = probe.node.create_publisher(EffortCommand, 'controller/command', 10)
+    assert probe.wait(lambda: status and pub.get_subscription_count() > 0, 10), sup.log()
+
+    def fault_after(effort):
+        n0 = len(status)
+        pub.publish(EffortCommand(effort=effort))
+        probe.wait(lambda: any(s.fault for s in status[n0:]), 1.0)
+        return next((s.fault_reason for s in status[n0:] if s.fault), None)
+
+    assert fault_after(1.0) is None        # default limit: 4.8 N*m * 1.05
+    accepted(probe, 'supervisor', 'effort_limit', 0.5)
+    reason = fault_after(1.0)
+    assert reason and reason.startswith('effort_limit') and '0.5' in reason, reason
+    accepted(probe, 'supervisor', 'effort_limit', 2, expect=2.0)   # integer -> double
+    assert sup.p.poll() is None, sup.log()
+
+
+def test_driver_params(ros_env, probe, procs):
+    from lifecycle_msgs.srv import ChangeState, GetState
+    link = f'/tmp/pendubot-vdev-{uuid.uuid4().hex[:8]}'
+    try:
+        va = start_virtual(ros_env, link, '--plant', PLANT)
+        procs.append(va)
+        drv = start_node(ros_env, 'pendubot_driver', 'driver', procs, f'port:={link}')
+        cs = probe.node.create_client(ChangeState, 'driver/change_state')
+        gs = probe.node.create_client(GetState, 'driver/get_state')
+        assert cs.wait_for_service(timeout_sec=20.0), drv.log()
+
+        def transition(label):
+            req = ChangeState.Request()
+            req.transition.label = label
+            return probe._wait(cs.call_async(req)).success
+
+        def state():
+            return probe._wait(gs.call_async(GetState.Request())).current_state.label
+
+        assert state() == 'unconfigured'
+        # unconfigured: configure-time parameters are settable, and checked
+        refused(probe, 'driver', 'sample_rate', 333, '1e6/rate')
+        refused(probe, 'driver', 'sample_rate', 5000, 'out of range')
+        refused(probe, 'driver', 'sample_rate', 500.0, 'type')
+        refused(probe, 'driver', 'joint_sign', [1, 0], 'one of')
+        refused(probe, 'driver', 'counts_per_rev', [4096], 'needs 2 values')
+        refused(probe, 'driver', 'diagnostics_period', 0.5, 'read-only')
+        accepted(probe, 'driver', 'sample_rate', 500)
+        # ... and take effect at configure
+        assert transition('configure'), drv.log()
+        assert probe.wait(lambda: (va.last_status() or {}).get('rate') == 500, 5), va.last_status()
+        # configured (inactive, then active): configure-time parameters are refused
+        refused(probe, 'driver', 'port', '/dev/null', 'applies at configure: deactivate and cleanup first')
+        assert transition('activate'), drv.log()
+        refused(probe, 'driver', 'sample_rate', 1000, 'applies at configure')
+        refused(probe, 'driver', 'watchdog_timeout', 0.1, 'applies at configure')
+        # live ones still change, within their ranges
+        refused(probe, 'driver', 'command_timeout', 0.1, 'out of range')
+        accepted(probe, 'driver', 'command_timeout', 0.03)
+        refused(probe, 'driver', 'v_limit', 12.0, 'out of range')
+        accepted(probe, 'driver', 'v_limit', 5.0)
+        # after deactivate + cleanup they are settable again
+        assert transition('deactivate') and transition('cleanup')
+        accepted(probe, 'driver', 'sample_rate', 1000)
+        assert drv.p.poll() is None, drv.log()
+    finally:
+        if os.path.islink(link):
+            os.unlink(link)
+
+
+def test_bad_start_value_exits_with_reason(ros_env, procs):
+    """A refused -p value stops the node at start with the reason (exit 2, no traceback)."""
+    p = subprocess.run([exe('pendubot_sim', 'sim'), '--ros-args', '-p', f'plant:={PLANT}',
+                        '-p', 'command_timeout:=0.2'], env=ros_env, capture_output=True,
+                       text=True, timeout=30)
+    assert p.returncode == 2, p.stdout + p.stderr
+    assert 'command_timeout' in p.stderr and 'Traceback' not in p.stderr, p.stderr
