@@ -251,3 +251,32 @@ def test_link2_pump_repumps_with_link1_held():
     r = sim.run(p, c, x0=(0.02, 0.0, 0.0, 0.0), T=5.0)
     ts = sim.settled_time(r, c.setpoint[0])
     assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"
+
+
+# timer phase (fraction of the slower of controller / sample period), meas_delay,
+# input_delay, start offsets (q1, q2): 8 of the 36-case sweep of docs/controller.md
+TIMING_CASES = [(0.512, 0.001, 0.001, 0.019, -0.014), (0.949, 0.002, 0.001, 0.006, -0.003),
+                (0.828, 0.003, 0.001, 0.008, 0.002), (0.028, 0.001, 0.002, 0.015, 0.002),
+                (0.33, 0.002, 0.002, 0.016, -0.008), (0.453, 0.003, 0.002, 0.003, -0.004),
+                (0.203, 0.001, 0.003, 0.005, 0.01), (0.28, 0.002, 0.003, 0.01, 0.019)]
+
+
+@pytest.mark.parametrize("rig,need", [
+    pytest.param("quanser_mck", 6, marks=pytest.mark.xfail(
+        reason="overlay as shipped: 2/8 (balance velocity limit cycle, spinning catches); "
+               "a candidate overlay reaches 6/8 but was not confirmed in the graph")),
+    ("kourtikakis2014", 8)])
+def test_top_swingup_timing_sweep(rig, need):
+    """The graph's run-to-run difference is timing (timer phase vs the sample stream,
+    1-3 ms transport each way) plus the start: settled within 5 s for (nearly) every case.
+    quanser_mck (xfail): the shipped overlay passes 2/8."""
+    p = load_plant(rig)
+    ok = []
+    for ph, md, idl, o1, o2 in TIMING_CASES:
+        c = PendubotController(p, ControllerConfig.for_plant(rig, {"rate": 500.0}))
+        phase = ph * max(1.0 / c.config.rate, p.sample_period)
+        r = sim.run(p, c, x0=(o1, o2, 0.0, 0.0), T=6.0, phase=phase, meas_delay=md,
+                    input_delay=idl)
+        ts = sim.settled_time(r, c.setpoint[0])
+        ok.append(ts is not None and ts < 5.0 and r["mode"][-1] == "balance")
+    assert sum(ok) >= need, ok

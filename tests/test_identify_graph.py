@@ -29,7 +29,9 @@ def test_identify_from_a_recorded_graph_run(ros_env, tmp_path):
     true, got = load_plant('block1996_energy'), load_plant(str(fitted))
     err = np.abs(np.array(got.theta) / np.array(true.theta) - 1.0)
     print('relative errors theta1..5:', np.round(err * 100, 3), '%')
-    assert np.all(err < 0.02), err
+    # 2 % is the bound for pure-sim runs (tests/test_identification.py); a graph run adds the
+    # transport latency between a command and its application, which the fit does not model
+    assert np.all(err < 0.05), err
 
 
 def test_identify_refuses_a_record_without_excitation(ros_env, tmp_path):

@@ -56,6 +56,7 @@ class RunStats:
         self._hold_key = None
         self._hold_start = None
         self.efforts = []  # (stamp, effort) for fault tests
+        self.faults: List[str] = []  # supervisor fault reasons latched during the trial
 
     def joint_state(self, stamp: float, position, effort, keep_efforts=False):
         if self.t_first is None:
@@ -107,6 +108,7 @@ class RunStats:
             'duration_s': round(dur, 4),
             'mode': self.mode,
             'samples': self.samples,
+            'faults': self.faults,
         }
 
 
@@ -176,6 +178,9 @@ class Monitor:
     def _ss(self, m):
         self.seen.add('supervisor/status')
         self.status = m
+        if m.fault and m.fault_reason and self.stats.samples:
+            if m.fault_reason not in self.stats.faults:
+                self.stats.faults.append(m.fault_reason)
         if self.keep:
             self.statuses.append(m)
 
