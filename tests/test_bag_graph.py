@@ -240,7 +240,11 @@ def test_play_talker_fixture(ros_env):
         echo.kill()
     values = [j['value'] for j in echo.json_lines() if 'value' in j]
     assert len(values) >= 5
-    assert values == [f'Hello, world! {i}' for i in range(10 - len(values), 10)]
+    # the bag's messages, in the bag's order, none twice; which of the first few arrive
+    # depends on when the DDS endpoints matched
+    sent = [f'Hello, world! {i}' for i in range(10)]
+    assert len(set(values)) == len(values) and set(values) <= set(sent), values
+    assert values == sorted(values, key=sent.index), values
     report = [j for j in play.json_lines() if 'published' in j][0]
     assert report['topics']['/topic'] == 10
 

@@ -2,6 +2,7 @@
 
 Swing-up and balance, setpoint cycling, and the controller-kill safety deadline (the applied
 input is zero within 20 ms of a kill -9 of the controller, measured on sample stamps)."""
+import json
 import math
 import time
 
@@ -19,7 +20,7 @@ except FileNotFoundError:
 # The supervisor's 50 ms staleness cut-off is part of the spec; on a shared 2-core machine a
 # scheduling hiccup can trip it and (rightly) drop the arm. Such a run is repeated: only when
 # the first fault of the trial is a staleness one, never for a control failure.
-RERUN_ON_LOAD = pytest.mark.flaky(reruns=2, only_rerun=[r"'faults': \['stale_"])
+RERUN_ON_LOAD = pytest.mark.flaky(reruns=2, only_rerun=[r'"faults": \["stale_'])
 
 # Known open problem (issue 3): these rigs' swing-up gains came from a grid search and miss
 # the first catch in about 1 of 3 graph runs (timer phase against the 200 / 1250 Hz sample
@@ -37,8 +38,8 @@ FRAGILE_CATCH = pytest.mark.xfail(strict=False, reason='first catch missed in ~1
 def test_swingup_and_balance(ros_env, plant, target):
     s, err = run_up(['--plant', plant, '--target', target, '--duration', '12'], ros_env, 120)
     assert not s['dead'], err[-3000:]
-    assert s['balanced'], (s, err[-3000:])
-    assert s['swingup_s'] is not None and s['swingup_s'] <= 5.0, s
+    assert s['balanced'], f'{json.dumps(s)}\n{err[-3000:]}'
+    assert s['swingup_s'] is not None and s['swingup_s'] <= 5.0, json.dumps(s)
 
 
 @RERUN_ON_LOAD
@@ -50,7 +51,7 @@ def test_setpoint_cycling(ros_env):
     assert not s['dead'], err[-3000:]
     held = s['setpoints_held']
     for v in sps:
-        assert any(abs(h - round(v, 4)) < 1e-3 for h in held), (held, s)
+        assert any(abs(h - round(v, 4)) < 1e-3 for h in held), f'{held} {json.dumps(s)}\n{err[-3000:]}'
 
 
 def test_controller_kill_zero_within_20ms(ros_env, tmp_path):
