@@ -169,12 +169,21 @@ class Probe:
     def _call(self, client, req, timeout=10.0):
         if not client.wait_for_service(timeout_sec=timeout):
             raise AssertionError(f'service {client.srv_name} not available')
-        fut = client.call_async(req)
-        deadline = time.monotonic() + timeout
-        while not fut.done() and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert fut.done(), f'{client.srv_name}: no answer'
-        return fut.result()
+        # wait_for_service only sees the request channel matched; a reply sent before the
+        # response channel matches is lost (DDS discovery), so ask again, idempotent calls only
+        for attempt in range(3):
+            fut = client.call_async(req)
+            deadline = time.monotonic() + timeout / 3
+            while not fut.done() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            if fut.done():
+                return fut.result()
+            if not self._idempotent(req):
+                break
+        raise AssertionError(f'{client.srv_name}: no answer')
+
+    def _idempotent(self, req):
+        return isinstance(req, self.GetState.Request)
 
     def transition(self, label):
         req = self.ChangeState.Request()
