@@ -49,8 +49,9 @@ from typing import Sequence, Tuple
 from pendubot_model import scalar_params
 
 
-def pfl_input(k: tuple, x: Sequence[float], v: float) -> float:
-    """Input giving q1'' = v; k = pendubot_model.scalar_params(plant)."""
+def _collocated(k: tuple, x: Sequence[float]) -> Tuple[float, float, float]:
+    """(d_bar, h1, d12 h2 / d22) of the collocated reduction (thesis 5.6-5.9), so that
+    u = d_bar q1'' + h1 - d12 h2 / d22; k = pendubot_model.scalar_params(plant)."""
     th1, th2, th3, a, b, fv1, fv2, fc1, fc2, ieps = k
     q1, q2, dq1, dq2 = x
     c2 = math.cos(q2)
@@ -64,7 +65,13 @@ def pfl_input(k: tuple, x: Sequence[float], v: float) -> float:
         h2 += fc2 * math.tanh(dq2 * ieps)
     d11 = th1 + th2 + 2.0 * th3 * c2
     d12 = th2 + th3 * c2
-    return (d11 - d12 * d12 / th2) * v + h1 - d12 * h2 / th2
+    return d11 - d12 * d12 / th2, h1, d12 * h2 / th2
+
+
+def pfl_input(k: tuple, x: Sequence[float], v: float) -> float:
+    """Input giving q1'' = v; k = pendubot_model.scalar_params(plant)."""
+    d_bar, h1, r = _collocated(k, x)
+    return d_bar * v + h1 - r
 
 
 def lift_ccw(q1_final: float, q1_now: float) -> float:
@@ -153,20 +160,8 @@ class EnergySwingup:
 
 def pfl_terms(k: tuple, x: Sequence[float]) -> Tuple[float, float]:
     """(d_bar, h_bar) with u = d_bar q1'' + h_bar (collocated reduction; pfl_input)."""
-    th1, th2, th3, a, b, fv1, fv2, fc1, fc2, ieps = k
-    q1, q2, dq1, dq2 = x
-    c2 = math.cos(q2)
-    hs = th3 * math.sin(q2)
-    s12 = b * math.sin(q1 + q2)
-    h1 = -hs * dq2 * (2.0 * dq1 + dq2) + a * math.sin(q1) + s12 + fv1 * dq1
-    h2 = hs * dq1 * dq1 + s12 + fv2 * dq2
-    if fc1:
-        h1 += fc1 * math.tanh(dq1 * ieps)
-    if fc2:
-        h2 += fc2 * math.tanh(dq2 * ieps)
-    d11 = th1 + th2 + 2.0 * th3 * c2
-    d12 = th2 + th3 * c2
-    return d11 - d12 * d12 / th2, h1 - d12 * h2 / th2
+    d_bar, h1, r = _collocated(k, x)
+    return d_bar, h1 - r
 
 
 class LyapunovEnergySwingup:
