@@ -9,6 +9,7 @@ import pytest
 from _graph_common import Graph, GraphProbe, ros_env, start, zero_after
 
 from pendubot_model import load_plant
+from std_srvs.srv import SetBool
 
 TWO_PI = 2 * math.pi
 
@@ -71,7 +72,6 @@ def test_sim_applies_command_then_times_out(graph, tnode):
 
 def test_sim_reset_and_nan_service(graph, tnode):
     from pendubot_msgs.srv import ResetState
-    from std_srvs.srv import SetBool
     start(graph, 'sim')
     wait_samples(tnode, graph)
     r = tnode.call(ResetState, 'sim/reset', ResetState.Request(x=[math.pi, 0.0, 0.0, 0.0]))
@@ -91,6 +91,8 @@ def _armed_forwarding(graph, tnode, plant='block1996_energy', sim_params=None):
     start(graph, 'sim', {'plant': plant, **(sim_params or {})})
     start(graph, 'supervisor', {'plant': plant, 'startup_grace': 0.5})
     wait_samples(tnode, graph)
+    # arm once everything is connected: clears a fault latched while discovery still ran
+    assert tnode.call(SetBool, 'supervisor/arm', SetBool.Request(data=True)).success
     tnode.fake = 0.5
     assert tnode.spin(30.0, until=lambda: tnode.js and tnode.js[-1][4][0] == pytest.approx(0.5)), \
         'supervisor does not forward'
@@ -98,7 +100,8 @@ def _armed_forwarding(graph, tnode, plant='block1996_energy', sim_params=None):
 
 
 def test_nan_from_plant_zero_and_fault(graph, tnode):
-    _armed_forwarding(graph, tnode, sim_params={'inject_nan_at': 4.0})
+    _armed_forwarding(graph, tnode)
+    assert tnode.call(SetBool, 'sim/inject_nan', SetBool.Request(data=True)).success
     assert tnode.spin(30.0, until=lambda: tnode.status and tnode.status[-1].fault)
     st = tnode.status[-1]
     assert st.fault_reason.startswith('nonfinite_joint_states'), st.fault_reason
@@ -119,7 +122,6 @@ def test_stale_joint_states_latch(graph, tnode):
     later = [e[0] for s, r, _, _, e in tnode.js if r > t]
     assert later and all(u == 0.0 for u in later)   # latched: the fake controller is ignored
     # re-arming clears the fault and forwarding resumes
-    from std_srvs.srv import SetBool
     assert tnode.call(SetBool, 'supervisor/arm', SetBool.Request(data=True)).success
     assert tnode.spin(5.0, until=lambda: tnode.js[-1][4][0] == pytest.approx(0.5))
 
