@@ -63,7 +63,15 @@ def test_controller_kill_zero_within_20ms(ros_env, tmp_path):
     try:
         start(g, 'sim', {'plant': 'block1996_energy'})
         start(g, 'supervisor', {'plant': 'block1996_energy'})
-        start(g, 'controller', {'plant': 'block1996_energy', 'target': 'top'})
+        start(g, 'controller', {'plant': 'block1996_energy', 'target': 'top', 'start_mode': 'idle'})
+        # as `pendubot up` does: once every process is connected, arm (clearing what start-up
+        # latched) and start the swing-up
+        assert probe.spin(60.0, until=lambda: (cs and probe.js and probe.status) or g.dead()) \
+            and not g.dead(), [(c.name, c.log_text()[-2000:]) for c in g.children.values()]
+        from pendubot_msgs.srv import SetMode
+        from std_srvs.srv import SetBool
+        assert probe.call(SetBool, 'supervisor/arm', SetBool.Request(data=True)).success
+        assert probe.call(SetMode, 'controller/set_mode', SetMode.Request(mode='swingup')).success
         balanced_since = [None]
 
         def balanced_1s():
