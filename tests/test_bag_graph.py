@@ -26,17 +26,7 @@ except ImportError:
 
 from pendubot_bringup.bag import read_messages  # noqa: E402
 from pendubot_bringup.bag.reader import BagReader  # noqa: E402
-
-
-def fixtures_dir():
-    cand = Path(__file__).resolve().parents[2] / 'shared' / 'fixtures' / 'rosbag2'
-    if cand.is_dir():
-        return cand
-    env = os.environ.get('PENDUBOT_FIXTURES')
-    if env:
-        p = Path(env)
-        return p / 'rosbag2' if (p / 'rosbag2').is_dir() else p
-    pytest.skip('rosbag2 fixtures not found (set PENDUBOT_FIXTURES)')
+from _bag_common import fixtures_dir  # noqa: E402
 
 
 @pytest.fixture

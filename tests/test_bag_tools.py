@@ -22,17 +22,7 @@ from pendubot_bringup.bag import qos as bag_qos  # noqa: E402
 from pendubot_bringup.bag import schema as bag_schema  # noqa: E402
 from pendubot_bringup.bag.info import bag_info, format_info  # noqa: E402
 from pendubot_bringup.bag.reader import BagReader  # noqa: E402
-
-
-def fixtures_dir():
-    cand = Path(__file__).resolve().parents[2] / 'shared' / 'fixtures' / 'rosbag2'
-    if cand.is_dir():
-        return cand
-    env = os.environ.get('PENDUBOT_FIXTURES')
-    if env:
-        p = Path(env)
-        return p / 'rosbag2' if (p / 'rosbag2').is_dir() else p
-    pytest.skip('rosbag2 fixtures not found (set PENDUBOT_FIXTURES)')
+from _bag_common import fixtures_dir  # noqa: E402
 
 
 SEP = '=' * 80
