@@ -4,6 +4,7 @@ controller:
   ros__parameters:
     plant: 'block1996_energy'
     rate: 500.0
+    trigger: 'sample'
     start_mode: 'swingup'
     target: 'top'
     setpoint_q1: .nan
@@ -11,7 +12,7 @@ controller:
     setpoint_margin: 0.35
     setpoint_slew: 0.0
     estimator: 'kalman'
-    kalman_accel_noise: 50.0
+    kalman_accel_noise: 10.0
     kalman_use_model: true
     delay_compensation: true
     measurement_delay: 0.0
@@ -30,13 +31,13 @@ controller:
     pfl_energy_ke: 0.0
     energy_kp: 60.0
     energy_kd: 8.0
-    energy_ke: 30.0
-    energy_margin: 0.0
-    energy_pump: 0.0
+    energy_ke: 0.0
+    energy_margin: 0.01
+    energy_pump: 200.0
     energy_pump_velocity: 1.0
-    catch_window: 'thesis'
-    catch_level: 1.0
-    catch_angle: 0.3
+    catch_window: 'lqr'
+    catch_level: 3.0
+    catch_angle: 0.6
     catch_velocity: 3.0
     catch_window_mid: 'kourtikakis'
     catch_q1: 0.1

@@ -1,7 +1,7 @@
 """Regression tests of the control quality: pure closed-loop simulations with the ROS
 graph's timing (sim.run: RK4 at <= 1 ms, quantised samples at the plant's sample period,
-the controller at its own rate on the latest sample, 1.5 ms transport each way, ZOH,
-positions only, delay-compensated estimate)."""
+the controller stepping as the node does (pendubot_control.trigger), 1.5 ms transport each
+way, ZOH, positions only, delay-compensated estimate)."""
 import math
 
 import pytest
@@ -52,11 +52,15 @@ def test_top_with_20ms_measurement_delay(rig):
     assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"
 
 
-def test_delay_uncompensated_fails_quanser():
-    """The graph's 1-3 ms is enough to break quanser_mck without the compensation (what
-    the graph showed before: it ended in swingup)."""
-    p, c, r = _swing("quanser_mck", delay_compensation=False)
-    assert sim.settled_time(r, c.setpoint[0]) is None
+@pytest.mark.parametrize("rig", ["quanser_mck", "kourtikakis2014"])
+def test_20ms_delay_uncompensated_fails(rig):
+    """The same 20 ms with delay_compensation off: these two rigs never settle (the
+    compensation, not the swing-up, is what copes with the delay)."""
+    p = load_plant(rig)
+    c = PendubotController(p, ControllerConfig.for_plant(rig, {
+        "measurement_delay": 0.02, "delay_compensation": False}))
+    r = sim.run(p, c, T=6.0, extra_delay=0.02)
+    assert sim.settled_time(r, c.setpoint[0], tol_q=0.1) is None
 
 
 @pytest.mark.parametrize("index", [3, 4])
@@ -116,9 +120,9 @@ def test_block_mid_with_default_method():
 
 
 def test_overlay_loader():
-    assert ControllerConfig().catch_window == "thesis"
-    assert ControllerConfig.for_plant("block1996_energy").catch_window == "kourtikakis"
-    assert ControllerConfig.for_plant("quanser_mck").energy_margin == 0.01
+    assert ControllerConfig().catch_window == "lqr" and ControllerConfig().energy_margin == 0.01
+    assert ControllerConfig.for_plant("block1996_energy").energy_margin == 0.003
+    assert ControllerConfig.for_plant("quanser_mck").energy_kd == 6.0
     assert ControllerConfig.for_plant("kourtikakis2014", {"rate": 200.0}).rate == 200.0
 
 
@@ -143,9 +147,12 @@ def test_setpoints_off_upright_in_small_steps():
     c = PendubotController(p, {"rate": 500.0, "start_mode": "balance"})
     steps = [math.pi + 0.075, math.pi + 0.15, math.pi - 0.075, math.pi - 0.15]
 
-    def ev(t, ctl):
-        i = int(t // 1.5)
-        if 1 <= i <= len(steps) and abs(t - 1.5 * i) < 1e-9:
+    done = [0]
+
+    def ev(t, ctl):  # the first step at or after each 1.5 s mark moves the setpoint
+        i = min(int(t // 1.5), len(steps))
+        if i > done[0]:
+            done[0] = i
             ctl.set_setpoint(steps[i - 1], "up")
 
     r = sim.run(p, c, x0=(math.pi, 0.0, 0.0, 0.0), T=1.5 * (len(steps) + 1), events=ev)
@@ -224,7 +231,7 @@ def _late_du_std(r, frac=0.8):
 
 
 def test_block_balance_chatter_reduced():
-    """Encoder quantisation through the velocity estimate into the gain: the overlay's
+    """Encoder quantisation through the velocity estimate into the gain: the default
     kalman_accel_noise 10 cuts the balance input chatter (std of du) at 200 Hz."""
     p = load_plant("block1996_energy")
     out = {}
@@ -243,11 +250,12 @@ def test_link2_pump_repumps_with_link1_held():
     a free pendulum below upright, for ever). The link-2 pump (energy_pump) still drives
     the energy to E_top and the arm is caught (this start stalls with the q1' pump)."""
     p = load_plant("block1996_energy")
-    stalled = PendubotController(p, ControllerConfig.for_plant("block1996_energy"))
+    stalled = PendubotController(p, ControllerConfig.for_plant("block1996_energy", {
+        "energy_ke": 30.0, "energy_pump": 0.0, "energy_margin": 0.0,
+        "catch_window": "kourtikakis"}))
     r0 = sim.run(p, stalled, x0=(0.02, 0.0, 0.0, 0.0), T=5.0)
     assert r0["mode"][-1] == "swingup"
-    c = PendubotController(p, ControllerConfig.for_plant(
-        "block1996_energy", {"energy_ke": 0.0, "energy_pump": 200.0, "energy_margin": 0.01}))
+    c = PendubotController(p, ControllerConfig.for_plant("block1996_energy"))
     r = sim.run(p, c, x0=(0.02, 0.0, 0.0, 0.0), T=5.0)
     ts = sim.settled_time(r, c.setpoint[0])
     assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"
@@ -261,22 +269,20 @@ TIMING_CASES = [(0.512, 0.001, 0.001, 0.019, -0.014), (0.949, 0.002, 0.001, 0.00
                 (0.203, 0.001, 0.003, 0.005, 0.01), (0.28, 0.002, 0.003, 0.01, 0.019)]
 
 
-@pytest.mark.parametrize("rig,need", [
-    pytest.param("quanser_mck", 6, marks=pytest.mark.xfail(
-        reason="overlay as shipped: 2/8 (balance velocity limit cycle, spinning catches); "
-               "a candidate overlay reaches 6/8 but was not confirmed in the graph")),
-    ("kourtikakis2014", 8)])
-def test_top_swingup_timing_sweep(rig, need):
+@pytest.mark.parametrize("trigger", ["sample", "timer"])
+@pytest.mark.parametrize("rig", RIGS)
+def test_top_swingup_timing_sweep(rig, trigger):
     """The graph's run-to-run difference is timing (timer phase vs the sample stream,
-    1-3 ms transport each way) plus the start: settled within 5 s for (nearly) every case.
-    quanser_mck (xfail): the shipped overlay passes 2/8."""
+    1-3 ms transport each way, scheduling jitter, lost samples) plus the start: settled
+    within 5 s in every case (docs/controller.md has the 432-run Monte Carlo this samples)."""
     p = load_plant(rig)
     ok = []
-    for ph, md, idl, o1, o2 in TIMING_CASES:
-        c = PendubotController(p, ControllerConfig.for_plant(rig, {"rate": 500.0}))
+    for k, (ph, md, idl, o1, o2) in enumerate(TIMING_CASES):
+        c = PendubotController(p, ControllerConfig.for_plant(rig, {"rate": 500.0,
+                                                                   "trigger": trigger}))
         phase = ph * max(1.0 / c.config.rate, p.sample_period)
         r = sim.run(p, c, x0=(o1, o2, 0.0, 0.0), T=6.0, phase=phase, meas_delay=md,
-                    input_delay=idl)
+                    input_delay=idl, jitter=0.001, drop=0.01, seed=k)
         ts = sim.settled_time(r, c.setpoint[0])
         ok.append(ts is not None and ts < 5.0 and r["mode"][-1] == "balance")
-    assert sum(ok) >= need, ok
+    assert all(ok), ok

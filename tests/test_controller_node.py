@@ -53,10 +53,24 @@ def _spin_until(ex, cond, timeout):
     return False
 
 
+def _param_setter(node, ex):
+    """set_parameters on the controller over its parameter service (as `ros2 param set`)."""
+    from rclpy.parameter_client import AsyncParameterClient
+
+    client = AsyncParameterClient(node, "controller")
+    assert client.wait_for_services(timeout_sec=10)
+
+    def set_params(params):
+        fut = client.set_parameters(params)
+        assert _spin_until(ex, fut.done, 10)
+        return fut.result().results
+
+    return client, set_params
+
+
 def test_commands_and_parameters(graph):
     from builtin_interfaces.msg import Time
     from rclpy.parameter import Parameter
-    from rclpy.parameter_client import AsyncParameterClient
     from sensor_msgs.msg import JointState
 
     from pendubot_msgs.msg import ControllerState, EffortCommand
@@ -101,13 +115,7 @@ def test_commands_and_parameters(graph):
     assert abs(st.x_setpoint[0] - math.pi) < 1e-9
     assert abs(st.effort - st.u * 0.48072) < 1e-9
 
-    client = AsyncParameterClient(node, "controller")
-    assert client.wait_for_services(timeout_sec=10)
-
-    def set_params(params):
-        fut = client.set_parameters(params)
-        assert _spin_until(ex, fut.done, 10)
-        return fut.result().results
+    client, set_params = _param_setter(node, ex)
 
     def get(names):
         fut = client.get_parameters(names)
@@ -162,3 +170,60 @@ def test_commands_and_parameters(graph):
     r = set_params([Parameter("rate", Parameter.Type.DOUBLE, 200.0)])
     assert r[0].successful, r[0].reason
     assert proc.poll() is None
+
+
+def test_trigger_sample_decimates_on_stamps_and_timer_repeats(graph):
+    """trigger sample (default): a command per due sample, decided on the samples' stamps
+    (rate 20 Hz, samples stamped every 10 ms: every 5th answers), none once samples stop;
+    trigger timer (set live): the timer keeps answering the last sample."""
+    from builtin_interfaces.msg import Time
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from pendubot_msgs.msg import EffortCommand
+
+    node, ex, proc = graph
+    cmds = []
+    node.create_subscription(EffortCommand, "controller/command", cmds.append, 50)
+    pub = node.create_publisher(JointState, "joint_states", 50)
+    _, set_params = _param_setter(node, ex)
+    r = set_params([Parameter("rate", Parameter.Type.DOUBLE, 20.0)])
+    assert r[0].successful, r[0].reason
+
+    def send(k):
+        m = JointState()
+        m.header.stamp = Time(sec=2000 + k // 100, nanosec=(k % 100) * 10_000_000)
+        m.name = ["shoulder", "elbow"]
+        m.position = [math.pi + 0.01, -0.01]
+        pub.publish(m)
+
+    k = 0
+    end = time.monotonic() + 20
+    while not cmds and time.monotonic() < end:  # discovery
+        send(k)
+        k += 1
+        _spin_until(ex, lambda: False, 0.01)
+    assert cmds, "no command"
+    del cmds[:]
+    for _ in range(100):
+        send(k)
+        k += 1
+        _spin_until(ex, lambda: False, 0.01)
+    _spin_until(ex, lambda: False, 0.3)
+    stamps = [c.header.stamp.sec + 1e-9 * c.header.stamp.nanosec for c in cmds]
+    assert len(stamps) >= 10, stamps
+    gaps = [b - a for a, b in zip(stamps, stamps[1:])]
+    assert len(set(stamps)) == len(stamps), "a sample answered twice"
+    assert all(0.0375 <= g <= 0.1 + 1e-6 for g in gaps), gaps  # 50 ms (60+ ms if one was lost)
+    n_stopped = len(cmds)
+    _spin_until(ex, lambda: False, 0.4)
+    assert len(cmds) == n_stopped, "sample trigger answered without a new sample"
+
+    r = set_params([Parameter("trigger", Parameter.Type.STRING, "timer")])
+    assert r[0].successful, r[0].reason
+    r = set_params([Parameter("trigger", Parameter.Type.STRING, "whenever")])
+    assert not r[0].successful and "sample, timer" in r[0].reason
+    _spin_until(ex, lambda: len(cmds) >= n_stopped + 4, 3.0)
+    repeated = [(c.header.stamp.sec, c.header.stamp.nanosec) for c in cmds[n_stopped:]]
+    last_sent = (2000 + (k - 1) // 100, ((k - 1) % 100) * 10_000_000)
+    assert len(repeated) >= 4 and set(repeated) == {last_sent}, (repeated, last_sent)

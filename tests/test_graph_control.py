@@ -22,18 +22,11 @@ except FileNotFoundError:
 # the first fault of the trial is a staleness one, never for a control failure.
 RERUN_ON_LOAD = pytest.mark.flaky(reruns=2, only_rerun=[r'"faults": \["stale_'])
 
-# Known open problem (issue 3): these rigs' swing-up gains came from a grid search and miss
-# the first catch in about 1 of 3 graph runs (timer phase against the 200 / 1250 Hz sample
-# stream), re-catching later than 5 s. Kept running so a fix shows as XPASS.
-FRAGILE_CATCH = pytest.mark.xfail(strict=False, reason='first catch missed in ~1 of 3 graph runs; '
-                                  'see docs/controller.md and issue 3')
-
-
 @RERUN_ON_LOAD
 @pytest.mark.parametrize('plant,target', [
     ('block1996_energy', 'top'),
-    pytest.param('kourtikakis2014', 'top', marks=FRAGILE_CATCH),
-    pytest.param('quanser_mck', 'top', marks=FRAGILE_CATCH),
+    ('kourtikakis2014', 'top'),
+    ('quanser_mck', 'top'),
     ('block1996_energy', 'mid')])
 def test_swingup_and_balance(ros_env, plant, target):
     s, err = run_up(['--plant', plant, '--target', target, '--duration', '12'], ros_env, 120)

@@ -1,10 +1,11 @@
 # Per-plant overlay on config/controller.yaml for kourtikakis2014 (second --params-file;
-# pure use: ControllerConfig.for_plant("kourtikakis2014")). Softer energy swing-up (the
-# 1.41 N*m limit is only 3.3x the gravity torque) and the seed-001 catch window, tuned in
-# the pure sim to reach the top within 5 s at 200, 500 and 1250 Hz.
+# pure use: ControllerConfig.for_plant("kourtikakis2014")). A softer energy swing-up: the
+# 1.41 N*m limit is only 3.3x the gravity torque, so a stiffer PD on link 1 and the default
+# link-2 pump saturate and overshoot the first pass. Chosen by the randomised-timing Monte
+# Carlo of docs/controller.md (24 of 24 runs at 200/500/1250 Hz, from +-0.02 rad offsets,
+# 0.5-3 ms transport + exponential jitter, 1 % dropped samples).
 controller:
   ros__parameters:
     energy_kp: 15.0
     energy_kd: 10.0
-    energy_ke: 10.0
-    catch_window: 'kourtikakis'
+    energy_pump: 100.0

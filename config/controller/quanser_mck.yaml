@@ -1,12 +1,9 @@
 # Per-plant overlay on config/controller.yaml for quanser_mck (second --params-file;
-# pure use: ControllerConfig.for_plant("quanser_mck")). Energy swing-up gains, a 1 %
-# energy margin (link 2 goes slowly over the top instead of creeping toward it) and the
-# seed-001 catch window, tuned in the graph-timing pure sim (200 Hz quantised samples,
-# 1-3 ms transport each way, delay-compensated Kalman estimate) at 200, 500 and 1250 Hz.
+# pure use: ControllerConfig.for_plant("quanser_mck")). Less PD damping on link 1 than the
+# default (the rig has ~3x less inertia than Block's); the rest is the default swing-up and
+# catch. Chosen by the randomised-timing Monte Carlo of docs/controller.md (24 of 24 runs at
+# 200/500/1250 Hz).
 controller:
   ros__parameters:
     energy_kp: 60.0
     energy_kd: 6.0
-    energy_ke: 30.0
-    energy_margin: 0.01
-    catch_window: 'kourtikakis'

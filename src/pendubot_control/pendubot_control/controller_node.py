@@ -4,7 +4,11 @@ Parameters: declared from pendubot_control.parameters.PARAMETERS (descriptors wi
 choices in additional_constraints, read_only for ``plant``); every set goes through an
 on-set callback that calls the pure ``PendubotController.validate``/``update`` (all changes
 of one request validated first, applied atomically; refusals come back with the reason and
-the old values stay). ``rate`` may change live: the timer is re-created.
+the old values stay). ``rate`` and ``trigger`` may change live: the timer is re-created.
+
+When a step runs: pendubot_control.trigger.StepTrigger (``trigger`` sample: in the
+joint_states callback, decimated to ``rate``, the timer filling in when samples are slower;
+timer: a free-running timer at ``rate``), the same rule ``pendubot_control.sim.run`` models.
 
 Topics (docs/interfaces.md):
   sub joint_states (sensor_msgs/JointState; joints 'shoulder', 'elbow' found by name)
@@ -39,6 +43,7 @@ from pendubot_msgs.srv import SetMode, SetSetpoint
 
 from .parameters import PARAMETERS, SPECS
 from .state_machine import MODE_IDS, PendubotController
+from .trigger import StepTrigger
 
 _PTYPE = {"double": ParameterType.PARAMETER_DOUBLE, "integer": ParameterType.PARAMETER_INTEGER,
           "string": ParameterType.PARAMETER_STRING, "bool": ParameterType.PARAMETER_BOOL,
@@ -103,7 +108,7 @@ class ControllerNode(Node):
         self.srv_mode = self.create_service(SetMode, "controller/set_mode", self._srv_mode)
         self.srv_sp = self.create_service(SetSetpoint, "controller/set_setpoint", self._srv_setpoint)
         self.timer = None
-        self._make_timer(self.ctl.config.rate)
+        self._make_timer()
         x_sp, u_eq = self.ctl.setpoint
         self.get_logger().info(
             f"plant {self.plant.name}, {self.ctl.config.rate:g} Hz, mode {self.ctl.mode}, "
@@ -118,19 +123,21 @@ class ControllerNode(Node):
             changes[p.name] = _pyval(p.value)
         if not changes:
             return SetParametersResult(successful=True)
-        old_rate = self.ctl.config.rate
+        old = (self.ctl.config.rate, self.ctl.config.trigger)
         try:
             self.ctl.update(changes)
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        if self.ctl.config.rate != old_rate:
-            self._make_timer(self.ctl.config.rate)
+        if (self.ctl.config.rate, self.ctl.config.trigger) != old:
+            self._make_timer()
         return SetParametersResult(successful=True)
 
-    def _make_timer(self, rate: float) -> None:
+    def _make_timer(self) -> None:
+        cfg = self.ctl.config
         if self.timer is not None:
             self.destroy_timer(self.timer)
-        self.timer = self.create_timer(1.0 / rate, self._tick)
+        self.trigger = StepTrigger(cfg.rate, cfg.trigger)
+        self.timer = self.create_timer(1.0 / cfg.rate, self._on_timer)
 
     # -- services -------------------------------------------------------------------------
     def _srv_mode(self, req, resp):
@@ -174,11 +181,17 @@ class ControllerNode(Node):
         t = st.sec + 1e-9 * st.nanosec
         now = self.get_clock().now().nanoseconds * 1e-9
         self._sample = (t, st, q, dq, now - t)
+        if self.trigger.sample(t):
+            self._step()
 
-    def _tick(self) -> None:
+    def _on_timer(self) -> None:
+        if self._sample is not None and self.trigger.timer():
+            self._step()
+
+    def _step(self) -> None:
         s = self._sample
-        if s is None:
-            return
+        if self.trigger.mode == "sample":
+            self.timer.reset()  # the fill-in timer fires 1 / rate after this step
         t0 = time.perf_counter()
         period = 0.0 if self._last_step_wall is None else t0 - self._last_step_wall
         self._last_step_wall = t0

@@ -93,14 +93,17 @@ def predict(integ: "Integrator", x, t0: float, t1: float, inputs, h_max: float =
     segs = inputs.segments(t0, t1) if isinstance(inputs, InputHistory) else [(t0, t1, inputs)]
     x = tuple(x)
     step = integ.step
-    for ta, tb, u in segs:
-        d = tb - ta
-        n = max(1, int(math.ceil(d / h_max - 1e-9)))
-        h = d / n
-        for _ in range(n):
-            x = step(x, u, h)
-        if not (abs(x[2]) < 1e4 and abs(x[3]) < 1e4):
-            return None  # diverged (estimate beyond physical sense)
+    try:
+        for ta, tb, u in segs:
+            d = tb - ta
+            n = max(1, int(math.ceil(d / h_max - 1e-9)))
+            h = d / n
+            for _ in range(n):
+                x = step(x, u, h)
+                if not (abs(x[2]) < 1e4 and abs(x[3]) < 1e4):
+                    return None  # diverged (estimate beyond physical sense)
+    except (OverflowError, ValueError):  # inf reached inside an RK4 stage
+        return None
     return x
 
 

@@ -53,6 +53,10 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     _P("rate", 500.0, "double",
        "control rate, Hz (200, 500, 1250 tested); changing it live re-creates the timer and "
        "redesigns the discrete gains", range=(20.0, 2000.0, 0.0)),
+    _P("trigger", "sample", "string",
+       "when a step runs: sample = on each new joint sample (decimated to rate; the timer "
+       "fills in when samples are slower than rate), timer = free-running timer at rate "
+       "(pendubot_control.trigger)", choices=("sample", "timer")),
     _P("start_mode", "swingup", "string", "mode entered at start-up and on reset",
        choices=MODES),
     _P("target", "top", "string",
@@ -75,8 +79,9 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        "velocity estimate from positions: fd3 (thesis 7.1-7.2), kalman (model-aided Kalman "
        "filter), measured (use joint_states velocity when present, else kalman)",
        choices=("fd3", "kalman", "measured")),
-    _P("kalman_accel_noise", 50.0, "double",
-       "Kalman filter process noise: std of unmodelled acceleration, rad/s^2",
+    _P("kalman_accel_noise", 10.0, "double",
+       "Kalman filter process noise: std of unmodelled acceleration, rad/s^2 (10: the balance "
+       "input chatter from encoder quantisation drops ~4x against 50)",
        range=(0.01, 1e5, 0.0)),
     _P("kalman_use_model", True, "bool",
        "Kalman prediction integrates the model with the inputs applied between samples"),
@@ -123,14 +128,15 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        "(0 = the thesis law exactly)", range=(0.0, 1e4, 0.0)),
     _P("energy_kp", 60.0, "double", "energy swing-up: PD Kp on q1 - q1d", range=(0.0, 1e4, 0.0)),
     _P("energy_kd", 8.0, "double", "energy swing-up: PD Kd on dq1", range=(0.0, 1e3, 0.0)),
-    _P("energy_ke", 30.0, "double",
-       "energy swing-up: pumping gain on (E_sp - E) dq1 with E normalised by E_sp",
+    _P("energy_ke", 0.0, "double",
+       "energy swing-up: pumping gain on (E_sp - E) dq1 with E normalised by E_sp (Spong's "
+       "term; it stalls once the PD holds link 1, so the default pumps with energy_pump)",
        range=(0.0, 1e4, 0.0)),
-    _P("energy_margin", 0.0, "double",
+    _P("energy_margin", 0.01, "double",
        "energy swing-up toward top: pump to E_sp + energy_margin * E_top (> 0: link 2 goes "
        "over the top slowly instead of creeping toward it, so it passes through the catch "
        "region every revolution even with a model error in E)", range=(-0.5, 1.0, 0.0)),
-    _P("energy_pump", 0.0, "double",
+    _P("energy_pump", 200.0, "double",
        "energy swing-up: link-2 pump gain, rad/s^2 per unit (E_sp - E) / E_top: adds "
        "-energy_pump (E_sp - E) / E_top sat(cos q2 (dq1 + dq2) / energy_pump_velocity) to "
        "q1'' (moves the elbow against link 2's swing, like a pendulum with a driven pivot, "
@@ -140,14 +146,15 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        "energy swing-up: link-2 absolute velocity, rad/s, at which the pump term saturates",
        range=(0.01, 100.0, 0.0)),
     # --- switching -----------------------------------------------------------------------
-    _P("catch_window", "thesis", "string",
+    _P("catch_window", "lqr", "string",
        "swing-up -> balance test: lqr (cost-to-go e'Pe of the sampled balance loop below the "
        "level set where the law stays unsaturated and |angle errors| < catch_angle, times "
        "catch_level), thesis (|q1e|<0.10, |q2e|<0.20 rad, ch. 7), kourtikakis (0.35, 0.45), "
        "custom (catch_q1, catch_q2)", choices=("lqr", "thesis", "kourtikakis", "custom")),
-    _P("catch_level", 1.0, "double",
-       "lqr catch: fraction of the unsaturated level set used", range=(0.0, 100.0, 0.0)),
-    _P("catch_angle", 0.3, "double",
+    _P("catch_level", 3.0, "double",
+       "lqr catch: multiple of that level set used (> 1 reaches past the guaranteed "
+       "region; the |u| < catch_u_fraction u_max test still applies)", range=(0.0, 100.0, 0.0)),
+    _P("catch_angle", 0.6, "double",
        "lqr catch: angle-error bound of the level set, rad (also the weight 1/angle^2)",
        range=(0.01, 1.5, 0.0)),
     _P("catch_velocity", 3.0, "double",

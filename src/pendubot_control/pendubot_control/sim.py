@@ -1,13 +1,15 @@
 """Closed-loop pure simulation of a PendubotController (no ROS), modelling the ROS graph
-(sim -> joint_states -> controller timer -> supervisor -> sim):
+(sim -> joint_states -> controller -> supervisor -> sim):
 
 * the plant is integrated by RK4 at step h <= h_max (the sim node's step; a divisor of the
   sample period), with the applied input held over each step;
 * a measurement is taken every ``sample_period`` (default ``plant.sample_period``: what the
   sim node publishes, 200 Hz for block1996/quanser, 1250 Hz for kourtikakis), encoder
   quantised, stamped with its sample time, and reaches the controller ``meas_delay`` s later;
-* the controller runs at its own rate (ticks k / rate + ``phase``) on the LATEST sample that
-  has arrived (the same sample again when none is new), with ``t_now`` = the tick time;
+* the controller steps when ``pendubot_control.trigger.StepTrigger`` says so, as the node
+  does: on sample arrival (``trigger: sample``, decimated to the rate, the timer restarted at
+  each step filling in when samples are slower) or on a free-running timer (ticks
+  k / rate + ``phase``, on the LATEST sample that has arrived), with ``t_now`` = the step time;
 * its input reaches the plant ``input_delay`` s later and acts from the plant's next step
   (zero-order hold until the next command).
 
@@ -24,6 +26,8 @@ import numpy as np
 
 from pendubot_model import Integrator
 
+from .trigger import StepTrigger
+
 # transport delays of the ROS graph used by default (docs/benchmarks.md: 1-3 ms)
 MEAS_DELAY = 0.0015
 INPUT_DELAY = 0.0015
@@ -38,69 +42,93 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
         h_max: float = 1e-3, quantised: bool = True, measured_velocity: bool = False,
         plant_true=None, events: Optional[Callable] = None,
         sample_period: Optional[float] = None, meas_delay: float = MEAS_DELAY,
-        input_delay: float = INPUT_DELAY, phase: float = 0.0, extra_delay: float = 0.0):
+        input_delay: float = INPUT_DELAY, phase: float = 0.0, extra_delay: float = 0.0,
+        jitter: float = 0.0, drop: float = 0.0, seed: Optional[int] = None):
     """Simulate T s (see the module docstring). ``events(t, ctl)`` is called before each
     control step (change setpoints, modes ...). ``plant_true`` (default plant) is the
     simulated plant, for model-mismatch runs. ``extra_delay``: a measurement delay NOT shown
-    by the stamps (the sample stamped t was taken at t - extra_delay). Returns dict of
-    arrays t, x (true state at each control tick), x_hat, u, mode (per control step)."""
-    Ts = 1.0 / ctl.config.rate
+    by the stamps (the sample stamped t was taken at t - extra_delay). ``jitter``: mean (s) of
+    an exponentially distributed extra delay on every sample's and every command's transport
+    and on every timer tick (scheduling on a loaded machine; arrival order kept); ``drop``:
+    probability that a sample is lost (best-effort QoS); ``seed`` for both. Returns dict of
+    arrays t (control step times), x (true state at each step), x_hat, u, mode."""
+    import random
+
+    rnd = random.Random(seed)
+
+    def late() -> float:
+        return rnd.expovariate(1.0 / jitter) if jitter > 0 else 0.0
+
     Tsm = float(sample_period if sample_period is not None else plant.sample_period)
     n_pub = max(1, math.ceil(Tsm / h_max - 1e-9))
     h = Tsm / n_pub
     integ = Integrator(plant_true or plant)
     cpr = plant.counts_per_rev
     x = tuple(float(v) for v in x0)
-    N = int(round(T / Ts))
-    ts = np.empty(N)
-    X = np.empty((N, 4))
-    XH = np.empty((N, 4))
-    U = np.empty(N)
-    modes = []
-    # samples: arrival times and (stamp, q, dq); commands: arrival times and u
-    s_arr, s_val = [], []
-    c_arr, c_val = [], []
+    ts, X, XH, U, modes = [], [], [], [], []
+    s_arr, s_val = [], []      # sample arrival times and (stamp, q, dq)
+    c_arr, c_val = [], []      # command arrival times and u
     u_applied = 0.0
-    n = 0            # plant steps done; plant time n * h
-    ci = 0           # next command to apply
-    for k in range(N):
-        tk = k * Ts + phase
-        # advance the plant to the tick time, producing samples and applying commands
-        while n * h <= tk + 1e-12:
-            tn = n * h
-            while ci < len(c_arr) and c_arr[ci] <= tn + 1e-12:
-                u_applied = c_val[ci]
-                ci += 1
-            if n % n_pub == 0:
-                q = ((quantise(x[0], cpr[0]), quantise(x[1], cpr[1])) if quantised
-                     else (x[0], x[1]))
-                s_arr.append(tn + meas_delay + extra_delay)
-                s_val.append((tn + extra_delay, q, (x[2], x[3])))
-            x = integ.step(x, u_applied, h)
-            n += 1
-        if events is not None:
-            events(tk, ctl)
-        i = bisect_right(s_arr, tk + 1e-12) - 1
-        if i < 0:
-            r = None
-        else:
-            stamp, q, dq = s_val[i]
-            r = ctl.step(stamp, q, dq if measured_velocity else None, t_now=tk)
-        # the state at the tick: interpolate nothing, report the plant state after the
-        # last step (at most h old)
-        ts[k], X[k] = tk, x
-        if r is None:
-            U[k], XH[k] = 0.0, x
-            modes.append(ctl.mode)
-            continue
-        U[k], XH[k] = r.u, r.x_hat
+    ci = si = 0                # next command to apply, next sample to deliver
+    latest = None
+    trig_key = (ctl.config.rate, ctl.config.trigger)
+    trig = StepTrigger(*trig_key)
+    k_tick = 1
+    t_timer = phase + trig.Ts + late()
+
+    def control_step(te: float) -> None:
+        stamp, q, dq = latest
+        r = ctl.step(stamp, q, dq if measured_velocity else None, t_now=te)
+        ts.append(te)
+        X.append(x)
+        U.append(r.u)
+        XH.append(r.x_hat)
         modes.append(r.mode)
-        arr = tk + input_delay
-        # the plant picks a command up at its first step after arrival
-        arr = max(arr, tk + 1e-9)
-        c_arr.append(arr)
+        # the plant picks a command up at its first step at or after its arrival
+        arr = te + input_delay + late()
+        c_arr.append(max(arr, c_arr[-1] if c_arr else arr))
         c_val.append(r.u)
-    return {"t": ts, "x": X, "x_hat": XH, "u": U, "mode": modes}
+
+    n_end = int(math.floor(T / h + 1e-9))
+    for n in range(n_end + 1):
+        tn = n * h
+        if n % n_pub == 0 and not (drop > 0 and rnd.random() < drop):
+            q = ((quantise(x[0], cpr[0]), quantise(x[1], cpr[1])) if quantised
+                 else (x[0], x[1]))
+            arr = tn + meas_delay + extra_delay + late()
+            s_arr.append(max(arr, s_arr[-1] if s_arr else arr))
+            s_val.append((tn + extra_delay, q, (x[2], x[3])))
+        # controller events up to now, in time order: sample arrivals and timer ticks
+        while True:
+            t_s = s_arr[si] if si < len(s_arr) else math.inf
+            te = min(t_s, t_timer)
+            if te > tn + 1e-12:
+                break
+            if events is not None:
+                events(te, ctl)
+            key = (ctl.config.rate, ctl.config.trigger)
+            if key != trig_key:
+                trig_key, trig = key, StepTrigger(*key)
+            if t_s <= t_timer:
+                latest = s_val[si]
+                si += 1
+                if trig.sample(latest[0]):
+                    control_step(te)
+                    t_timer = te + trig.Ts + late()  # the node resets its timer
+            else:
+                if latest is not None and trig.timer():
+                    control_step(te)
+                if trig.mode == "timer":
+                    k_tick += 1
+                    t_timer = phase + k_tick * trig.Ts + late()
+                else:
+                    t_timer = te + trig.Ts + late()
+        while ci < len(c_arr) and c_arr[ci] <= tn + 1e-12:
+            u_applied = c_val[ci]
+            ci += 1
+        x = integ.step(x, u_applied, h)
+    return {"t": np.array(ts), "x": np.array(X).reshape(-1, 4),
+            "x_hat": np.array(XH).reshape(-1, 4), "u": np.array(U), "mode": modes}
 
 
 def synchronous(plant, ctl, **kw):

@@ -1,4 +1,4 @@
-"""``pendubot bench {loop,sim,quality,robustness,all}``: print tables; ``--json`` adds one
+"""``pendubot bench {loop,sim,quality,robustness,timing,all}``: print tables; ``--json`` adds one
 JSON line (the full result). See docs/benchmarks.md."""
 from __future__ import annotations
 
@@ -140,6 +140,15 @@ def cmd_robustness(a) -> int:
     return 0
 
 
+def cmd_timing(a) -> int:
+    from . import timing
+
+    res = timing.run(a.plants.split(","), [float(r) for r in a.rates.split(",")], a.runs,
+                     a.x0, a.jitter, a.trigger, a.workers, _kv(a.set))
+    _emit("timing", timing.table(res), res, a.json)
+    return 0 if all(r["ok"] for r in res["results"]) or not a.check else 1
+
+
 def cmd_all(a) -> int:
     rc = 0
     for argv in (["sim"], ["loop"], ["quality"], ["robustness", "--plot-dir", a.plot_dir]):
@@ -179,6 +188,16 @@ def main(argv=None) -> int:
     p.add_argument("--targets", default="")
     p.add_argument("--criteria", default="")
     p.add_argument("--plot-dir", default="runs/bench")
+    p.add_argument("--set", action="append", help="controller parameter KEY=VALUE")
+    p = add("timing", cmd_timing, "swing-up success under randomised graph timing (pure, parallel)")
+    p.add_argument("--plants", default="block1996_energy,kourtikakis2014,quanser_mck")
+    p.add_argument("--rates", default="200,500,1250")
+    p.add_argument("--runs", type=int, default=24, help="runs per rig and rate")
+    p.add_argument("--x0", type=float, default=0.02, help="start offset bound, rad")
+    p.add_argument("--jitter", type=float, default=0.001, help="mean scheduling jitter, s")
+    p.add_argument("--trigger", default="sample", choices=("sample", "timer"))
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--check", action="store_true", help="exit 1 unless every run passed")
     p.add_argument("--set", action="append", help="controller parameter KEY=VALUE")
     p = add("all", cmd_all, "sim, loop, quality, robustness with defaults")
     p.add_argument("--plot-dir", default="runs/bench")

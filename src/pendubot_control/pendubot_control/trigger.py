@@ -1,0 +1,65 @@
+"""When the controller steps (pure; the controller node and ``sim.run`` both use it, so the
+pure closed loop has the graph's step timing).
+
+``trigger = 'sample'`` (default): the step runs when a new joint sample arrives, so the
+command answers the sample it was computed from without waiting for a timer (latency =
+transport + compute). Samples faster than ``rate`` are decimated on their stamps: a sample
+steps when its stamp reaches the next due time and the due time advances by 1 / rate (1250 Hz
+samples at rate 500 step every 2 or 3 samples, 500 per second on average). Samples slower than
+``rate`` (200 Hz samples, rate 500) are filled in: the node's timer, restarted at every step,
+fires 1 / rate after the last step and steps on the held sample, predicted to the time of the
+step by the model (delay compensation).
+
+``trigger = 'timer'``: a free-running timer at ``rate`` steps on the newest sample (one period
+of phase between a sample and its answer, at worst).
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+TRIGGERS = ("sample", "timer")
+
+
+class StepTrigger:
+    def __init__(self, rate: float, mode: str = "sample"):
+        if mode not in TRIGGERS:
+            raise ValueError(f"trigger: must be one of {', '.join(TRIGGERS)}; got {mode!r}")
+        self.mode = mode
+        self.Ts = 1.0 / float(rate)
+        self._due: Optional[float] = None      # stamp at which the next sample steps
+        self._last: Optional[float] = None     # stamp of the previous sample
+        self.sample_period: Optional[float] = None  # running estimate of the sample spacing
+
+    @property
+    def fill_in(self) -> bool:
+        """Whether timer steps run between samples (samples slower than 1.5 / rate)."""
+        if self.mode == "timer":
+            return True
+        return self.sample_period is not None and self.sample_period > 1.5 * self.Ts
+
+    def sample(self, stamp: float) -> bool:
+        """A new sample with this stamp (s) arrived: step now?"""
+        if self._last is not None:
+            d = stamp - self._last
+            if d < 0.0:
+                self._due = None  # the stamps went back (a clock reset): a new schedule
+            elif 0.0 < d < 1.0:
+                self.sample_period = d if self.sample_period is None else \
+                    0.9 * self.sample_period + 0.1 * d
+        self._last = stamp
+        if self.mode == "timer":
+            return False
+        tol = 0.25 * min(self.Ts, self.sample_period or self.Ts)
+        if self._due is not None and stamp < self._due - tol:
+            return False
+        nxt = (self._due + self.Ts) if self._due is not None else stamp + self.Ts
+        # after a gap (or far behind) restart the schedule from this sample
+        self._due = nxt if stamp - tol <= nxt <= stamp + self.Ts + tol else stamp + self.Ts
+        return True
+
+    def timer(self) -> bool:
+        """The timer fired (in 'sample' mode: 1 / rate after the last step): step now?"""
+        return self.fill_in
+
+    def reset(self) -> None:
+        self._due = self._last = self.sample_period = None
