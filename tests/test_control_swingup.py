@@ -286,3 +286,57 @@ def test_top_swingup_timing_sweep(rig, trigger):
         ts = sim.settled_time(r, c.setpoint[0])
         ok.append(ts is not None and ts < 5.0 and r["mode"][-1] == "balance")
     assert all(ok), ok
+
+
+def test_prediction_that_overflows_returns_none_not_an_exception():
+    """A diverging model prediction (an absurd input held over the horizon) must not raise
+    out of the controller's step (the node would die): predict returns None and the step
+    falls back to the filtered estimate."""
+    from pendubot_control.estimator import predict
+    from pendubot_model import Integrator
+
+    p = load_plant("quanser_mck")
+    integ = Integrator(p.replace(u_max=math.inf))
+    assert predict(integ, (0.0, 0.0, 0.0, 0.0), 0.0, 0.5, 1e9) is None
+    assert predict(integ, (0.0, 0.0, 0.0, 0.0), 0.0, 0.01, 0.0) == pytest.approx((0, 0, 0, 0))
+
+
+@pytest.mark.parametrize("rig", ["quanser_mck", "block1996_energy"])
+def test_applied_input_keeps_the_estimate_when_commands_are_held_back(rig):
+    """The graph's start: the controller already swings up while the supervisor still holds
+    zero (it was discovering the controller). The arm does not move; told the applied input
+    (joint_states effort), the model-based estimate stays at rest. Without it the Kalman
+    model integrates the unapplied input into a large false velocity."""
+    p = load_plant(rig)
+    out = {}
+    for told in (True, False):
+        c = PendubotController(p, ControllerConfig.for_plant(rig))
+        for k in range(40):  # 0.2 s of 200 Hz samples at rest, every one reporting u = 0
+            r = c.step(0.005 * k, (0.0, 0.0), t_now=0.005 * k + 0.001,
+                       u_applied=0.0 if told else None)
+        out[told] = max(abs(r.x_hat[2]), abs(r.x_hat[3]))
+        assert abs(r.u) > 0.01 * p.u_max  # it was asking for torque all along
+    assert out[True] < 0.05 and out[False] > 1.0, out
+
+
+def test_catch_rollout_refuses_an_edge_state_that_falls():
+    """quanser_mck was caught in the graph at e ~ (0.02, 0.85, -0.23, -7.3), inside the lqr
+    region at catch_level 3, and fell every time; balance from there falls in the pure sim
+    too. The rollout check (SwitchLogic.holds) refuses it and accepts a state near upright."""
+    from pendubot_control.balance import error
+
+    p = load_plant("quanser_mck")
+    c = PendubotController(p, ControllerConfig.for_plant("quanser_mck", {"start_mode": "balance"}))
+    sw = c._b.switch
+    x_sp, u_eq = c.setpoint
+    K = c._b.K
+    edge = (math.pi + 0.02, 0.85, -0.23, -7.34)
+    e = error(edge, x_sp)
+    ub = u_eq - sum(k * v for k, v in zip(K, e))
+    assert sw.can_catch(e, ub)  # the region test alone admits it
+    args = (x_sp, u_eq, K, p.u_max, 1.0 / c.config.rate, c.config.catch_rollout)
+    assert not sw.holds(c._integ, edge, *args)
+    r = sim.run(p, c, x0=edge, T=0.5)
+    assert r["mode"][-1] == "idle"  # balance set explicitly: falling out of the basin -> idle
+    near = (math.pi + 0.02, -0.03, 0.1, -0.2)
+    assert sw.holds(c._integ, near, *args)

@@ -87,6 +87,9 @@ def test_config_yaml_matches_defaults(node):
     path = ROOT / 'config' / f'{node}.yaml'
     params = yaml.safe_load(path.read_text())[node]['ros__parameters']
     for name, value in params.items():
+        if name == 'thread_priority':  # every node process has it (pendubot_common.realtime)
+            assert type(value) is int and 0 <= value <= 99, f'{path}: {name}: {value!r}'
+            continue
         assert name in table, f'{path}: unknown parameter {name}'
         default = table[name].default
         assert value == default and type(value) is type(default), (

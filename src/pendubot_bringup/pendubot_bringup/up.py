@@ -164,6 +164,17 @@ class Monitor:
                     and self.node.count_subscribers('joint_states') >= subscribers) or dead()
         return self.spin_for(timeout, until=ready) and not dead()
 
+    def wait_forwarding(self, timeout: float, dead=lambda: False) -> bool:
+        """Until the supervisor reports itself armed with no active condition, i.e. it
+        forwards commands (it may still be discovering the controller's topics after the
+        monitor has seen them all). A swing-up started earlier runs its first commands into
+        the supervisor's zero."""
+        def ready():
+            s = self.status
+            return (s is not None and s.armed and not s.fault and not list(s.active_conditions)) \
+                or dead()
+        return self.spin_for(timeout, until=ready) and not dead()
+
     def restart_stats(self):
         self.stats = RunStats()
 
@@ -301,7 +312,11 @@ def run(args, log=None) -> dict:
         armed = mon.call(SetBool, 'supervisor/arm', SetBool.Request(data=True))
         if not armed.success:
             raise RuntimeError(f'supervisor/arm refused: {armed.message}')
-        mon.spin_for(0.1)
+        if not mon.wait_forwarding(args.startup_timeout, dead=graph.dead):
+            st = mon.status
+            raise RuntimeError('supervisor not forwarding after arming: '
+                               + (', '.join(st.active_conditions) or st.fault_reason
+                                  if st is not None else 'no status'))
         mon.restart_stats()
         answer = mon.call(SetMode, 'controller/set_mode', SetMode.Request(mode=start_mode))
         if not answer.success:

@@ -6,6 +6,7 @@ EventsExecutor.spin() in rclpy 7.1 (Jazzy wheels) neither runs LifecycleNode tim
 returns on a signal. So the process owns SIGINT/SIGTERM: a signal only sets a flag, the
 executor spins in short slices until it is set, then the node's ``on_exit()`` (if it has
 one: send zero torque, disable the device, ...) runs before the node is destroyed.
+Every node process also gets the read-only parameter ``thread_priority`` (realtime.py).
 """
 import os
 import signal
@@ -54,6 +55,8 @@ def run_node(factory: Callable, args=None, name: str = None, executor: str = Non
         except (ValueError, FileNotFoundError, KeyError) as exc:
             print(f'{name or "node"}: {exc}', file=sys.stderr)
             return 2
+        from .realtime import apply_to_node
+        apply_to_node(node)  # thread_priority: SCHED_FIFO when set and permitted
         ex = make_executor(executor)
         ex.add_node(node)
         never = rclpy.task.Future()

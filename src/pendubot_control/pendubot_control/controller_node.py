@@ -97,7 +97,7 @@ class ControllerNode(Node):
         self.plant = load_plant(values["plant"])
         self.ctl = PendubotController(self.plant, values)  # ValueError -> exit with reason
         self.add_on_set_parameters_callback(self._on_set)
-        self._sample = None  # (t_stamp_s, stamp_msg, q, dq, recv_latency)
+        self._sample = None  # (t_stamp_s, stamp_msg, q, dq, recv_latency, u_applied)
         self._idx: Optional[tuple] = None
         self._names: Optional[List[str]] = None
         self._steps = 0
@@ -177,10 +177,14 @@ class ControllerNode(Node):
         dq = None
         if len(msg.velocity) > max(i, j):
             dq = (float(msg.velocity[i]), float(msg.velocity[j]))
+        # the shoulder torque the plant applied (sim/driver publish it): corrects the
+        # estimator's input history when the command did not reach the arm
+        u_applied = (float(msg.effort[i]) / self.plant.input_gain
+                     if len(msg.effort) > i else None)
         st = msg.header.stamp
         t = st.sec + 1e-9 * st.nanosec
         now = self.get_clock().now().nanoseconds * 1e-9
-        self._sample = (t, st, q, dq, now - t)
+        self._sample = (t, st, q, dq, now - t, u_applied)
         if self.trigger.sample(t):
             self._step()
 
@@ -195,11 +199,11 @@ class ControllerNode(Node):
         t0 = time.perf_counter()
         period = 0.0 if self._last_step_wall is None else t0 - self._last_step_wall
         self._last_step_wall = t0
-        t, stamp, q, dq, latency = s
+        t, stamp, q, dq, latency, u_applied = s
         # t_now on the stamps' clock: the library predicts the estimate from the sample time
         # to now + input_delay (delay compensation; also when no new sample arrived)
         now = self.get_clock().now().nanoseconds * 1e-9
-        r = self.ctl.step(t, q, dq, t_now=now)
+        r = self.ctl.step(t, q, dq, t_now=now, u_applied=u_applied)
         effort = r.u * self.plant.input_gain
         cmd = EffortCommand()
         cmd.header.stamp = stamp

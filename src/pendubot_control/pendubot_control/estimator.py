@@ -67,6 +67,30 @@ class InputHistory:
         i = bisect_right(self._t, t) - 1
         return self._u[i] if i >= 0 else 0.0
 
+    def agrees(self, t0: float, t1: float, u: float, tol: float) -> bool:
+        """Whether ``u`` is within ``tol`` of a value the history holds somewhere in [t0, t1]
+        (the applied input a sample reports, against the commands that may have been acting
+        given the transport jitter)."""
+        return any(abs(v - u) <= tol for _, _, v in self.segments(t0, t1))
+
+    def override(self, t0: float, t1: float, u: float) -> None:
+        """The input was in fact ``u`` over (t0, t1] (a sample reported what the plant applied:
+        the supervisor held zero, a limit clipped it); what the history says after t1 stays."""
+        after = self.value(t1)
+        keep_t = [t for t in self._t if t <= t0]
+        keep_u = self._u[:len(keep_t)]
+        tail = [(t, v) for t, v in zip(self._t, self._u) if t > t1]
+        self._t = keep_t + [t0] + ([t1] if not tail or tail[0][0] > t1 else []) + [t for t, _ in tail]
+        self._u = keep_u + [u] + ([after] if not tail or tail[0][0] > t1 else []) + [v for _, v in tail]
+        # drop the duplicates a t0 already in the history would leave
+        i = 1
+        while i < len(self._t):
+            if self._t[i] <= self._t[i - 1]:
+                del self._t[i - 1]
+                del self._u[i - 1]
+            else:
+                i += 1
+
     def segments(self, t0: float, t1: float):
         out = []
         ts, us = self._t, self._u

@@ -166,6 +166,12 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        choices=("lqr", "thesis", "kourtikakis", "custom")),
     _P("catch_q1", 0.10, "double", "custom window |q1 - q1_sp| bound, rad", range=(0.0, 3.2, 0.0)),
     _P("catch_q2", 0.20, "double", "custom window |q2 - q2_sp| bound, rad", range=(0.0, 3.2, 0.0)),
+    _P("catch_rollout", 0.4, "double",
+       "catch check, s (0 = off): when the catch test passes, the balance law is simulated "
+       "that long on the nominal model (saturated, sampled at rate) from the estimate; the "
+       "catch is taken only if the arm stays within fall_q1/fall_q2 and ends inside the "
+       "catch region (lqr: the unscaled level set; windows: the window)",
+       range=(0.0, 2.0, 0.0)),
     _P("catch_u_fraction", 0.9, "double",
        "catch only while |u_balance| < this * u_max (thesis 9 of 10 V)", range=(0.0, 10.0, 0.0)),
     _P("fall_q1", 1.0, "double",

@@ -3,7 +3,8 @@
 
 * the plant is integrated by RK4 at step h <= h_max (the sim node's step; a divisor of the
   sample period), with the applied input held over each step;
-* a measurement is taken every ``sample_period`` (default ``plant.sample_period``: what the
+* a measurement (with the input applied at that instant, as the sim node's effort) is taken
+  every ``sample_period`` (default ``plant.sample_period``: what the
   sim node publishes, 200 Hz for block1996/quanser, 1250 Hz for kourtikakis), encoder
   quantised, stamped with its sample time, and reaches the controller ``meas_delay`` s later;
 * the controller steps when ``pendubot_control.trigger.StepTrigger`` says so, as the node
@@ -77,8 +78,8 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
     t_timer = phase + trig.Ts + late()
 
     def control_step(te: float) -> None:
-        stamp, q, dq = latest
-        r = ctl.step(stamp, q, dq if measured_velocity else None, t_now=te)
+        stamp, q, dq, ua = latest
+        r = ctl.step(stamp, q, dq if measured_velocity else None, t_now=te, u_applied=ua)
         ts.append(te)
         X.append(x)
         U.append(r.u)
@@ -97,7 +98,7 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
                  else (x[0], x[1]))
             arr = tn + meas_delay + extra_delay + late()
             s_arr.append(max(arr, s_arr[-1] if s_arr else arr))
-            s_val.append((tn + extra_delay, q, (x[2], x[3])))
+            s_val.append((tn + extra_delay, q, (x[2], x[3]), u_applied))
         # controller events up to now, in time order: sample arrivals and timer ticks
         while True:
             t_s = s_arr[si] if si < len(s_arr) else math.inf

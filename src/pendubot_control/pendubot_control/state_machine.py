@@ -49,6 +49,12 @@ def auto_balance_R(plant, R: float) -> float:
     th = plant.theta
     return (THESIS_GRAVITY_TORQUE_SUM / (plant.gravity * (th[3] + th[4]))) ** 2
 
+# applied-input check (step's u_applied): a reported input within this fraction of u_max of
+# a command in [sample - APPLIED_WINDOW (at most back to the previous sample),
+# sample + input_delay] agrees with the history
+APPLIED_TOLERANCE = 0.02
+APPLIED_WINDOW = 0.005
+
 MODE_IDS = {"idle": 0, "swingup": 1, "balance": 2, "suboptimal": 3, "excitation": 4, "fault": 5}
 
 
@@ -122,7 +128,7 @@ class _Built:
                                          cfg.catch_velocity, cfg.catch_u_fraction * p.u_max)
             except (ValueError, ArithmeticError) as exc:
                 raise ValueError(f"catch_window lqr: {exc}") from exc
-            self.switch.set_ellipsoid(P, cfg.catch_level * lev)
+            self.switch.set_ellipsoid(P, cfg.catch_level * lev, cfg.catch_level)
         same_sub = (old is not None and old.sp_q1 == q1s and old.sp_branch == br and all(
             old.cfg[k] == cfg[k] for k in ("suboptimal_Q", "suboptimal_R", "suboptimal_kE")))
         if same_sub:
@@ -190,6 +196,8 @@ class PendubotController:
         """Forget the estimator and swing-up state; enter start_mode."""
         self._b.est.reset()
         self._hist.reset()
+        self.applied_corrections = 0
+        self._u_held = None  # input the plant reports while commands do not reach it
         self._u_prev = 0.0
         self._t_last = None
         self._t_sample = None  # stamp of the last sample filtered
@@ -274,12 +282,19 @@ class PendubotController:
                 + self.plant.gravity * (th4 * (1 - math.cos(q1)) + th5 * (1 - math.cos(q1 + q2))))
 
     def step(self, t: float, q: Sequence[float], dq: Optional[Sequence[float]] = None,
-             t_now: Optional[float] = None) -> StepResult:
+             t_now: Optional[float] = None, u_applied: Optional[float] = None) -> StepResult:
         """One control step with the joint sample (t = its stamp, q[, dq]); returns the input
         to hold until the next step. ``t_now``: the time of this step on the stamps' clock
         (default t). A sample already seen (same stamp: no new joint_states since the last
         step) is not filtered again; the estimate is predicted with the model over the real
         elapsed time instead.
+
+        ``u_applied``: the input the plant reports applying at the sample (joint_states
+        effort / input_gain; None = unknown). When it matches none of the commands that may
+        have been acting then (the supervisor held zero, a device limit clipped it), the input
+        history is corrected to it since the previous sample and the prediction holds it
+        until a sample agrees again, so the model-based estimate follows what the arm really
+        got, not what was asked.
 
         Delay compensation (``delay_compensation``): the estimate at the sample time
         (t - measurement_delay) is predicted with the nominal model and the inputs applied
@@ -290,6 +305,17 @@ class PendubotController:
             t_now = t
         ts = t - cfg.measurement_delay
         if self._t_sample is None or t > self._t_sample:
+            if (u_applied is not None and self._t_sample is not None
+                    and math.isfinite(u_applied)):
+                tol = APPLIED_TOLERANCE * self.plant.u_max
+                t_prev = self._t_sample - cfg.measurement_delay
+                if self._hist.agrees(max(t_prev, ts - APPLIED_WINDOW), ts + cfg.input_delay,
+                                     u_applied, tol):
+                    self._u_held = None
+                else:
+                    self._hist.override(t_prev, ts, u_applied)
+                    self._u_held = u_applied  # predict with it until a sample agrees again
+                    self.applied_corrections += 1
             self._t_sample = t
             qe, dqe = b.est.update(ts, q, self._hist, dq)
             self._x_meas = (qe[0], qe[1], dqe[0], dqe[1])
@@ -297,7 +323,9 @@ class PendubotController:
         t_act = t_now + cfg.input_delay
         if cfg.delay_compensation:
             t1 = min(t_act, ts + cfg.max_prediction)
-            xp = predict(self._integ, x, ts, t1, self._hist, cfg.prediction_step)
+            xp = predict(self._integ, x, ts, t1,
+                         self._hist if self._u_held is None else self._u_held,
+                         cfg.prediction_step)
             if xp is not None:
                 x = xp
         dt = 0.0 if self._t_last is None else max(0.0, t_now - self._t_last)
@@ -317,7 +345,9 @@ class PendubotController:
         u = 0.0
         if mode == "swingup":
             ub = u_balance()
-            if self._phase != "settle" and b.switch.can_catch(e, ub):
+            if self._phase != "settle" and b.switch.can_catch(e, ub) and (
+                    cfg.catch_rollout <= 0.0 or b.switch.holds(
+                        self._integ, x, x_sp, u_eq, K, self.plant.u_max, b.Ts, cfg.catch_rollout)):
                 self._enter("balance", auto=True)
                 self._t_mode = t
                 mode = "balance"

@@ -12,12 +12,18 @@ Errors e = x - x_sp with wrapped angles, project order [q1, q2, dq1, dq2].
   below catch_angle (``catch_ellipsoid``), scaled by catch_level; plus the |u| condition.
   Plant-independent: the test follows the gains and the torque limit of each rig, instead of
   fixed angle windows that ignore the velocities.
+* catch check (``catch_rollout`` s, ``SwitchLogic.holds``): a catch the test admits is taken
+  only if the balance law, simulated on the nominal model from the estimate (sampled,
+  saturated), holds: near the edge of a generous region some states pass the test but fall
+  (quanser_mck at e = (0.03, 0.92, -0.22, -7.8) in the graph).
 * fall-back when |e_q1| > fall_q1 or |e_q2| > fall_q2 (seed 001 turns the motor off at
   |theta1 - theta1d| > 1 rad).
 """
 from __future__ import annotations
 
 import math
+
+from .balance import error
 
 WINDOWS = {"thesis": (0.10, 0.20), "kourtikakis": (0.35, 0.45)}
 
@@ -55,7 +61,7 @@ class SwitchLogic:
     def __init__(self, window: str = "thesis", catch_q1: float = 0.10, catch_q2: float = 0.20,
                  u_fraction: float = 0.9, u_max: float = 10.0, fall_q1: float = 1.0,
                  fall_q2: float = 1.0):
-        self.P, self.level = None, 0.0
+        self.P, self.level, self.level_scale = None, 0.0, 1.0
         if window == "lqr":
             self.tol = (math.inf, math.inf)
         elif window == "custom":
@@ -67,10 +73,12 @@ class SwitchLogic:
         self.u_lim = u_fraction * u_max
         self.fall = (fall_q1, fall_q2)
 
-    def set_ellipsoid(self, P, level: float) -> None:
-        """Use the cost-to-go test e' P e < level (window 'lqr'; see catch_ellipsoid)."""
+    def set_ellipsoid(self, P, level: float, scale: float = 1.0) -> None:
+        """Use the cost-to-go test e' P e < level (window 'lqr'; see catch_ellipsoid);
+        ``scale`` = catch_level, the factor already in ``level``."""
         self.P = [[float(v) for v in row] for row in P]
         self.level = float(level)
+        self.level_scale = float(scale)
 
     def cost(self, e) -> float:
         P = self.P
@@ -81,6 +89,33 @@ class SwitchLogic:
                 and abs(u_balance) < self.u_lim):
             return False
         return self.P is None or self.cost(e) < self.level
+
+    def holds(self, integ, x, x_sp, u_eq, K, u_max: float, Ts: float, horizon: float,
+              h_max: float = 0.002) -> bool:
+        """The catch check (``catch_rollout``): simulate the sampled, saturated balance law
+        u = sat(u_eq - K e) on the model ``integ`` from x for ``horizon`` s. True if the
+        angle errors never pass the fall-back bounds and the end state is inside the
+        unscaled level set (lqr; ``level / catch_level``) or within the angle window."""
+        Ts = max(Ts, h_max)  # at high rates a 2 ms hold is close enough, and 5x cheaper
+        n_sub = max(1, int(math.ceil(Ts / h_max - 1e-9)))
+        h = Ts / n_sub
+        step = integ.step
+        x = tuple(x)
+        try:
+            for _ in range(max(1, int(round(horizon / Ts)))):
+                e = error(x, x_sp)
+                if self.has_fallen(e):
+                    return False
+                u = u_eq - (K[0] * e[0] + K[1] * e[1] + K[2] * e[2] + K[3] * e[3])
+                u = u_max if u > u_max else (-u_max if u < -u_max else u)
+                for _ in range(n_sub):
+                    x = step(x, u, h)
+        except (OverflowError, ValueError):
+            return False
+        e = error(x, x_sp)
+        if self.P is not None:
+            return self.cost(e) < self.level / max(self.level_scale, 1.0)
+        return abs(e[0]) < self.tol[0] and abs(e[1]) < self.tol[1]
 
     def has_fallen(self, e) -> bool:
         return abs(e[0]) > self.fall[0] or abs(e[1]) > self.fall[1]

@@ -1,0 +1,80 @@
+"""thread_priority (pendubot_common.realtime): SCHED_FIFO for every thread of a node process
+when permitted, a clear reason otherwise; a node started with it really runs FIFO."""
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from pendubot_common.realtime import set_fifo
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _policies(pid):
+    out = {}
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            out[int(tid)] = (os.sched_getscheduler(int(tid)), os.sched_getparam(int(tid)).sched_priority)
+        except ProcessLookupError:
+            pass
+    return out
+
+
+def _permitted(priority: int) -> bool:
+    import resource
+
+    return os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= priority
+
+
+def test_set_fifo_applies_to_every_thread_or_says_why():
+    # a child with a few threads
+    child = subprocess.Popen([sys.executable, "-c",
+                              "import threading, time\n"
+                              "for _ in range(3): threading.Thread(target=time.sleep, args=(30,), daemon=True).start()\n"
+                              "time.sleep(30)"])
+    try:
+        time.sleep(0.5)
+        assert set_fifo(0, child.pid) is None  # 0 = off: nothing changes
+        assert all(p == os.SCHED_OTHER for p, _ in _policies(child.pid).values())
+        why = set_fifo(5, child.pid)
+        pol = _policies(child.pid)
+        assert len(pol) >= 4
+        if _permitted(5):
+            assert why is None
+            assert all(p == (os.SCHED_FIFO, 5) for p in pol.values()), pol
+        else:
+            assert "not permitted" in why
+            assert all(p == os.SCHED_OTHER for p, _ in pol.values())
+    finally:
+        child.kill()
+        child.wait()
+
+
+def test_controller_process_runs_fifo_with_thread_priority(ros_env, tmp_path):
+    exe = ROOT / ".venv" / "lib" / "pendubot_control" / "controller"
+    if not exe.exists():
+        pytest.skip("controller not installed")
+    log = open(tmp_path / "controller.log", "w+")
+    proc = subprocess.Popen([str(exe), "--ros-args", "-p", "thread_priority:=7"],
+                            env=ros_env, stdout=log, stderr=subprocess.STDOUT)
+    try:
+        end = time.monotonic() + 30
+        text = ""
+        while time.monotonic() < end and "thread_priority 7" not in text:
+            time.sleep(0.2)
+            log.seek(0)
+            text = log.read()
+        assert "thread_priority 7" in text, text[-2000:]
+        pol = _policies(proc.pid)
+        if _permitted(7):
+            # every thread of the process: the executor's and the middleware's
+            assert len(pol) > 1 and all(p == (os.SCHED_FIFO, 7) for p in pol.values()), pol
+        else:
+            assert "normal scheduling" in text
+    finally:
+        proc.terminate()
+        proc.wait(timeout=10)
+        log.close()
