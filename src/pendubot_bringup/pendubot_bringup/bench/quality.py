@@ -7,7 +7,8 @@ ROS:  the sim node + the controller node in an isolated domain (both run by
       ros_probe.node_workaround; sim's effort_command remapped to controller/command, so the
       controller drives the plant directly, without the supervisor gate), recorded by
       ros_probe record; metrics on controller/state (stamp, x_hat, effort) from the first
-      step on. The sim publishes joint_states at the controller rate, step 1 kHz.
+      step on. The sim publishes joint_states at the rig's sample rate (as pendubot up).
+Both build the controller as pendubot up does: defaults, the per-rig overlay, then ``config``.
 Both use the state ESTIMATE x_hat (the only velocity the graph has) and u in N*m.
 """
 from __future__ import annotations
@@ -27,13 +28,14 @@ from . import metrics, procs
 
 def pure(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None) -> Dict:
     from pendubot_control import sim
+    from pendubot_control.parameters import ControllerConfig
     from pendubot_control.state_machine import PendubotController
     from pendubot_model import load_plant
 
     p = load_plant(rig)
     cfg = {"rate": 500.0, "target": target}
     cfg.update(config or {})
-    ctl = PendubotController(p, cfg)
+    ctl = PendubotController(p, ControllerConfig.for_plant(rig, cfg))
     t0 = time.perf_counter()
     r = sim.run(p, ctl, T=T)
     x_sp = ctl.setpoint[0]
@@ -59,15 +61,19 @@ def ros(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None,
                            text=True, start_new_session=True)
     sim = procs.start(procs.python_module(
         "pendubot_bringup.bench.ros_probe", "node", "pendubot_sim.sim_node:SimNode",
-        "--ros-args", "-p", f"plant:={rig}", "-p", "step_rate:=1000.0",
-        "-p", f"publish_rate:={rate}", "-p", "command_timeout:=0.05",
+        "--ros-args", "-p", f"plant:={rig}", "-p", "command_timeout:=0.05",
         "-r", "effort_command:=controller/command"), env, os.path.join(log_dir, f"sim_{rig}_{target}.log"))
     ctl = None
     try:
         deadline = time.monotonic() + 40
         while not os.path.exists(ready) and time.monotonic() < deadline and rec.poll() is None:
             time.sleep(0.05)
+        from pendubot_control.parameters import overlay_path
+
         args = ["--ros-args"]
+        ov = overlay_path(rig)
+        if ov is not None:  # the per-rig overlay, as pendubot up passes it
+            args += ["--params-file", str(ov)]
         for k, v in cfg.items():
             args += ["-p", f"{k}:={v}"]
         ctl = procs.start(procs.python_module("pendubot_bringup.bench.ros_probe", "node",
