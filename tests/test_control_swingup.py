@@ -98,6 +98,10 @@ def test_input_history_segments():
     h.push(0.02, 3.0)
     assert h.value(0.015) == 2.0 and h.value(-1.0) == 0.0
     assert h.segments(0.005, 0.025) == [(0.005, 0.01, 1.0), (0.01, 0.02, 2.0), (0.02, 0.025, 3.0)]
+    # the plant reported 0 over (0.005, 0.015]: history corrected there, unchanged after
+    assert h.agrees(0.005, 0.015, 2.0, 0.01) and not h.agrees(0.005, 0.015, 0.0, 0.01)
+    h.override(0.005, 0.015, 0.0)
+    assert [h.value(t) for t in (0.004, 0.006, 0.012, 0.016, 0.021)] == [1.0, 0.0, 0.0, 2.0, 3.0]
 
 
 def test_energy_setpoint_cached():

@@ -87,9 +87,9 @@ def test_sim_reset_and_nan_service(graph, tnode):
     assert all(math.isfinite(v) for v in tnode.js[-1][2]) and len(tnode.js) > n
 
 
-def _armed_forwarding(graph, tnode, plant='block1996_energy', sim_params=None):
+def _armed_forwarding(graph, tnode, plant='block1996_energy', sim_params=None, sup_params=None):
     start(graph, 'sim', {'plant': plant, **(sim_params or {})})
-    start(graph, 'supervisor', {'plant': plant, 'startup_grace': 0.5})
+    start(graph, 'supervisor', {'plant': plant, 'startup_grace': 0.5, **(sup_params or {})})
     wait_samples(tnode, graph)
     # arm once everything is connected: clears a fault latched while discovery still ran
     assert tnode.call(SetBool, 'supervisor/arm', SetBool.Request(data=True)).success
@@ -111,7 +111,9 @@ def test_nan_from_plant_zero_and_fault(graph, tnode):
 
 
 def test_stale_joint_states_latch(graph, tnode):
-    _armed_forwarding(graph, tnode)
+    # only the joint_states path: the fake controller lives in this (normal-priority) test
+    # process, and a hiccup of it would latch stale_controller_state first
+    _armed_forwarding(graph, tnode, sup_params={'require_controller_state': False})
     graph.signal('sim', signal.SIGSTOP)     # the source the supervisor watches goes quiet
     time.sleep(0.3)
     graph.signal('sim', signal.SIGCONT)

@@ -27,7 +27,7 @@ not produce velocity spikes; the estimators return continuous (unwrapped) positi
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
+from bisect import bisect_left, bisect_right
 from typing import Optional, Sequence, Tuple
 
 from pendubot_model import Integrator  # bound once at import (RK4 on f_scalar)
@@ -77,19 +77,10 @@ class InputHistory:
         """The input was in fact ``u`` over (t0, t1] (a sample reported what the plant applied:
         the supervisor held zero, a limit clipped it); what the history says after t1 stays."""
         after = self.value(t1)
-        keep_t = [t for t in self._t if t <= t0]
-        keep_u = self._u[:len(keep_t)]
-        tail = [(t, v) for t, v in zip(self._t, self._u) if t > t1]
-        self._t = keep_t + [t0] + ([t1] if not tail or tail[0][0] > t1 else []) + [t for t, _ in tail]
-        self._u = keep_u + [u] + ([after] if not tail or tail[0][0] > t1 else []) + [v for _, v in tail]
-        # drop the duplicates a t0 already in the history would leave
-        i = 1
-        while i < len(self._t):
-            if self._t[i] <= self._t[i - 1]:
-                del self._t[i - 1]
-                del self._u[i - 1]
-            else:
-                i += 1
+        i = bisect_left(self._t, t0)
+        j = bisect_right(self._t, t1)
+        self._t[i:j] = [t0, t1]
+        self._u[i:j] = [u, after]
 
     def segments(self, t0: float, t1: float):
         out = []

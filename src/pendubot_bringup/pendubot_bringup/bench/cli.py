@@ -49,7 +49,7 @@ def cmd_loop(a) -> int:
     from . import loopbench
 
     rates = [float(r) for r in a.rates.split(",")]
-    res = loopbench.run(rates, a.seconds)
+    res = loopbench.run(rates, a.seconds, a.thread_priority)
     _emit("loop", loopbench.table(res), res, a.json)
     return 0
 
@@ -169,6 +169,8 @@ def main(argv=None) -> int:
     p = add("loop", cmd_loop, "sensor -> command latency and jitter: controller vs bare echo")
     p.add_argument("--rates", default="200,500,1000,1250")
     p.add_argument("--seconds", type=float, default=5.0, help="measurement window per path")
+    p.add_argument("--thread-priority", type=int, default=0,
+                   help="SCHED_FIFO priority for every process of the bench (0 = normal)")
     p = add("sim", cmd_sim, "RK4 speed vs numpy; sim node achieved rate")
     p.add_argument("--plant", default="block1996_energy")
     p.add_argument("--seconds", type=float, default=5.0)

@@ -71,7 +71,7 @@ def _summary(res: Dict, rate: float, fresh_only: bool = False) -> Dict:
     return out
 
 
-def bench_rate(rate: float, seconds: float, log_dir: str) -> Dict:
+def bench_rate(rate: float, seconds: float, log_dir: str, priority: int = 0) -> Dict:
     out: Dict = {"rate": rate}
     # bare pair, event and timer
     for mode in ("event", "timer"):
@@ -95,7 +95,8 @@ def bench_rate(rate: float, seconds: float, log_dir: str) -> Dict:
     if exe is None:
         out["real_installed"] = {"error": "controller executable not installed (tools/setup.sh)"}
     ros_args = ["--ros-args", "-p", f"plant:={PLANT}", "-p", f"rate:={float(rate)}",
-                "-p", "start_mode:=balance", "-p", "estimator:=kalman"]
+                "-p", "start_mode:=balance", "-p", "estimator:=kalman",
+                "-p", f"thread_priority:={int(priority)}"]
     for key, cmd in (("real_installed", [exe] + ros_args if exe else None),
                      ("real", procs.python_module("pendubot_bringup.bench.ros_probe", "node",
                                                   "pendubot_control.controller_node:ControllerNode",
@@ -148,10 +149,22 @@ def bench_rate(rate: float, seconds: float, log_dir: str) -> Dict:
     return out
 
 
-def run(rates: List[float], seconds: float) -> Dict:
+def run(rates: List[float], seconds: float, priority: int = 0) -> Dict:
+    """``priority`` > 0: every process of the bench (stimulus, echoes, controller) runs
+    SCHED_FIFO at it (thread_priority / ros_probe's PENDUBOT_BENCH_PRIORITY), when permitted."""
+    from .ros_probe import PRIORITY_ENV
+
     log_dir = tempfile.mkdtemp(prefix="pendubot_bench_loop_")
-    res = {"plant": PLANT, "seconds": seconds, "log_dir": log_dir,
-           "rates": [bench_rate(r, seconds, log_dir) for r in rates]}
+    old = os.environ.get(PRIORITY_ENV)
+    os.environ[PRIORITY_ENV] = str(int(priority))
+    try:
+        res = {"plant": PLANT, "seconds": seconds, "log_dir": log_dir, "priority": priority,
+               "rates": [bench_rate(r, seconds, log_dir, priority) for r in rates]}
+    finally:
+        if old is None:
+            os.environ.pop(PRIORITY_ENV, None)
+        else:
+            os.environ[PRIORITY_ENV] = old
     return res
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import time
 
@@ -322,8 +323,18 @@ def node_workaround(argv) -> None:
         rclpy.try_shutdown()
 
 
+PRIORITY_ENV = "PENDUBOT_BENCH_PRIORITY"  # SCHED_FIFO priority for every probe process
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    prio = int(os.environ.get(PRIORITY_ENV, "0") or 0)
+    if prio > 0:  # before rclpy starts its threads: they inherit the policy
+        from pendubot_common.realtime import set_fifo
+
+        why = set_fifo(prio)
+        if why:
+            print(f"ros_probe: {PRIORITY_ENV}={prio}: {why}", file=sys.stderr)
     if argv and argv[0] == "node":
         node_workaround(argv[1:])
         return 0
