@@ -53,6 +53,8 @@ def auto_balance_R(plant, R: float) -> float:
 # a command in [sample - APPLIED_WINDOW (at most back to the previous sample),
 # sample + input_delay] agrees with the history
 APPLIED_TOLERANCE = 0.02
+# after the catch check refused, s before it runs again
+ROLLOUT_RETRY = 0.02
 APPLIED_WINDOW = 0.005
 
 MODE_IDS = {"idle": 0, "swingup": 1, "balance": 2, "suboptimal": 3, "excitation": 4, "fault": 5}
@@ -198,6 +200,7 @@ class PendubotController:
         self._hist.reset()
         self.applied_corrections = 0
         self._u_held = None  # input the plant reports while commands do not reach it
+        self._rollout_retry = -math.inf
         self._u_prev = 0.0
         self._t_last = None
         self._t_sample = None  # stamp of the last sample filtered
@@ -345,9 +348,8 @@ class PendubotController:
         u = 0.0
         if mode == "swingup":
             ub = u_balance()
-            if self._phase != "settle" and b.switch.can_catch(e, ub) and (
-                    cfg.catch_rollout <= 0.0 or b.switch.holds(
-                        self._integ, x, x_sp, u_eq, K, self.plant.u_max, b.Ts, cfg.catch_rollout)):
+            if self._phase != "settle" and b.switch.can_catch(e, ub) and self._rollout_ok(
+                    t, x, x_sp, u_eq, K, b):
                 self._enter("balance", auto=True)
                 self._t_mode = t
                 mode = "balance"
@@ -379,6 +381,20 @@ class PendubotController:
         return StepResult(u=us, u_unsat=u, saturated=us != u, mode=self._mode, x_hat=x,
                           x_setpoint=tuple(x_sp), u_eq=u_eq, energy=E, energy_setpoint=E_sp,
                           phase=self._phase if self._mode == "swingup" else "")
+
+    def _rollout_ok(self, t, x, x_sp, u_eq, K, b: _Built) -> bool:
+        """The catch check (catch_rollout), at most once per ROLLOUT_RETRY s after a refusal:
+        a pass through the catch region would otherwise run the ~1 ms simulation on every
+        step, and at real-time priority that starves the rest of the graph."""
+        horizon = b.cfg.catch_rollout
+        if horizon <= 0.0:
+            return True
+        if t < self._rollout_retry:
+            return False
+        if b.switch.holds(self._integ, x, x_sp, u_eq, K, self.plant.u_max, b.Ts, horizon):
+            return True
+        self._rollout_retry = t + ROLLOUT_RETRY
+        return False
 
     def _swingup(self, t, x, E, E_sp, b: _Built) -> float:
         cfg = b.cfg

@@ -135,8 +135,9 @@ class SimNode(Node):
         self.x = tuple(x0)
         self.n = 0                      # steps integrated
         self.t = 0.0                    # time of self.x, s since start (the stamp time base)
-        self.cmd_native = 0.0           # last command, native unit (unsaturated)
-        self.cmd_time = None            # self.t when it arrived
+        self.cmd_native = 0.0           # command in force, native unit (unsaturated)
+        self.cmd_time = None            # sim time it arrived
+        self.cmd_pending = None         # (u, arrival sim time): acts from the first step after
         self.cmd_active = False
         self.u_applied = 0.0            # native, saturated
         self.nan_active = False
@@ -194,6 +195,10 @@ class SimNode(Node):
             self._step()
 
     def _step(self):
+        p = self.cmd_pending
+        if p is not None and p[1] <= self.t + 1e-9:
+            self.cmd_native, self.cmd_time = p
+            self.cmd_pending = None
         if self.cmd_time is not None and self.t - self.cmd_time <= self.command_timeout + 1e-9:
             u = self.cmd_native
             self.cmd_active = True
@@ -238,8 +243,10 @@ class SimNode(Node):
         if not math.isfinite(e):
             self.bad_commands += 1
             e = 0.0
-        self.cmd_native = e / self.plant.input_gain
-        self.cmd_time = self.t
+        # causal zero-order hold: the command acts from the first step that starts at or
+        # after its arrival (mapped to sim time), never on steps the sim integrates late
+        self.cmd_pending = (e / self.plant.input_gain,
+                            (time.monotonic() - self.t0_mono) * self.rtf)
 
     def _on_reset(self, req, resp):
         x = [float(v) for v in req.x]
@@ -248,6 +255,7 @@ class SimNode(Node):
             return resp
         self.x = tuple(x)
         self.cmd_time = None
+        self.cmd_pending = None
         self.cmd_active = False
         self.nan_active = False
         self.nan_fired = True  # inject_nan_at fires once; reset clears it
