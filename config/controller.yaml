@@ -1,9 +1,7 @@
 # Controller node parameters (defaults), generated: python -m pendubot_control.parameters yaml
-# plus thread_priority (every node process has it: pendubot_common.realtime), kept by hand.
 # Launcher: --ros-args --params-file config/controller.yaml -p plant:=NAME
 controller:
   ros__parameters:
-    thread_priority: 60            # SCHED_FIFO for this process when permitted (pendubot_common.realtime; 0 = off)
     plant: 'block1996_energy'
     rate: 500.0
     trigger: 'sample'

@@ -3,7 +3,6 @@
 # port, plant and sample_rate are normally given on the command line (pendubot up --device).
 driver:
   ros__parameters:
-    thread_priority: 70            # SCHED_FIFO for this process when permitted (pendubot_common.realtime; 0 = off)
     port: '/dev/ttyACM0'
     baud: 1000000
     sample_rate: 1000

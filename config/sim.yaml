@@ -1,7 +1,6 @@
 # Simulator node `sim` (pendubot_sim/sim_node.py, docs/sim.md).
 sim:
   ros__parameters:
-    thread_priority: 80            # SCHED_FIFO for this process when permitted (pendubot_common.realtime; 0 = off)
     plant: block1996_energy       # config/plants/<name>.yaml; read-only
     step_rate: 0.0                # Hz, RK4 step; 0 = smallest multiple of publish_rate >= 1 kHz
     publish_rate: 0.0             # Hz; 0 = 1/plant.sample_period (what the rig publishes)

@@ -1,7 +1,6 @@
 # Supervisor node `supervisor` (pendubot_control/supervisor_node.py, docs/supervisor.md).
 supervisor:
   ros__parameters:
-    thread_priority: 70            # SCHED_FIFO for this process when permitted (pendubot_common.realtime; 0 = off)
     plant: block1996_energy       # only for the default effort_limit
     effort_limit: 0.0             # N*m; 0 = plant u_max*input_gain*(1 + effort_margin)
     effort_margin: 0.05

@@ -57,14 +57,18 @@ def test_controller_kill_zero_within_20ms(ros_env, tmp_path):
         start(g, 'sim', {'plant': 'block1996_energy'})
         start(g, 'supervisor', {'plant': 'block1996_energy'})
         start(g, 'controller', {'plant': 'block1996_energy', 'target': 'top', 'start_mode': 'idle'})
-        # as `pendubot up` does: once every process is connected, arm (clearing what start-up
-        # latched) and start the swing-up
+        # once every process is connected: the arm at the top, armed (clearing what start-up
+        # latched), and once the supervisor forwards, balance (the test is about the kill, so
+        # it does not spend seconds of swing-up exposed to a scheduling hiccup)
         assert probe.spin(60.0, until=lambda: (cs and probe.js and probe.status) or g.dead()) \
             and not g.dead(), [(c.name, c.log_text()[-2000:]) for c in g.children.values()]
-        from pendubot_msgs.srv import SetMode
+        from pendubot_msgs.srv import ResetState, SetMode
         from std_srvs.srv import SetBool
+        assert probe.call(ResetState, 'sim/reset', ResetState.Request(x=[math.pi, 0.0, 0.0, 0.0])).success
         assert probe.call(SetBool, 'supervisor/arm', SetBool.Request(data=True)).success
-        assert probe.call(SetMode, 'controller/set_mode', SetMode.Request(mode='swingup')).success
+        assert probe.spin(10.0, until=lambda: probe.status and probe.status[-1].armed
+                          and not list(probe.status[-1].active_conditions)), probe.status[-1:]
+        assert probe.call(SetMode, 'controller/set_mode', SetMode.Request(mode='balance')).success
         balanced_since = [None]
 
         def balanced_1s():
@@ -75,8 +79,8 @@ def test_controller_kill_zero_within_20ms(ros_env, tmp_path):
                 balanced_since[0] = time.time()
             return time.time() - balanced_since[0] > 1.0
 
-        assert probe.spin(60.0, until=lambda: balanced_1s() or g.dead()) and not g.dead(), \
-            [(c.name, c.log_text()[-2000:]) for c in g.children.values()]
+        assert probe.spin(20.0, until=lambda: balanced_1s() or g.dead()) and not g.dead(), \
+            (probe.status[-1:], [(c.name, c.log_text()[-2000:]) for c in g.children.values()])
         t_kill = g.kill('controller')
         probe.spin(0.5)
         t0 = zero_after(probe.js, t_kill)

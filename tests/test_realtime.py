@@ -78,3 +78,15 @@ def test_controller_process_runs_fifo_with_thread_priority(ros_env, tmp_path):
         proc.terminate()
         proc.wait(timeout=10)
         log.close()
+
+
+def test_realtime_yaml_is_the_up_priorities():
+    """config/realtime.yaml (stock install) and `pendubot up --realtime` give the same
+    priorities: the plant first, the controller last."""
+    import yaml
+
+    from pendubot_common.realtime import PARAM, PRIORITIES
+
+    data = yaml.safe_load((ROOT / "config" / "realtime.yaml").read_text())
+    assert {n: v["ros__parameters"][PARAM] for n, v in data.items()} == PRIORITIES
+    assert PRIORITIES["sim"] > PRIORITIES["supervisor"] > PRIORITIES["controller"]

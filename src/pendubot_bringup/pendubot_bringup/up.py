@@ -228,6 +228,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--record', metavar='DIR', help='record all topics to DIR/bag; logs in DIR/logs')
     p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID for the graph (and this monitor)')
     p.add_argument('--startup-timeout', type=float, default=30.0, help='s to wait for the first joint sample')
+    p.add_argument('--realtime', action='store_true',
+                   help='SCHED_FIFO for every node (thread_priority as config/realtime.yaml; '
+                        'needs root/CAP_SYS_NICE/rtprio, else a warning)')
     p.add_argument('-p', '--param', action='append', default=[], metavar='NODE.NAME=VALUE',
                    help='extra parameter override, e.g. sim.publish_velocity=true (repeatable)')
     add_device_args(p)
@@ -255,6 +258,10 @@ def run(args, log=None) -> dict:
     env = ros_env(localhost=os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST') == 'LOCALHOST')
     log_dir = os.path.join(args.record, 'logs') if args.record else None
     extra = _extra_params(args.param)
+    if getattr(args, 'realtime', False):
+        from pendubot_common.realtime import PARAM, PRIORITIES
+        for node, prio in PRIORITIES.items():
+            extra[node].setdefault(PARAM, prio)
     sup = dict(extra['supervisor'])
     if args.setpoints:
         sup.setdefault('cycle_period', float(args.cycle_period))

@@ -17,6 +17,9 @@ import os
 from typing import Optional
 
 PARAM = 'thread_priority'
+# config/realtime.yaml, `pendubot up --realtime`: the plant (sim) first, then the safety and
+# I/O path, the controller last
+PRIORITIES = {'sim': 80, 'supervisor': 70, 'driver': 70, 'controller': 60}
 DESCRIPTION = ('SCHED_FIFO priority 1-99 for every thread of this node process (0 = normal '
                'scheduling); needs root/CAP_SYS_NICE/rtprio, else a warning (docs/parameters.md)')
 
