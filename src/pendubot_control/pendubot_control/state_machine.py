@@ -50,8 +50,7 @@ def auto_balance_R(plant, R: float) -> float:
     return (THESIS_GRAVITY_TORQUE_SUM / (plant.gravity * (th[3] + th[4]))) ** 2
 
 # applied-input check (step's u_applied): a reported input within this fraction of u_max of
-# a command in [sample - APPLIED_WINDOW (at most back to the previous sample),
-# sample + input_delay] agrees with the history
+# a command in [sample - APPLIED_WINDOW, sample + input_delay] agrees with the commands
 APPLIED_TOLERANCE = 0.02
 # after the catch check refused, s before it runs again
 ROLLOUT_RETRY = 0.02
@@ -175,7 +174,8 @@ class PendubotController:
         from pendubot_model import Integrator
 
         self._integ = Integrator(plant.replace(u_max=math.inf))  # nominal model, prediction
-        self._hist = InputHistory()
+        self._hist = InputHistory()      # inputs as applied (corrected by u_applied)
+        self._cmd_hist = InputHistory()  # inputs as commanded
         self._b = _Built(plant, cfg)
         self.reset()
 
@@ -198,6 +198,7 @@ class PendubotController:
         """Forget the estimator and swing-up state; enter start_mode."""
         self._b.est.reset()
         self._hist.reset()
+        self._cmd_hist.reset()
         self.applied_corrections = 0
         self._u_held = None  # input the plant reports while commands do not reach it
         self._rollout_retry = -math.inf
@@ -312,8 +313,10 @@ class PendubotController:
                     and math.isfinite(u_applied)):
                 tol = APPLIED_TOLERANCE * self.plant.u_max
                 t_prev = self._t_sample - cfg.measurement_delay
-                if self._hist.agrees(max(t_prev, ts - APPLIED_WINDOW), ts + cfg.input_delay,
-                                     u_applied, tol):
+                # against what was COMMANDED (not the corrected history): a command still in
+                # transport stays a match, and a hold that goes on is seen on every sample
+                if self._cmd_hist.agrees(ts - APPLIED_WINDOW, ts + cfg.input_delay,
+                                         u_applied, tol):
                     self._u_held = None
                 else:
                     self._hist.override(t_prev, ts, u_applied)
@@ -378,6 +381,7 @@ class PendubotController:
             us = 0.0
         self._u_prev = us
         self._hist.push(t_act, us)
+        self._cmd_hist.push(t_act, us)
         return StepResult(u=us, u_unsat=u, saturated=us != u, mode=self._mode, x_hat=x,
                           x_setpoint=tuple(x_sp), u_eq=u_eq, energy=E, energy_setpoint=E_sp,
                           phase=self._phase if self._mode == "swingup" else "")
