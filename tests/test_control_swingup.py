@@ -327,7 +327,7 @@ def test_catch_rollout_refuses_an_edge_state_that_falls():
     """quanser_mck was caught in the graph at e ~ (0.02, 0.85, -0.23, -7.3), inside the lqr
     region at catch_level 3, and fell every time; balance from there falls in the pure sim
     too. The rollout check (SwitchLogic.holds) refuses it and accepts a state near upright."""
-    from pendubot_control.balance import error
+    from pendubot_control.balance import error, law
 
     p = load_plant("quanser_mck")
     c = PendubotController(p, ControllerConfig.for_plant("quanser_mck", {"start_mode": "balance"}))
@@ -336,8 +336,7 @@ def test_catch_rollout_refuses_an_edge_state_that_falls():
     K = c._b.K
     edge = (math.pi + 0.02, 0.85, -0.23, -7.34)
     e = error(edge, x_sp)
-    ub = u_eq - sum(k * v for k, v in zip(K, e))
-    assert sw.can_catch(e, ub)  # the region test alone admits it
+    assert sw.can_catch(e, law(u_eq, K, e))  # the region test alone admits it
     args = (x_sp, u_eq, K, p.u_max, 1.0 / c.config.rate, c.config.catch_rollout)
     assert not sw.holds(c._integ, edge, *args)
     r = sim.run(p, c, x0=edge, T=0.5)

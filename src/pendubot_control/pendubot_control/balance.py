@@ -37,6 +37,11 @@ def error(x: Sequence[float], x_eq: Sequence[float]) -> list:
     return [wrap(x[0] - x_eq[0]), wrap(x[1] - x_eq[1]), x[2] - x_eq[2], x[3] - x_eq[3]]
 
 
+def law(u_eq: float, K: Sequence[float], e: Sequence[float]) -> float:
+    """The state-feedback law u = u_eq - K e (e = error(x, x_eq)); the one copy of it."""
+    return u_eq - (K[0] * e[0] + K[1] * e[1] + K[2] * e[2] + K[3] * e[3])
+
+
 class BalanceController:
     """u = u_eq - K (x - x_eq). ``K`` as a 4-list in project order."""
 
@@ -52,6 +57,4 @@ class BalanceController:
         return cls(K, x_eq, u_eq)
 
     def __call__(self, x: Sequence[float]) -> float:
-        e = error(x, self.x_eq)
-        K = self.K
-        return self.u_eq - (K[0] * e[0] + K[1] * e[1] + K[2] * e[2] + K[3] * e[3])
+        return law(self.u_eq, self.K, error(x, self.x_eq))

@@ -25,7 +25,7 @@ from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
 from pendubot_model import energy_top
 
 from . import excitation
-from .balance import BalanceController, error, thesis_gain_to_project
+from .balance import error, law, thesis_gain_to_project
 from .estimator import InputHistory, make_estimator, predict
 from .parameters import MODES, ControllerConfig, SPECS
 from .scheduling import GainScheduler, check_setpoint
@@ -344,13 +344,11 @@ class PendubotController:
             self._t_mode = t
         e = error(x, x_sp)
 
-        def u_balance():
-            return u_eq - (K[0] * e[0] + K[1] * e[1] + K[2] * e[2] + K[3] * e[3])
 
         mode = self._mode
         u = 0.0
         if mode == "swingup":
-            ub = u_balance()
+            ub = law(u_eq, K, e)
             if self._phase != "settle" and b.switch.can_catch(e, ub) and self._rollout_ok(
                     t, x, x_sp, u_eq, K, b):
                 self._enter("balance", auto=True)
@@ -370,7 +368,7 @@ class PendubotController:
                     mode = "idle"
                     u = 0.0
             else:
-                u = u_balance() + dither(t, cfg.dither_amplitude, cfg.dither_frequency)
+                u = law(u_eq, K, e) + dither(t, cfg.dither_amplitude, cfg.dither_frequency)
         elif mode == "suboptimal":
             u = b.sub(x, E)
         elif mode == "excitation":

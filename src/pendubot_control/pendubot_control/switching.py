@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import math
 
-from .balance import error
+from .balance import error, law
 
 WINDOWS = {"thesis": (0.10, 0.20), "kourtikakis": (0.35, 0.45)}
 
@@ -106,7 +106,7 @@ class SwitchLogic:
                 e = error(x, x_sp)
                 if self.has_fallen(e):
                     return False
-                u = u_eq - (K[0] * e[0] + K[1] * e[1] + K[2] * e[2] + K[3] * e[3])
+                u = law(u_eq, K, e)
                 u = u_max if u > u_max else (-u_max if u < -u_max else u)
                 for _ in range(n_sub):
                     x = step(x, u, h)
