@@ -68,6 +68,10 @@ def test_controller_kill_zero_within_20ms(ros_env, tmp_path):
         assert probe.call(SetBool, 'supervisor/arm', SetBool.Request(data=True)).success
         assert probe.spin(10.0, until=lambda: probe.status and probe.status[-1].armed
                           and not list(probe.status[-1].active_conditions)), probe.status[-1:]
+        # at the top again just before balancing: exactly at the top with zero torque the
+        # arm falls (sin(pi) = 1.2e-16 grows as e^(9.4 t): 1 rad in ~4 s on this plant), and
+        # arming can take seconds on a loaded machine
+        assert probe.call(ResetState, 'sim/reset', ResetState.Request(x=[math.pi, 0.0, 0.0, 0.0])).success
         assert probe.call(SetMode, 'controller/set_mode', SetMode.Request(mode='balance')).success
         balanced_since = [None]
 

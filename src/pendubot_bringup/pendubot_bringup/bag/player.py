@@ -5,7 +5,11 @@
 * publisher QoS from the recorded ``offered_qos_profiles``;
 * ``--clock [HZ]`` publishes rosgraph_msgs/Clock on /clock with the bag time
   (HZ=0: one clock message before every message);
-* channels whose type is not installed, or not ``cdr``, are skipped with a warning.
+* channels whose type is not installed, or not ``cdr``, are skipped with a warning;
+* before exiting, waits up to ``--wait-for-all-acked`` ms (default 1000) until every
+  subscriber of a reliable topic has acknowledged every message: a DDS writer destroyed
+  right after its last write takes that message's repair with it. rosbag2's option of the
+  same name defaults to off; here it defaults to a bounded wait, 0 = forever, -1 = off.
 """
 
 import argparse
@@ -22,7 +26,7 @@ from .reader import BagReader
 class BagPlayer:
     def __init__(self, bag, rate=1.0, topics=None, clock_hz=None, loop=False,
                  start_offset=0.0, delay=0.0, wait_for=(), wait_timeout=30.0,
-                 node_name='bag_player', log=None):
+                 wait_acked_ms=1000, node_name='bag_player', log=None):
         if rate <= 0:
             raise ValueError('rate must be > 0')
         self.reader = BagReader(bag)
@@ -34,6 +38,7 @@ class BagPlayer:
         self.delay = delay
         self.wait_for = list(wait_for or [])
         self.wait_timeout = wait_timeout
+        self.wait_acked_ms = wait_acked_ms
         self.node_name = node_name
         self.log = log or (lambda text: print(f'[bag_player] {text}', file=sys.stderr,
                                               flush=True))
@@ -139,11 +144,23 @@ class BagPlayer:
                 self._play_once(pubs, clock_pub, bag_start, wanted)
                 if not self.loop:
                     break
+            self._wait_acked(pubs, clock_pub)
         finally:
             node.destroy_node()
             if own:
                 rclpy.try_shutdown()
         return self.report()
+
+    def _wait_acked(self, pubs, clock_pub):
+        if self.wait_acked_ms < 0:
+            return
+        from rclpy.duration import Duration
+        timeout = (Duration(seconds=-1) if self.wait_acked_ms == 0
+                   else Duration(nanoseconds=int(self.wait_acked_ms * 1e6)))
+        for name, pub in list(pubs.items()) + ([('/clock', clock_pub)] if clock_pub else []):
+            if not pub.wait_for_all_acked(timeout):
+                self.log(f'WARNING: {name}: not every message acknowledged within '
+                         f'{self.wait_acked_ms} ms')
 
     def _play_once(self, pubs, clock_pub, bag_start, wanted):
         t0 = time.monotonic()
@@ -184,12 +201,16 @@ def add_arguments(parser):
     parser.add_argument('--wait-for', nargs='+', default=[], metavar='TOPIC',
                         help='before playing, wait until each TOPIC has a subscriber')
     parser.add_argument('--wait-timeout', type=float, default=30.0, metavar='S')
+    parser.add_argument('--wait-for-all-acked', type=int, default=1000, metavar='MS',
+                        help='before exiting, wait up to MS ms until reliable subscribers '
+                             'acknowledged every message (0 = forever, -1 = do not wait)')
 
 
 def run_from_args(args):
     player = BagPlayer(args.bag, rate=args.rate, topics=args.topics, clock_hz=args.clock,
                        loop=args.loop, start_offset=args.start_offset, delay=args.delay,
-                       wait_for=args.wait_for, wait_timeout=args.wait_timeout)
+                       wait_for=args.wait_for, wait_timeout=args.wait_timeout,
+                       wait_acked_ms=args.wait_for_all_acked)
     report = player.run()
     print(json.dumps(report), flush=True)
     return 0
