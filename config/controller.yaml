@@ -1,5 +1,3 @@
-# Controller node parameters (defaults), generated: python -m pendubot_control.parameters yaml
-# Launcher: --ros-args --params-file config/controller.yaml -p plant:=NAME
 controller:
   ros__parameters:
     plant: 'block1996_energy'
@@ -35,6 +33,9 @@ controller:
     energy_margin: 0.01
     energy_pump: 200.0
     energy_pump_velocity: 1.0
+    energy_brake: 0.5
+    energy_adapt: 1.0
+    energy_stall_boost: 1.0
     catch_window: 'lqr'
     catch_level: 3.0
     catch_angle: 0.6
@@ -42,6 +43,7 @@ controller:
     catch_window_mid: 'kourtikakis'
     catch_q1: 0.1
     catch_q2: 0.2
+    catch_rollout: 0.4
     catch_u_fraction: 0.9
     fall_q1: 1.0
     fall_q2: 1.0

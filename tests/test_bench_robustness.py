@@ -33,12 +33,10 @@ def test_physical_perturbation_matches_yaml_at_zero():
     assert heavier.theta[4] == pytest.approx(1.25 * p.theta[4])  # th5 = m2 lc2
 
 
-def test_lag_delay_pulses():
+def test_lag_pulses():
     # tau y' = u - y from 0 with u = 1 over h = tau: 1 - e^-1
     assert perturb.lag_step(0.0, 1.0, 0.01, 0.01) == pytest.approx(1 - math.exp(-1))
     assert perturb.lag_step(0.3, 1.0, 0.01, 0.0) == 1.0
-    d = perturb.DelayLine(2)
-    assert [d.push(v) for v in range(5)] == [0, 0, 0, 1, 2]
     pulses = perturb.pulse_train(random.Random(1), 10.0, 3, 2.0, 0.05)
     assert len(pulses) == 3 and all(abs(a) == 2.0 for _, a, _ in pulses)
     tc, a, w = pulses[0]
@@ -59,6 +57,26 @@ def _balance_run(gain=1.0, delay=0.0, T=3.0):
 def test_nominal_balance_succeeds_and_dead_actuator_fails():
     assert _balance_run(gain=1.0)
     assert not _balance_run(gain=0.0)  # -100 % actuator: the arm falls
+
+
+def test_path_actuator_is_hidden_from_the_controller():
+    """Gain and lag act on the plant's torque, not on the effort the samples carry."""
+    pert = perturb.Perturbation(gain=0.5, lag_tau=0.01)
+    a = perturb.PathActuator(pert)
+    assert a.command(2.0, 0.0) == 1.0
+    # the lag from rest: after one tau at a held 1.0, 1 - e^-1 (in 10 steps of tau / 10)
+    y = [a.torque(1.0, 0.001 * k, 0.001) for k in range(10)]
+    assert y[-1] == pytest.approx(1 - math.exp(-1)) and all(b > c for b, c in zip(y[1:], y))
+    # in the closed loop: a 20 ms lag changes the true motion, the controller's own record of
+    # its command stays what it commanded
+    p = load_plant("block1996_energy")
+    runs = []
+    for tau in (0.0, 0.02):
+        ctl = PendubotController(p, {"rate": 500.0, "start_mode": "balance", "target": "top"})
+        runs.append(perturb.run(p, ctl, perturb.Perturbation(lag_tau=tau),
+                                x0=(math.pi + 0.05, -0.05, 0.0, 0.0), T=0.2))
+    assert runs[0]["u"][0] == runs[1]["u"][0]
+    assert abs(runs[0]["x_end"][0] - runs[1]["x_end"][0]) > 1e-3
 
 
 def test_sweep_points_and_runner():

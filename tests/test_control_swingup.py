@@ -89,6 +89,28 @@ def test_repeated_sample_is_predicted_not_refiltered():
     assert r2.x_hat != r1.x_hat
 
 
+def test_restepped_sample_prediction_goes_on_from_the_last_one():
+    """Samples slower than the rate: each re-step continues the last prediction instead of
+    integrating again from the sample; the result is the from-the-sample prediction (RK4
+    steps split differently: agreement to 1e-9, not bitwise)."""
+    from pendubot_control.estimator import predict
+
+    p = load_plant("block1996_energy")
+    c = PendubotController(p, {"start_mode": "balance", "input_delay": 0.0015})
+    c.step(0.0, (math.pi + 0.05, -0.05))
+    c.step(0.005, (math.pi + 0.05, -0.05))
+    x_sample = c._x_meas
+    for t_now in (0.007, 0.009, 0.011, 0.013):
+        r = c.step(0.005, (math.pi + 0.05, -0.05), t_now=t_now)
+        assert c._pred[1] == pytest.approx(t_now + 0.0015)
+    full = predict(c._integ, x_sample, 0.005, 0.013 + 0.0015, c._hist,
+                   c.config.prediction_step)
+    assert max(abs(a - b) for a, b in zip(r.x_hat, full)) < 1e-9
+    # a new sample starts again from the sample
+    c.step(0.010, (math.pi + 0.04, -0.04), t_now=0.0152)
+    assert c._pred[0] == 0.010
+
+
 def test_input_history_segments():
     from pendubot_control.estimator import InputHistory
 

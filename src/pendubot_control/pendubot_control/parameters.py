@@ -145,6 +145,20 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     _P("energy_pump_velocity", 1.0, "double",
        "energy swing-up: link-2 absolute velocity, rad/s, at which the pump term saturates",
        range=(0.01, 100.0, 0.0)),
+    _P("energy_brake", 0.5, "double",
+       "energy swing-up: above E_sp + energy_brake * E_top the input is -u_max sat(dq1 / 2 rad/s) "
+       "(removes energy whatever the model error; until E is under half that band again). "
+       "Guards against the pump spinning link 1 up when the model is off (0 = off)",
+       range=(0.0, 10.0, 0.0)),
+    _P("energy_adapt", 1.0, "double",
+       "energy swing-up: gain of the energy-target adaptation (raise the target by the "
+       "potential link 2 misses at an apex short of upright, lower it by the kinetic energy "
+       "of an uncaught pass above the margin's; within +-0.3 E_top; 0 = off, the model's "
+       "energy only)", range=(0.0, 2.0, 0.0)),
+    _P("energy_stall_boost", 1.0, "double",
+       "energy swing-up: once E has stayed > 10 % of E_top below its target for 1 s (friction "
+       "the model lacks holding link 1), the pump gain grows by this x its value per s (at "
+       "most 10 x; back at twice the rate once within 5 %; 0 = off)", range=(0.0, 20.0, 0.0)),
     # --- switching -----------------------------------------------------------------------
     _P("catch_window", "lqr", "string",
        "swing-up -> balance test: lqr (cost-to-go e'Pe of the sampled balance loop below the "

@@ -12,7 +12,12 @@
   each step filling in when samples are slower) or on a free-running timer (ticks
   k / rate + ``phase``, on the LATEST sample that has arrived), with ``t_now`` = the step time;
 * its input reaches the plant ``input_delay`` s later and acts from the plant's next step
-  (zero-order hold until the next command).
+  (zero-order hold until the next command), saturated at the rig's u_max (the driver's clamp;
+  this is also the ``u_applied`` the next samples carry, as the sim node's effort);
+* an optional ``actuator`` stands for what happens after the clamp and is hidden from the
+  controller: ``actuator.command(u, t)`` once per command as it is picked up (gain error,
+  noise), ``actuator.torque(u, t, h)`` on every plant step (lag, disturbance pulses; NOT
+  saturated again).
 
 ``synchronous(...)`` is the idealised loop (sampled at the controller rate, no delays).
 Used by the regression tests and docs/controller.md.
@@ -44,15 +49,18 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
         plant_true=None, events: Optional[Callable] = None,
         sample_period: Optional[float] = None, meas_delay: float = MEAS_DELAY,
         input_delay: float = INPUT_DELAY, phase: float = 0.0, extra_delay: float = 0.0,
-        jitter: float = 0.0, drop: float = 0.0, seed: Optional[int] = None):
+        jitter: float = 0.0, drop: float = 0.0, seed: Optional[int] = None,
+        actuator=None, velocity_noise: float = 0.0):
     """Simulate T s (see the module docstring). ``events(t, ctl)`` is called before each
     control step (change setpoints, modes ...). ``plant_true`` (default plant) is the
     simulated plant, for model-mismatch runs. ``extra_delay``: a measurement delay NOT shown
     by the stamps (the sample stamped t was taken at t - extra_delay). ``jitter``: mean (s) of
     an exponentially distributed extra delay on every sample's and every command's transport
     and on every timer tick (scheduling on a loaded machine; arrival order kept); ``drop``:
-    probability that a sample is lost (best-effort QoS); ``seed`` for both. Returns dict of
-    arrays t (control step times), x (true state at each step), x_hat, u, mode."""
+    probability that a sample is lost (best-effort QoS); ``velocity_noise``: std (rad/s) of
+    Gaussian noise on the measured velocities (with ``measured_velocity``); ``seed`` for all.
+    Returns dict of arrays t (control step times), x (true state at each step), x_hat, u
+    (commanded), mode; x_end (the state at T, or where the run diverged), diverged, T."""
     import random
 
     rnd = random.Random(seed)
@@ -63,13 +71,17 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
     Tsm = float(sample_period if sample_period is not None else plant.sample_period)
     n_pub = max(1, math.ceil(Tsm / h_max - 1e-9))
     h = Tsm / n_pub
-    integ = Integrator(plant_true or plant)
+    true = plant_true or plant
+    umax = true.u_max
+    # the command is clamped here, so that the actuator's torque (pulses) is not clamped again
+    step = Integrator(true.replace(u_max=math.inf)).step
     cpr = plant.counts_per_rev
     x = tuple(float(v) for v in x0)
     ts, X, XH, U, modes = [], [], [], [], []
     s_arr, s_val = [], []      # sample arrival times and (stamp, q, dq)
     c_arr, c_val = [], []      # command arrival times and u
-    u_applied = 0.0
+    u_applied = 0.0            # the clamped command in force (the samples' effort)
+    u_motor = 0.0              # what the actuator makes of it
     ci = si = 0                # next command to apply, next sample to deliver
     latest = None
     trig_key = (ctl.config.rate, ctl.config.trigger)
@@ -98,7 +110,10 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
                  else (x[0], x[1]))
             arr = tn + meas_delay + extra_delay + late()
             s_arr.append(max(arr, s_arr[-1] if s_arr else arr))
-            s_val.append((tn + extra_delay, q, (x[2], x[3]), u_applied))
+            dq = (x[2], x[3])
+            if velocity_noise > 0:
+                dq = (dq[0] + rnd.gauss(0.0, velocity_noise), dq[1] + rnd.gauss(0.0, velocity_noise))
+            s_val.append((tn + extra_delay, q, dq, u_applied))
         # controller events up to now, in time order: sample arrivals and timer ticks
         while True:
             t_s = s_arr[si] if si < len(s_arr) else math.inf
@@ -124,12 +139,25 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
                     t_timer = phase + k_tick * trig.Ts + late()
                 else:
                     t_timer = te + trig.Ts + late()
+        picked = False
         while ci < len(c_arr) and c_arr[ci] <= tn + 1e-12:
-            u_applied = c_val[ci]
+            u_applied = min(max(c_val[ci], -umax), umax)
             ci += 1
-        x = integ.step(x, u_applied, h)
+            picked = True
+        if actuator is None:
+            x = step(x, u_applied, h)
+        else:
+            if picked:
+                u_motor = actuator.command(u_applied, tn)
+            x = step(x, actuator.torque(u_motor, tn, h), h)
+        if not (abs(x[0]) < 1e6 and abs(x[1]) < 1e6 and abs(x[2]) < 1e6 and abs(x[3]) < 1e6):
+            diverged = True  # (NaN compares false)
+            break
+    else:
+        diverged = False
     return {"t": np.array(ts), "x": np.array(X).reshape(-1, 4),
-            "x_hat": np.array(XH).reshape(-1, 4), "u": np.array(U), "mode": modes}
+            "x_hat": np.array(XH).reshape(-1, 4), "u": np.array(U), "mode": modes,
+            "x_end": x, "diverged": diverged, "T": T}
 
 
 def synchronous(plant, ctl, **kw):

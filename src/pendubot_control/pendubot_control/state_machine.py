@@ -117,7 +117,13 @@ class _Built:
                                   ke=cfg.pfl_energy_ke or (MID_ENERGY_KE if
                                                            cfg.swingup_method == "energy" else 0.0))
         self.energy_sw = EnergySwingup(p, cfg.energy_kp, cfg.energy_kd, cfg.energy_ke,
-                                       cfg.energy_pump, cfg.energy_pump_velocity)
+                                       cfg.energy_pump, cfg.energy_pump_velocity,
+                                       brake=cfg.energy_brake or math.inf,
+                                       adapt=cfg.energy_adapt, margin=cfg.energy_margin,
+                                       stall_boost=cfg.energy_stall_boost)
+        if old is not None and old.energy_sw.adapt and cfg.energy_adapt:
+            # the learnt offset is the rig's: a gain retune does not throw it away
+            self.energy_sw.offset = old.energy_sw.offset
         self.lyap = LyapunovEnergySwingup(p, LYAP[0], LYAP[1], LYAP[2])
         self.settle = EnergySwingup(p, 16.0, 6.0, 4.0)  # toward hanging at rest, E_sp = 0
         win = cfg.catch_window if self.kind == "top" else cfg.catch_window_mid
@@ -197,6 +203,7 @@ class PendubotController:
     def reset(self) -> None:
         """Forget the estimator and swing-up state; enter start_mode."""
         self._b.est.reset()
+        self._b.energy_sw.reset()
         self._hist.reset()
         self._cmd_hist.reset()
         self.applied_corrections = 0
@@ -206,6 +213,7 @@ class PendubotController:
         self._t_last = None
         self._t_sample = None  # stamp of the last sample filtered
         self._x_meas = None    # estimate at that sample's time
+        self._pred = None      # (sample stamp, t, x): the last delay-compensated prediction
         self._cur_q1 = self._b.sp_q1  # slewing setpoint
         self._set_cur(self._b.x_sp, self._b.u_eq, self._b.K)
         self._enter(self._b.cfg.start_mode)
@@ -329,11 +337,19 @@ class PendubotController:
         t_act = t_now + cfg.input_delay
         if cfg.delay_compensation:
             t1 = min(t_act, ts + cfg.max_prediction)
-            xp = predict(self._integ, x, ts, t1,
-                         self._hist if self._u_held is None else self._u_held,
-                         cfg.prediction_step)
+            inputs = self._hist if self._u_held is None else self._u_held
+            # re-stepping the same sample (samples slower than the rate): go on from the last
+            # prediction; the inputs before its time have not changed since (a new command
+            # acts from its own t_act, later; corrections come only with a new sample)
+            pc = self._pred
+            t0, x0 = ((pc[1], pc[2]) if pc is not None and pc[0] == self._t_sample
+                      and ts <= pc[1] <= t1 else (ts, x))
+            xp = predict(self._integ, x0, t0, t1, inputs, cfg.prediction_step)
             if xp is not None:
+                self._pred = (self._t_sample, t1, xp)
                 x = xp
+            else:
+                self._pred = None
         dt = 0.0 if self._t_last is None else max(0.0, t_now - self._t_last)
         self._t_last = t_now
         self._slew(dt)

@@ -38,6 +38,29 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
   link 2 moves, pumping below E_sp and braking above, proportionally to the energy error
   (gentle near the top, so the first pass is not overshot). It re-pumps after a failed
   catch from wherever the arm is; rigs with it set energy_ke = 0.
+  Two guards against a model that is not the plant (parameters energy_brake, energy_adapt;
+  both act on what the TRUE plant does, not on the model):
+  - brake: the pump's driven-pivot argument holds only while link 1 is nearly still; with a
+    mismatched inner loop it can drive link 1 into a spin that gains energy without bound
+    (block1996_energy with theta2 +12.5 %: 28 E_top in 2 s). Above E_sp + brake E_top the
+    input is u = -u_max sat(q1' / w), which removes energy whatever the parameters are
+    (dE/dt = u q1' for the true plant, friction only adds loss), until E is back under
+    E_sp + brake E_top / 2.
+  - adapt: the energy the model computes is not the plant's, so "E = E_sp" can leave link 2
+    short of upright (theta5 +25 %) or passing it too fast to catch. At each apex of link 2
+    with E already at its target and link 1 at the setpoint, the target is raised by the
+    model potential still missing, g th5 (1 - cos d) for an apex d rad short of upright;
+    (link 1 still: within 0.3 rad of the setpoint, |q1'| < 1 rad/s)
+    at each uncaught pass through upright it is lowered by the link-2 kinetic energy above
+    the margin's, th2 (q1' + q2')^2 / 2 - margin E_top (only with E within 2 % of the
+    target); each step times ``adapt`` and at most 0.03 E_top, the total within +-0.3 E_top,
+    and only once the pump has settled (E averaged over 0.3 s within 2 % of the target). The learnt offset is kept across catches (it is the rig's, not the
+    pass's) and reset with ``reset()``.
+  - stall boost (energy_stall_boost): friction the model does not have can hold link 1
+    against the small pump input (quanser_mck with Block's friction scaled to it: link 1
+    stuck, E at 0.82 E_top for seconds). Once E has stayed more than 10 % of E_top below
+    its target for 1 s, the pump gain grows by ``stall_boost`` x its value per second (at
+    most 10 x); it falls back at twice that rate once the deficit is under 5 %.
 
 Both saturate at the plant limit in the state machine (u_max, native unit).
 """
@@ -134,27 +157,113 @@ class PFLSwingup:
 class EnergySwingup:
     """PFL inner loop + energy-pumping outer loop (see module docstring)."""
 
+    # adapt: E within this fraction of E_top of its target counts as "at the target"; link 1
+    # within this of the setpoint (rad), moving slower than ADAPT_DQ1 (rad/s), counts as "at
+    # the setpoint" (link 2 alone then carries the energy the apex / pass measures); the
+    # offset's bound
+    ADAPT_BAND, ADAPT_Q1, ADAPT_DQ1, ADAPT_LIMIT = 0.05, 0.3, 1.0, 0.3
+    # ... and only once the pump has settled: E averaged over ADAPT_TAU s within
+    # ADAPT_SETTLED of the target (while E still climbs, a short apex is the pump's business)
+    ADAPT_TAU, ADAPT_SETTLED = 0.3, 0.02
+    # a pass lowers the target only with E this close to it (else the pump is still at work);
+    # one apex or pass moves the target by at most ADAPT_STEP E_top
+    PASS_BAND, ADAPT_STEP = 0.02, 0.03
+    BRAKE_VELOCITY = 2.0  # rad/s of q1' at which the brake reaches u_max
+    STALL_BAND, STALL_CLEAR, STALL_AFTER, STALL_MAX = 0.10, 0.05, 1.0, 10.0
+
     def __init__(self, plant, kp: float, kd: float, ke: float, pump: float = 0.0,
-                 pump_velocity: float = 1.0):
+                 pump_velocity: float = 1.0, brake: float = math.inf, adapt: float = 0.0,
+                 margin: float = 0.0, stall_boost: float = 0.0):
         from pendubot_model import energy_top
 
         self.plant = plant
         self.k = scalar_params(plant)
         self.kp, self.kd, self.ke = kp, kd, ke
         self.pump, self.pump_velocity = pump, pump_velocity
+        self.brake, self.adapt, self.margin = brake, adapt, margin
+        self.stall_boost = stall_boost
         self.E_scale = energy_top(plant)
         self.q1f = 0.0
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the learnt energy offset (and the braking state)."""
+        self.offset = 0.0        # model energy units, added to the energy target
+        self.braking = False
+        self._prev = None        # (link-2 absolute velocity, wrapped error to upright)
+        self._E_avg = None       # E averaged over ~ADAPT_TAU s
+        self._t_avg = None
+        self.adaptations = 0
+        self.boost = 1.0         # pump gain factor (stall boost)
+        self._t_boost = None     # time of the last boost update
+        self._t_deficit = None   # since when E is more than STALL_BAND below its target
 
     def start(self, t: float, x: Sequence[float], q1_final: float) -> None:
         self.q1f = lift_nearest(q1_final, x[0])
 
+    def _adapt(self, t: float, x: Sequence[float], q1f: float, E: float, E_sp: float) -> None:
+        """One step of the energy-target adaptation (see the module docstring)."""
+        if self._E_avg is None:
+            self._E_avg, self._t_avg = E, t
+        else:
+            a = min(1.0, max(0.0, t - self._t_avg) / self.ADAPT_TAU)
+            self._E_avg += a * (E - self._E_avg)
+            self._t_avg = t
+        th2, th5 = self.plant.theta[1], self.plant.theta[4]
+        w = x[2] + x[3]
+        d = math.remainder(x[0] + x[1] - math.pi, 2 * math.pi)  # link 2 vs upright
+        prev, self._prev = self._prev, (w, d)
+        if prev is None or abs(x[0] - q1f) > self.ADAPT_Q1 or abs(x[2]) > self.ADAPT_DQ1:
+            return
+        if (abs(E - E_sp) > self.ADAPT_BAND * self.E_scale
+                or abs(self._E_avg - E_sp) > self.ADAPT_SETTLED * self.E_scale):
+            return
+        step = 0.0
+        if (prev[0] > 0.0) != (w > 0.0) and abs(d) > 0.02:        # apex short of upright
+            step = self.plant.gravity * th5 * (1.0 - math.cos(d))
+        elif ((prev[1] > 0.0) != (d > 0.0) and abs(d) < 0.5
+              and abs(E - E_sp) < self.PASS_BAND * self.E_scale):  # through upright
+            step = min(0.0, self.margin * self.E_scale - 0.5 * th2 * w * w)
+        if step:
+            lim = self.ADAPT_LIMIT * self.E_scale
+            cap = self.ADAPT_STEP * self.E_scale
+            step = max(-cap, min(cap, self.adapt * step))
+            self.offset = max(-lim, min(lim, self.offset + step))
+            self.adaptations += 1
+
+    def _update_boost(self, t: float, deficit: float) -> None:
+        dt = 0.0 if self._t_boost is None else max(0.0, min(t - self._t_boost, 0.1))
+        self._t_boost = t
+        if deficit > self.STALL_BAND:
+            if self._t_deficit is None:
+                self._t_deficit = t
+            if t - self._t_deficit > self.STALL_AFTER:
+                self.boost = min(self.STALL_MAX, self.boost + self.stall_boost * dt)
+        else:
+            self._t_deficit = None
+            if deficit < self.STALL_CLEAR:
+                self.boost = max(1.0, self.boost - 2.0 * self.stall_boost * dt)
+
     def __call__(self, t: float, x: Sequence[float], E: float, E_sp: float) -> Tuple[float, float]:
         q1f = lift_nearest(self.q1f, x[0])
+        if self.adapt:
+            self._adapt(t, x, q1f, E, E_sp + self.offset)
+            E_sp = E_sp + self.offset
+        if math.isfinite(self.brake):
+            over = (E - E_sp) / self.E_scale
+            if over > self.brake or (self.braking and over > 0.5 * self.brake):
+                self.braking = True
+                s = x[2] / self.BRAKE_VELOCITY
+                um = self.plant.u_max
+                return -um * (1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)), q1f
+            self.braking = False
         v = -self.kd * x[2] - self.kp * (x[0] - q1f) + self.ke * (E_sp - E) / self.E_scale * x[2]
         if self.pump:
             Et = (E_sp - E) / self.E_scale
+            if self.stall_boost:
+                self._update_boost(t, Et)
             s = math.cos(x[1]) * (x[2] + x[3]) / self.pump_velocity
-            v -= self.pump * Et * (1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
+            v -= self.boost * self.pump * Et * (1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
         return pfl_input(self.k, x, v), q1f
 
 

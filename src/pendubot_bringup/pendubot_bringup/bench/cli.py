@@ -121,11 +121,13 @@ def cmd_robustness(a) -> int:
         kw["targets"] = a.targets.split(",")
     if a.criteria:
         kw["criteria"] = a.criteria.split(",")
-    res = robustness.sweep(a.runs_per_point, a.workers, a.seconds, _kv(a.set), **kw)
+    res = robustness.sweep(a.runs_per_point, a.workers, a.seconds, _kv(a.set),
+                           timing=a.timing, **kw)
     summary = robustness.summarise(res["results"])
     files = robustness.plot(summary, a.plot_dir) if a.plot_dir else []
     text = robustness_table(summary)
-    text += (f"\n{res['runs']} runs on {res['workers']} workers in {res['wall_s']:.1f} s "
+    text += (f"\n{res['runs']} runs ({a.timing} timing) on {res['workers']} workers in "
+             f"{res['wall_s']:.1f} s "
              f"(CPU {res['cpu_s']:.1f} s; target < 120 s: "
              f"{'MET' if res['wall_s'] < 120 else 'NOT MET'}); plots: {a.plot_dir or '-'}")
     errs = [r for r in res["results"] if r["error"]]
@@ -135,7 +137,8 @@ def cmd_robustness(a) -> int:
     out = {"summary": {"fractions": {f"{k[0]}/{k[1]}": v for k, v in summary["fractions"].items()},
                        "scores": {f"{k[0]}/{k[1]}": v for k, v in summary["scores"].items()},
                        "overall": summary["overall"]},
-           "wall_s": res["wall_s"], "runs": res["runs"], "config": res["config"], "plots": files}
+           "wall_s": res["wall_s"], "runs": res["runs"], "config": res["config"],
+           "timing": a.timing, "plots": files}
     _emit("robustness", text, out, a.json)
     return 0
 
@@ -191,6 +194,9 @@ def main(argv=None) -> int:
     p.add_argument("--criteria", default="")
     p.add_argument("--plot-dir", default="runs/bench")
     p.add_argument("--set", action="append", help="controller parameter KEY=VALUE")
+    p.add_argument("--timing", choices=("graph", "synchronous"), default="graph",
+                   help="graph: the ROS graph's sampling and transport (sim.run, default); "
+                        "synchronous: sampled at the controller rate, no delays (faster)")
     p = add("timing", cmd_timing, "swing-up success under randomised graph timing (pure, parallel)")
     p.add_argument("--plants", default="block1996_energy,kourtikakis2014,quanser_mck")
     p.add_argument("--rates", default="200,500,1250")

@@ -13,18 +13,19 @@ simulated plant, the measurement path and the input path are perturbed:
                                           (estimator 'measured')
 * input noise                             N(0, sigma) added to the applied input
 * first-order input lag                   ``lag_step``: tau du/dt = u_cmd - u
-* measurement delay                       ``DelayLine``: samples reach the controller d s late
+* measurement delay                       samples reach the controller d s later than their
+                                          stamps say (``sim.run``'s ``extra_delay``)
 * random input pulses                     ``pulse_train`` / ``pulse_value``: Gaussian-shaped
                                           torque disturbances at the shoulder (not saturated)
 
-``run(...)`` is the closed loop: the controller's step() at its rate with zero-order hold, the
-true plant by pendubot_model's RK4 at <= 1 ms, encoder quantisation as the rig.
+``run(...)`` is ``pendubot_control.sim.run``, the closed loop with the ROS graph's timing (the
+rig's sample rate, transport delays, the controller's trigger, encoder quantisation), with
+the input path of the perturbation as its ``actuator``.
 """
 from __future__ import annotations
 
 import math
 import random
-from collections import deque
 from dataclasses import dataclass, field
 from typing import Dict, List, Optional, Sequence, Tuple
 
@@ -95,20 +96,6 @@ def lag_step(y: float, u: float, h: float, tau: float) -> float:
     return a * y + (1.0 - a) * u
 
 
-class DelayLine:
-    """Delivers what was pushed ``n`` pushes ago (the first value until the line fills)."""
-
-    def __init__(self, n: int):
-        self.n = max(0, int(n))
-        self._q: deque = deque()
-
-    def push(self, v):
-        self._q.append(v)
-        if len(self._q) > self.n + 1:
-            self._q.popleft()
-        return self._q[0]
-
-
 def pulse_train(rng: random.Random, T: float, n: int, amplitude: float, width: float = 0.05,
                 t_min: float = 0.5) -> List[Tuple[float, float, float]]:
     """``n`` Gaussian pulses (centre, signed peak, sigma) at uniform random times in
@@ -139,82 +126,52 @@ class Perturbation:
     vel_noise: Optional[float] = None  # rad/s std; not None -> controller gets measured velocity
     input_noise: float = 0.0         # native-unit std, per control step
     lag_tau: float = 0.0             # s
-    delay: float = 0.0               # s (rounded to control periods)
+    delay: float = 0.0               # s, not shown by the stamps
     pulses: List[Tuple[float, float, float]] = field(default_factory=list)  # native unit
 
 
-def quantise(q: float, cpr: int) -> float:
-    d = 2.0 * math.pi / cpr
-    return math.floor(q / d + 0.5) * d
+class PathActuator:
+    """The perturbation's input path, as ``sim.run``'s ``actuator``: gain and noise on each
+    command as the plant picks it up; first-order lag and pulses on every plant step."""
+
+    def __init__(self, pert: Perturbation, seed: int = 0):
+        self.p = pert
+        self._gauss = random.Random(seed ^ 0x5EED).gauss
+        self._y = 0.0
+
+    def command(self, u: float, t: float) -> float:
+        u = u * self.p.gain
+        if self.p.input_noise:
+            u += self._gauss(0.0, self.p.input_noise)
+        return u
+
+    def torque(self, u: float, t: float, h: float) -> float:
+        self._y = lag_step(self._y, u, h, self.p.lag_tau)
+        if self.p.pulses:
+            return self._y + pulse_value(self.p.pulses, t + 0.5 * h)
+        return self._y
 
 
 def run(plant, ctl, pert: Perturbation, x0=(0.0, 0.0, 0.0, 0.0), T: float = 10.0,
-        h_max: float = 1e-3, seed: int = 0, record: bool = True):
-    """Closed loop with the perturbation. Returns dict t, x (lists of the state at each
-    control step), u (applied native input incl. noise/lag/pulses averaged over the step is
-    not kept: the commanded saturated u), mode."""
-    from pendubot_model import Integrator
+        h_max: float = 1e-3, seed: int = 0, timing: str = "graph"):
+    """Closed loop with the perturbation (``sim.run``; see the module docstring; timing
+    'synchronous': ``sim.synchronous``, sampled at the controller rate without transport
+    delays). Returns sim.run's dict (t, x, u, mode at each control step, x_end, diverged, T)."""
+    from pendubot_control import sim
 
-    rng = random.Random(seed)
-    Ts = 1.0 / ctl.config.rate
-    n_sub = max(1, math.ceil(Ts / h_max - 1e-9))
-    h = Ts / n_sub
-    true = pert.plant_true or plant
-    # integrate with no saturation inside: saturation is applied to the command here, the
-    # disturbance pulses act on top of it
-    integ = Integrator(true.replace(u_max=math.inf))
-    step = integ.step
-    umax = plant.u_max
-    cpr1, cpr2 = plant.counts_per_rev
-    delay = DelayLine(int(round(pert.delay / Ts)))
-    x = tuple(float(v) for v in x0)
-    N = int(round(T / Ts))
-    ts, X, U, M = [], [], [], []
-    y = 0.0  # lagged input
-    gauss = rng.gauss
-    vn = pert.vel_noise
-    pulses = pert.pulses
-    for k in range(N):
-        t = k * Ts
-        meas = (quantise(x[0], cpr1), quantise(x[1], cpr2), x[2], x[3])
-        meas = delay.push(meas)
-        if vn is not None:
-            dq = (meas[2] + (gauss(0.0, vn) if vn else 0.0), meas[3] + (gauss(0.0, vn) if vn else 0.0))
-            r = ctl.step(t, meas[:2], dq)
-        else:
-            r = ctl.step(t, meas[:2])
-        uc = r.u * pert.gain
-        if pert.input_noise:
-            uc += gauss(0.0, pert.input_noise)
-        if uc > umax:
-            uc = umax
-        elif uc < -umax:
-            uc = -umax
-        if record:
-            ts.append(t)
-            X.append(x)
-            U.append(r.u)
-            M.append(r.mode)
-        for i in range(n_sub):
-            if pert.lag_tau > 0.0:
-                y = lag_step(y, uc, h, pert.lag_tau)
-            else:
-                y = uc
-            ua = y
-            if pulses:
-                ua += pulse_value(pulses, t + (i + 0.5) * h)
-            x = step(x, ua, h)
-        if not (abs(x[0]) < 1e6 and abs(x[1]) < 1e6 and abs(x[2]) < 1e6 and abs(x[3]) < 1e6):
-            break  # diverged (NaN compares false)
-    return {"t": ts, "x": X, "u": U, "mode": M, "x_end": x, "T": T}
+    loop = {"graph": sim.run, "synchronous": sim.synchronous}[timing]
+    return loop(plant, ctl, x0=x0, T=T, h_max=h_max, plant_true=pert.plant_true,
+                   measured_velocity=pert.vel_noise is not None,
+                   velocity_noise=pert.vel_noise or 0.0, extra_delay=pert.delay, seed=seed,
+                   actuator=PathActuator(pert, seed))
 
 
 def success(res, x_sp, tol_q: float = 0.35, tol_dq: float = 1.0, hold: float = 0.5) -> bool:
     """Ends within tol_q (both wrapped angles) and tol_dq (both velocities) of the target,
     and stays there for the last ``hold`` s of the run."""
     t, X = res["t"], res["x"]
-    if not t or abs(t[-1] + (t[1] - t[0] if len(t) > 1 else 0) - res["T"]) > 1e-6:
-        return False  # diverged early
+    if res["diverged"] or len(t) == 0 or t[-1] < res["T"] - hold:
+        return False
     t_end = t[-1]
     for tk, xk in zip(reversed(t), reversed(X)):
         if t_end - tk > hold:

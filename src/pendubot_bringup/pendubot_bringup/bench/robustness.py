@@ -4,6 +4,8 @@ A point = (rig, target, criterion, level); each point runs ``runs_per_point`` ti
 hanging down with a small random initial offset (and fresh noise / pulse draws). Success:
 after T = 10 s the arm is within 0.35 rad (both angles) and 1 rad/s (both velocities) of the
 target, and has been for the last 0.5 s. The controller is always built on the NOMINAL plant.
+The loop is ``perturb.run``: ``pendubot_control.sim.run`` with the graph's timing (default) or
+``sim.synchronous`` (``timing='synchronous'``).
 """
 from __future__ import annotations
 
@@ -113,7 +115,8 @@ def _controller(rig: str, cfg: Dict):
 
 def run_point(job) -> Dict:
     """One run (picklable job tuple); returns a result dict."""
-    rig, target, criterion, level, run_idx, T, base_cfg = job
+    rig, target, criterion, level, run_idx, T, base_cfg = job[:7]
+    timing = job[7] if len(job) > 7 else "graph"
     seed = zlib.crc32(f"{rig}|{target}|{criterion}|{level}|{run_idx}".encode())
     rng = random.Random(seed)
     t0 = time.perf_counter()
@@ -128,7 +131,7 @@ def run_point(job) -> Dict:
         cfg.update(extra)
         ctl = _controller(rig, cfg)
         x0 = (rng.gauss(0.0, 0.02), rng.gauss(0.0, 0.02), 0.0, 0.0)
-        res = perturb.run(plant, ctl, pert, x0=x0, T=T, seed=seed)
+        res = perturb.run(plant, ctl, pert, x0=x0, T=T, seed=seed, timing=timing)
         x_sp = ctl.setpoint[0]
         ok = perturb.success(res, x_sp)
         xe = res["x_end"]
@@ -142,10 +145,10 @@ def run_point(job) -> Dict:
 
 def sweep(runs_per_point: int = 2, workers: int = 2, T: float = 10.0,
           config: Optional[Dict] = None, rigs=SEED_RIGS, targets=TARGETS,
-          physical_rigs=PHYSICAL_RIGS, criteria=None) -> Dict:
+          physical_rigs=PHYSICAL_RIGS, criteria=None, timing: str = "graph") -> Dict:
     base = {"rate": 500.0}
     base.update(config or {})
-    jobs = [(r, t, c, lv, i, T, base)
+    jobs = [(r, t, c, lv, i, T, base, timing)
             for (r, t, c, lv) in points(rigs, targets, physical_rigs, criteria)
             for i in range(runs_per_point)]
     t0 = time.perf_counter()
@@ -156,7 +159,8 @@ def sweep(runs_per_point: int = 2, workers: int = 2, T: float = 10.0,
             results = list(ex.map(run_point, jobs, chunksize=4))
     wall = time.perf_counter() - t0
     return {"results": results, "wall_s": wall, "runs": len(jobs), "workers": workers,
-            "config": base, "T": T, "cpu_s": sum(r["seconds"] for r in results)}
+            "config": base, "T": T, "timing": timing,
+            "cpu_s": sum(r["seconds"] for r in results)}
 
 
 def summarise(results: List[Dict]) -> Dict:

@@ -1,0 +1,99 @@
+"""The energy swing-up's guards against a model that is not the plant (swingup.py:
+energy_brake, energy_adapt, energy_stall_boost), on their own and in the robustness bench's
+closed loop (graph timing, the controller on the NOMINAL model, deterministic seeds)."""
+import math
+
+import pytest
+
+from pendubot_bringup.bench import robustness as rb
+from pendubot_control.swingup import EnergySwingup
+from pendubot_model import energy_top, load_plant
+
+
+def _sw(**kw):
+    p = load_plant("block1996_energy")
+    sw = EnergySwingup(p, 60.0, 8.0, 0.0, pump=400.0, margin=0.003, **kw)
+    sw.q1f = math.pi  # the state machine sets the setpoint's q1
+    return p, sw
+
+
+def test_brake_removes_energy_whatever_the_model():
+    p, sw = _sw(brake=0.5)
+    E_top = energy_top(p)
+    x = (math.pi, 0.3, 4.0, -2.0)        # link 1 spinning forward
+    u, _ = sw(0.0, x, 1.6 * E_top, E_top)
+    assert u < 0 and u == pytest.approx(-p.u_max)   # dE/dt = u q1' < 0 for the true plant
+    u, _ = sw(0.01, (math.pi, 0.3, -1.0, 0.0), 1.3 * E_top, E_top)
+    assert u == pytest.approx(0.5 * p.u_max)         # still braking (hysteresis: > 1.25)
+    assert sw.braking
+    sw(0.02, (math.pi, 0.3, -1.0, 0.0), 1.2 * E_top, E_top)
+    assert not sw.braking                            # under E_sp + brake / 2: pumping again
+    _, off = _sw()
+    assert not math.isfinite(off.brake)
+
+
+def test_adaptation_raises_the_target_at_a_short_apex_and_lowers_it_on_a_fast_pass():
+    p, sw = _sw(adapt=1.0)
+    E_top = energy_top(p)
+    g5 = p.gravity * p.theta[4]
+    # the pump has settled at the target: E steady at E_sp
+    for k in range(40):
+        sw(0.01 * k, (math.pi, -0.4, 0.0, 0.5), E_top, E_top)
+    assert sw.offset == 0.0
+    # link 2 stops (its absolute velocity changes sign) 0.2 rad short of upright
+    sw(0.40, (math.pi, -0.2, 0.0, 0.01), E_top, E_top)
+    sw(0.41, (math.pi, -0.2, 0.0, -0.01), E_top, E_top)
+    assert sw.offset == pytest.approx(g5 * (1 - math.cos(0.2)))
+    raised = sw.offset
+    # an uncaught pass through upright at 3 rad/s: the kinetic energy above the margin's
+    sw.reset()
+    for k in range(40):
+        sw(0.01 * k, (math.pi, -0.4, 0.0, 0.5), E_top, E_top)
+    sw(0.40, (math.pi, -0.01, 0.0, 3.0), E_top, E_top)
+    sw(0.41, (math.pi, 0.02, 0.0, 3.0), E_top, E_top)
+    excess = 0.5 * p.theta[1] * 9.0 - 0.003 * E_top
+    assert sw.offset == pytest.approx(-min(excess, EnergySwingup.ADAPT_STEP * E_top))
+    assert raised > 0 > sw.offset
+    # with link 1 swinging (not at the setpoint), an apex says nothing about the target
+    sw.reset()
+    for k in range(40):
+        sw(0.01 * k, (math.pi, -0.4, 0.0, 0.5), E_top, E_top)
+    sw(0.40, (math.pi + 0.5, -0.2, 0.0, 0.01), E_top, E_top)
+    sw(0.41, (math.pi + 0.5, -0.2, 0.0, -0.01), E_top, E_top)
+    assert sw.offset == 0.0
+
+
+def test_stall_boost_grows_after_a_second_of_deficit_and_decays():
+    p, sw = _sw(stall_boost=1.0)
+    E_top = energy_top(p)
+    x = (math.pi, -2.0, 0.0, 1.0)
+    for k in range(100):                  # 1 s at 0.8 E_top: not yet
+        sw(0.01 * k, x, 0.8 * E_top, E_top)
+    assert sw.boost == 1.0
+    for k in range(100, 200):             # one more second: boost ~ 2
+        sw(0.01 * k, x, 0.8 * E_top, E_top)
+    assert 1.8 < sw.boost < 2.1
+    for k in range(200, 300):             # at the target: back to 1 at twice the rate
+        sw(0.01 * k, x, E_top, E_top)
+    assert sw.boost == 1.0
+
+
+def _run(rig, criterion, level, **cfg):
+    base = {"rate": 500.0}
+    base.update(cfg)
+    res = rb.run_point((rig, "top", criterion, level, 0, 10.0, base))
+    assert res["error"] is None, res["error"]
+    return res["success"]
+
+
+def test_brake_saves_a_swing_up_the_pump_would_spin_away():
+    # block1996_energy with theta2 -25 %: without the brake the pump drives link 1 into a
+    # spin that gains energy without bound
+    assert _run("block1996_energy", "theta2", -0.25)
+    assert not _run("block1996_energy", "theta2", -0.25, energy_brake=0.0)
+
+
+def test_adaptation_finds_the_energy_a_mismatched_model_misses():
+    # theta5 +25 %: the model's E = E_top leaves link 2 short of upright
+    assert _run("block1996_energy", "theta5", 0.25)
+    assert not _run("block1996_energy", "theta5", 0.25, energy_adapt=0.0)
