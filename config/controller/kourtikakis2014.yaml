@@ -5,10 +5,6 @@
 # is missed, link 2 then goes over the top again within about a second (recovery with the
 # first catch blocked: 10 of 12 runs, median 1.10 s; with the default 1 %: 4 of 12; 4 % failed
 # the deterministic start at 500 and 1250 Hz).
-# A larger catch level (6, default 3): the soft PD lets link 1 lag 0.2-0.3 rad at the first
-# pass, outside the default level set; with 3 ms mean scheduling jitter the first pass was
-# then missed in 13 of 144 runs (3, 1 of 144, at 1 ms 0 either way); the catch rollout
-# still refuses what would fall.
 # Chosen by the randomised-timing Monte Carlo of docs/controller.md (`pendubot bench timing`).
 controller:
   ros__parameters:
@@ -16,4 +12,3 @@ controller:
     energy_kd: 10.0
     energy_pump: 100.0
     energy_margin: 0.03
-    catch_level: 6.0
