@@ -89,3 +89,23 @@ def test_sweep_points_and_runner():
     assert res["error"] is None and res["success"] is False
     s = rb.summarise([res, dict(res, success=True, run=1)])
     assert s["fractions"][("block1996_energy", "top")]["actuator"][-1.0] == 0.5
+
+
+def test_disturbances_scale_with_the_rigs_gravity_torque():
+    """Input noise and pulses are defined on Block's rig (sigma / u_max, N*m) and carried to
+    another rig by the ratio of the gravity torques g (theta4 + theta5), not by u_max."""
+    from pendubot_bringup.bench import robustness as rb
+
+    block, quanser = load_plant("block1996_energy"), load_plant("quanser_mck")
+    assert rb.torque_scale(block) == pytest.approx(1.0)
+    rng = random.Random(0)
+    p, _ = rb.make_perturbation(block, "input_noise", 0.05, rng, 10.0)
+    assert p.input_noise == pytest.approx(0.05 * block.u_max)          # as defined there
+    p, _ = rb.make_perturbation(block, "pulses", 2.0, rng, 10.0)
+    assert all(abs(a) == pytest.approx(2.0 / block.input_gain) for _, a, _ in p.pulses)
+    # quanser_mck: its 9.5 N*m actuator is 39 x its 0.24 N*m gravity torque
+    g = lambda pl: pl.gravity * (pl.theta[3] + pl.theta[4]) * pl.input_gain  # noqa: E731
+    p, _ = rb.make_perturbation(quanser, "input_noise", 0.05, rng, 10.0)
+    assert p.input_noise * quanser.input_gain == pytest.approx(
+        0.05 * block.u_max * block.input_gain * g(quanser) / g(block))
+    assert p.input_noise < 0.1 * 0.05 * quanser.u_max

@@ -31,14 +31,29 @@ CRITERIA: Dict[str, Tuple[Tuple[float, ...], str]] = {
     "actuator": ((-1.0, -0.25, -0.125, 0.125, 0.25), "gain error (fraction)"),
     "friction": ((1.0, 2.0, 5.0, 10.0), "x reference friction"),
     "vel_noise": ((0.0, 0.05, 0.1, 0.2, 0.5), "sigma rad/s (estimator measured)"),
-    "input_noise": ((0.02, 0.05, 0.1, 0.2), "sigma / u_max"),
+    "input_noise": ((0.02, 0.05, 0.1, 0.2), "sigma / u_max (Block's rig; others by torque scale)"),
     "input_lag": ((0.005, 0.01, 0.02, 0.04), "tau s"),
     "delay": ((0.005, 0.01, 0.02, 0.04), "s"),
-    "pulses": ((0.5, 1.0, 2.0, 3.5, 5.0), "peak N*m (x u_max/4.81 N*m)"),
+    "pulses": ((0.5, 1.0, 2.0, 3.5, 5.0), "peak N*m on Block's rig (others by torque scale)"),
 }
 PULSES_PER_RUN = 3
 PULSE_WIDTH = 0.02  # s, sigma of each Gaussian pulse
-REF_UMAX_NM = 10.0 * 0.48072  # Block's rig, the scale of the 0.5-5 N*m pulses
+REF_UMAX = 10.0                    # Block's rig: u_max, V
+REF_GAIN = 0.48072                 # N*m per V
+
+
+def torque_scale(plant) -> float:
+    """Native input per unit of "Block's rig" input for the disturbances (input noise,
+    pulses): the ratio of the rigs' gravity torques g (theta4 + theta5) in N*m, the torque
+    it takes to hold the arm out. Block's rig (block1996_*): 1 (its figures as defined). Not
+    u_max: quanser_mck's actuator is 39 x its gravity torque (Block's 1.9 x), so a fraction
+    of u_max was a 20 x harder disturbance there than on Block's rig."""
+    from pendubot_model import load_plant
+
+    ref = load_plant("block1996_energy")
+    g_ref = ref.gravity * (ref.theta[3] + ref.theta[4]) * ref.input_gain   # N*m
+    g = plant.gravity * (plant.theta[3] + plant.theta[4]) * plant.input_gain
+    return (g / g_ref) * (ref.input_gain / plant.input_gain)
 
 
 def points(rigs: Sequence[str] = SEED_RIGS, targets: Sequence[str] = TARGETS,
@@ -77,7 +92,7 @@ def make_perturbation(plant, criterion: str, level: float, rng: random.Random,
         p.vel_noise = level
         extra["estimator"] = "measured"
     elif criterion == "input_noise":
-        p.input_noise = level * plant.u_max
+        p.input_noise = level * REF_UMAX * torque_scale(plant)
     elif criterion == "input_lag":
         p.lag_tau = level
     elif criterion == "delay":
@@ -86,7 +101,7 @@ def make_perturbation(plant, criterion: str, level: float, rng: random.Random,
         # not show it): it predicts over it (measurement_delay, delay compensation)
         extra["measurement_delay"] = level
     elif criterion == "pulses":
-        amp = level * (plant.u_max * plant.input_gain / REF_UMAX_NM) / plant.input_gain
+        amp = level / REF_GAIN * torque_scale(plant)  # N*m on Block's rig -> native
         p.pulses = perturb.pulse_train(rng, T, PULSES_PER_RUN, amp, PULSE_WIDTH)
     elif criterion != "nominal":
         raise ValueError(f"unknown criterion {criterion!r}")
