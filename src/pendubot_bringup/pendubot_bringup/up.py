@@ -134,7 +134,9 @@ class Monitor:
         self.keep = keep_efforts
         be = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
         rel = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        self.node.create_subscription(JointState, 'joint_states', self._js, rel)
+        # a passive monitor takes joint_states best-effort (sensor-data QoS): it adds no reliable
+        # reader the sim has to serve (at 1250 Hz about a tenth of the sim's core)
+        self.node.create_subscription(JointState, 'joint_states', self._js, be)
         self.node.create_subscription(ControllerState, 'controller/state', self._cs, rel)
         self.node.create_subscription(SupervisorStatus, 'supervisor/status', self._ss, rel)
         self._be = be
