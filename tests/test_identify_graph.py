@@ -1,15 +1,18 @@
 """A run recorded from the real node graph identifies the plant it came from (issue 5's
 "must show"): `pendubot up` in the excitation mode with a bag, then `pendubot identify`."""
+import json
 import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from pendubot_model import load_plant
 
 PENDUBOT = [sys.executable, '-m', 'pendubot_bringup.cli']
 
 
+@pytest.mark.flaky(reruns=2, only_rerun=[r'"faults": \["stale_'])
 def test_identify_from_a_recorded_graph_run(ros_env, tmp_path):
     run = subprocess.run(PENDUBOT + [
         'up', '--headless', '--plant', 'block1996_energy', '--duration', '10',
@@ -20,6 +23,9 @@ def test_identify_from_a_recorded_graph_run(ros_env, tmp_path):
         '-p', 'sim.command_timeout=0.05',
         '--record', str(tmp_path / 'run')], env=ros_env, capture_output=True, text=True, timeout=180)
     assert run.returncode == 0, run.stderr[-3000:]
+    summary = json.loads(run.stdout.strip().splitlines()[-1])
+    # a supervisor staleness cut-off (a scheduling hiccup) zeroes the excitation: rerun then
+    assert not [f for f in summary['faults'] if f.startswith('stale_')], json.dumps(summary)
     fitted = tmp_path / 'fitted.yaml'
     fit = subprocess.run(PENDUBOT + [
         'identify', str(tmp_path / 'run' / 'bag'), '--mode', 'excitation',
