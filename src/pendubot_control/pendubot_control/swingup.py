@@ -38,8 +38,8 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
   link 2 moves, pumping below E_sp and braking above, proportionally to the energy error
   (gentle near the top, so the first pass is not overshot). It re-pumps after a failed
   catch from wherever the arm is; rigs with it set energy_ke = 0.
-  Two guards against a model that is not the plant (parameters energy_brake, energy_adapt;
-  both act on what the TRUE plant does, not on the model):
+  Three guards against a model that is not the plant (parameters energy_brake,
+  energy_adapt, energy_stall_boost; each acts on what the TRUE plant does, not the model):
   - brake: the pump's driven-pivot argument holds only while link 1 is nearly still; with a
     mismatched inner loop it can drive link 1 into a spin that gains energy without bound
     (block1996_energy with theta2 +12.5 %: 28 E_top in 2 s). Above E_sp + brake E_top the
@@ -50,12 +50,12 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
     short of upright (theta5 +25 %) or passing it too fast to catch. At each apex of link 2
     with E already at its target and link 1 at the setpoint, the target is raised by the
     model potential still missing, g th5 (1 - cos d) for an apex d rad short of upright;
-    (link 1 still: within 0.3 rad of the setpoint, |q1'| < 1 rad/s)
     at each uncaught pass through upright it is lowered by the link-2 kinetic energy above
     the margin's, th2 (q1' + q2')^2 / 2 - margin E_top (only with E within 2 % of the
-    target); each step times ``adapt`` and at most 0.03 E_top, the total within +-0.3 E_top,
-    and only once the pump has settled (E averaged over 0.3 s within 2 % of the target). The learnt offset is kept across catches (it is the rig's, not the
-    pass's) and reset with ``reset()``.
+    target). Only with link 1 still (within 0.3 rad of the setpoint, |q1'| < 1 rad/s) and
+    the pump settled (E averaged over 0.3 s within 2 % of the target); each step times
+    ``adapt`` and at most 0.03 E_top, the total within +-0.3 E_top. The learnt offset is
+    kept across catches (it is the rig's, not the pass's) and reset with ``reset()``.
   - stall boost (energy_stall_boost): friction the model does not have can hold link 1
     against the small pump input (quanser_mck with Block's friction scaled to it: link 1
     stuck, E at 0.82 E_top for seconds). Once E has stayed more than 10 % of E_top below

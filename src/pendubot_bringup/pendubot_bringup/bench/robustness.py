@@ -44,16 +44,15 @@ REF_GAIN = 0.48072                 # N*m per V
 
 def torque_scale(plant) -> float:
     """Native input per unit of "Block's rig" input for the disturbances (input noise,
-    pulses): the ratio of the rigs' gravity torques g (theta4 + theta5) in N*m, the torque
-    it takes to hold the arm out. Block's rig (block1996_*): 1 (its figures as defined). Not
-    u_max: quanser_mck's actuator is 39 x its gravity torque (Block's 1.9 x), so a fraction
-    of u_max was a 20 x harder disturbance there than on Block's rig."""
-    from pendubot_model import load_plant
+    pulses): the ratio of the rigs' gravity torques g (theta4 + theta5), the torque it takes
+    to hold the arm out (both in native units: the input gains cancel), against Block's
+    5.1724 V (``state_machine.THESIS_GRAVITY_TORQUE_SUM``, the reference the balance R
+    scaling uses too). Block's rig (block1996_*): 1 (its figures as defined). Not u_max:
+    quanser_mck's actuator is 39 x its gravity torque (Block's 1.9 x), so a fraction of
+    u_max was a 20 x harder disturbance there than on Block's rig."""
+    from pendubot_control.state_machine import THESIS_GRAVITY_TORQUE_SUM
 
-    ref = load_plant("block1996_energy")
-    g_ref = ref.gravity * (ref.theta[3] + ref.theta[4]) * ref.input_gain   # N*m
-    g = plant.gravity * (plant.theta[3] + plant.theta[4]) * plant.input_gain
-    return (g / g_ref) * (ref.input_gain / plant.input_gain)
+    return plant.gravity * (plant.theta[3] + plant.theta[4]) / THESIS_GRAVITY_TORQUE_SUM
 
 
 def points(rigs: Sequence[str] = SEED_RIGS, targets: Sequence[str] = TARGETS,
