@@ -17,6 +17,11 @@ controller:
     input_delay: 0.002
     max_prediction: 0.1
     prediction_step: 0.002
+    model_adapt: true
+    model_adapt_after: 1.0
+    model_adapt_period: 1.0
+    model_adapt_threshold: 0.05
+    model_adapt_bound: 0.5
     swingup_method: 'energy'
     pfl_top_kp: 150.0
     pfl_top_kd: 21.7

@@ -41,6 +41,32 @@ def test_swingup_and_balance(ros_env, plant, target):
 
 
 @RERUN_ON_LOAD
+def test_graph_adapts_to_a_rig_that_is_not_its_parameter_file(ros_env, tmp_path):
+    # the sim runs kourtikakis2014 with theta3 25 % low, the controller the parameter file:
+    # the nominal balance cannot hold it (pure: tests/test_model_adaptation.py); the
+    # controller re-identifies theta during the swing-up on its worker thread and balances
+    import re
+    from pendubot_model import config_dir
+    text = (config_dir() / 'plants' / 'kourtikakis2014.yaml').read_text()
+    m = re.search(r'\n  theta3: ([0-9.]+)', text)
+    true3 = float(m.group(1)) * 0.75
+    rig = tmp_path / 'kourtikakis2014_theta3_low.yaml'
+    rig.write_text(text[:m.start()] + f'\n  theta3: {true3:.6g}' + text[m.end():])
+    s, err = run_up(['--plant', 'kourtikakis2014', '--duration', '10', '--realtime',
+                     '--record', str(tmp_path / 'run'), '-p', f'sim.plant={rig}'], ros_env, 120)
+    assert not s['dead'], err[-3000:]
+    assert s['balanced'], f'{json.dumps(s)}\n{err[-3000:]}'
+    from pendubot_bringup.bag import read_messages
+    last = None
+    for _topic, _type, _ns, _pub, msg in read_messages(s['bag'], ['/controller/state']):
+        last = msg
+    assert last.model_adaptations >= 1
+    assert abs(last.model_theta[2] / true3 - 1.0) < 0.05, list(last.model_theta)
+    log = (tmp_path / 'run' / 'logs').glob('controller*')
+    assert any('model adapted' in f.read_text() for f in log)
+
+
+@RERUN_ON_LOAD
 def test_setpoint_cycling(ros_env):
     sps = [math.pi - 0.25, math.pi + 0.25, math.pi - 0.15]
     s, err = run_up(['--plant', 'block1996_energy', '--target', 'top', '--duration', '30', '--setpoint-step', '0.05',

@@ -78,8 +78,56 @@ def test_stall_boost_grows_after_a_second_of_deficit_and_decays():
     assert sw.boost == 1.0
 
 
+def test_each_uncaught_pass_aims_the_next_one_slower():
+    p, sw = _sw(adapt=1.0)
+    E_top = energy_top(p)
+    offsets = []
+    for n in range(3):
+        # link 2 whirling one way with E settled at the target (offset included): a pass
+        # through upright at 2 rad/s, then round through hanging (not a pass) and back
+        E = E_top + sw.offset
+        for k in range(40):
+            sw(n + 0.01 * k, (math.pi, -0.4, 0.0, 0.5), E, E_top)
+        for k, q2 in enumerate((-0.01, 0.02, 3.0, -3.0)):
+            sw(n + 0.4 + 0.01 * k, (math.pi, q2, 0.0, 2.0), E, E_top)
+        offsets.append(sw.offset)
+    assert sw.pass_margin == pytest.approx(0.003 * 0.5 ** 3)
+    steps = [offsets[0]] + [b - a for a, b in zip(offsets, offsets[1:])]
+    ke = 0.5 * p.theta[1] * 4.0
+    for i, st in enumerate(steps):   # the pass's kinetic energy above a halving margin
+        assert st == pytest.approx(-min(ke - 0.003 * 0.5 ** i * E_top,
+                                        EnergySwingup.ADAPT_STEP * E_top))
+    sw.reset()
+    assert sw.pass_margin == 0.003
+
+
+def test_stall_boost_also_grows_when_the_energy_stays_over_its_target():
+    p, sw = _sw(stall_boost=1.0)
+    E_top = energy_top(p)
+    x = (math.pi, -2.0, 0.0, 1.0)
+    for k in range(200):                  # 3 % over for 2 s, no progress: boost ~ 2
+        sw(0.01 * k, x, 1.03 * E_top, E_top)
+    assert 1.8 < sw.boost < 2.1
+    # coming down: once 1 % of E_top closer (progress) the boost stops growing, and inside
+    # the 2 % excess band it holds (it decays only within 1 %)
+    for k in range(200, 228):
+        sw(0.01 * k, x, (1.03 - 0.0005 * (k - 200)) * E_top, E_top)
+    b = sw.boost
+    assert 2.0 < b < 2.4
+    for k in range(228, 300):
+        sw(0.01 * k, x, 1.016 * E_top, E_top)
+    assert sw.boost == b
+    # and a climb that keeps going is never boosted
+    _, sw2 = _sw(stall_boost=1.0)
+    for k in range(300):
+        sw2(0.01 * k, x, min(0.9, 0.003 * k) * E_top, E_top)
+    assert sw2.boost == 1.0
+
+
 def _run(rig, criterion, level, **cfg):
-    base = {"rate": 500.0}
+    # the guards on their own: without the online re-identification (model_adapt), which
+    # wins most of these points by itself (tests/test_model_adaptation.py)
+    base = {"rate": 500.0, "model_adapt": False}
     base.update(cfg)
     res = rb.run_point((rig, "top", criterion, level, 0, 10.0, base))
     assert res["error"] is None, res["error"]

@@ -20,7 +20,10 @@ Topics (docs/interfaces.md):
 Services: controller/set_mode (SetMode), controller/set_setpoint (SetSetpoint; implemented
 as an atomic set of the parameters setpoint_q1/setpoint_branch, so they stay in sync).
 Nothing is published before the first joint sample. Executor and shutdown: pendubot_common.run_node
-(EventsExecutor, never multi-threaded).
+(EventsExecutor, never multi-threaded). The one other thread: the model adaptation's fit and
+redesign (model_adapt; 5-40 ms of numpy/scipy) run on a worker thread, adopted by a later
+step when done, so that no control step waits for them; while both threads run, the GIL is
+handed over every 0.5 ms (sys.setswitchinterval) instead of 5 ms.
 """
 from __future__ import annotations
 
@@ -28,6 +31,7 @@ from pendubot_common import run_node
 import math
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from typing import Any, Dict, List, Optional
 
 import rclpy
@@ -96,6 +100,10 @@ class ControllerNode(Node):
 
         self.plant = load_plant(values["plant"])
         self.ctl = PendubotController(self.plant, values)  # ValueError -> exit with reason
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="model_fit")
+        self.ctl.offload = self._pool.submit
+        sys.setswitchinterval(0.0005)
+        self._adaptations = 0
         self.add_on_set_parameters_callback(self._on_set)
         self._sample = None  # (t_stamp_s, stamp_msg, q, dq, recv_latency, u_applied)
         self._idx: Optional[tuple] = None
@@ -204,6 +212,10 @@ class ControllerNode(Node):
         # to now + input_delay (delay compensation; also when no new sample arrived)
         now = self.get_clock().now().nanoseconds * 1e-9
         r = self.ctl.step(t, q, dq, t_now=now, u_applied=u_applied)
+        if self.ctl.adaptations != self._adaptations:
+            self._adaptations = self.ctl.adaptations
+            if self._adaptations:
+                self._log_adaptation()
         effort = r.u * self.plant.input_gain
         cmd = EffortCommand()
         cmd.header.stamp = stamp
@@ -220,6 +232,9 @@ class ControllerNode(Node):
         m.x_hat = [float(v) for v in r.x_hat]
         m.energy = float(r.energy)
         m.energy_setpoint = float(r.energy_setpoint)
+        m.energy_target = float(r.energy_target)
+        m.model_theta = [float(v) for v in self.ctl.model.theta]
+        m.model_adaptations = self.ctl.adaptations
         m.u = float(r.u)
         m.u_unsaturated = float(r.u_unsat) if math.isfinite(r.u_unsat) else 0.0
         m.effort = float(effort)
@@ -229,6 +244,19 @@ class ControllerNode(Node):
         m.step = self._steps
         m.compute_time = time.perf_counter() - t0
         self.pub_state.publish(m)
+
+
+    def _log_adaptation(self) -> None:
+        fit = self.ctl.adapted_fit
+        ratio = [round(a / b, 3) for a, b in zip(self.ctl.model.theta, self.plant.theta)]
+        self.get_logger().info(
+            f"model adapted ({self._adaptations}): theta / plant file {ratio}, from "
+            f"{fit.samples} samples (energy residual {fit.stats['energy_rel']:.3f}); balance "
+            f"gain {[round(v, 3) for v in self.ctl.setpoint_gain]}")
+
+    def destroy_node(self):
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        return super().destroy_node()
 
 
 def main(args=None) -> int:

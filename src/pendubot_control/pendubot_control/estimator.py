@@ -130,6 +130,9 @@ class FiniteDifference3:
     def __init__(self, plant=None):
         self.reset()
 
+    def set_model(self, plant) -> None:
+        """Model-free: nothing to change."""
+
     def reset(self) -> None:
         self._q: Optional[list] = None
         self._t: Optional[float] = None
@@ -172,6 +175,11 @@ class KalmanVelocity:
         cpr = plant.counts_per_rev
         self._r = [(2.0 * math.pi / c) ** 2 / 12.0 for c in cpr]
         self.reset()
+
+    def set_model(self, plant) -> None:
+        """Predict with another model from now on (the estimate is kept)."""
+        self.plant = plant
+        self._integ = Integrator(plant.replace(u_max=math.inf))
 
     def reset(self) -> None:
         self._x: Optional[list] = None  # [q1, q2, dq1, dq2]
@@ -229,6 +237,9 @@ class MeasuredVelocity:
 
     def __init__(self, plant, accel_noise: float = 50.0, use_model: bool = True):
         self._kf = KalmanVelocity(plant, accel_noise, use_model)
+
+    def set_model(self, plant) -> None:
+        self._kf.set_model(plant)
 
     def reset(self) -> None:
         self._kf.reset()

@@ -159,6 +159,19 @@ def _cumtrapz(y: np.ndarray, Ts: float) -> np.ndarray:
     return out
 
 
+def window_rows(n: int, Ts: float, window: Optional[float], stride: Optional[float] = None,
+                skip: int = 10):
+    """Sample indices (a, b) of the energy equations' windows [t_a, t_b] on n samples:
+    ``window`` s long every ``stride`` s (default window / 4), from sample ``skip``;
+    window None gives the thesis's cumulative rows (t_skip, t_k) of eq. 4.14."""
+    if window is None:
+        return np.full(max(0, n - 2 * skip), skip), np.arange(2 * skip, n)
+    L = max(2, int(round(window / Ts)))
+    S = max(1, int(round((stride if stride else window / 4.0) / Ts)))
+    a = np.arange(skip, n - L, S)
+    return a, a + L
+
+
 def energy_system(run: Run, gravity: float, *, friction: bool = False,
                   friction_eps: float = 0.01, window: Optional[float] = 1.0,
                   stride: Optional[float] = None, skip: int = 10):
@@ -177,15 +190,7 @@ def energy_system(run: Run, gravity: float, *, friction: bool = False,
     # cumulative quantities, Z[k] = value at sample k. Input work = energy change + work
     # dissipated by friction: W = dE + fv . int dq^2 + fc . int tanh(dq/eps) dq (all >= 0)
     Z = np.column_stack(cols)
-    n = len(run.t)
-    if window is None:           # thesis 4.14: rows (t_skip, t_k)
-        a = np.full(n - 2 * skip, skip)
-        b = np.arange(2 * skip, n)
-    else:
-        L = max(2, int(round(window / run.Ts)))
-        S = max(1, int(round((stride if stride else window / 4.0) / run.Ts)))
-        a = np.arange(skip, n - L, S)
-        b = a + L
+    a, b = window_rows(len(run.t), run.Ts, window, stride, skip)
     if len(a) < Z.shape[1] + 1:
         raise ValueError("record too short for the requested windows")
     A = Z[b] - Z[a]

@@ -100,6 +100,26 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        "not extrapolated further)", range=(0.0, 1.0, 0.0)),
     _P("prediction_step", 0.002, "double",
        "RK4 step of the delay-compensation prediction, s", range=(1e-5, 0.05, 0.0)),
+    # --- model adaptation ----------------------------------------------------------------
+    _P("model_adapt", True, "bool",
+       "re-identify theta1..theta5 from the swing-up (energy method, thesis 4.2) and, when "
+       "the fit moves some theta_i by more than model_adapt_threshold, redesign everything "
+       "model-based on it (balance gain, catch region, prediction, swing-up energy); reset "
+       "goes back to the parameter file's plant (pendubot_control.adaptation)"),
+    _P("model_adapt_after", 1.0, "double",
+       "model adaptation: s of swing-up before the first fit (the record must hold some "
+       "swings)", range=(0.2, 10.0, 0.0)),
+    _P("model_adapt_period", 1.0, "double",
+       "model adaptation: s between later fits during the same swing-up (each on up to the "
+       "last 5 s)", range=(0.1, 10.0, 0.0)),
+    _P("model_adapt_threshold", 0.05, "double",
+       "model adaptation: adopt a fit only if some theta_i differs from the model in use by "
+       "more than this fraction and by more than 3 standard errors of the fit (a rig that "
+       "is its parameter file keeps the nominal design)",
+       range=(0.0, 1.0, 0.0)),
+    _P("model_adapt_bound", 0.5, "double",
+       "model adaptation: refuse a fit with some theta_i outside [1/(1+b), 1+b] x the "
+       "parameter file's value", range=(0.05, 4.0, 0.0)),
     # --- swing-up ------------------------------------------------------------------------
     _P("swingup_method", "energy", "string",
        "pfl: collocated PFL + trajectory (thesis ch. 5); energy: PFL with an energy-pumping "

@@ -14,6 +14,13 @@ Modes (``MODES``):
   suboptimal  seed 003's non-switching law, swing-up and balance in one
   excitation  identification input: step / sine / chirp
 Every input is saturated at plant.u_max (native unit).
+
+Model adaptation (``model_adapt``; pendubot_control.adaptation): while it swings up, the
+controller fits theta1..theta5 to the swing (energy method) and, when the fit differs from
+the model in use, rebuilds everything model-based on it (``model``: the plant in use;
+``plant``: the parameter file's, restored by reset). ``offload``: None = fit and rebuild
+inside ``step`` (the pure simulation), or a callable ``offload(fn, *args) -> Future`` (the
+node's worker thread) so that the 5-40 ms of it never delay a control step.
 """
 from __future__ import annotations
 
@@ -25,6 +32,7 @@ from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
 from pendubot_model import energy_top
 
 from . import excitation
+from .adaptation import ModelAdapter
 from .balance import error, law, thesis_gain_to_project
 from .estimator import InputHistory, make_estimator, predict
 from .parameters import MODES, ControllerConfig, SPECS
@@ -71,6 +79,7 @@ class StepResult:
     energy: float
     energy_setpoint: float
     phase: str = ""          # swingup sub-phase: swing | settle | kick ('' otherwise)
+    energy_target: float = math.nan  # the energy swing-up's target (setpoint + margin + offset)
 
 
 class _Built:
@@ -78,7 +87,11 @@ class _Built:
 
     def __init__(self, plant, cfg: ControllerConfig, old: Optional["_Built"] = None):
         p = plant
+        self.model = p
         self.cfg = cfg
+        prev = old
+        if old is not None and old.model is not p:
+            old = None  # another model: nothing model-based is reused (but see the estimator)
         Ts = 1.0 / cfg.rate
         self.Ts = Ts
         # setpoint
@@ -146,9 +159,11 @@ class _Built:
                                       cfg.suboptimal_R, cfg.suboptimal_kE)
             except (ValueError, ArithmeticError, Exception) as exc:  # Riccati failure
                 raise ValueError(f"suboptimal_Q/R: Riccati solution failed: {exc}") from exc
-        same_est = (old is not None and all(old.cfg[k] == cfg[k] for k in (
+        # the estimator's state survives a model change (the controller tells it the new
+        # model when it installs this; this may be built on another thread)
+        same_est = (prev is not None and all(prev.cfg[k] == cfg[k] for k in (
             "estimator", "kalman_accel_noise", "kalman_use_model")))
-        self.est = old.est if same_est else make_estimator(
+        self.est = prev.est if same_est else make_estimator(
             cfg.estimator, p, cfg.kalman_accel_noise, cfg.kalman_use_model)
         A = cfg.excitation_amplitude
         if math.isnan(A):
@@ -175,15 +190,27 @@ class PendubotController:
             raise ValueError(f"plant: config names {config['plant']!r}, plant is {plant.name!r}")
         config["plant"] = plant.name
         cfg = ControllerConfig(config)
-        self.plant = plant
-        self.E_top = energy_top(plant)
-        from pendubot_model import Integrator
-
-        self._integ = Integrator(plant.replace(u_max=math.inf))  # nominal model, prediction
+        self.plant = plant               # the parameter file's
         self._hist = InputHistory()      # inputs as applied (corrected by u_applied)
         self._cmd_hist = InputHistory()  # inputs as commanded
-        self._b = _Built(plant, cfg)
+        self.offload = None              # see the module docstring (model adaptation)
+        self.adapter = ModelAdapter(plant)
+        self.adaptations = 0             # models adopted since reset
+        self.adapted_fit = None          # adaptation.Fit of the model in use (None: nominal)
+        self._adapt_job = None
+        self._install(plant, _Built(plant, cfg))
         self.reset()
+
+    def _install(self, model, nb: _Built) -> None:
+        """Make ``model`` (built as ``nb``) the model in use: design, prediction, energy."""
+        from pendubot_model import Integrator
+
+        self.model = model
+        self.E_top = energy_top(model)
+        self._integ = Integrator(model.replace(u_max=math.inf))  # the prediction's model
+        self._b = nb
+        nb.est.set_model(model)
+        self._pred = None
 
     # -- properties -----------------------------------------------------------------------
     @property
@@ -195,13 +222,25 @@ class PendubotController:
         return self._mode
 
     @property
+    def setpoint_gain(self) -> list:
+        """The balance gain K in use (of the current, possibly slewing, setpoint)."""
+        return list(self._cur[2])
+
+    @property
     def setpoint(self) -> Tuple[list, float]:
         """(x_setpoint commanded, u_eq)."""
         return list(self._b.x_sp), self._b.u_eq
 
     # -- commands -------------------------------------------------------------------------
     def reset(self) -> None:
-        """Forget the estimator and swing-up state; enter start_mode."""
+        """Forget the estimator and swing-up state and any adapted model; enter
+        start_mode."""
+        self._adapt_job = None  # a fit still running is dropped when it ends
+        self.adapter.reset()
+        self.adaptations = 0
+        self.adapted_fit = None
+        if self.model is not self.plant:
+            self._install(self.plant, _Built(self.plant, self._b.cfg, self._b))
         self._b.est.reset()
         self._b.energy_sw.reset()
         self._hist.reset()
@@ -219,6 +258,8 @@ class PendubotController:
         self._enter(self._b.cfg.start_mode)
 
     def _enter(self, mode: str, auto: bool = False) -> None:
+        if mode not in ("swingup", "balance"):
+            self.adapter.reset()  # the record must be continuous swing-up / balance
         self._mode = mode
         self._t_mode = None  # set on the next step
         self._phase = ""
@@ -248,7 +289,9 @@ class PendubotController:
             if SPECS[k].read_only and changes[k] != self._b.cfg[k]:
                 raise ValueError(f"{k}: read-only (fixed at start-up)")
         cfg = self._b.cfg.replaced(changes)
-        return _Built(self.plant, cfg, self._b)
+        # switching the adaptation off goes back to the parameter file's plant
+        model = self.model if cfg.model_adapt else self.plant
+        return _Built(model, cfg, self._b)
 
     def update(self, changes: Mapping[str, Any]) -> None:
         """Validate ALL changes and apply them atomically, or raise ValueError(reason)
@@ -256,6 +299,10 @@ class PendubotController:
         nb = self._prepare(changes)
         old = self._b
         self._b = nb
+        if nb.model is not self.model:
+            self._install(nb.model, nb)
+            self.adapted_fit = None
+        self._adapt_job = None  # built on the old configuration
         if nb.sp_q1 != old.sp_q1 or nb.sp_branch != old.sp_branch or nb.sched is not old.sched:
             if nb.cfg.setpoint_slew <= 0 or nb.sp_branch != old.sp_branch:
                 self._cur_q1 = nb.sp_q1
@@ -276,7 +323,7 @@ class PendubotController:
             self._set_cur(b.x_sp, b.u_eq, b.K)
             return
         self._cur_q1 += math.copysign(step, d)
-        x, ue = check_setpoint(self.plant, self._cur_q1, b.sp_branch, 0.0)
+        x, ue = check_setpoint(self.model, self._cur_q1, b.sp_branch, 0.0)
         self._set_cur(x, ue, b.sched.gain(self._cur_q1, b.sp_branch))
 
     def _set_cur(self, x_sp, u_eq, K) -> None:
@@ -285,13 +332,13 @@ class PendubotController:
         self._cur = (x_sp, u_eq, list(K), self._energy(x_sp))
 
     def _energy(self, x) -> float:
-        th1, th2, th3, th4, th5 = self.plant.theta
+        th1, th2, th3, th4, th5 = self.model.theta
         q1, q2, w1, w2 = x
         c2 = math.cos(q2)
         d11 = th1 + th2 + 2 * th3 * c2
         d12 = th2 + th3 * c2
         return (0.5 * (d11 * w1 * w1 + 2 * d12 * w1 * w2 + th2 * w2 * w2)
-                + self.plant.gravity * (th4 * (1 - math.cos(q1)) + th5 * (1 - math.cos(q1 + q2))))
+                + self.model.gravity * (th4 * (1 - math.cos(q1)) + th5 * (1 - math.cos(q1 + q2))))
 
     def step(self, t: float, q: Sequence[float], dq: Optional[Sequence[float]] = None,
              t_now: Optional[float] = None, u_applied: Optional[float] = None) -> StepResult:
@@ -333,6 +380,12 @@ class PendubotController:
             self._t_sample = t
             qe, dqe = b.est.update(ts, q, self._hist, dq)
             self._x_meas = (qe[0], qe[1], dqe[0], dqe[1])
+            if cfg.model_adapt and self._mode in ("swingup", "balance"):
+                ua = (u_applied if u_applied is not None and math.isfinite(u_applied)
+                      else self._hist.value(ts))
+                self._adapt_sample(ts, q, ua, cfg)
+                b = self._b
+                cfg = b.cfg
         x = self._x_meas
         t_act = t_now + cfg.input_delay
         if cfg.delay_compensation:
@@ -396,9 +449,70 @@ class PendubotController:
         self._u_prev = us
         self._hist.push(t_act, us)
         self._cmd_hist.push(t_act, us)
+        E_target = E_sp
+        if cfg.swingup_method == "energy" and b.kind == "top":
+            E_target = E_sp + cfg.energy_margin * self.E_top + b.energy_sw.offset
         return StepResult(u=us, u_unsat=u, saturated=us != u, mode=self._mode, x_hat=x,
                           x_setpoint=tuple(x_sp), u_eq=u_eq, energy=E, energy_setpoint=E_sp,
-                          phase=self._phase if self._mode == "swingup" else "")
+                          phase=self._phase if self._mode == "swingup" else "",
+                          energy_target=E_target)
+
+    # -- model adaptation -------------------------------------------------------------------
+    def _adapt_sample(self, ts: float, q, u: float, cfg) -> None:
+        """Record the sample (u: the input in force at ts) for the adaptation; start a due
+        fit, adopt a finished one."""
+        ad = self.adapter
+        ad.push(ts, q[0], q[1], u)
+        job = self._adapt_job
+        if job is not None:
+            if not job.done():
+                return
+            self._adapt_job = None
+            self._adopt(*job.result())
+        elif self._mode == "swingup" and ad.due(ts):
+            ad.after, ad.period = cfg.model_adapt_after, cfg.model_adapt_period
+            ad.bound = cfg.model_adapt_bound
+            args = (ad.snapshot(), self._b)
+            if self.offload is None:
+                self._adopt(*self._adapt_work(*args))
+            else:
+                self._adapt_job = self.offload(self._adapt_work, *args)
+
+    def _adapt_work(self, record, old: _Built):
+        """Fit, and build the design on the fit when it is adopted (may run on a worker
+        thread: reads ``old``, changes nothing of the controller's)."""
+        fit = self.adapter.fit(record, old.model.theta)
+        if fit is None or fit.change <= old.cfg.model_adapt_threshold:
+            return fit, old, None
+        model = self.plant.replace(theta=fit.theta, name=f"{self.plant.name}[adapted]")
+        try:
+            nb = _Built(model, old.cfg, old)
+        except ValueError as exc:
+            self.adapter.last_reason = f"design on the fit failed: {exc}"
+            self.adapter.rejected += 1
+            return fit, old, None
+        return fit, old, nb
+
+    def _adopt(self, fit, old: _Built, nb: Optional[_Built]) -> None:
+        adopted = nb is not None and old is self._b  # (else the configuration changed)
+        self.adapter.outcome(adopted)
+        if not adopted:
+            return
+        # the swing in progress goes on: the PFL trajectory keeps its start and target, the
+        # energy swing-up its brake and boost state (the learnt offset and the averages are
+        # in the old model's energy, so they start again)
+        if nb.pfl.kind == old.pfl.kind:
+            nb.pfl.t0, nb.pfl.q1f = old.pfl.t0, old.pfl.q1f
+        es, es_old = nb.energy_sw, old.energy_sw
+        es.braking, es.boost, es._t_boost = es_old.braking, es_old.boost, es_old._t_boost
+        self._install(nb.model, nb)
+        self.adaptations += 1
+        self.adapted_fit = fit
+        if self._cur_q1 == nb.sp_q1:
+            self._set_cur(nb.x_sp, nb.u_eq, nb.K)
+        else:
+            x, ue = check_setpoint(self.model, self._cur_q1, nb.sp_branch, 0.0)
+            self._set_cur(x, ue, nb.sched.gain(self._cur_q1, nb.sp_branch))
 
     def _rollout_ok(self, t, x, x_sp, u_eq, K, b: _Built) -> bool:
         """The catch check (catch_rollout), at most once per ROLLOUT_RETRY s after a refusal:
@@ -409,7 +523,7 @@ class PendubotController:
             return True
         if t < self._rollout_retry:
             return False
-        if b.switch.holds(self._integ, x, x_sp, u_eq, K, self.plant.u_max, b.Ts, horizon):
+        if b.switch.holds(self._integ, x, x_sp, u_eq, K, self.model.u_max, b.Ts, horizon):
             return True
         self._rollout_retry = t + ROLLOUT_RETRY
         return False

@@ -58,9 +58,11 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
     kept across catches (it is the rig's, not the pass's) and reset with ``reset()``.
   - stall boost (energy_stall_boost): friction the model does not have can hold link 1
     against the small pump input (quanser_mck with Block's friction scaled to it: link 1
-    stuck, E at 0.82 E_top for seconds). Once E has stayed more than 10 % of E_top below
-    its target for 1 s, the pump gain grows by ``stall_boost`` x its value per second (at
-    most 10 x); it falls back at twice that rate once the deficit is under 5 %.
+    stuck, E at 0.82 E_top for seconds), and with link 1 held upright the pump has little
+    authority over a few per cent of error. Once E, more than 3 % of E_top below its target
+    (or 2 % above it), has come no 1 % closer for 1 s, the pump gain grows by
+    ``stall_boost`` x its value per second (at most 10 x); it falls back at twice that rate
+    once within 1.5 % below (1 % above).
 
 Both saturate at the plant limit in the state machine (u_max, native unit).
 """
@@ -168,8 +170,19 @@ class EnergySwingup:
     # a pass lowers the target only with E this close to it (else the pump is still at work);
     # one apex or pass moves the target by at most ADAPT_STEP E_top
     PASS_BAND, ADAPT_STEP = 0.02, 0.03
+    # each uncaught pass halves the pass speed the next one is aimed at: the margin's pass
+    # is not catchable on every rig and model (kourtikakis2014 at theta1 +12.5 %: link 1 held
+    # upright, link 2 over the top at 5 rad/s every 0.6 s for 10 s, never caught)
+    PASS_DECAY = 0.5
     BRAKE_VELOCITY = 2.0  # rad/s of q1' at which the brake reaches u_max
-    STALL_BAND, STALL_CLEAR, STALL_AFTER, STALL_MAX = 0.10, 0.05, 1.0, 10.0
+    # stall: E more than STALL_BAND (/ E_top) below its target or EXCESS_BAND above it, and
+    # not STALL_PROGRESS closer than its best for STALL_AFTER s. With link 1 held upright
+    # and link 2 whirling over the top the pump has little authority at a few per cent of
+    # error (kourtikakis2014: theta2 -25 % stuck 5 % short, theta2 +12.5 % 3 % over a
+    # lowered target, for 8 s each); the boost falls back once within the CLEAR bands
+    STALL_BAND, STALL_CLEAR, STALL_AFTER, STALL_MAX = 0.03, 0.015, 1.0, 10.0
+    EXCESS_BAND, EXCESS_CLEAR = 0.02, 0.01
+    STALL_PROGRESS = 0.01
 
     def __init__(self, plant, kp: float, kd: float, ke: float, pump: float = 0.0,
                  pump_velocity: float = 1.0, brake: float = math.inf, adapt: float = 0.0,
@@ -194,9 +207,12 @@ class EnergySwingup:
         self._E_avg = None       # E averaged over ~ADAPT_TAU s
         self._t_avg = None
         self.adaptations = 0
+        self.pass_margin = self.margin  # pass kinetic energy aimed at, / E_top
         self.boost = 1.0         # pump gain factor (stall boost)
         self._t_boost = None     # time of the last boost update
-        self._t_deficit = None   # since when E is more than STALL_BAND below its target
+        self._t_deficit = None   # since when E has made no progress toward its target
+        self._E_best = 0.0       # ... from this E
+        self._stall_sign = 0     # +1 short of the target, -1 over it
 
     def start(self, t: float, x: Sequence[float], q1_final: float) -> None:
         self.q1f = lift_nearest(q1_final, x[0])
@@ -223,7 +239,8 @@ class EnergySwingup:
             step = self.plant.gravity * th5 * (1.0 - math.cos(d))
         elif ((prev[1] > 0.0) != (d > 0.0) and abs(d) < 0.5
               and abs(E - E_sp) < self.PASS_BAND * self.E_scale):  # through upright
-            step = min(0.0, self.margin * self.E_scale - 0.5 * th2 * w * w)
+            step = min(0.0, self.pass_margin * self.E_scale - 0.5 * th2 * w * w)
+            self.pass_margin *= self.PASS_DECAY
         if step:
             lim = self.ADAPT_LIMIT * self.E_scale
             cap = self.ADAPT_STEP * self.E_scale
@@ -231,17 +248,19 @@ class EnergySwingup:
             self.offset = max(-lim, min(lim, self.offset + step))
             self.adaptations += 1
 
-    def _update_boost(self, t: float, deficit: float) -> None:
+    def _update_boost(self, t: float, deficit: float, E: float) -> None:
         dt = 0.0 if self._t_boost is None else max(0.0, min(t - self._t_boost, 0.1))
         self._t_boost = t
-        if deficit > self.STALL_BAND:
-            if self._t_deficit is None:
-                self._t_deficit = t
-            if t - self._t_deficit > self.STALL_AFTER:
+        if deficit > self.STALL_BAND or deficit < -self.EXCESS_BAND:
+            sign = 1 if deficit > 0 else -1
+            if (self._t_deficit is None or sign != self._stall_sign
+                    or sign * (E - self._E_best) > self.STALL_PROGRESS * self.E_scale):
+                self._t_deficit, self._E_best, self._stall_sign = t, E, sign
+            elif t - self._t_deficit > self.STALL_AFTER:
                 self.boost = min(self.STALL_MAX, self.boost + self.stall_boost * dt)
         else:
             self._t_deficit = None
-            if deficit < self.STALL_CLEAR:
+            if -self.EXCESS_CLEAR < deficit < self.STALL_CLEAR:
                 self.boost = max(1.0, self.boost - 2.0 * self.stall_boost * dt)
 
     def __call__(self, t: float, x: Sequence[float], E: float, E_sp: float) -> Tuple[float, float]:
@@ -261,7 +280,7 @@ class EnergySwingup:
         if self.pump:
             Et = (E_sp - E) / self.E_scale
             if self.stall_boost:
-                self._update_boost(t, Et)
+                self._update_boost(t, Et, E)
             s = math.cos(x[1]) * (x[2] + x[3]) / self.pump_velocity
             v -= self.boost * self.pump * Et * (1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
         return pfl_input(self.k, x, v), q1f

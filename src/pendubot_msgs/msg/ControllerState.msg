@@ -18,6 +18,11 @@ float64 u_eq                # holding input of that equilibrium (plant input uni
 float64[4] x_hat            # estimated state
 float64 energy              # total energy of x_hat, J (or plant units: V*s^2/s^2 for the thesis rig)
 float64 energy_setpoint     # energy of x_setpoint
+float64 energy_target       # what the energy swing-up aims at: energy_setpoint + margin + the
+                            # learnt offset (energy_adapt); = energy_setpoint otherwise
+float64[5] model_theta      # theta1..theta5 of the model in use: the plant file's, or the one
+                            # the online re-identification adopted (model_adapt)
+uint32 model_adaptations    # models adopted since the last reset (0: the plant file's)
 float64 u                   # input applied, after saturation (plant input unit)
 float64 u_unsaturated       # input the law asked for
 float64 effort              # u in N*m (what was published on the command topic)

@@ -1,0 +1,199 @@
+"""Online re-identification of theta1..theta5 from the swing-up (pure; no ROS).
+
+The balance gain, the catch region, the delay-compensating prediction and the swing-up's
+energy are all designed on the plant's theta. When the rig is not the parameter file (a
+different payload, a worn belt, a re-built link: the robustness sweep's theta +-25 %), the
+nominal design can fail at the top even though the swing-up got there. The swing-up itself
+is a rich excitation, so the controller fits theta from it while it swings, with the energy
+method of Block's thesis (seed 000, sec. 4.2, eq. 4.8 in windows; ``identification.
+energy_system``), and adopts the fit before it tries to catch:
+
+    E(t_b) - E(t_a) = int_a^b u dq1,   E = DL(q, dq) . theta                (4.5), (4.8)
+
+``ModelAdapter`` keeps the samples of the current swing-up and balance (``push``: the
+sample time, the positions, the input in force at the sample: the sample's effort, else the
+controller's input history), says when a fit is ``due`` (``after`` s of swing, then every
+``period`` s, backing off while fits change nothing) and ``fit``s (``energy_fit``: the
+thesis's windowed energy equations, with the input's switch instant between samples as one
+more unknown). A fit is
+accepted only if it is physically sensible (D positive definite, every theta_i within
+``bound`` of the nominal value, the energy equations fitted to ``max_residual``); the caller
+adopts it when it moves some theta_i by more than ``threshold`` from the model in use AND
+by more than 3 standard errors of the fit, so a rig that is its parameter file keeps the
+nominal design (a poorly excited direction is not a reason to change it).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Dict, Optional, Sequence, Tuple
+
+import numpy as np
+# imported here, not at the first fit: a first import holds the GIL for ~100 ms, and in the
+# node the fit runs on a worker thread beside the control loop
+from scipy.optimize import lsq_linear
+from scipy.signal import savgol_filter  # noqa: F401 (identification.prepare's, see above)
+
+from . import identification
+
+
+# a change counts only beyond this many standard errors of the fit
+SIGNIFICANCE = 3.0
+
+
+@dataclass
+class Fit:
+    theta: Tuple[float, float, float, float, float]
+    change: float           # max_i |theta_i / theta_model_i - 1| over significant changes
+    stats: Dict[str, float]
+    samples: int
+
+
+class ModelAdapter:
+    """See module docstring. ``nominal``: the plant of the parameter file (the bounds are
+    relative to it); times in s, on the samples' clock."""
+
+    def __init__(self, nominal, *, after: float = 1.0, period: float = 1.0,
+                 horizon: float = 5.0, window: float = 0.25, bound: float = 0.5,
+                 max_residual: float = 0.1, sg_window: float = 0.05):
+        self.nominal = nominal
+        self.after = after
+        self.period = period
+        self.horizon = horizon
+        self.window = window
+        self.bound = bound
+        self.max_residual = max_residual
+        self.sg_window = sg_window
+        self.fits = 0       # fits computed (accepted or not) since reset
+        self.rejected = 0
+        self.last_reason = ""
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the buffered record (a new swing-up starts)."""
+        self._t: list = []
+        self._q1: list = []
+        self._q2: list = []
+        self._u: list = []   # _u[k]: the input in force at t[k]
+        self._next_fit = None
+        self._backoff = 1.0  # x period: doubles after each fit that changes nothing
+
+    def __len__(self) -> int:
+        return len(self._t)
+
+    def push(self, t: float, q1: float, q2: float, u: float) -> None:
+        """A new sample at t (strictly later than the last one pushed, else ignored)."""
+        if self._t and t <= self._t[-1]:
+            return
+        self._t.append(t)
+        self._q1.append(q1)
+        self._q2.append(q2)
+        self._u.append(u)
+        if self._next_fit is None:
+            self._next_fit = t + self.after
+        if t - self._t[0] > 1.2 * self.horizon:
+            i = next(i for i, ti in enumerate(self._t) if ti >= t - self.horizon)
+            del self._t[:i], self._q1[:i], self._q2[:i], self._u[:i]
+
+    def due(self, t: float) -> bool:
+        return self._next_fit is not None and t >= self._next_fit
+
+    def snapshot(self):
+        """The buffered record as arrays (t, q (N, 2), u (N,) in force at each sample), for
+        ``fit`` (which may then run on another thread); schedules the next fit."""
+        if self._next_fit is not None and self._t:
+            self._next_fit = self._t[-1] + self.period * self._backoff
+        t = np.array(self._t)
+        q = np.column_stack([self._q1, self._q2]) if self._t else np.zeros((0, 2))
+        u = np.array(self._u)
+        return t, q, u
+
+    def outcome(self, adopted: bool) -> None:
+        """What came of the last fit: after one that changed nothing the next waits twice as
+        long (at most 8 periods), so a swing-up that goes on long costs little."""
+        self._backoff = 1.0 if adopted else min(8.0, 2.0 * self._backoff)
+
+    def fit(self, record, model_theta: Sequence[float]) -> Optional[Fit]:
+        """The energy-method fit of ``record`` (from ``snapshot``), or None with
+        ``last_reason`` saying why it is not usable. ``change`` is against model_theta."""
+        t, q, u = record
+        self.fits += 1
+        fit = None
+        try:
+            th, stats = energy_fit(t, q, u, self.nominal.gravity, self.window, self.sg_window)
+        except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+            self.last_reason = f"no fit: {exc}"
+        else:
+            nom = np.asarray(self.nominal.theta, dtype=float)
+            ratio = th / nom
+            lo, hi = 1.0 / (1.0 + self.bound), 1.0 + self.bound
+            if not np.all(np.isfinite(th)) or np.any(ratio < lo) or np.any(ratio > hi):
+                self.last_reason = (f"theta/nominal {np.round(ratio, 3).tolist()} outside "
+                                    f"[{lo:.2f}, {hi:.2f}]")
+            elif not stats["energy_rel"] <= self.max_residual:
+                self.last_reason = (f"energy residual {stats['energy_rel']:.3f} > "
+                                    f"{self.max_residual}")
+            else:
+                # significant changes only: a poorly excited direction (theta2 and theta5
+                # together on Block's rig after 1 s: +-6 % at a 3.6 % standard error) must
+                # not replace the parameter file
+                m = np.asarray(model_theta, float)
+                sig = np.abs(th - m) > SIGNIFICANCE * np.asarray(stats["se_rel"]) * th
+                change = float(np.max(np.where(sig, np.abs(th / m - 1.0), 0.0)))
+                fit = Fit(tuple(float(v) for v in th), change, stats, len(t))
+                self.last_reason = ""
+        if fit is None:
+            self.rejected += 1
+        return fit
+
+
+def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float = 0.05,
+               skip: int = 10):
+    """(theta (5,), stats) from samples t, q (N, 2) and u (N,) = the input in force AT each
+    sample (the samples' effort).
+
+    Thesis eq. 4.8 in windows of ``window`` s (every window / 4), E = DL . theta (4.5) from
+    Savitzky-Golay positions and velocities (``identification.prepare``). Between two
+    samples the input switches from u[k] to u[k+1] at an instant the samples do not show
+    (the command's transport), and at 200 Hz with a swing-up's bang-bang-like input that
+    instant moves theta2/theta5 by tens of per cent. So the work over [t_k, t_k+1) is
+    (alpha u[k] + (1 - alpha) u[k+1]) (q1[k+1] - q1[k]) with alpha in [0, 1] (the fraction
+    of the interval the old input still acts) a sixth unknown: the equations stay linear,
+        DL(b) - DL(a)) . theta - alpha (Wa - Wb) = Wb,
+    Wa / Wb the work sums with u[k] / u[k+1]. Bounded least squares (theta >= 0,
+    0 <= alpha <= 1) on normalised columns; theta3 clipped to 0.99 sqrt(theta1 theta2) if
+    the fit's inertia matrix is not positive definite (kept: a rig can be that close)."""
+    run = identification.make_run(t, q, u)
+    identification.prepare(run, sg_window)
+    DL = identification.energy_regressors(run.q_s, run.dq, gravity)
+    dq1 = np.diff(run.q[:, 0])
+    Wa = np.zeros(len(run.t))
+    Wb = np.zeros(len(run.t))
+    Wa[1:] = np.cumsum(run.u[:-1] * dq1)
+    Wb[1:] = np.cumsum(run.u[1:] * dq1)
+    a, b = identification.window_rows(len(run.t), run.Ts, window, skip=skip)
+    if len(a) < 8:
+        raise ValueError(f"record too short: {len(a)} windows")
+    A = np.column_stack([DL[b] - DL[a], -((Wa[b] - Wa[a]) - (Wb[b] - Wb[a]))])
+    rhs = Wb[b] - Wb[a]
+    scale = np.sqrt(np.sum(A * A, axis=0))
+    scale[scale == 0] = 1.0
+    sol = lsq_linear(A / scale, rhs, bounds=([0.0] * 6, [np.inf] * 5 + [scale[5]]))
+    x = sol.x / scale
+    resid = A @ x - rhs
+    th = x[:5].copy()
+    if th[0] * th[1] <= th[2] ** 2:
+        th[2] = 0.99 * math.sqrt(th[0] * th[1])
+    # standard errors (the windows overlap 4 x: their errors are correlated, so these are
+    # about half the true spread; the caller's test allows for it)
+    As = A / scale
+    dof = max(1, len(rhs) - 6)
+    try:
+        cov = np.linalg.inv(As.T @ As) * float(resid @ resid) / dof
+        se = np.sqrt(np.maximum(np.diag(cov), 0.0)) / scale
+    except np.linalg.LinAlgError:
+        se = np.full(6, np.inf)
+    stats = {"rows": int(len(rhs)), "alpha": float(x[5]),
+             "energy_rel": float(np.linalg.norm(resid) / max(np.linalg.norm(rhs), 1e-300)),
+             "se_rel": [float(v) for v in se[:5] / np.maximum(th, 1e-300)]}
+    return th, stats

@@ -1,0 +1,157 @@
+"""Online re-identification during the swing-up (pendubot_control.adaptation and the state
+machine's model_adapt): the fit itself, adoption only when the rig is not its parameter
+file, what adoption changes, and the robustness points it wins (closed loop with the graph's
+timing, deterministic seeds)."""
+import math
+import zlib
+import random
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+from pendubot_bringup.bench import perturb
+from pendubot_bringup.bench import robustness as rb
+from pendubot_control import sim
+from pendubot_control.adaptation import ModelAdapter, energy_fit
+from pendubot_control.parameters import ControllerConfig
+from pendubot_control.state_machine import PendubotController
+from pendubot_model import load_plant
+
+
+def _controller(rig, **cfg):
+    base = {"rate": 500.0}
+    base.update(cfg)
+    return PendubotController(load_plant(rig), ControllerConfig.for_plant(rig, base))
+
+
+class _Recorder:
+    """Wraps a controller's step to keep (stamp, q, effort) of every new sample."""
+
+    def __init__(self, ctl):
+        self.ctl, self.rows = ctl, []
+
+    @property
+    def config(self):
+        return self.ctl.config
+
+    def step(self, t, q, dq=None, t_now=None, u_applied=None):
+        if not self.rows or t > self.rows[-1][0]:
+            self.rows.append((t, q[0], q[1], u_applied or 0.0))
+        return self.ctl.step(t, q, dq, t_now=t_now, u_applied=u_applied)
+
+
+def _mismatched(rig, index, frac):
+    p = load_plant(rig)
+    return p, perturb.perturb_lumped(p, index, frac)
+
+
+@pytest.mark.parametrize("rig,index,frac,tol", [("kourtikakis2014", 2, -0.25, 0.04),
+                                                ("quanser_mck", 1, 0.25, 0.04),
+                                                ("block1996_energy", 4, 0.125, 0.10)])
+def test_energy_fit_recovers_the_true_theta_from_one_second_of_swing_up(rig, index, frac, tol):
+    p, true = _mismatched(rig, index, frac)
+    ctl = _controller(rig, model_adapt=False)
+    rec = _Recorder(ctl)
+    sim.run(p, rec, x0=(0.01, 0.0, 0.0, 0.0), T=1.0, plant_true=true, seed=3)
+    a = np.array(rec.rows)
+    th, stats = energy_fit(a[:, 0], a[:, 1:3], a[:, 3], p.gravity)
+    err = np.abs(th / np.array(true.theta) - 1.0)
+    se = np.array(stats["se_rel"])
+    assert err.max() < tol, err             # the mismatch was 12.5-25 % on one theta
+    # the errors are what the fit says they may be (Block's rig after 1 s: theta2 and
+    # theta5 together are poorly excited, +-6 % at a 3-4 % standard error)
+    assert np.all(err < 3.0 * se + 0.01), (err, se)
+    assert 0.0 <= stats["alpha"] <= 1.0 and stats["energy_rel"] < 0.05
+
+
+def test_adapter_refuses_what_it_cannot_use():
+    p = load_plant("block1996_energy")
+    ad = ModelAdapter(p)
+    t = np.arange(0, 1.0, 0.005)
+    still = np.zeros((len(t), 2))
+    assert ad.fit((t, still, np.zeros(len(t))), p.theta) is None
+    assert "no fit" in ad.last_reason and ad.rejected == 1
+    # a record of a plant with twice the inertia is outside the +-50 % bound
+    big = p.replace(theta=tuple(v * (2.2 if i < 3 else 1.0) for i, v in enumerate(p.theta)))
+    ctl = _controller("block1996_energy", model_adapt=False)
+    rec = _Recorder(ctl)
+    sim.run(p, rec, T=1.0, plant_true=big, seed=1)
+    a = np.array(rec.rows)
+    assert ad.fit((a[:, 0], a[:, 1:3], a[:, 3]), p.theta) is None
+    assert "outside" in ad.last_reason
+
+
+def test_adopts_the_fit_balances_and_reset_restores_the_parameter_file():
+    p, true = _mismatched("kourtikakis2014", 2, -0.25)
+    ctl = _controller("kourtikakis2014")
+    nominal_K = list(ctl._cur[2])
+    res = sim.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=6.0, plant_true=true, seed=3)
+    assert ctl.adaptations >= 1 and ctl.model is not ctl.plant
+    err = np.abs(np.array(ctl.model.theta) / np.array(true.theta) - 1.0)
+    assert err.max() < 0.05
+    assert ctl._cur[2] != nominal_K                   # the balance gain was redesigned
+    assert res["mode"][-1] == "balance" and sim.settled_time(res, ctl.setpoint[0], 0.05, 0.5)
+    ctl.reset()
+    assert ctl.model is ctl.plant and ctl.adaptations == 0
+    assert ctl._cur[2] == pytest.approx(nominal_K)
+    # without the adaptation the same run never balances
+    off = _controller("kourtikakis2014", model_adapt=False)
+    res = sim.run(p, off, x0=(0.01, 0.0, 0.0, 0.0), T=6.0, plant_true=true, seed=3)
+    assert "balance" not in res["mode"][-500:]
+
+
+def test_switching_it_off_live_goes_back_to_the_parameter_file():
+    p, true = _mismatched("kourtikakis2014", 2, -0.25)
+    ctl = _controller("kourtikakis2014")
+    sim.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=1.5, plant_true=true, seed=3)
+    assert ctl.model is not ctl.plant
+    ctl.update({"model_adapt": False})
+    assert ctl.model is ctl.plant and ctl.adapted_fit is None
+    assert ctl.E_top == pytest.approx(ctl._b.energy_sw.E_scale)
+
+
+@pytest.mark.parametrize("rig,fits", [("block1996_energy", 1), ("quanser_mck", 1),
+                                      ("kourtikakis2014", 0)])  # (caught at 0.43 s: no fit)
+def test_a_rig_that_is_its_parameter_file_keeps_the_nominal_design(rig, fits):
+    p = load_plant(rig)
+    runs = []
+    for adapt in (True, False):
+        ctl = _controller(rig, model_adapt=adapt)
+        runs.append((sim.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=4.0, seed=5), ctl))
+    (on, c_on), (off, _) = runs
+    assert c_on.adapter.fits >= fits and c_on.adaptations == 0
+    assert np.array_equal(on["u"], off["u"])          # bit for bit the same run
+
+
+def test_offloaded_fit_never_runs_inside_the_step_and_is_adopted_when_done():
+    p, true = _mismatched("kourtikakis2014", 2, -0.25)
+    ctl = _controller("kourtikakis2014")
+    submitted = []
+    with ThreadPoolExecutor(1) as pool:
+        def offload(fn, *args):
+            fut = pool.submit(fn, *args)
+            submitted.append(fut)
+            return fut
+        ctl.offload = offload
+        res = sim.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=6.0, plant_true=true, seed=3)
+    assert submitted and ctl.adaptations >= 1
+    assert res["mode"][-1] == "balance"
+
+
+def _point(rig, criterion, level, **cfg):
+    base = {"rate": 500.0}
+    base.update(cfg)
+    out = [rb.run_point((rig, "top", criterion, level, i, 10.0, base)) for i in range(2)]
+    assert all(r["error"] is None for r in out), out
+    return sum(r["success"] for r in out)
+
+
+@pytest.mark.parametrize("rig,criterion,level", [
+    ("kourtikakis2014", "theta1", -0.25),   # nominal design: the balance fails at the top
+    ("kourtikakis2014", "theta3", -0.25),
+    ("quanser_mck", "theta3", 0.25),
+])
+def test_robustness_points_the_adaptation_wins(rig, criterion, level):
+    assert _point(rig, criterion, level) == 2
+    assert _point(rig, criterion, level, model_adapt=False) < 2
