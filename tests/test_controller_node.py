@@ -114,6 +114,10 @@ def test_commands_and_parameters(graph):
     assert st.mode == "balance" and st.period > 0 and st.compute_time > 0
     assert abs(st.x_setpoint[0] - math.pi) < 1e-9
     assert abs(st.effort - st.u * 0.48072) < 1e-9
+    # the model in use is the parameter file's (block1996_energy), nothing adopted yet
+    from pendubot_model import load_plant
+    assert list(st.model_theta) == list(load_plant("block1996_energy").theta)
+    assert st.model_adaptations == 0
 
     client, set_params = _param_setter(node, ex)
 
@@ -121,6 +125,10 @@ def test_commands_and_parameters(graph):
         fut = client.get_parameters(names)
         assert _spin_until(ex, fut.done, 10)
         return [v for v in fut.result().values]
+
+    # the energy swing-up's target: the setpoint's energy (the top: E_top) + the margin
+    margin = get(["energy_margin"])[0].double_value
+    assert st.energy_target == pytest.approx(st.energy_setpoint * (1.0 + margin), rel=1e-9)
 
     # good value
     r = set_params([Parameter("balance_R", Parameter.Type.DOUBLE, 2.0)])

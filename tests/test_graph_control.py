@@ -44,7 +44,9 @@ def test_swingup_and_balance(ros_env, plant, target):
 def test_graph_adapts_to_a_rig_that_is_not_its_parameter_file(ros_env, tmp_path):
     # the sim runs kourtikakis2014 with theta3 25 % low, the controller the parameter file:
     # the nominal balance cannot hold it (pure: tests/test_model_adaptation.py); the
-    # controller re-identifies theta during the swing-up on its worker thread and balances
+    # controller re-identifies theta during the swing-up and balances. Samples at 500 Hz:
+    # the rig's 1250 Hz graph is CPU-bound on 2 cores (pure: the nominal design fails at
+    # 500 Hz too, 0 of 4 runs; adapted 4 of 4)
     import re
     from pendubot_model import config_dir
     text = (config_dir() / 'plants' / 'kourtikakis2014.yaml').read_text()
@@ -52,18 +54,15 @@ def test_graph_adapts_to_a_rig_that_is_not_its_parameter_file(ros_env, tmp_path)
     true3 = float(m.group(1)) * 0.75
     rig = tmp_path / 'kourtikakis2014_theta3_low.yaml'
     rig.write_text(text[:m.start()] + f'\n  theta3: {true3:.6g}' + text[m.end():])
-    s, err = run_up(['--plant', 'kourtikakis2014', '--duration', '10', '--realtime',
-                     '--record', str(tmp_path / 'run'), '-p', f'sim.plant={rig}'], ros_env, 120)
+    s, err = run_up(['--plant', 'kourtikakis2014', '--duration', '16',
+                     '-p', f'sim.plant={rig}', '-p', 'sim.publish_rate=500'], ros_env, 120)
     assert not s['dead'], err[-3000:]
     assert s['balanced'], f'{json.dumps(s)}\n{err[-3000:]}'
-    from pendubot_bringup.bag import read_messages
-    last = None
-    for _topic, _type, _ns, _pub, msg in read_messages(s['bag'], ['/controller/state']):
-        last = msg
-    assert last.model_adaptations >= 1
-    assert abs(last.model_theta[2] / true3 - 1.0) < 0.05, list(last.model_theta)
-    log = (tmp_path / 'run' / 'logs').glob('controller*')
-    assert any('model adapted' in f.read_text() for f in log)
+    # the controller's log (children log to stderr without --record): what it adopted
+    adopted = re.findall(r'model adapted \((\d+)\): theta / plant file \[([^\]]+)\]', err)
+    assert adopted, err[-3000:]
+    ratio = [float(v) for v in adopted[-1][1].split(',')]
+    assert abs(ratio[2] / 0.75 - 1.0) < 0.05, adopted
 
 
 @RERUN_ON_LOAD

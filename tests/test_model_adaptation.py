@@ -5,7 +5,7 @@ timing, deterministic seeds)."""
 import math
 import zlib
 import random
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future
 
 import numpy as np
 import pytest
@@ -101,6 +101,19 @@ def test_adopts_the_fit_balances_and_reset_restores_the_parameter_file():
     assert "balance" not in res["mode"][-500:]
 
 
+def test_adoption_mid_swing_keeps_the_pfl_trajectory_going():
+    # the mid swing-up follows a PFL trajectory started at t0; a model adopted during it
+    # must not restart it (a fresh PFLSwingup would start over at the adoption time)
+    p, true = _mismatched("block1996_energy", 2, 0.25)
+    ctl = _controller("block1996_energy", target="mid")
+    starts = set()
+    sim.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=2.0, plant_true=true, seed=3,
+            events=lambda t, c: starts.add(c._b.pfl.t0))
+    assert ctl.adaptations >= 1
+    starts.discard(None)
+    assert starts == {ctl._b.pfl.t0} and ctl._b.pfl.t0 < 0.01
+
+
 def test_switching_it_off_live_goes_back_to_the_parameter_file():
     p, true = _mismatched("kourtikakis2014", 2, -0.25)
     ctl = _controller("kourtikakis2014")
@@ -124,19 +137,48 @@ def test_a_rig_that_is_its_parameter_file_keeps_the_nominal_design(rig, fits):
     assert np.array_equal(on["u"], off["u"])          # bit for bit the same run
 
 
-def test_offloaded_fit_never_runs_inside_the_step_and_is_adopted_when_done():
+class _Deferred:
+    """What the node does with ctl.offload: run the work after the step has returned."""
+
+    def __init__(self, ctl, fail=False):
+        self.ctl, self.fail, self.jobs, self.ran = ctl, fail, [], 0
+        ctl.offload = self.offload
+
+    @property
+    def config(self):
+        return self.ctl.config
+
+    def offload(self, fn, *args):
+        fut = Future()
+        self.jobs.append((fut, fn, args))
+        return fut
+
+    def step(self, *a, **kw):
+        r = self.ctl.step(*a, **kw)
+        while self.jobs:
+            fut, fn, args = self.jobs.pop(0)
+            assert not fut.done()            # nothing of it ran inside the step
+            self.ran += 1
+            if self.fail:
+                fut.set_exception(RuntimeError("boom"))
+            else:
+                fut.set_result(fn(*args))
+        return r
+
+
+def test_offloaded_fit_runs_after_the_step_and_is_adopted_by_a_later_one():
     p, true = _mismatched("kourtikakis2014", 2, -0.25)
     ctl = _controller("kourtikakis2014")
-    submitted = []
-    with ThreadPoolExecutor(1) as pool:
-        def offload(fn, *args):
-            fut = pool.submit(fn, *args)
-            submitted.append(fut)
-            return fut
-        ctl.offload = offload
-        res = sim.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=6.0, plant_true=true, seed=3)
-    assert submitted and ctl.adaptations >= 1
+    d = _Deferred(ctl)
+    res = sim.run(p, d, x0=(0.01, 0.0, 0.0, 0.0), T=6.0, plant_true=true, seed=3)
+    assert d.ran >= 1 and ctl.adaptations >= 1
     assert res["mode"][-1] == "balance"
+    # a fit that raises changes nothing and is counted as refused
+    ctl = _controller("kourtikakis2014")
+    d = _Deferred(ctl, fail=True)
+    sim.run(p, d, x0=(0.01, 0.0, 0.0, 0.0), T=2.5, plant_true=true, seed=3)
+    assert d.ran >= 1 and ctl.adaptations == 0 and ctl.model is ctl.plant
+    assert ctl.adapter.rejected >= 1 and "boom" in ctl.adapter.last_reason
 
 
 def _point(rig, criterion, level, **cfg):

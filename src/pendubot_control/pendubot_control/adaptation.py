@@ -29,8 +29,8 @@ from dataclasses import dataclass
 from typing import Dict, Optional, Sequence, Tuple
 
 import numpy as np
-# imported here, not at the first fit: a first import holds the GIL for ~100 ms, and in the
-# node the fit runs on a worker thread beside the control loop
+# imported here, not at the first fit: the first import takes ~1 s (scipy.signal), which
+# would stall the control loop it runs in
 from scipy.optimize import lsq_linear
 from scipy.signal import savgol_filter  # noqa: F401 (identification.prepare's, see above)
 

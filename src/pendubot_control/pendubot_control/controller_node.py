@@ -20,10 +20,12 @@ Topics (docs/interfaces.md):
 Services: controller/set_mode (SetMode), controller/set_setpoint (SetSetpoint; implemented
 as an atomic set of the parameters setpoint_q1/setpoint_branch, so they stay in sync).
 Nothing is published before the first joint sample. Executor and shutdown: pendubot_common.run_node
-(EventsExecutor, never multi-threaded). The one other thread: the model adaptation's fit and
-redesign (model_adapt; 5-40 ms of numpy/scipy) run on a worker thread, adopted by a later
-step when done, so that no control step waits for them; while both threads run, the GIL is
-handed over every 0.5 ms (sys.setswitchinterval) instead of 5 ms.
+(EventsExecutor, never multi-threaded). The model adaptation's fit and redesign
+(model_adapt; 10-25 ms of numpy/scipy, a few times per swing-up) run right AFTER the step
+that started them has published its command, and a later step adopts the result: that
+step's command is not delayed, the next sample waits for them once. (A worker thread was
+tried: under the GIL and on 2 cores it delayed the loop by up to 56 ms at unpredictable
+points, past the supervisor's 50 ms staleness bound.)
 """
 from __future__ import annotations
 
@@ -31,7 +33,7 @@ from pendubot_common import run_node
 import math
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future
 from typing import Any, Dict, List, Optional
 
 import rclpy
@@ -100,9 +102,8 @@ class ControllerNode(Node):
 
         self.plant = load_plant(values["plant"])
         self.ctl = PendubotController(self.plant, values)  # ValueError -> exit with reason
-        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="model_fit")
-        self.ctl.offload = self._pool.submit
-        sys.setswitchinterval(0.0005)
+        self._deferred: List = []  # (future, fn, args): work to run after this step
+        self.ctl.offload = self._defer
         self._adaptations = 0
         self.add_on_set_parameters_callback(self._on_set)
         self._sample = None  # (t_stamp_s, stamp_msg, q, dq, recv_latency, u_applied)
@@ -244,6 +245,21 @@ class ControllerNode(Node):
         m.step = self._steps
         m.compute_time = time.perf_counter() - t0
         self.pub_state.publish(m)
+        self._run_deferred()
+
+    def _defer(self, fn, *args) -> Future:
+        """ctl.offload: run fn(*args) once this step has published (see module docstring)."""
+        fut: Future = Future()
+        self._deferred.append((fut, fn, args))
+        return fut
+
+    def _run_deferred(self) -> None:
+        while self._deferred:
+            fut, fn, args = self._deferred.pop(0)
+            try:
+                fut.set_result(fn(*args))
+            except Exception as exc:  # noqa: BLE001 - reported by the step that adopts
+                fut.set_exception(exc)
 
 
     def _log_adaptation(self) -> None:
@@ -253,10 +269,6 @@ class ControllerNode(Node):
             f"model adapted ({self._adaptations}): theta / plant file {ratio}, from "
             f"{fit.samples} samples (energy residual {fit.stats['energy_rel']:.3f}); balance "
             f"gain {[round(v, 3) for v in self.ctl.setpoint_gain]}")
-
-    def destroy_node(self):
-        self._pool.shutdown(wait=False, cancel_futures=True)
-        return super().destroy_node()
 
 
 def main(args=None) -> int:

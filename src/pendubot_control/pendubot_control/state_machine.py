@@ -20,7 +20,8 @@ controller fits theta1..theta5 to the swing (energy method) and, when the fit di
 the model in use, rebuilds everything model-based on it (``model``: the plant in use;
 ``plant``: the parameter file's, restored by reset). ``offload``: None = fit and rebuild
 inside ``step`` (the pure simulation), or a callable ``offload(fn, *args) -> Future`` (the
-node's worker thread) so that the 5-40 ms of it never delay a control step.
+node runs it after the step has published) so that the 10-25 ms of it never delay that
+step's command.
 """
 from __future__ import annotations
 
@@ -468,7 +469,13 @@ class PendubotController:
             if not job.done():
                 return
             self._adapt_job = None
-            self._adopt(*job.result())
+            try:
+                result = job.result()
+            except Exception as exc:  # noqa: BLE001 - a failed fit changes nothing
+                ad.rejected += 1
+                ad.last_reason = f"fit failed: {type(exc).__name__}: {exc}"
+                return
+            self._adopt(*result)
         elif self._mode == "swingup" and ad.due(ts):
             ad.after, ad.period = cfg.model_adapt_after, cfg.model_adapt_period
             ad.bound = cfg.model_adapt_bound
