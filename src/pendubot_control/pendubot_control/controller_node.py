@@ -21,9 +21,10 @@ Services: controller/set_mode (SetMode), controller/set_setpoint (SetSetpoint; i
 as an atomic set of the parameters setpoint_q1/setpoint_branch, so they stay in sync).
 Nothing is published before the first joint sample. Executor and shutdown: pendubot_common.run_node
 (EventsExecutor, never multi-threaded). The model adaptation's fit and redesign
-(model_adapt; 10-25 ms of numpy/scipy, a few times per swing-up) run right AFTER the step
-that started them has published its command, and a later step adopts the result: that
-step's command is not delayed, the next sample waits for them once. (A worker thread was
+(model_adapt; 5-15 ms of numpy/scipy each, a few times per swing-up) run right AFTER a step
+has published its command, the fit after one step and the design on it after a later one,
+and a later step adopts the result: no step's command waits for them, and no gap between
+two steps holds more than one of them. (A worker thread was
 tried: under the GIL and on 2 cores it delayed the loop by up to 56 ms at unpredictable
 points, past the supervisor's 50 ms staleness bound.)
 """

@@ -20,8 +20,8 @@ controller fits theta1..theta5 to the swing (energy method) and, when the fit di
 the model in use, rebuilds everything model-based on it (``model``: the plant in use;
 ``plant``: the parameter file's, restored by reset). ``offload``: None = fit and rebuild
 inside ``step`` (the pure simulation), or a callable ``offload(fn, *args) -> Future`` (the
-node runs it after the step has published) so that the 10-25 ms of it never delay that
-step's command.
+node runs each after a step has published): the fit and then the design on it, two jobs of
+5-15 ms, never inside a step.
 """
 from __future__ import annotations
 
@@ -475,22 +475,38 @@ class PendubotController:
                 ad.rejected += 1
                 ad.last_reason = f"fit failed: {type(exc).__name__}: {exc}"
                 return
-            self._adopt(*result)
+            if len(result) == 2:  # a fit: the design on it is the second job
+                fit, old = result
+                if self._wanted(fit, old):
+                    self._adapt_job = self.offload(self._adapt_build, fit, old)
+                else:
+                    self._adopt(fit, old, None)
+            else:
+                self._adopt(*result)
         elif self._mode == "swingup" and ad.due(ts):
             ad.after, ad.period = cfg.model_adapt_after, cfg.model_adapt_period
             ad.bound = cfg.model_adapt_bound
             args = (ad.snapshot(), self._b)
             if self.offload is None:
-                self._adopt(*self._adapt_work(*args))
+                fit, old = self._adapt_fit(*args)
+                self._adopt(*(self._adapt_build(fit, old) if self._wanted(fit, old)
+                              else (fit, old, None)))
             else:
-                self._adapt_job = self.offload(self._adapt_work, *args)
+                # two jobs (fit, then the design), each 5-15 ms: the node runs each after a
+                # step, so that no gap between steps is the two together
+                self._adapt_job = self.offload(self._adapt_fit, *args)
 
-    def _adapt_work(self, record, old: _Built):
-        """Fit, and build the design on the fit when it is adopted (may run on a worker
-        thread: reads ``old``, changes nothing of the controller's)."""
-        fit = self.adapter.fit(record, old.model.theta)
-        if fit is None or fit.change <= old.cfg.model_adapt_threshold:
-            return fit, old, None
+    def _adapt_fit(self, record, old: _Built):
+        """The fit (reads ``old``, changes nothing of the controller's but the adapter's
+        counters)."""
+        return self.adapter.fit(record, old.model.theta), old
+
+    def _wanted(self, fit, old: _Built) -> bool:
+        return (fit is not None and fit.change > old.cfg.model_adapt_threshold
+                and old is self._b)
+
+    def _adapt_build(self, fit, old: _Built):
+        """The design on an adopted fit (reads ``old``, changes nothing of the controller's)."""
         model = self.plant.replace(theta=fit.theta, name=f"{self.plant.name}[adapted]")
         try:
             nb = _Built(model, old.cfg, old)
