@@ -58,6 +58,9 @@ _PTYPE = {"double": ParameterType.PARAMETER_DOUBLE, "integer": ParameterType.PAR
 
 CMD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                      reliability=ReliabilityPolicy.RELIABLE)
+# deferred work (model adaptation) runs after a step only if that step's sample is younger
+DEFER_MAX_AGE = 0.01  # s
+
 JOINT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                        reliability=ReliabilityPolicy.BEST_EFFORT)
 
@@ -246,7 +249,11 @@ class ControllerNode(Node):
         m.step = self._steps
         m.compute_time = time.perf_counter() - t0
         self.pub_state.publish(m)
-        self._run_deferred()
+        # one deferred job, and only while the loop is on time: the sample just answered is
+        # fresh (a job stretches the next period by 5-15 ms; piled on a late sample on a
+        # loaded machine it could pass the supervisor's 50 ms staleness bound)
+        if self._deferred and self.get_clock().now().nanoseconds * 1e-9 - t < DEFER_MAX_AGE:
+            self._run_deferred()
 
     def _defer(self, fn, *args) -> Future:
         """ctl.offload: run fn(*args) once this step has published (see module docstring)."""
@@ -255,12 +262,11 @@ class ControllerNode(Node):
         return fut
 
     def _run_deferred(self) -> None:
-        while self._deferred:
-            fut, fn, args = self._deferred.pop(0)
-            try:
-                fut.set_result(fn(*args))
-            except Exception as exc:  # noqa: BLE001 - reported by the step that adopts
-                fut.set_exception(exc)
+        fut, fn, args = self._deferred.pop(0)
+        try:
+            fut.set_result(fn(*args))
+        except Exception as exc:  # noqa: BLE001 - reported by the step that adopts
+            fut.set_exception(exc)
 
 
     def _log_adaptation(self) -> None:
