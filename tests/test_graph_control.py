@@ -55,7 +55,8 @@ def test_graph_adapts_to_a_rig_that_is_not_its_parameter_file(ros_env, tmp_path)
     rig = tmp_path / 'kourtikakis2014_theta3_low.yaml'
     rig.write_text(text[:m.start()] + f'\n  theta3: {true3:.6g}' + text[m.end():])
     s, err = run_up(['--plant', 'kourtikakis2014', '--duration', '16',
-                     '-p', f'sim.plant={rig}', '-p', 'sim.publish_rate=500'], ros_env, 120)
+                     '-p', f'sim.plant={rig}', '-p', 'sim.publish_rate=500',
+                     '-p', 'controller.model_adapt=true'], ros_env, 120)
     assert not s['dead'], err[-3000:]
     assert s['balanced'], f'{json.dumps(s)}\n{err[-3000:]}'
     # the controller's log (children log to stderr without --record): what it adopted

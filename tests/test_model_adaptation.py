@@ -20,7 +20,7 @@ from pendubot_model import load_plant
 
 
 def _controller(rig, **cfg):
-    base = {"rate": 500.0}
+    base = {"rate": 500.0, "model_adapt": True}
     base.update(cfg)
     return PendubotController(load_plant(rig), ControllerConfig.for_plant(rig, base))
 
@@ -182,7 +182,7 @@ def test_offloaded_fit_runs_after_the_step_and_is_adopted_by_a_later_one():
 
 
 def _point(rig, criterion, level, **cfg):
-    base = {"rate": 500.0}
+    base = {"rate": 500.0, "model_adapt": True}
     base.update(cfg)
     out = [rb.run_point((rig, "top", criterion, level, i, 10.0, base)) for i in range(2)]
     assert all(r["error"] is None for r in out), out
