@@ -197,3 +197,13 @@ def _point(rig, criterion, level, **cfg):
 def test_robustness_points_the_adaptation_wins(rig, criterion, level):
     assert _point(rig, criterion, level) == 2
     assert _point(rig, criterion, level, model_adapt=False) < 2
+
+
+def test_the_adaptation_schedule_follows_its_parameters_from_the_first_fit():
+    ctl = _controller("block1996_energy", model_adapt_after=2.5)
+    assert ctl.adapter.after == 2.5
+    ctl.update({"model_adapt_period": 3.0, "model_adapt_bound": 0.25})
+    assert (ctl.adapter.period, ctl.adapter.bound) == (3.0, 0.25)
+    p = load_plant("block1996_energy")
+    sim.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=2.4, seed=1)
+    assert ctl.adapter.fits == 0       # nothing before 2.5 s of swing-up

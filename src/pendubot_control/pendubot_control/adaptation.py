@@ -78,8 +78,9 @@ class ModelAdapter:
         self._next_fit = None
         self._backoff = 1.0  # x period: doubles after each fit that changes nothing
 
-    def __len__(self) -> int:
-        return len(self._t)
+    def configure(self, after: float, period: float, bound: float) -> None:
+        """The schedule and bound from the controller's parameters (model_adapt_*)."""
+        self.after, self.period, self.bound = after, period, bound
 
     def push(self, t: float, q1: float, q2: float, u: float) -> None:
         """A new sample at t (strictly later than the last one pushed, else ignored)."""

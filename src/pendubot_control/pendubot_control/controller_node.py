@@ -268,7 +268,6 @@ class ControllerNode(Node):
         except Exception as exc:  # noqa: BLE001 - reported by the step that adopts
             fut.set_exception(exc)
 
-
     def _log_adaptation(self) -> None:
         fit = self.ctl.adapted_fit
         ratio = [round(a / b, 3) for a, b in zip(self.ctl.model.theta, self.plant.theta)]

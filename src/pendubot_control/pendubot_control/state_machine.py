@@ -200,7 +200,12 @@ class PendubotController:
         self.adapted_fit = None          # adaptation.Fit of the model in use (None: nominal)
         self._adapt_job = None
         self._install(plant, _Built(plant, cfg))
+        self._configure_adapter()
         self.reset()
+
+    def _configure_adapter(self) -> None:
+        c = self._b.cfg
+        self.adapter.configure(c.model_adapt_after, c.model_adapt_period, c.model_adapt_bound)
 
     def _install(self, model, nb: _Built) -> None:
         """Make ``model`` (built as ``nb``) the model in use: design, prediction, energy."""
@@ -304,6 +309,7 @@ class PendubotController:
             self._install(nb.model, nb)
             self.adapted_fit = None
         self._adapt_job = None  # built on the old configuration
+        self._configure_adapter()
         if nb.sp_q1 != old.sp_q1 or nb.sp_branch != old.sp_branch or nb.sched is not old.sched:
             if nb.cfg.setpoint_slew <= 0 or nb.sp_branch != old.sp_branch:
                 self._cur_q1 = nb.sp_q1
@@ -384,7 +390,7 @@ class PendubotController:
             if cfg.model_adapt and self._mode in ("swingup", "balance"):
                 ua = (u_applied if u_applied is not None and math.isfinite(u_applied)
                       else self._hist.value(ts))
-                self._adapt_sample(ts, q, ua, cfg)
+                self._adapt_sample(ts, q, ua)
                 b = self._b
                 cfg = b.cfg
         x = self._x_meas
@@ -452,14 +458,14 @@ class PendubotController:
         self._cmd_hist.push(t_act, us)
         E_target = E_sp
         if cfg.swingup_method == "energy" and b.kind == "top":
-            E_target = E_sp + cfg.energy_margin * self.E_top + b.energy_sw.offset
+            E_target = self._swing_energy(E_sp, cfg) + b.energy_sw.offset
         return StepResult(u=us, u_unsat=u, saturated=us != u, mode=self._mode, x_hat=x,
                           x_setpoint=tuple(x_sp), u_eq=u_eq, energy=E, energy_setpoint=E_sp,
                           phase=self._phase if self._mode == "swingup" else "",
                           energy_target=E_target)
 
     # -- model adaptation -------------------------------------------------------------------
-    def _adapt_sample(self, ts: float, q, u: float, cfg) -> None:
+    def _adapt_sample(self, ts: float, q, u: float) -> None:
         """Record the sample (u: the input in force at ts) for the adaptation; start a due
         fit, adopt a finished one."""
         ad = self.adapter
@@ -484,8 +490,6 @@ class PendubotController:
             else:
                 self._adopt(*result)
         elif self._mode == "swingup" and ad.due(ts):
-            ad.after, ad.period = cfg.model_adapt_after, cfg.model_adapt_period
-            ad.bound = cfg.model_adapt_bound
             args = (ad.snapshot(), self._b)
             if self.offload is None:
                 fit, old = self._adapt_fit(*args)
@@ -551,12 +555,16 @@ class PendubotController:
         self._rollout_retry = t + ROLLOUT_RETRY
         return False
 
+    def _swing_energy(self, E_sp: float, cfg) -> float:
+        """The energy swing-up's target before its learnt offset: setpoint + margin."""
+        return E_sp + cfg.energy_margin * self.E_top
+
     def _swingup(self, t, x, E, E_sp, b: _Built) -> float:
         cfg = b.cfg
         if cfg.swingup_method == "energy" and b.kind == "top":
             self._phase = "swing"
             b.energy_sw.q1f = b.sp_q1
-            return b.energy_sw(t, x, E, E_sp + cfg.energy_margin * self.E_top)[0]
+            return b.energy_sw(t, x, E, self._swing_energy(E_sp, cfg))[0]
         if cfg.swingup_method == "lyapunov":
             self._phase = "swing"
             b.lyap.q1f = b.sp_q1
