@@ -137,6 +137,24 @@ def test_a_rig_that_is_its_parameter_file_keeps_the_nominal_design(rig, fits):
     assert np.array_equal(on["u"], off["u"])          # bit for bit the same run
 
 
+
+@pytest.mark.parametrize("jitter", [0.0005, 0.001])
+def test_a_nominal_rig_with_the_graphs_transport_jitter_adopts_nothing(jitter):
+    # the graph's transport delays vary (here: exponential, mean 0.5-1 ms on every sample,
+    # command and tick). On Block's rig that moved theta2/theta5 up to 12 % in 1 s of
+    # swing-up at a textbook standard error of 1.5 %: 3 of these 12 runs adopted a wrong model
+    # (make demo once adopted 0.8 x). The jackknife standard error keeps them all nominal.
+    rig = "block1996_energy"    # quanser_mck and kourtikakis2014 catch before the first fit
+    p = load_plant(rig)
+    fits = 0
+    for seed in range(6):
+        ctl = _controller(rig)
+        sim.run(p, ctl, x0=(0.01 * (seed % 3 - 1), 0.0, 0.0, 0.0), T=2.5, seed=seed,
+                jitter=jitter)
+        fits += ctl.adapter.fits
+        assert ctl.adaptations == 0, (seed, np.array(ctl.model.theta) / np.array(p.theta))
+    assert fits >= 6                          # every run did fit, and kept the nominal design
+
 class _Deferred:
     """What the node does with ctl.offload: run the work after the step has returned."""
 
