@@ -109,3 +109,43 @@ def test_disturbances_scale_with_the_rigs_gravity_torque():
     assert p.input_noise * quanser.input_gain == pytest.approx(
         0.05 * block.u_max * block.input_gain * g(quanser) / g(block))
     assert p.input_noise < 0.1 * 0.05 * quanser.u_max
+
+
+@pytest.mark.parametrize("rig,target,criterion,level", [
+    ("block1996_energy", "top", "nominal", 0.0),       # settles: ends early, succeeds
+    ("quanser_mck", "mid", "theta2", 0.25),            # settles at mid
+    ("kourtikakis2014", "top", "theta3", 0.25),        # fails: never settles
+    ("block1996_energy", "top", "pulses", 1.0),        # not before its last pulse
+    ("block1996_energy", "top", "vel_noise", 0.05)])   # random to the end: never stops
+def test_a_run_ends_early_only_once_settled_and_with_the_full_runs_outcome(
+        rig, target, criterion, level):
+    from pendubot_bringup.bench import robustness as rb
+
+    job = (rig, target, criterion, level, 0, 10.0, {"rate": 500.0}, "graph")
+    early, full = rb.run_point(job + (True,)), rb.run_point(job + (False,))
+    assert early["error"] is None and full["settled_at"] is None
+    assert early["success"] == full["success"]
+    if criterion == "vel_noise" or not full["success"]:
+        assert early["settled_at"] is None
+    else:
+        assert early["settled_at"] is not None and early["settled_at"] < 9.0
+    if criterion == "pulses" and early["settled_at"] is not None:
+        pert, _ = rb.make_perturbation(load_plant(rig), criterion, level, random.Random(
+            __import__("zlib").crc32(f"{rig}|{target}|{criterion}|{level}|0".encode())), 10.0, None)
+        assert early["settled_at"] > max(tc for tc, _, _ in pert.pulses)
+
+
+def test_settled_waits_while_the_error_grows():
+    pert = perturb.Perturbation()
+    s = perturb.Settled((math.pi, 0.0), pert, q_tol=0.05, dq_tol=0.5, hold=0.5)
+    # an error that keeps growing (slowly, and within the tolerance all along): never settled
+    grow = [s(0.002 * k, (math.pi + 1e-3 * 1.02 ** (0.01 * k), 0.0, 0.0, 0.0), "balance")
+            for k in range(400)]
+    assert not any(grow)
+    s = perturb.Settled((math.pi, 0.0), pert, q_tol=0.05, dq_tol=0.5, hold=0.5)
+    steady = [s(0.002 * k, (math.pi + 1e-3 * math.cos(0.3 * k), 0.0, 0.0, 0.0), "balance")
+              for k in range(400)]
+    assert any(steady) and not any(steady[:250])   # after 0.5 s of it, not before
+    # swinging up (or a noisy path) never counts
+    s = perturb.Settled((math.pi, 0.0), perturb.Perturbation(input_noise=0.1))
+    assert not any(s(0.002 * k, (math.pi, 0.0, 0.0, 0.0), "balance") for k in range(2000))

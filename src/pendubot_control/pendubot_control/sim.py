@@ -50,7 +50,8 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
         sample_period: Optional[float] = None, meas_delay: float = MEAS_DELAY,
         input_delay: float = INPUT_DELAY, phase: float = 0.0, extra_delay: float = 0.0,
         jitter: float = 0.0, drop: float = 0.0, seed: Optional[int] = None,
-        actuator=None, velocity_noise: float = 0.0):
+        actuator=None, velocity_noise: float = 0.0,
+        stop: Optional[Callable] = None):
     """Simulate T s (see the module docstring). ``events(t, ctl)`` is called before each
     control step (change setpoints, modes ...). ``plant_true`` (default plant) is the
     simulated plant, for model-mismatch runs. ``extra_delay``: a measurement delay NOT shown
@@ -59,8 +60,11 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
     and on every timer tick (scheduling on a loaded machine; arrival order kept); ``drop``:
     probability that a sample is lost (best-effort QoS); ``velocity_noise``: std (rad/s) of
     Gaussian noise on the measured velocities (with ``measured_velocity``); ``seed`` for all.
+    ``stop(t, x, mode)`` (optional), asked after each control step with the true state:
+    True ends the run there (``stopped`` = t; the robustness bench's settled runs).
     Returns dict of arrays t (control step times), x (true state at each step), x_hat, u
-    (commanded), mode; x_end (the state at T, or where the run diverged), diverged, T."""
+    (commanded), mode; x_end (the state at T, or where the run diverged or stopped),
+    diverged, stopped (None unless ``stop`` ended it), T."""
     import random
 
     rnd = random.Random(seed)
@@ -101,8 +105,10 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
         arr = te + input_delay + late()
         c_arr.append(max(arr, c_arr[-1] if c_arr else arr))
         c_val.append(r.u)
+        return stop is not None and stop(te, x, r.mode)
 
     n_end = int(math.floor(T / h + 1e-9))
+    stopped = None
     for n in range(n_end + 1):
         tn = n * h
         if n % n_pub == 0 and not (drop > 0 and rnd.random() < drop):
@@ -129,16 +135,22 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
                 latest = s_val[si]
                 si += 1
                 if trig.sample(latest[0]):
-                    control_step(te)
+                    if control_step(te):
+                        stopped = te
                     t_timer = te + trig.Ts + late()  # the node resets its timer
             else:
-                if latest is not None and trig.timer():
-                    control_step(te)
+                if latest is not None and trig.timer() and control_step(te):
+                    stopped = te
                 if trig.mode == "timer":
                     k_tick += 1
                     t_timer = phase + k_tick * trig.Ts + late()
                 else:
                     t_timer = te + trig.Ts + late()
+            if stopped is not None:
+                break
+        if stopped is not None:
+            diverged = False
+            break
         picked = False
         while ci < len(c_arr) and c_arr[ci] <= tn + 1e-12:
             u_applied = min(max(c_val[ci], -umax), umax)
@@ -157,7 +169,7 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
         diverged = False
     return {"t": np.array(ts), "x": np.array(X).reshape(-1, 4),
             "x_hat": np.array(XH).reshape(-1, 4), "u": np.array(U), "mode": modes,
-            "x_end": x, "diverged": diverged, "T": T}
+            "x_end": x, "diverged": diverged, "stopped": stopped, "T": T}
 
 
 def synchronous(plant, ctl, **kw):

@@ -122,7 +122,7 @@ def cmd_robustness(a) -> int:
     if a.criteria:
         kw["criteria"] = a.criteria.split(",")
     res = robustness.sweep(a.runs_per_point, a.workers, a.seconds, _kv(a.set),
-                           timing=a.timing, **kw)
+                           timing=a.timing, full_runs=a.full_runs, **kw)
     summary = robustness.summarise(res["results"])
     files = robustness.plot(summary, a.plot_dir) if a.plot_dir else []
     text = robustness_table(summary)
@@ -130,6 +130,9 @@ def cmd_robustness(a) -> int:
              f"{res['wall_s']:.1f} s "
              f"(CPU {res['cpu_s']:.1f} s; target < 120 s: "
              f"{'MET' if res['wall_s'] < 120 else 'NOT MET'}); plots: {a.plot_dir or '-'}")
+    text += (f"\n{res['settled_early']} runs settled at the target before {a.seconds:g} s and "
+             f"ended there" + (" (--full-runs: none ended early)" if a.full_runs else
+                               " (--full-runs simulates every second)"))
     errs = [r for r in res["results"] if r["error"]]
     if errs:
         text += f"\n{len(errs)} runs raised, e.g. {errs[0]['rig']} {errs[0]['criterion']} " \
@@ -138,7 +141,10 @@ def cmd_robustness(a) -> int:
                        "scores": {f"{k[0]}/{k[1]}": v for k, v in summary["scores"].items()},
                        "overall": summary["overall"]},
            "wall_s": res["wall_s"], "runs": res["runs"], "config": res["config"],
-           "timing": a.timing, "plots": files}
+           "timing": a.timing, "full_runs": a.full_runs,
+           "settled_early": res["settled_early"], "plots": files,
+           "outcomes": [[r["rig"], r["target"], r["criterion"], r["level"], r["run"],
+                         r["success"]] for r in res["results"]]}
     _emit("robustness", text, out, a.json)
     return 0
 
@@ -197,6 +203,9 @@ def main(argv=None) -> int:
     p.add_argument("--timing", choices=("graph", "synchronous"), default="graph",
                    help="graph: the ROS graph's sampling and transport (sim.run, default); "
                         "synchronous: sampled at the controller rate, no delays (faster)")
+    p.add_argument("--full-runs", action="store_true",
+                   help="simulate every run to the end (by default a run that has settled "
+                        "at its target for good ends there: perturb.Settled)")
     p = add("timing", cmd_timing, "swing-up success under randomised graph timing (pure, parallel)")
     p.add_argument("--plants", default="block1996_energy,kourtikakis2014,quanser_mck")
     p.add_argument("--rates", default="200,500,1250")

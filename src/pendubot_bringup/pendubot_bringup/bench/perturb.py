@@ -152,25 +152,81 @@ class PathActuator:
         return self._y
 
 
+class Settled:
+    """``sim.run``'s ``stop``: the run has settled at the target for good, so the rest of it
+    need not be simulated (the robustness bench: most of a sweep's time is spent holding an
+    arm that has long been balanced).
+
+    Only where nothing random or scheduled is left to come: no velocity or input noise, and
+    after the last pulse. Settled = in balance, within ``q_tol`` rad and ``dq_tol`` rad/s
+    of ``x_sp`` (true state; success allows 0.35 rad and 1 rad/s; the encoder quantisation
+    keeps a balanced arm in a limit cycle of about 0.01 rad and 0.3 rad/s) for ``hold`` s, and the largest error of the last half of that
+    not above the first half's (a slowly growing mode is not settled). What is left then is
+    a deterministic closed loop at a stable equilibrium: it stays there (the mode logic
+    cannot leave balance from within ``q_tol``, the adaptation fits only while swinging up,
+    and the setpoint is fixed); ``bench robustness --full-runs`` simulates every second to
+    check (docs/benchmarks.md: the same 740 outcomes)."""
+
+    def __init__(self, x_sp, pert: "Perturbation", q_tol: float = 0.05, dq_tol: float = 0.5,
+                 hold: float = 0.5):
+        self.x_sp = (float(x_sp[0]), float(x_sp[1]))
+        self.q_tol, self.dq_tol, self.hold = q_tol, dq_tol, hold
+        random_path = pert.vel_noise is not None or pert.input_noise > 0
+        self.t_from = (math.inf if random_path else
+                       max((tc + 4.0 * w for tc, _, w in pert.pulses), default=0.0))
+        self._since = None   # start of the current settled stretch
+        self._hist: list = []  # (t, error) within it
+
+    def __call__(self, t: float, x, mode: str) -> bool:
+        if t < self.t_from:
+            return False
+        e = max(abs(math.remainder(x[0] - self.x_sp[0], 2 * math.pi)),
+                abs(math.remainder(x[1] - self.x_sp[1], 2 * math.pi)))
+        if mode != "balance" or e >= self.q_tol or max(abs(x[2]), abs(x[3])) >= self.dq_tol:
+            self._since = None
+            self._hist = []
+            return False
+        if self._since is None:
+            self._since = t
+        self._hist.append((t, e))
+        if t - self._since < self.hold:
+            return False
+        mid = t - 0.5 * self.hold
+        first = max(v for tk, v in self._hist if tk < mid)
+        last = max(v for tk, v in self._hist if tk >= mid)
+        if last <= first:
+            return True
+        # growing: keep only the second half and look again later
+        self._hist = [(tk, v) for tk, v in self._hist if tk >= mid]
+        self._since = mid
+        return False
+
+
 def run(plant, ctl, pert: Perturbation, x0=(0.0, 0.0, 0.0, 0.0), T: float = 10.0,
-        h_max: float = 1e-3, seed: int = 0, timing: str = "graph"):
+        h_max: float = 1e-3, seed: int = 0, timing: str = "graph", settle_stop: bool = False):
     """Closed loop with the perturbation (``sim.run``; see the module docstring; timing
     'synchronous': ``sim.synchronous``, sampled at the controller rate without transport
-    delays). Returns sim.run's dict (t, x, u, mode at each control step, x_end, diverged, T)."""
+    delays). ``settle_stop``: end the run once it has ``Settled`` at the controller's
+    setpoint. Returns sim.run's dict (t, x, u, mode at each control step, x_end, diverged,
+    stopped, T)."""
     from pendubot_control import sim
 
     loop = {"graph": sim.run, "synchronous": sim.synchronous}[timing]
+    stop = Settled(ctl.setpoint[0], pert) if settle_stop else None
     return loop(plant, ctl, x0=x0, T=T, h_max=h_max, plant_true=pert.plant_true,
-                   measured_velocity=pert.vel_noise is not None,
-                   velocity_noise=pert.vel_noise or 0.0, extra_delay=pert.delay, seed=seed,
-                   actuator=PathActuator(pert, seed))
+                measured_velocity=pert.vel_noise is not None,
+                velocity_noise=pert.vel_noise or 0.0, extra_delay=pert.delay, seed=seed,
+                actuator=PathActuator(pert, seed), stop=stop)
 
 
 def success(res, x_sp, tol_q: float = 0.35, tol_dq: float = 1.0, hold: float = 0.5) -> bool:
     """Ends within tol_q (both wrapped angles) and tol_dq (both velocities) of the target,
-    and stays there for the last ``hold`` s of the run."""
+    and stays there for the last ``hold`` s of the run (of what was simulated, for a run
+    that ``Settled`` early: it has been within far tighter bounds for longer)."""
     t, X = res["t"], res["x"]
-    if res["diverged"] or len(t) == 0 or t[-1] < res["T"] - hold:
+    if res["diverged"] or len(t) == 0:
+        return False
+    if res.get("stopped") is None and t[-1] < res["T"] - hold:
         return False
     t_end = t[-1]
     for tk, xk in zip(reversed(t), reversed(X)):

@@ -131,6 +131,7 @@ def run_point(job) -> Dict:
     """One run (picklable job tuple); returns a result dict."""
     rig, target, criterion, level, run_idx, T, base_cfg = job[:7]
     timing = job[7] if len(job) > 7 else "graph"
+    settle_stop = job[8] if len(job) > 8 else True
     seed = zlib.crc32(f"{rig}|{target}|{criterion}|{level}|{run_idx}".encode())
     rng = random.Random(seed)
     t0 = time.perf_counter()
@@ -145,24 +146,29 @@ def run_point(job) -> Dict:
         cfg.update(extra)
         ctl = _controller(rig, cfg)
         x0 = (rng.gauss(0.0, 0.02), rng.gauss(0.0, 0.02), 0.0, 0.0)
-        res = perturb.run(plant, ctl, pert, x0=x0, T=T, seed=seed, timing=timing)
+        res = perturb.run(plant, ctl, pert, x0=x0, T=T, seed=seed, timing=timing,
+                          settle_stop=settle_stop)
         x_sp = ctl.setpoint[0]
         ok = perturb.success(res, x_sp)
         xe = res["x_end"]
+        stopped = res["stopped"]
         err = None
     except Exception as exc:  # a perturbed plant can be invalid (e.g. D not pos. def.)
-        ok, xe, err = False, None, f"{type(exc).__name__}: {exc}"
+        ok, xe, stopped, err = False, None, None, f"{type(exc).__name__}: {exc}"
     return {"rig": rig, "target": target, "criterion": criterion, "level": level,
             "run": run_idx, "success": bool(ok), "x_end": list(xe) if xe else None,
-            "error": err, "seconds": time.perf_counter() - t0}
+            "settled_at": stopped, "error": err, "seconds": time.perf_counter() - t0}
 
 
 def sweep(runs_per_point: int = 2, workers: int = 2, T: float = 10.0,
           config: Optional[Dict] = None, rigs=SEED_RIGS, targets=TARGETS,
-          physical_rigs=PHYSICAL_RIGS, criteria=None, timing: str = "graph") -> Dict:
+          physical_rigs=PHYSICAL_RIGS, criteria=None, timing: str = "graph",
+          full_runs: bool = False) -> Dict:
+    """Every point ``runs_per_point`` times. A run that has ``perturb.Settled`` at its
+    target ends there unless ``full_runs`` (same outcomes, a fraction of the time)."""
     base = {"rate": 500.0}
     base.update(config or {})
-    jobs = [(r, t, c, lv, i, T, base, timing)
+    jobs = [(r, t, c, lv, i, T, base, timing, not full_runs)
             for (r, t, c, lv) in points(rigs, targets, physical_rigs, criteria)
             for i in range(runs_per_point)]
     t0 = time.perf_counter()
@@ -173,7 +179,8 @@ def sweep(runs_per_point: int = 2, workers: int = 2, T: float = 10.0,
             results = list(ex.map(run_point, jobs, chunksize=4))
     wall = time.perf_counter() - t0
     return {"results": results, "wall_s": wall, "runs": len(jobs), "workers": workers,
-            "config": base, "T": T, "timing": timing,
+            "config": base, "T": T, "timing": timing, "full_runs": full_runs,
+            "settled_early": sum(r["settled_at"] is not None for r in results),
             "cpu_s": sum(r["seconds"] for r in results)}
 
 
