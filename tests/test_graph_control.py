@@ -38,9 +38,6 @@ def test_swingup_and_balance(ros_env, plant, target):
     assert not s['dead'], err[-3000:]
     assert s['balanced'], f'{json.dumps(s)}\n{err[-3000:]}'
     assert s['swingup_s'] is not None and s['swingup_s'] <= 5.0, json.dumps(s)
-    # model_adapt is on by default; a rig that is its parameter file keeps the file's design
-    # (the nominal block rig once adopted theta2/theta5 at 0.8 x in the graph)
-    assert 'model adapted' not in err, err[-3000:]
 
 
 @RERUN_ON_LOAD

@@ -101,12 +101,14 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     _P("prediction_step", 0.002, "double",
        "RK4 step of the delay-compensation prediction, s", range=(1e-5, 0.05, 0.0)),
     # --- model adaptation ----------------------------------------------------------------
-    _P("model_adapt", True, "bool",
+    _P("model_adapt", False, "bool",
        "re-identify theta1..theta5 from the swing-up (energy method, thesis 4.2) and, when "
        "the fit moves some theta_i by more than model_adapt_threshold, redesign everything "
        "model-based on it (balance gain, catch region, prediction, swing-up energy); reset "
-       "goes back to the parameter file's plant (pendubot_control.adaptation). false keeps "
-       "the parameter file's design (a course, comparable runs)"),
+       "goes back to the parameter file's plant (pendubot_control.adaptation). Off by "
+       "default: in the ROS graph a 1 s fit on the nominal block rig (200 Hz) is still "
+       "sometimes significant and wrong (theta2/theta5 0.82-0.87 x); for a rig known to "
+       "differ from its file"),
     _P("model_adapt_after", 1.0, "double",
        "model adaptation: s of swing-up before the first fit (the record must hold some "
        "swings)", range=(0.2, 10.0, 0.0)),
