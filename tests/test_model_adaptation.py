@@ -60,7 +60,7 @@ def test_energy_fit_recovers_the_true_theta_from_one_second_of_swing_up(rig, ind
     se = np.array(stats["se_rel"])
     assert err.max() < tol, err             # the mismatch was 12.5-25 % on one theta
     # the errors are what the fit says they may be (Block's rig after 1 s: theta2 and
-    # theta5 together are poorly excited, +-6 % at a 3-4 % standard error)
+    # theta5 together are poorly excited, up to +-12 % at an 8-14 % standard error)
     assert np.all(err < 3.0 * se + 0.01), (err, se)
     assert 0.0 <= stats["alpha"] <= 1.0 and stats["energy_rel"] < 0.05
 

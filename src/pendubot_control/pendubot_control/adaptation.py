@@ -136,8 +136,8 @@ class ModelAdapter:
                                     f"{self.max_residual}")
             else:
                 # significant changes only: a poorly excited direction (theta2 and theta5
-                # together on Block's rig after 1 s: +-6 % at a 3.6 % standard error) must
-                # not replace the parameter file
+                # together on Block's rig after 1 s: up to +-12 % at an 8-14 % jackknife
+                # standard error) must not replace the parameter file
                 m = np.asarray(model_theta, float)
                 sig = np.abs(th - m) > SIGNIFICANCE * np.asarray(stats["se_rel"]) * th
                 change = float(np.max(np.where(sig, np.abs(th / m - 1.0), 0.0)))
