@@ -71,6 +71,11 @@ def test_energy_method_recovers_theta(name):
     assert _max_err(errs, idn.THETA_NAMES) < 0.02
     assert res.stats["rms_q1"] < 0.01 and res.stats["rms_q2"] < 0.01
     assert res.q_sim.shape == d["q"].shape
+    # the reported standard errors cover the actual errors, and are not vacuous
+    err = np.abs(res.theta - np.asarray(p.theta))
+    assert np.all(err < 3.0 * res.std_errors + 1e-4 * np.asarray(p.theta)), (err, res.std_errors)
+    assert np.all(res.std_errors < 0.05 * np.asarray(p.theta)), res.std_errors
+    assert "+-" in res.summary() and "jackknife" in res.summary()
 
 
 @pytest.mark.parametrize("name", ["block1996_energy", "quanser_mck"])

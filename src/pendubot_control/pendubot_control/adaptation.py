@@ -177,41 +177,15 @@ def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float =
         raise ValueError(f"record too short: {len(a)} windows")
     A = np.column_stack([DL[b] - DL[a], -((Wa[b] - Wa[a]) - (Wb[b] - Wb[a]))])
     rhs = Wb[b] - Wb[a]
-    scale = np.sqrt(np.sum(A * A, axis=0))
-    scale[scale == 0] = 1.0
+    scale = identification.column_scale(A)
     sol = lsq_linear(A / scale, rhs, bounds=([0.0] * 6, [np.inf] * 5 + [scale[5]]))
     x = sol.x / scale
     resid = A @ x - rhs
     th = x[:5].copy()
     if th[0] * th[1] <= th[2] ** 2:
         th[2] = 0.99 * math.sqrt(th[0] * th[1])
-    se = jackknife_se(A / scale, rhs) / scale
+    se = identification.jackknife_se(A / scale, rhs) / scale
     stats = {"rows": int(len(rhs)), "alpha": float(x[5]),
              "energy_rel": float(np.linalg.norm(resid) / max(np.linalg.norm(rhs), 1e-300)),
              "se_rel": [float(v) for v in se[:5] / np.maximum(th, 1e-300)]}
     return th, stats
-
-
-# contiguous blocks of windows the jackknife leaves out in turn
-JACKKNIFE_BLOCKS = 8
-
-
-def jackknife_se(A: np.ndarray, rhs: np.ndarray, blocks: int = JACKKNIFE_BLOCKS) -> np.ndarray:
-    """Delete-a-block jackknife standard errors of the least-squares solution of A x = rhs,
-    leaving out each of ``blocks`` contiguous blocks of rows in turn:
-        se_i^2 = (K - 1) / K * sum_k (x_(k),i - mean_k x_(k),i)^2.
-    Why not the textbook sigma^2 (A'A)^-1: the rows are windows that overlap 4 x, and their
-    errors are not noise but the smoothed velocities' error, which follows the trajectory.
-    On Block's rig (200 Hz) with the graph's transport jitter, 1 s of swing-up put theta2
-    and theta5 12 % off at a textbook standard error of 1.5 %; the jackknife says 8-14 %
-    there, and still 1-3 % where the record does pin a theta down. The replicates are
-    unbounded least squares (the bounds of the fit are rarely active)."""
-    n = len(rhs)
-    K = max(2, min(blocks, n))
-    edges = np.linspace(0, n, K + 1).astype(int)
-    reps = []
-    for k in range(K):
-        keep = np.r_[0:edges[k], edges[k + 1]:n]
-        reps.append(np.linalg.lstsq(A[keep], rhs[keep], rcond=None)[0])
-    reps = np.array(reps)
-    return np.sqrt((K - 1) / K * np.sum((reps - reps.mean(axis=0)) ** 2, axis=0))

@@ -199,12 +199,44 @@ def energy_system(run: Run, gravity: float, *, friction: bool = False,
     return A, rhs
 
 
-def _nnls_scaled(A: np.ndarray, b: np.ndarray):
-    from scipy.optimize import nnls
+def column_scale(A: np.ndarray) -> np.ndarray:
+    """Column norms of A (1 for a zero column): the fits solve on A / scale."""
     scale = np.sqrt(np.sum(A * A, axis=0))
     scale[scale == 0] = 1.0
+    return scale
+
+
+def _nnls_scaled(A: np.ndarray, b: np.ndarray):
+    """(x, rnorm, scale): non-negative least squares on the normalised columns."""
+    from scipy.optimize import nnls
+    scale = column_scale(A)
     x, rnorm = nnls(A / scale, b)
-    return x / scale, rnorm
+    return x / scale, rnorm, scale
+
+
+# contiguous blocks of windows the jackknife leaves out in turn
+JACKKNIFE_BLOCKS = 8
+
+
+def jackknife_se(A: np.ndarray, rhs: np.ndarray, blocks: int = JACKKNIFE_BLOCKS) -> np.ndarray:
+    """Delete-a-block jackknife standard errors of the least-squares solution of A x = rhs,
+    leaving out each of ``blocks`` contiguous blocks of rows in turn:
+        se_i^2 = (K - 1) / K * sum_k (x_(k),i - mean_k x_(k),i)^2.
+    Why not the textbook sigma^2 (A'A)^-1: the rows are windows that overlap 4 x, and their
+    errors are not noise but the smoothed velocities' error, which follows the trajectory.
+    On Block's rig (200 Hz) with the graph's transport jitter, 1 s of swing-up put theta2
+    and theta5 12 % off at a textbook standard error of 1.5 % (adaptation.energy_fit);
+    the jackknife says 8-14 % there, and still 1-3 % where the record does pin a theta
+    down. The replicates are unbounded least squares (the fits' bounds are rarely active)."""
+    n = len(rhs)
+    K = max(2, min(blocks, n))
+    edges = np.linspace(0, n, K + 1).astype(int)
+    reps = []
+    for k in range(K):
+        keep = np.r_[0:edges[k], edges[k + 1]:n]
+        reps.append(np.linalg.lstsq(A[keep], rhs[keep], rcond=None)[0])
+    reps = np.array(reps)
+    return np.sqrt((K - 1) / K * np.sum((reps - reps.mean(axis=0)) ** 2, axis=0))
 
 
 # ---------------------------------------------------------------------------------------
@@ -218,7 +250,9 @@ class FitResult:
     (a Plant built on the reference plant's rig data with the fitted values), method,
     stats (dict: rms_q1, rms_q2 [rad] of the re-simulation, energy_rms/energy_rel for the
     energy method, cost, nfev, ...), t (N,), q (N, 2) measured, q_sim (N, 2) re-simulated,
-    u (N,), segments (list of (start, stop) sample indices of the re-simulation)."""
+    u (N,), segments (list of (start, stop) sample indices of the re-simulation);
+    std_errors: the parameters' standard errors in the order of ``params`` (energy method:
+    ``jackknife_se`` over its windows; None otherwise)."""
 
     method: str
     theta: np.ndarray
@@ -235,6 +269,7 @@ class FitResult:
     segments: List[Tuple[int, int]] = field(default_factory=list)
     friction_eps: float = 0.01
     notes: List[str] = field(default_factory=list)
+    std_errors: Optional[np.ndarray] = None
 
     @property
     def params(self) -> Dict[str, float]:
@@ -259,13 +294,20 @@ class FitResult:
     def summary(self) -> str:
         lines = [f"method: {self.method}" + (" (with friction)" if self.friction else "")]
         unit = self.plant.input_unit
-        for n, v in zip(THETA_NAMES, self.theta):
+        se = list(self.std_errors) if self.std_errors is not None else []
+
+        def pm(i: int) -> str:
+            return f" +- {se[i]:.2g}" if i < len(se) else ""
+
+        for i, (n, v) in enumerate(zip(THETA_NAMES, self.theta)):
             u = f"{unit}*s^2" + ("/m" if n in ("theta4", "theta5") else "")
-            lines.append(f"  {n:7s} = {v:.6g} {u}")
+            lines.append(f"  {n:7s} = {v:.6g}{pm(i)} {u}")
         if self.friction:
-            for n, v in zip(FRICTION_NAMES, np.r_[self.fv, self.fc]):
+            for i, (n, v) in enumerate(zip(FRICTION_NAMES, np.r_[self.fv, self.fc]), start=5):
                 u = f"{unit}*s/rad" if n.startswith("fv") else unit
-                lines.append(f"  {n:7s} = {v:.6g} {u}")
+                lines.append(f"  {n:7s} = {v:.6g}{pm(i)} {u}")
+        if se:
+            lines.append("  (+- : jackknife standard errors over the energy windows)")
         lines.append(f"  gravity = {self.gravity:.6g} m/s^2")
         for k, v in self.stats.items():
             lines.append(f"  {k} = {v:.6g}" if isinstance(v, float) else f"  {k} = {v}")
@@ -361,7 +403,8 @@ def energy_method(run: Run, *, gravity: float = 9.81, friction: bool = False,
         prepare(run, sg_window)
     A, b = energy_system(run, gravity, friction=friction, friction_eps=friction_eps,
                          window=window, stride=stride)
-    x, rnorm = _nnls_scaled(A, b)
+    x, rnorm, scale = _nnls_scaled(A, b)
+    std_errors = jackknife_se(A / scale, b) / scale
     theta = x[:5]
     fv = x[5:7] if friction else np.zeros(2)
     fc = x[7:9] if friction else np.zeros(2)
@@ -378,7 +421,8 @@ def energy_method(run: Run, *, gravity: float = 9.81, friction: bool = False,
     plant = _plant_with(base, th, fv, fc, eps=friction_eps)
     res = FitResult(method="energy", theta=th, fv=np.asarray(fv), fc=np.asarray(fc),
                     gravity=gravity, friction=friction, plant=plant, stats=stats, t=run.t,
-                    q=run.q, u=run.u, friction_eps=friction_eps, notes=notes)
+                    q=run.q, u=run.u, friction_eps=friction_eps, notes=notes,
+                    std_errors=std_errors)
     if resim:
         bounds = segment_bounds(len(run.t), run.Ts, segment)
         res.q_sim = resimulate(plant, run.u, run.Ts, _initial_states(run, bounds), bounds)
