@@ -60,10 +60,14 @@ def test_graph_adapts_to_a_rig_that_is_not_its_parameter_file(ros_env, tmp_path)
     assert not s['dead'], err[-3000:]
     assert s['balanced'], f'{json.dumps(s)}\n{err[-3000:]}'
     # the controller's log (children log to stderr without --record): what it adopted
-    adopted = re.findall(r'model adapted \((\d+)\): theta / plant file \[([^\]]+)\]', err)
+    adopted = re.findall(r'model adapted \((\d+)\): theta / plant file \[([^\]]+)\].*?'
+                         r'standard errors \[([^\]]+)\] %', err)
     assert adopted, err[-3000:]
     ratio = [float(v) for v in adopted[-1][1].split(',')]
-    assert abs(ratio[2] / 0.75 - 1.0) < 0.05, adopted
+    se3 = float(adopted[-1][2].split(',')[2]) / 100.0
+    # as accurate as the fit says (tests/test_model_adaptation.py: within 3 standard errors
+    # + 1 %), and within 10 % whatever it says (2-5 % in the runs seen)
+    assert abs(ratio[2] / 0.75 - 1.0) < min(0.10, 3.0 * se3 + 0.01), adopted
 
 
 @RERUN_ON_LOAD

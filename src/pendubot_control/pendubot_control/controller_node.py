@@ -273,7 +273,8 @@ class ControllerNode(Node):
         ratio = [round(a / b, 3) for a, b in zip(self.ctl.model.theta, self.plant.theta)]
         self.get_logger().info(
             f"model adapted ({self._adaptations}): theta / plant file {ratio}, from "
-            f"{fit.samples} samples (energy residual {fit.stats['energy_rel']:.3f}); balance "
+            f"{fit.samples} samples (energy residual {fit.stats['energy_rel']:.3f}, standard "
+            f"errors {[round(100 * v, 1) for v in fit.stats['se_rel']]} %); balance "
             f"gain {[round(v, 3) for v in self.ctl.setpoint_gain]}")
 
 
