@@ -178,13 +178,14 @@ def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float =
     A = np.column_stack([DL[b] - DL[a], -((Wa[b] - Wa[a]) - (Wb[b] - Wb[a]))])
     rhs = Wb[b] - Wb[a]
     scale = identification.column_scale(A)
-    sol = lsq_linear(A / scale, rhs, bounds=([0.0] * 6, [np.inf] * 5 + [scale[5]]))
+    As = A / scale
+    sol = lsq_linear(As, rhs, bounds=([0.0] * 6, [np.inf] * 5 + [scale[5]]))
     x = sol.x / scale
     resid = A @ x - rhs
     th = x[:5].copy()
     if th[0] * th[1] <= th[2] ** 2:
         th[2] = 0.99 * math.sqrt(th[0] * th[1])
-    se = identification.jackknife_se(A / scale, rhs) / scale
+    se = identification.jackknife_se(As, rhs) / scale
     stats = {"rows": int(len(rhs)), "alpha": float(x[5]),
              "energy_rel": float(np.linalg.norm(resid) / max(np.linalg.norm(rhs), 1e-300)),
              "se_rel": [float(v) for v in se[:5] / np.maximum(th, 1e-300)]}

@@ -152,6 +152,12 @@ class PathActuator:
         return self._y
 
 
+def angle_error(x, x_sp) -> float:
+    """The larger of the two wrapped angle errors |q_i - q_sp_i| (rad)."""
+    return max(abs(math.remainder(x[0] - x_sp[0], 2 * math.pi)),
+               abs(math.remainder(x[1] - x_sp[1], 2 * math.pi)))
+
+
 class Settled:
     """``sim.run``'s ``stop``: the run has settled at the target for good, so the rest of it
     need not be simulated (the robustness bench: most of a sweep's time is spent holding an
@@ -160,8 +166,9 @@ class Settled:
     Only where nothing random or scheduled is left to come: no velocity or input noise, and
     after the last pulse. Settled = in balance, within ``q_tol`` rad and ``dq_tol`` rad/s
     of ``x_sp`` (true state; success allows 0.35 rad and 1 rad/s; the encoder quantisation
-    keeps a balanced arm in a limit cycle of about 0.01 rad and 0.3 rad/s) for ``hold`` s, and the largest error of the last half of that
-    not above the first half's (a slowly growing mode is not settled). What is left then is
+    keeps a balanced arm in a limit cycle of about 0.01 rad and 0.3 rad/s) for ``hold`` s,
+    and the largest error of the last half of that not above the first half's (a slowly
+    growing mode is not settled). What is left then is
     a deterministic closed loop at a stable equilibrium: it stays there (the mode logic
     cannot leave balance from within ``q_tol``, the adaptation fits only while swinging up,
     and the setpoint is fixed); ``bench robustness --full-runs`` simulates every second to
@@ -180,8 +187,7 @@ class Settled:
     def __call__(self, t: float, x, mode: str) -> bool:
         if t < self.t_from:
             return False
-        e = max(abs(math.remainder(x[0] - self.x_sp[0], 2 * math.pi)),
-                abs(math.remainder(x[1] - self.x_sp[1], 2 * math.pi)))
+        e = angle_error(x, self.x_sp)
         if mode != "balance" or e >= self.q_tol or max(abs(x[2]), abs(x[3])) >= self.dq_tol:
             self._since = None
             self._hist = []
@@ -232,11 +238,7 @@ def success(res, x_sp, tol_q: float = 0.35, tol_dq: float = 1.0, hold: float = 0
     for tk, xk in zip(reversed(t), reversed(X)):
         if t_end - tk > hold:
             break
-        e1 = abs(math.remainder(xk[0] - x_sp[0], 2 * math.pi))
-        e2 = abs(math.remainder(xk[1] - x_sp[1], 2 * math.pi))
-        if e1 >= tol_q or e2 >= tol_q or abs(xk[2]) >= tol_dq or abs(xk[3]) >= tol_dq:
+        if angle_error(xk, x_sp) >= tol_q or abs(xk[2]) >= tol_dq or abs(xk[3]) >= tol_dq:
             return False
     xe = res["x_end"]
-    e1 = abs(math.remainder(xe[0] - x_sp[0], 2 * math.pi))
-    e2 = abs(math.remainder(xe[1] - x_sp[1], 2 * math.pi))
-    return e1 < tol_q and e2 < tol_q and abs(xe[2]) < tol_dq and abs(xe[3]) < tol_dq
+    return angle_error(xe, x_sp) < tol_q and abs(xe[2]) < tol_dq and abs(xe[3]) < tol_dq
