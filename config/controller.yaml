@@ -17,7 +17,7 @@ controller:
     input_delay: 0.002
     max_prediction: 0.1
     prediction_step: 0.002
-    model_adapt: false
+    model_adapt: true
     model_adapt_after: 1.0
     model_adapt_period: 1.0
     model_adapt_threshold: 0.05

@@ -6,6 +6,7 @@ import math
 import zlib
 import random
 from concurrent.futures import Future
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ import pytest
 from pendubot_bringup.bench import perturb
 from pendubot_bringup.bench import robustness as rb
 from pendubot_control import sim
-from pendubot_control.adaptation import ModelAdapter, energy_fit
+from pendubot_control.adaptation import SIGNIFICANCE, ModelAdapter, energy_fit
 from pendubot_control.parameters import ControllerConfig
 from pendubot_control.state_machine import PendubotController
 from pendubot_model import load_plant
@@ -55,7 +56,7 @@ def test_energy_fit_recovers_the_true_theta_from_one_second_of_swing_up(rig, ind
     rec = _Recorder(ctl)
     sim.run(p, rec, x0=(0.01, 0.0, 0.0, 0.0), T=1.0, plant_true=true, seed=3)
     a = np.array(rec.rows)
-    th, stats = energy_fit(a[:, 0], a[:, 1:3], a[:, 3], p.gravity)
+    th, stats, _ = energy_fit(a[:, 0], a[:, 1:3], a[:, 3], p.gravity)
     err = np.abs(th / np.array(true.theta) - 1.0)
     se = np.array(stats["se_rel"])
     assert err.max() < tol, err             # the mismatch was 12.5-25 % on one theta
@@ -154,6 +155,44 @@ def test_a_nominal_rig_with_the_graphs_transport_jitter_adopts_nothing(jitter):
         fits += ctl.adapter.fits
         assert ctl.adaptations == 0, (seed, np.array(ctl.model.theta) / np.array(p.theta))
     assert fits >= 6                          # every run did fit, and kept the nominal design
+
+
+def test_a_significant_fit_that_predicts_the_motion_worse_is_not_adopted():
+    # the record (stamp, q, effort) of a fit the controller node made in a ROS graph run
+    # (sim, controller, supervisor as processes) on the NOMINAL block1996_energy rig, dumped
+    # from the node: with the jackknife alone its theta4 +5 % at a 1 % standard error was a
+    # significant change beyond model_adapt_threshold (and theta2 / theta5 came out -18 /
+    # -14 %), so the controller adopted it; the parameter file predicts the motion better
+    d = np.load(Path(__file__).parent / "data" / "graph_fit_record.npz")
+    p = load_plant("block1996_energy")
+    ad = ModelAdapter(p)
+    fit = ad.fit((d["t"], d["q"], d["u"]), p.theta)
+    assert fit is not None, ad.last_reason
+    dev = np.abs(np.array(fit.theta) / np.array(p.theta) - 1.0)
+    se = np.array(fit.stats["se_rel"])
+    assert np.any((dev > 0.05) & (dev > SIGNIFICANCE * se)), (dev, se)
+    assert fit.stats["prediction_ratio"] > 1.0
+    assert fit.change == 0.0 and "no better" in ad.last_reason
+
+
+@pytest.mark.parametrize("rig,index,frac", [("block1996_energy", 1, -0.25),
+                                            ("kourtikakis2014", 0, -0.25),
+                                            ("quanser_mck", 4, -0.25)])
+def test_the_fit_of_a_mismatched_rig_predicts_the_motion_better(rig, index, frac):
+    p, true = _mismatched(rig, index, frac)
+    ctl = _controller(rig, model_adapt=False)
+    rec = _Recorder(ctl)
+    sim.run(p, rec, x0=(0.01, 0.0, 0.0, 0.0), T=1.0, plant_true=true, seed=3)
+    a = np.array(rec.rows)
+    ad = ModelAdapter(p)
+    fit = ad.fit((a[:, 0], a[:, 1:3], a[:, 3]), p.theta)
+    assert fit is not None and fit.change > 0.2, ad.last_reason
+    assert fit.stats["prediction_ratio"] < 0.5
+    # and the same check refuses the parameter file's theta against the true one
+    th, stats, run = energy_fit(a[:, 0], a[:, 1:3], a[:, 3], p.gravity)
+    assert not ad._predicts_better(run, p.theta, true.theta, stats)
+    assert stats["prediction_ratio"] > 2.0
+
 
 class _Deferred:
     """What the node does with ctl.offload: run the work after the step has returned."""

@@ -19,8 +19,11 @@ more unknown). A fit is
 accepted only if it is physically sensible (D positive definite, every theta_i within
 ``bound`` of the nominal value, the energy equations fitted to ``max_residual``); the caller
 adopts it when it moves some theta_i by more than ``threshold`` from the model in use AND
-by more than 3 standard errors of the fit, so a rig that is its parameter file keeps the
-nominal design (a poorly excited direction is not a reason to change it).
+by more than 3 standard errors of the fit (a delete-a-block jackknife), AND the fit predicts
+the record's positions better than the model in use (open-loop predictions 0.3 s long from
+the record's own states: the simulation error of thesis sec. 4.3 as a check, not a fit),
+so a rig that is its parameter file keeps the nominal design (neither a poorly excited
+direction nor the smoothed velocities' bias is a reason to change it).
 """
 from __future__ import annotations
 
@@ -39,6 +42,13 @@ from . import identification
 
 # a change counts only beyond this many standard errors of the fit
 SIGNIFICANCE = 3.0
+# ... and only if the fit's position error over the record is at most this fraction of the
+# model in use's (``ModelAdapter._predicts_better``), in predictions PREDICTION_SEGMENT s
+# long (at 0.1 s the initial velocities' error, the same for both models, hid a real theta5
+# -25 % on quanser_mck: 0.86 x; at 0.3 s the fits of the seed rigs with one theta 25 % off
+# predict 0.03-0.43 x, the graph's wrong fits on the nominal block rig 1.05-4.2 x)
+PREDICTION_GAIN = 0.8
+PREDICTION_SEGMENT = 0.3
 
 
 @dataclass
@@ -55,7 +65,8 @@ class ModelAdapter:
 
     def __init__(self, nominal, *, after: float = 1.0, period: float = 1.0,
                  horizon: float = 5.0, window: float = 0.25, bound: float = 0.5,
-                 max_residual: float = 0.1, sg_window: float = 0.05):
+                 max_residual: float = 0.1, sg_window: float = 0.05,
+                 validate_last: float = 2.0):
         self.nominal = nominal
         self.after = after
         self.period = period
@@ -64,6 +75,7 @@ class ModelAdapter:
         self.bound = bound
         self.max_residual = max_residual
         self.sg_window = sg_window
+        self.validate_last = validate_last  # s of the record the prediction check covers
         self.fits = 0       # fits computed (accepted or not) since reset
         self.rejected = 0
         self.last_reason = ""
@@ -121,7 +133,8 @@ class ModelAdapter:
         self.fits += 1
         fit = None
         try:
-            th, stats = energy_fit(t, q, u, self.nominal.gravity, self.window, self.sg_window)
+            th, stats, run = energy_fit(t, q, u, self.nominal.gravity, self.window,
+                                        self.sg_window)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             self.last_reason = f"no fit: {exc}"
         else:
@@ -141,17 +154,51 @@ class ModelAdapter:
                 m = np.asarray(model_theta, float)
                 sig = np.abs(th - m) > SIGNIFICANCE * np.asarray(stats["se_rel"]) * th
                 change = float(np.max(np.where(sig, np.abs(th / m - 1.0), 0.0)))
-                fit = Fit(tuple(float(v) for v in th), change, stats, len(t))
                 self.last_reason = ""
+                if change > 0.0 and not self._predicts_better(run, th, m, stats):
+                    change = 0.0
+                fit = Fit(tuple(float(v) for v in th), change, stats, len(t))
         if fit is None:
             self.rejected += 1
         return fit
 
+    def _predicts_better(self, run, th, model_theta, stats) -> bool:
+        """Whether the fit predicts the record's positions better than the model in use
+        (``identification.prediction_rms``; ``PREDICTION_GAIN``; the ratio goes to
+        ``stats['prediction_ratio']``). The jackknife bounds the equation error's spread,
+        not its bias: on the nominal block rig in the ROS graph, fits 10-18 % off in
+        theta2 / theta5 or 5-8 % off in theta4 came out significant, and each of them
+        predicted the positions 1.05-4 x WORSE than the parameter file; the fits of rigs
+        really 25 % off predict 2-30 x better."""
+        alpha = stats["alpha"]
+        ue = run.u.copy()
+        ue[:-1] = alpha * run.u[:-1] + (1.0 - alpha) * run.u[1:]
+        pred = identification.Run(t=run.t, q=run.q, u=ue, Ts=run.Ts, q_s=run.q_s, dq=run.dq)
+        try:
+            rms = identification.prediction_rms(
+                pred, [self.nominal.replace(theta=tuple(th)),
+                       self.nominal.replace(theta=tuple(model_theta))],
+                segment=PREDICTION_SEGMENT, last=self.validate_last)
+        except (ValueError, ArithmeticError) as exc:
+            self.last_reason = f"prediction check: {exc}"
+            return False
+        # per prediction, then the geometric mean: a few pieces through the chaotic top
+        # diverge for both models and would decide a plain RMS (kourtikakis2014 theta1
+        # -25 %: 0.9 x overall, 0.16 x in the geometric mean)
+        ratio = float(np.exp(np.mean(np.log(np.maximum(rms[0], 1e-300)
+                                            / np.maximum(rms[1], 1e-300)))))
+        stats["prediction_ratio"] = ratio
+        if not ratio <= PREDICTION_GAIN:
+            self.last_reason = (f"the fit predicts the motion no better than the model in use "
+                                f"(position error {ratio:.2f} x)")
+            return False
+        return True
+
 
 def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float = 0.05,
                skip: int = 10):
-    """(theta (5,), stats) from samples t, q (N, 2) and u (N,) = the input in force AT each
-    sample (the samples' effort).
+    """(theta (5,), stats, run) from samples t, q (N, 2) and u (N,) = the input in force AT
+    each sample (the samples' effort); run: the ``identification.Run`` it fitted on.
 
     Thesis eq. 4.8 in windows of ``window`` s (every window / 4), E = DL . theta (4.5) from
     Savitzky-Golay positions and velocities (``identification.prepare``). Between two
@@ -189,4 +236,4 @@ def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float =
     stats = {"rows": int(len(rhs)), "alpha": float(x[5]),
              "energy_rel": float(np.linalg.norm(resid) / max(np.linalg.norm(rhs), 1e-300)),
              "se_rel": [float(v) for v in se[:5] / np.maximum(th, 1e-300)]}
-    return th, stats
+    return th, stats, run

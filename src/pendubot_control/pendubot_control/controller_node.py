@@ -109,6 +109,7 @@ class ControllerNode(Node):
         self._deferred: List = []  # (future, fn, args): work to run after this step
         self.ctl.offload = self._defer
         self._adaptations = 0
+        self._fits = 0
         self.add_on_set_parameters_callback(self._on_set)
         self._sample = None  # (t_stamp_s, stamp_msg, q, dq, recv_latency, u_applied)
         self._idx: Optional[tuple] = None
@@ -221,6 +222,11 @@ class ControllerNode(Node):
             self._adaptations = self.ctl.adaptations
             if self._adaptations:
                 self._log_adaptation()
+        ad = self.ctl.adapter
+        if ad.fits != self._fits:
+            self._fits = ad.fits
+            if ad.last_reason:  # refused, or significant but not adopted (why)
+                self.get_logger().info(f"model fit {ad.fits} not adopted: {ad.last_reason}")
         effort = r.u * self.plant.input_gain
         cmd = EffortCommand()
         cmd.header.stamp = stamp
@@ -274,7 +280,8 @@ class ControllerNode(Node):
         self.get_logger().info(
             f"model adapted ({self._adaptations}): theta / plant file {ratio}, from "
             f"{fit.samples} samples (energy residual {fit.stats['energy_rel']:.3f}, standard "
-            f"errors {[round(100 * v, 1) for v in fit.stats['se_rel']]} %); balance "
+            f"errors {[round(100 * v, 1) for v in fit.stats['se_rel']]} %, position error "
+            f"{fit.stats.get('prediction_ratio', math.nan):.2f} x the model's); balance "
             f"gain {[round(v, 3) for v in self.ctl.setpoint_gain]}")
 
 

@@ -375,6 +375,39 @@ def resimulate(plant: Plant, u: np.ndarray, Ts: float, x0s: Sequence, bounds, su
     return out
 
 
+def prediction_rms(run: Run, plants: Sequence[Plant], *, segment: float = 0.1,
+                   min_step: float = 0.004, last: Optional[float] = None) -> np.ndarray:
+    """Output error of each plant on the record, (plants, pieces): the RMS (rad, both links)
+    of the positions ``resimulate``d over each ``segment``-second piece from the piece's
+    smoothed state (``prepare``), against the measured ones; over the last ``last`` s
+    (None: all).
+    Samples closer than ``min_step`` are merged (positions subsampled, the input averaged
+    over the merged intervals: it is the work that moves the arm), so a 1250 Hz record costs
+    what a 250 Hz one does. The energy method minimises an EQUATION error, whose regressors
+    hold differentiated velocities; this is the simulation error of thesis sec. 4.3 without
+    the optimisation, a check of a fit against what the model in use predicts."""
+    if run.dq is None:
+        prepare(run)
+    n0 = 0 if last is None else max(0, len(run.t) - int(round(last / run.Ts)) - 1)
+    s = max(1, int(round(min_step / run.Ts)))
+    m = (len(run.t) - 1 - n0) // s
+    if m < 4:
+        raise ValueError(f"record too short to predict over: {m} steps")
+    idx = n0 + s * np.arange(m + 1)
+    u = np.r_[run.u[n0:n0 + s * m].reshape(m, s).mean(axis=1), run.u[idx[-1]]]
+    sub = Run(t=run.t[idx], q=run.q[idx], u=u, Ts=s * run.Ts, q_s=run.q_s[idx],
+              dq=run.dq[idx])
+    bounds = segment_bounds(m + 1, sub.Ts, segment)
+    x0s = _initial_states(sub, bounds)
+    out = np.empty((len(plants), len(bounds)))
+    for i, plant in enumerate(plants):
+        e2 = np.sum((resimulate(plant.replace(u_max=math.inf), sub.u, sub.Ts, x0s, bounds,
+                                substeps=1) - sub.q) ** 2, axis=1)
+        for j, (a, b) in enumerate(bounds):
+            out[i, j] = math.sqrt(float(np.mean(e2[a:b])))
+    return out
+
+
 def _initial_states(run: Run, bounds) -> np.ndarray:
     return np.array([[run.q_s[a, 0], run.q_s[a, 1], run.dq[a, 0], run.dq[a, 1]]
                      for a, _ in bounds])

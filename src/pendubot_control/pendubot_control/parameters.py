@@ -101,14 +101,14 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     _P("prediction_step", 0.002, "double",
        "RK4 step of the delay-compensation prediction, s", range=(1e-5, 0.05, 0.0)),
     # --- model adaptation ----------------------------------------------------------------
-    _P("model_adapt", False, "bool",
+    _P("model_adapt", True, "bool",
        "re-identify theta1..theta5 from the swing-up (energy method, thesis 4.2) and, when "
-       "the fit moves some theta_i by more than model_adapt_threshold, redesign everything "
-       "model-based on it (balance gain, catch region, prediction, swing-up energy); reset "
-       "goes back to the parameter file's plant (pendubot_control.adaptation). Off by "
-       "default: in the ROS graph a 1 s fit on the nominal block rig (200 Hz) is still "
-       "sometimes significant and wrong (theta2/theta5 0.82-0.87 x); for a rig known to "
-       "differ from its file"),
+       "the fit moves some theta_i by more than model_adapt_threshold and more than 3 "
+       "standard errors, and predicts the recorded motion better than the model in use, "
+       "redesign everything model-based on it (balance gain, catch region, prediction, "
+       "swing-up energy); reset goes back to the parameter file's plant "
+       "(pendubot_control.adaptation). false: the design stays the parameter file's (a "
+       "course, comparable runs)"),
     _P("model_adapt_after", 1.0, "double",
        "model adaptation: s of swing-up before the first fit (the record must hold some "
        "swings)", range=(0.2, 10.0, 0.0)),
@@ -117,8 +117,9 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        "last 5 s)", range=(0.1, 10.0, 0.0)),
     _P("model_adapt_threshold", 0.05, "double",
        "model adaptation: adopt a fit only if some theta_i differs from the model in use by "
-       "more than this fraction and by more than 3 standard errors of the fit (a rig that "
-       "is its parameter file keeps the nominal design)",
+       "more than this fraction and by more than 3 standard errors of the fit, and the fit "
+       "predicts the record's positions better (a rig that is its parameter file keeps the "
+       "nominal design)",
        range=(0.0, 1.0, 0.0)),
     _P("model_adapt_bound", 0.5, "double",
        "model adaptation: refuse a fit with some theta_i outside [1/(1+b), 1+b] x the "
