@@ -482,23 +482,26 @@ class PendubotController:
                 ad.last_reason = f"fit failed: {type(exc).__name__}: {exc}"
                 return
             if len(result) == 2:  # a fit: the design on it is the second job
-                fit, old = result
-                if self._wanted(fit, old):
-                    self._adapt_job = self.offload(self._adapt_build, fit, old)
-                else:
-                    self._adopt(fit, old, None)
+                self._after_fit(*result, lambda *a: self.offload(self._adapt_build, *a))
             else:
                 self._adopt(*result)
         elif self._mode == "swingup" and ad.due(ts):
             args = (ad.snapshot(), self._b)
             if self.offload is None:
-                fit, old = self._adapt_fit(*args)
-                self._adopt(*(self._adapt_build(fit, old) if self._wanted(fit, old)
-                              else (fit, old, None)))
+                self._after_fit(*self._adapt_fit(*args),
+                                lambda *a: self._adopt(*self._adapt_build(*a)))
             else:
                 # two jobs (fit, then the design), each 5-15 ms: the node runs each after a
                 # step, so that no gap between steps is the two together
                 self._adapt_job = self.offload(self._adapt_fit, *args)
+
+    def _after_fit(self, fit, old: _Built, build) -> None:
+        """A finished fit: ``build(fit, old)`` (the design on it, now or as the second job;
+        it returns the job or None) if it is wanted, else the outcome 'nothing adopted'."""
+        if self._wanted(fit, old):
+            self._adapt_job = build(fit, old)
+        else:
+            self._adopt(fit, old, None)
 
     def _adapt_fit(self, record, old: _Built):
         """The fit (reads ``old``, changes nothing of the controller's but the adapter's
