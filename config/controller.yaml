@@ -37,6 +37,7 @@ controller:
     energy_ke: 0.0
     energy_margin: 0.01
     energy_pump: 200.0
+    energy_mid_pump: 50.0
     energy_pump_velocity: 1.0
     energy_brake: 0.5
     energy_adapt: 1.0

@@ -145,6 +145,23 @@ def test_block_mid_with_default_method():
     assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"
 
 
+@pytest.mark.parametrize("x0", [(-0.02, -0.02), (0.01, 0.0), (0.02, 0.02)])
+def test_block_mid_a_missed_shot_is_pumped_up_again(x0):
+    # from these small offsets (of 12 on a 0.01-0.02 rad grid, 7 miss without the pump; with
+    # it all 12 settle) the thesis mid shot misses the catch window (link 2 then
+    # swings on below upright for good: the PD holds link 1 still, so the energy term has
+    # nothing to work with); the link-2 pump after the shot (energy_mid_pump) catches it
+    p = load_plant("block1996_energy")
+    out = {}
+    for pump in (50.0, 0.0):
+        c = PendubotController(p, ControllerConfig.for_plant(
+            "block1996_energy", {"rate": 500.0, "target": "mid", "energy_mid_pump": pump}))
+        r = sim.run(p, c, x0=(x0[0], x0[1], 0.0, 0.0), T=8.0, seed=1)
+        out[pump] = (sim.settled_time(r, c.setpoint[0]), r["mode"][-1])
+    assert out[50.0][0] is not None and out[50.0][0] < 6.0 and out[50.0][1] == "balance", out
+    assert out[0.0][0] is None and out[0.0][1] == "swingup", out
+
+
 def test_overlay_loader():
     assert ControllerConfig().catch_window == "lqr" and ControllerConfig().energy_margin == 0.01
     assert ControllerConfig.for_plant("block1996_energy").energy_margin == 0.003

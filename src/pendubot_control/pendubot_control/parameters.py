@@ -166,6 +166,13 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        "q1'' (moves the elbow against link 2's swing, like a pendulum with a driven pivot, "
        "so energy enters even while the PD holds link 1 still; 0 = off)",
        range=(0.0, 1e4, 0.0)),
+    _P("energy_mid_pump", 50.0, "double",
+       "toward mid (swingup_method energy): once the PFL mid trajectory is over, the same "
+       "driven-pivot pump on link 2's OWN energy, rad/s^2 per unit (E2_sp - E2) / E2_sp "
+       "with E2 = theta2 (dq1 + dq2)^2 / 2 + g theta5 (1 - cos(q1 + q2)) and E2_sp = "
+       "2 g theta5 (link 2 upright): a missed first pass is pumped up again while the PD "
+       "holds link 1 down (0 = off: the thesis shot and its energy term only)",
+       range=(0.0, 1e4, 0.0)),
     _P("energy_pump_velocity", 1.0, "double",
        "energy swing-up: link-2 absolute velocity, rad/s, at which the pump term saturates",
        range=(0.01, 100.0, 0.0)),

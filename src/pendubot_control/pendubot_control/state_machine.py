@@ -126,10 +126,12 @@ class _Built:
                                   kick_duration=cfg.kick_duration,
                                   kick_amplitude=cfg.kick_amplitude, ke=cfg.pfl_energy_ke)
         else:
+            energy = cfg.swingup_method == "energy"
             self.pfl = PFLSwingup(p, "mid", cfg.pfl_mid_kp, cfg.pfl_mid_kd,
                                   cfg.pfl_mid_amplitude, cfg.pfl_mid_frequency,
-                                  ke=cfg.pfl_energy_ke or (MID_ENERGY_KE if
-                                                           cfg.swingup_method == "energy" else 0.0))
+                                  ke=cfg.pfl_energy_ke or (MID_ENERGY_KE if energy else 0.0),
+                                  pump=cfg.energy_mid_pump if energy else 0.0,
+                                  pump_velocity=cfg.energy_pump_velocity)
         self.energy_sw = EnergySwingup(p, cfg.energy_kp, cfg.energy_kd, cfg.energy_ke,
                                        cfg.energy_pump, cfg.energy_pump_velocity,
                                        brake=cfg.energy_brake or math.inf,

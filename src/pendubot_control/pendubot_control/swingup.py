@@ -23,6 +23,19 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
   swing-up that works with the thesis gains on all rigs.
   The final q1d is the setpoint's q1, lifted by a multiple of 2 pi to the copy the arm swings
   to counter-clockwise from where it is at the start (encoder angles are continuous).
+  Addition toward mid (``pump``, parameter energy_mid_pump, method 'energy' only): once the
+  trajectory is over (and PUMP_AFTER s more), the shot has either put link 2 into the catch
+  window or not, and the energy term above cannot help (link 1 is held still, q1' ~ 0).
+  The driven-pivot pump of
+  the energy method below then acts on link 2's own energy
+      E2 = th2 w2^2 / 2 + g th5 (1 - cos(q1 + q2)),  w2 = q1' + q2',  E2_sp = 2 g th5
+  (link 2 as a pendulum on the elbow; E2_sp: upright):
+      v -= pump (E2_sp - E2) / E2_sp sat(cos q2 w2 / pump_velocity)
+  From the second row of (3.1), th2 w2' = -th3 cos q2 q1'' - th3 sin q2 q1'^2 - g th5
+  sin(q1 + q2), so dE2/dt = -th3 cos q2 q1'' w2 - th3 sin q2 q1'^2 w2, and with link 1
+  nearly still the term moves E2 toward E2_sp. The total energy is no use there: E = E_mid
+  is also reached with both links swinging in anti-phase and link 2 low, and a pump on it
+  settled in exactly that mode (block1996_energy, every run).
 
 * ``EnergySwingup`` (method 'energy'), Spong-style: same inner loop, outer loop
       v = -Kd q1' - Kp (q1 - q1d) + Ke (E_sp - E) / E_sp * q1'
@@ -112,12 +125,18 @@ def lift_nearest(q1_final: float, q1_now: float) -> float:
 class PFLSwingup:
     """Collocated PFL with the thesis trajectories (see module docstring)."""
 
+    # the mid pump starts this long after the trajectory: a shot that works catches within
+    # it (block1996_energy: 0.6-0.7 s after), and pumping earlier only moves that catch later
+    PUMP_AFTER = 0.75
+
     def __init__(self, plant, kind: str, kp: float, kd: float, mid_amplitude: float = 1.4,
                  mid_frequency: float = 5.0, kick_duration: float = 0.0,
-                 kick_amplitude: float = 0.0, ke: float = 0.0):
+                 kick_amplitude: float = 0.0, ke: float = 0.0, pump: float = 0.0,
+                 pump_velocity: float = 1.0):
         from pendubot_model import energy_top
 
         self.ke = ke
+        self.pump, self.pump_velocity = pump, pump_velocity
         self.E_scale = energy_top(plant)
         if kind not in ("top", "mid"):
             raise ValueError(f"kind: top or mid, got {kind!r}")
@@ -153,6 +172,13 @@ class PFLSwingup:
         v = ddqd + self.kd * (dqd - x[2]) + self.kp * (qd - x[0])
         if self.ke:
             v += self.ke * (E_sp - E) / self.E_scale * x[2]
+        if self.pump and self.kind == "mid" and tau >= 2 * math.pi / self.w + self.PUMP_AFTER:
+            th2, gth5 = self.k[1], self.k[4]
+            w2 = x[2] + x[3]
+            E2_sp = 2.0 * gth5
+            err = (E2_sp - 0.5 * th2 * w2 * w2 - gth5 * (1.0 - math.cos(x[0] + x[1]))) / E2_sp
+            s = math.cos(x[1]) * w2 / self.pump_velocity
+            v -= self.pump * err * (1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
         return pfl_input(self.k, x, v), qd
 
 
