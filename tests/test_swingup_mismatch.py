@@ -66,7 +66,9 @@ def test_adaptation_raises_the_target_at_a_short_apex_and_lowers_it_on_a_fast_pa
 def test_stall_boost_grows_after_a_second_of_deficit_and_decays():
     p, sw = _sw(stall_boost=1.0)
     E_top = energy_top(p)
-    x = (math.pi, -2.0, 0.0, 1.0)
+    # link 1 0.5 rad off the setpoint: the pump regulates the E given (held at the setpoint
+    # it would regulate the state's link-2 energy instead)
+    x = (math.pi + 0.5, -2.0, 0.0, 1.0)
     for k in range(100):                  # 1 s at 0.8 E_top: not yet
         sw(0.01 * k, x, 0.8 * E_top, E_top)
     assert sw.boost == 1.0
@@ -104,7 +106,7 @@ def test_each_uncaught_pass_aims_the_next_one_slower():
 def test_stall_boost_also_grows_when_the_energy_stays_over_its_target():
     p, sw = _sw(stall_boost=1.0)
     E_top = energy_top(p)
-    x = (math.pi, -2.0, 0.0, 1.0)
+    x = (math.pi + 0.5, -2.0, 0.0, 1.0)   # link 1 off the setpoint: the E given is regulated
     for k in range(200):                  # 3 % over for 2 s, no progress: boost ~ 2
         sw(0.01 * k, x, 1.03 * E_top, E_top)
     assert 1.8 < sw.boost < 2.1
@@ -145,3 +147,23 @@ def test_adaptation_finds_the_energy_a_mismatched_model_misses():
     # theta5 +25 %: the model's E = E_top leaves link 2 short of upright
     assert _run("block1996_energy", "theta5", 0.25)
     assert not _run("block1996_energy", "theta5", 0.25, energy_adapt=0.0)
+
+
+@pytest.mark.parametrize("seed,x0", [(0, (0.0188, -0.0279)), (2, (0.0468, -0.0133)),
+                                     (3, (0.0019, 0.025))])
+def test_held_at_the_top_the_pump_regulates_link_2s_energy(seed, x0):
+    # Block's rig with theta2 25 % low, the controller designed on that very plant: with the
+    # pump on the total energy link 2 passed upright at ~5 rad/s, pass after pass (E at its
+    # target, link 1's wobble and the coupling term in it), and these starts never caught
+    # in 10 s (2 of 8 did); on link 2's own energy they are caught
+    from pendubot_bringup.bench import perturb
+    from pendubot_control import sim
+    from pendubot_control.parameters import ControllerConfig
+    from pendubot_control.state_machine import PendubotController
+
+    rig = "block1996_energy"
+    true = perturb.perturb_lumped(load_plant(rig), 1, -0.25).replace(name=rig)
+    c = PendubotController(true, ControllerConfig.for_plant(rig, {"rate": 500.0}))
+    r = sim.run(true, c, x0=(x0[0], x0[1], 0.0, 0.0), T=6.0, seed=seed)
+    ts = sim.settled_time(r, c.setpoint[0])
+    assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"

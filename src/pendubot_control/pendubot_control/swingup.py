@@ -50,7 +50,15 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
   -th3 cos q2 q1'' (q1' + q2'): the term moves the elbow against link 2's swing whenever
   link 2 moves, pumping below E_sp and braking above, proportionally to the energy error
   (gentle near the top, so the first pass is not overshot). It re-pumps after a failed
-  catch from wherever the arm is; rigs with it set energy_ke = 0.
+  catch from wherever the arm is; rigs with it set energy_ke = 0. While link 1 is held at
+  the setpoint (within ADAPT_Q1 rad, slower than ADAPT_DQ1 rad/s) the pump's E is that of
+  the arm with link 1 at rest there, g th4 (1 - cos q1d) + ``link2_energy``: the total E
+  also counts link 1's wobble and the coupling's kinetic term, and the same total can put
+  link 2 through upright too fast to catch (block1996_energy with theta2 -25 %, the model
+  the true plant: e' P e 4 x the catch level at every pass, 2 of 8 runs caught; with the
+  link-2 energy 12 of 12). Far from the setpoint (the first swing) it is the total E, which
+  makes the first pass (block's median catch 1.29 s either way, 1.67 s with the link-2
+  energy throughout).
   Three guards against a model that is not the plant (parameters energy_brake,
   energy_adapt, energy_stall_boost; each acts on what the TRUE plant does, not the model):
   - brake: the pump's driven-pivot argument holds only while link 1 is nearly still; with a
@@ -85,6 +93,14 @@ import math
 from typing import Sequence, Tuple
 
 from pendubot_model import scalar_params
+
+
+def link2_energy(k: tuple, x: Sequence[float]) -> float:
+    """Link 2's energy as a pendulum on a still elbow, th2 w2^2 / 2 + g th5 (1 - cos(q1 +
+    q2)) with w2 = q1' + q2' (zero hanging; 2 g th5 upright); k = scalar_params(plant).
+    With link 1 at rest at q1 the total energy is g th4 (1 - cos q1) plus exactly this."""
+    w2 = x[2] + x[3]
+    return 0.5 * k[1] * w2 * w2 + k[4] * (1.0 - math.cos(x[0] + x[1]))
 
 
 def _collocated(k: tuple, x: Sequence[float]) -> Tuple[float, float, float]:
@@ -173,11 +189,9 @@ class PFLSwingup:
         if self.ke:
             v += self.ke * (E_sp - E) / self.E_scale * x[2]
         if self.pump and self.kind == "mid" and tau >= 2 * math.pi / self.w + self.PUMP_AFTER:
-            th2, gth5 = self.k[1], self.k[4]
-            w2 = x[2] + x[3]
-            E2_sp = 2.0 * gth5
-            err = (E2_sp - 0.5 * th2 * w2 * w2 - gth5 * (1.0 - math.cos(x[0] + x[1]))) / E2_sp
-            s = math.cos(x[1]) * w2 / self.pump_velocity
+            E2_sp = 2.0 * self.k[4]
+            err = (E2_sp - link2_energy(self.k, x)) / E2_sp
+            s = math.cos(x[1]) * (x[2] + x[3]) / self.pump_velocity
             v -= self.pump * err * (1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
         return pfl_input(self.k, x, v), qd
 
@@ -304,6 +318,9 @@ class EnergySwingup:
             self.braking = False
         v = -self.kd * x[2] - self.kp * (x[0] - q1f) + self.ke * (E_sp - E) / self.E_scale * x[2]
         if self.pump:
+            if abs(x[0] - q1f) < self.ADAPT_Q1 and abs(x[2]) < self.ADAPT_DQ1:
+                # link 1 held at the setpoint: pump what decides the catch, link 2's energy
+                E = self.k[3] * (1.0 - math.cos(q1f)) + link2_energy(self.k, x)
             Et = (E_sp - E) / self.E_scale
             if self.stall_boost:
                 self._update_boost(t, Et, E)
