@@ -82,6 +82,10 @@ def test_setpoint_cycling(ros_env):
         assert any(abs(h - round(v, 4)) < 1e-3 for h in held), f'{held} {json.dumps(s)}\n{err[-3000:]}'
 
 
+# the zero itself must come and hold on every try; only the 20 ms deadline, a timing on a
+# shared 2-core VM, gets one more try (a full-suite run once saw 954 ms, then 11-17 ms in
+# each of 3 runs of the test alone)
+@pytest.mark.flaky(reruns=1, only_rerun=[r'controller kill deadline'])
 def test_controller_kill_zero_within_20ms(ros_env, tmp_path):
     g = Graph(env=ros_env, log_dir=tmp_path / 'logs')
     probe = GraphProbe()
@@ -130,7 +134,7 @@ def test_controller_kill_zero_within_20ms(ros_env, tmp_path):
                                 if st >= t_kill and e][:40]
         dt = t0 - t_kill
         print(f'controller kill -> zero: {dt * 1e3:.1f} ms')
-        assert dt <= 0.020, dt
+        assert dt <= 0.020, f'controller kill deadline: {dt * 1e3:.1f} ms'
         # and the supervisor reports the dead controller
         assert probe.spin(5.0, until=lambda: probe.status and probe.status[-1].fault)
         assert probe.status[-1].fault_reason.startswith('stale_controller_state')

@@ -100,7 +100,9 @@ def _armed_forwarding(graph, tnode, plant='block1996_energy', sim_params=None, s
 
 
 def test_nan_from_plant_zero_and_fault(graph, tnode):
-    _armed_forwarding(graph, tnode)
+    # the joint_states path only: a hiccup of the fake controller in this test process
+    # latched stale_controller_state first once (0.056 s, in a full-suite run)
+    _armed_forwarding(graph, tnode, sup_params={'require_controller_state': False})
     assert tnode.call(SetBool, 'sim/inject_nan', SetBool.Request(data=True)).success
     assert tnode.spin(30.0, until=lambda: tnode.status and tnode.status[-1].fault)
     st = tnode.status[-1]
