@@ -166,10 +166,10 @@ class ModelAdapter:
         """Whether the fit predicts the record's positions better than the model in use
         (``identification.prediction_rms``; ``PREDICTION_GAIN``; the ratio goes to
         ``stats['prediction_ratio']``). The jackknife bounds the equation error's spread,
-        not its bias: on the nominal block rig in the ROS graph, fits 10-18 % off in
-        theta2 / theta5 or 5-8 % off in theta4 came out significant, and each of them
-        predicted the positions 1.05-4 x WORSE than the parameter file; the fits of rigs
-        really 25 % off predict 2-30 x better."""
+        not its bias: the four fits on the nominal block rig in the ROS graph with a
+        significant change (theta4 +5 % at a 1 % error, its theta2 / theta5 at -18 / -14 %;
+        three with theta1 2-3 % off) each predict the positions 1.05-4 x WORSE than the
+        parameter file; the fits adopted on rigs really 25 % off predict 2-30 x better."""
         alpha = stats["alpha"]
         ue = run.u.copy()
         ue[:-1] = alpha * run.u[:-1] + (1.0 - alpha) * run.u[1:]

@@ -26,8 +26,7 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
   Addition toward mid (``pump``, parameter energy_mid_pump, method 'energy' only): once the
   trajectory is over (and PUMP_AFTER s more), the shot has either put link 2 into the catch
   window or not, and the energy term above cannot help (link 1 is held still, q1' ~ 0).
-  The driven-pivot pump of
-  the energy method below then acts on link 2's own energy
+  The driven-pivot pump of the energy method below then acts on link 2's own energy
       E2 = th2 w2^2 / 2 + g th5 (1 - cos(q1 + q2)),  w2 = q1' + q2',  E2_sp = 2 g th5
   (link 2 as a pendulum on the elbow; E2_sp: upright):
       v -= pump (E2_sp - E2) / E2_sp sat(cos q2 w2 / pump_velocity)
@@ -101,6 +100,13 @@ def link2_energy(k: tuple, x: Sequence[float]) -> float:
     With link 1 at rest at q1 the total energy is g th4 (1 - cos q1) plus exactly this."""
     w2 = x[2] + x[3]
     return 0.5 * k[1] * w2 * w2 + k[4] * (1.0 - math.cos(x[0] + x[1]))
+
+
+def pivot_pump(x: Sequence[float], err: float, velocity: float) -> float:
+    """The driven-pivot pump's q1'' per unit gain, err sat(cos q2 (q1' + q2') / velocity)
+    (subtracted from v: see the module docstring; err > 0 pumps energy in)."""
+    s = math.cos(x[1]) * (x[2] + x[3]) / velocity
+    return err * (1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
 
 
 def _collocated(k: tuple, x: Sequence[float]) -> Tuple[float, float, float]:
@@ -190,9 +196,8 @@ class PFLSwingup:
             v += self.ke * (E_sp - E) / self.E_scale * x[2]
         if self.pump and self.kind == "mid" and tau >= 2 * math.pi / self.w + self.PUMP_AFTER:
             E2_sp = 2.0 * self.k[4]
-            err = (E2_sp - link2_energy(self.k, x)) / E2_sp
-            s = math.cos(x[1]) * (x[2] + x[3]) / self.pump_velocity
-            v -= self.pump * err * (1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
+            v -= self.pump * pivot_pump(x, (E2_sp - link2_energy(self.k, x)) / E2_sp,
+                                        self.pump_velocity)
         return pfl_input(self.k, x, v), qd
 
 
@@ -324,8 +329,7 @@ class EnergySwingup:
             Et = (E_sp - E) / self.E_scale
             if self.stall_boost:
                 self._update_boost(t, Et, E)
-            s = math.cos(x[1]) * (x[2] + x[3]) / self.pump_velocity
-            v -= self.boost * self.pump * Et * (1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
+            v -= self.boost * self.pump * pivot_pump(x, Et, self.pump_velocity)
         return pfl_input(self.k, x, v), q1f
 
 
