@@ -27,6 +27,7 @@ direction nor the smoothed velocities' bias is a reason to change it).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Dict, Optional, Sequence, Tuple
@@ -173,7 +174,7 @@ class ModelAdapter:
         alpha = stats["alpha"]
         ue = run.u.copy()
         ue[:-1] = alpha * run.u[:-1] + (1.0 - alpha) * run.u[1:]
-        pred = identification.Run(t=run.t, q=run.q, u=ue, Ts=run.Ts, q_s=run.q_s, dq=run.dq)
+        pred = dataclasses.replace(run, u=ue)
         try:
             rms = identification.prediction_rms(
                 pred, [self.nominal.replace(theta=tuple(th)),
