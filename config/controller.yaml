@@ -37,7 +37,7 @@ controller:
     energy_ke: 0.0
     energy_margin: 0.01
     energy_pump: 200.0
-    energy_mid_pump: 50.0
+    energy_mid_pump: 150.0
     energy_pump_velocity: 1.0
     energy_brake: 0.5
     energy_adapt: 1.0
@@ -56,7 +56,7 @@ controller:
     dither_amplitude: 0.0
     dither_frequency: 40.0
     balance_method: 'lqrd'
-    balance_Q: [1.0, 1.0, 0.0, 0.0]
+    balance_Q: [1.0, 1.0, 0.5, 0.0]
     balance_R: .nan
     balance_poles_real: [-7.5, -7.5, -8.5, -8.0]
     balance_poles_imag: [2.0, -2.0, 0.0, 0.0]

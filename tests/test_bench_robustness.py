@@ -76,7 +76,10 @@ def test_path_actuator_is_hidden_from_the_controller():
         runs.append(perturb.run(p, ctl, perturb.Perturbation(lag_tau=tau),
                                 x0=(math.pi + 0.05, -0.05, 0.0, 0.0), T=0.2))
     assert runs[0]["u"][0] == runs[1]["u"][0]
-    assert abs(runs[0]["x_end"][0] - runs[1]["x_end"][0]) > 1e-3
+    n = min(len(runs[0]["x"]), len(runs[1]["x"]))
+    dq = max(abs(a[i] - b[i]) for a, b in zip(runs[0]["x"][:n], runs[1]["x"][:n])
+             for i in (0, 1))
+    assert dq > 3e-3  # an angle 3-9 mrad apart somewhere in the 0.2 s (0 without the lag)
 
 
 def test_sweep_points_and_runner():

@@ -326,7 +326,9 @@ def test_top_swingup_timing_sweep(rig, trigger):
         phase = ph * max(1.0 / c.config.rate, p.sample_period)
         r = sim.run(p, c, x0=(o1, o2, 0.0, 0.0), T=6.0, phase=phase, meas_delay=md,
                     input_delay=idl, jitter=0.001, drop=0.01, seed=k)
-        ts = sim.settled_time(r, c.setpoint[0])
+        # velocities within the robustness bench's 1 rad/s: the balance's quantisation
+        # chatter alone reaches 0.42-0.52 rad/s in dq2 on these rigs (0.5 was on it)
+        ts = sim.settled_time(r, c.setpoint[0], tol_dq=1.0)
         ok.append(ts is not None and ts < 5.0 and r["mode"][-1] == "balance")
     assert all(ok), ok
 
@@ -369,7 +371,10 @@ def test_catch_rollout_refuses_an_edge_state_that_falls():
     from pendubot_control.balance import error, law
 
     p = load_plant("quanser_mck")
-    c = PendubotController(p, ControllerConfig.for_plant("quanser_mck", {"start_mode": "balance"}))
+    # the gain of that graph run: the thesis's position-only weights (with the default
+    # weight on dq1 the balance holds this state, and the rollout still refuses it)
+    c = PendubotController(p, ControllerConfig.for_plant("quanser_mck", {
+        "start_mode": "balance", "balance_Q": [1.0, 1.0, 0.0, 0.0]}))
     sw = c._b.switch
     x_sp, u_eq = c.setpoint
     K = c._b.K

@@ -137,7 +137,9 @@ def test_commands_and_parameters(graph):
     # bad: wrong vector length
     r = set_params([Parameter("balance_Q", Parameter.Type.DOUBLE_ARRAY, [1.0, 2.0])])
     assert not r[0].successful and "4" in r[0].reason
-    assert list(get(["balance_Q"])[0].double_array_value) == [1.0, 1.0, 0.0, 0.0]
+    # the old value stays in force: the default
+    from pendubot_control.parameters import defaults
+    assert list(get(["balance_Q"])[0].double_array_value) == list(defaults()["balance_Q"])
     # bad: out of range
     r = set_params([Parameter("rate", Parameter.Type.DOUBLE, 1e6)])
     assert not r[0].successful and r[0].reason

@@ -134,3 +134,37 @@ def test_refuses_uncontrollable():
         with pytest.raises(ValueError, match="uncontrollable"):
             design(p, *equilibrium(p, q1, "up"), method="lqr")
     design(p, *equilibrium(p, math.pi / 2 + 0.1, "up"), method="lqr")  # 0.1 rad away is fine
+
+
+def test_default_balance_weights_damp_link_1_under_mid():
+    # toward mid link 1 hangs like a pendulum under the balanced link 2: with the thesis's
+    # position-only weights its closed-loop pair on Block's rig is damped at -1.08 1/s only,
+    # and 12.5 % more theta2 than the model leaves it at -0.2 1/s (the balance limit-cycled
+    # there in the robustness bench); the default weight on dq1 moves it past -4
+    import numpy as np
+
+    from pendubot_bringup.bench import perturb
+    from pendubot_control.design import zoh
+    from pendubot_control.parameters import ControllerConfig
+    from pendubot_control.state_machine import PendubotController
+    from pendubot_model import linearize, load_plant
+
+    rig = "block1996_energy"
+    p = load_plant(rig)
+
+    def slowest(Q, frac):
+        cfg = {"rate": 500.0, "target": "mid"}
+        if Q is not None:
+            cfg["balance_Q"] = Q
+        c = PendubotController(p, ControllerConfig.for_plant(rig, cfg))
+        x_sp, u_eq, K, _ = c._cur
+        true = perturb.perturb_lumped(p, 1, frac)
+        A, B = linearize(true, x_sp, u_eq)[:2]
+        Ad, Bd = zoh(np.asarray(A, float), np.asarray(B, float).reshape(4, 1), 0.002)
+        z = np.linalg.eigvals(Ad - Bd @ np.asarray(K, float).reshape(1, 4))
+        return float(np.max(np.log(np.abs(z)))) / 0.002   # slowest decay rate, 1/s
+
+    assert slowest([1.0, 1.0, 0.0, 0.0], 0.0) > -1.5
+    assert slowest([1.0, 1.0, 0.0, 0.0], 0.125) > -0.5
+    assert slowest(None, 0.0) < -4.0
+    assert slowest(None, 0.125) < -4.0

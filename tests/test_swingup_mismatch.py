@@ -167,3 +167,42 @@ def test_held_at_the_top_the_pump_regulates_link_2s_energy(seed, x0):
     r = sim.run(true, c, x0=(x0[0], x0[1], 0.0, 0.0), T=6.0, seed=seed)
     ts = sim.settled_time(r, c.setpoint[0])
     assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"
+
+
+def test_mid_pump_stall_boost_grows_only_on_a_lasting_shortfall():
+    # the mid pump's boost watches link 2's energy averaged over STALL_TAU: link 1 held
+    # under mid, link 2 swinging 6 % short of upright for 3 s after the shot -> boosted;
+    # the same swing at its target -> never; energy_stall_boost 0 -> never
+    from pendubot_control.swingup import PFLSwingup, link2_energy
+    from pendubot_model import scalar_params
+
+    p = load_plant("kourtikakis2014")
+    k = scalar_params(p)
+    E2_sp = 2.0 * k[4]
+
+    def swing(level, rate):
+        pf = PFLSwingup(p, "mid", 32.0, 4.85, pump=150.0, stall_boost=rate)
+        pf.start(0.0, (0.0, 0.0, 0.0, 0.0), 0.0)
+        t_pump = 2 * math.pi / pf.w + pf.PUMP_AFTER
+        # link 2's angle for an apex at this energy, then a state at that apex
+        a = math.acos(1.0 - level * E2_sp / k[4])
+        for n in range(1500):
+            t = t_pump + 0.002 * n
+            x = (0.0, a if n % 2 else -a, 0.0, 0.0)
+            assert link2_energy(k, x) == pytest.approx(level * E2_sp)
+            pf(t, x)
+        return pf.stall.value
+
+    assert swing(0.94, 1.0) > 2.0
+    assert swing(1.0, 1.0) == 1.0
+    assert swing(0.94, 0.0) == 1.0
+
+
+def test_mid_pump_stall_boost_swings_up_a_light_link_2():
+    # kourtikakis2014 with theta2 -25 % toward mid (model adaptation on, the default): the
+    # fit is right within 1 % after 1 s, but link 2's energy then sat 5-7 % short of
+    # upright for 8 s (pump 50, no boost: neither start caught)
+    for run in (0, 1):
+        res = rb.run_point(("kourtikakis2014", "mid", "theta2", -0.25, run, 10.0,
+                            {"rate": 500.0}))
+        assert res["error"] is None and res["success"], res

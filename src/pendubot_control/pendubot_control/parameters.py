@@ -166,7 +166,7 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        "q1'' (moves the elbow against link 2's swing, like a pendulum with a driven pivot, "
        "so energy enters even while the PD holds link 1 still; 0 = off)",
        range=(0.0, 1e4, 0.0)),
-    _P("energy_mid_pump", 50.0, "double",
+    _P("energy_mid_pump", 150.0, "double",
        "toward mid (swingup_method energy): once the PFL mid trajectory is over, the same "
        "driven-pivot pump on link 2's OWN energy, rad/s^2 per unit (E2_sp - E2) / E2_sp "
        "with E2 = theta2 (dq1 + dq2)^2 / 2 + g theta5 (1 - cos(q1 + q2)) and E2_sp = "
@@ -187,9 +187,10 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        "of an uncaught pass above the margin's; within +-0.3 E_top; 0 = off, the model's "
        "energy only)", range=(0.0, 2.0, 0.0)),
     _P("energy_stall_boost", 1.0, "double",
-       "energy swing-up: once E has stayed > 10 % of E_top below its target for 1 s (friction "
-       "the model lacks holding link 1), the pump gain grows by this x its value per s (at "
-       "most 10 x; back at twice the rate once within 5 %; 0 = off)", range=(0.0, 20.0, 0.0)),
+       "energy swing-up and mid pump: once the pumped energy, > 3 % of its scale below its "
+       "target (2 % above), has come no 1 % closer for 1 s, the pump gain grows by this x its "
+       "value per s (at most 10 x; back at twice the rate once within 1.5 % below / 1 % "
+       "above; 0 = off)", range=(0.0, 20.0, 0.0)),
     # --- switching -----------------------------------------------------------------------
     _P("catch_window", "lqr", "string",
        "swing-up -> balance test: lqr (cost-to-go e'Pe of the sampled balance loop below the "
@@ -232,8 +233,10 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     _P("balance_method", "lqrd", "string",
        "gain design: lqrd (thesis, continuous cost sampled), dlqr, lqr, place, acker",
        choices=DESIGN_METHODS),
-    _P("balance_Q", [1.0, 1.0, 0.0, 0.0], "double_array",
-       "LQR state weights, project order [q1, q2, dq1, dq2] (thesis diag(1,0,1,0) reordered)",
+    _P("balance_Q", [1.0, 1.0, 0.5, 0.0], "double_array",
+       "LQR state weights, project order [q1, q2, dq1, dq2]: the thesis's diag(1,0,1,0) "
+       "reordered ([1, 1, 0, 0]) plus 0.5 on dq1, which damps link 1's swing under mid "
+       "(docs/controller.md 'Balance weights')",
        length=(4,), range=(0.0, 1e6, 0.0)),
     _P("balance_R", float("nan"), "double",
        "LQR input weight; nan = automatic: the thesis's R = 1 (V^-2, Block's rig) scaled by "

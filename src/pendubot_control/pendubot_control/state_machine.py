@@ -131,7 +131,8 @@ class _Built:
                                   cfg.pfl_mid_amplitude, cfg.pfl_mid_frequency,
                                   ke=cfg.pfl_energy_ke or (MID_ENERGY_KE if energy else 0.0),
                                   pump=cfg.energy_mid_pump if energy else 0.0,
-                                  pump_velocity=cfg.energy_pump_velocity)
+                                  pump_velocity=cfg.energy_pump_velocity,
+                                  stall_boost=cfg.energy_stall_boost)
         self.energy_sw = EnergySwingup(p, cfg.energy_kp, cfg.energy_kd, cfg.energy_ke,
                                        cfg.energy_pump, cfg.energy_pump_velocity,
                                        brake=cfg.energy_brake or math.inf,
@@ -531,12 +532,12 @@ class PendubotController:
         if not adopted:
             return
         # the swing in progress goes on: the PFL trajectory keeps its start and target, the
-        # energy swing-up its brake and boost state (the learnt offset and the averages are
+        # energy swing-up and the mid pump their brake and boost state (the learnt offset and the averages are
         # in the old model's energy, so they start again)
         if nb.pfl.kind == old.pfl.kind:
-            nb.pfl.t0, nb.pfl.q1f = old.pfl.t0, old.pfl.q1f
+            nb.pfl.t0, nb.pfl.q1f, nb.pfl.stall = old.pfl.t0, old.pfl.q1f, old.pfl.stall
         es, es_old = nb.energy_sw, old.energy_sw
-        es.braking, es.boost, es._t_boost = es_old.braking, es_old.boost, es_old._t_boost
+        es.braking, es.stall = es_old.braking, es_old.stall
         self._install(nb.model, nb)
         self.adaptations += 1
         self.adapted_fit = fit

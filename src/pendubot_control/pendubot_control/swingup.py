@@ -34,7 +34,9 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
   sin(q1 + q2), so dE2/dt = -th3 cos q2 q1'' w2 - th3 sin q2 q1'^2 w2, and with link 1
   nearly still the term moves E2 toward E2_sp. The total energy is no use there: E = E_mid
   is also reached with both links swinging in anti-phase and link 2 low, and a pump on it
-  settled in exactly that mode (block1996_energy, every run).
+  settled in exactly that mode (block1996_energy, every run). The stall boost below
+  (``StallBoost``, on E2 / E2_sp averaged over STALL_TAU s) raises the gain when E2 stays
+  short (kourtikakis2014 theta2 -25 %: 5-7 % short for 8 s at gain 50).
 
 * ``EnergySwingup`` (method 'energy'), Spong-style: same inner loop, outer loop
       v = -Kd q1' - Kp (q1 - q1d) + Ke (E_sp - E) / E_sp * q1'
@@ -144,21 +146,75 @@ def lift_nearest(q1_final: float, q1_now: float) -> float:
     return q1_final + 2 * math.pi * round((q1_now - q1_final) / (2 * math.pi))
 
 
+class StallBoost:
+    """The stall boost's pump gain factor (module docstring, energy_stall_boost): once the
+    energy error, more than BAND below its target or EXCESS_BAND above it (fractions of
+    the pump's energy scale), has come no PROGRESS closer for AFTER s, the factor grows by
+    ``rate`` per second up to MAX; it falls back at twice that rate once within CLEAR below
+    (EXCESS_CLEAR above). With link 1 held and link 2 whirling the pump has little
+    authority at a few per cent of error (kourtikakis2014: theta2 -25 % stuck 5 % short of
+    the top, 6 % short of mid; theta2 +12.5 % 3 % over a lowered target; 8 s each)."""
+
+    BAND, CLEAR, AFTER, MAX = 0.03, 0.015, 1.0, 10.0
+    EXCESS_BAND, EXCESS_CLEAR = 0.02, 0.01
+    PROGRESS = 0.01
+
+    def __init__(self, rate: float, tau: float = 0.0):
+        self.rate = rate
+        self.tau = tau          # s: the energy watched is averaged over this (0: as given)
+        self.reset()
+
+    def reset(self) -> None:
+        self.value = 1.0
+        self._t = None          # time of the last update
+        self._level = None      # the (averaged) energy, / scale
+        self._t_deficit = None  # since when the energy has made no progress toward its target
+        self._best = 0.0        # ... from this energy (/ scale)
+        self._sign = 0          # +1 short of the target, -1 over it
+
+    def update(self, t: float, level: float, target: float) -> float:
+        """The factor after one step; level = E / scale, target = E's target / scale."""
+        dt = 0.0 if self._t is None else max(0.0, min(t - self._t, 0.1))
+        self._t = t
+        if self._level is None or not self.tau:
+            self._level = level
+        else:
+            self._level += min(1.0, dt / self.tau) * (level - self._level)
+        level = self._level
+        deficit = target - level
+        if deficit > self.BAND or deficit < -self.EXCESS_BAND:
+            sign = 1 if deficit > 0 else -1
+            if (self._t_deficit is None or sign != self._sign
+                    or sign * (level - self._best) > self.PROGRESS):
+                self._t_deficit, self._best, self._sign = t, level, sign
+            elif t - self._t_deficit > self.AFTER:
+                self.value = min(self.MAX, self.value + self.rate * dt)
+        else:
+            self._t_deficit = None
+            if -self.EXCESS_CLEAR < deficit < self.CLEAR:
+                self.value = max(1.0, self.value - 2.0 * self.rate * dt)
+        return self.value
+
+
 class PFLSwingup:
     """Collocated PFL with the thesis trajectories (see module docstring)."""
 
     # the mid pump starts this long after the trajectory: a shot that works catches within
     # it (block1996_energy: 0.6-0.7 s after), and pumping earlier only moves that catch later
     PUMP_AFTER = 0.75
+    # s: link 2's energy swings with link 1's wobble, the stall boost watches its average
+    STALL_TAU = 0.5
 
     def __init__(self, plant, kind: str, kp: float, kd: float, mid_amplitude: float = 1.4,
                  mid_frequency: float = 5.0, kick_duration: float = 0.0,
                  kick_amplitude: float = 0.0, ke: float = 0.0, pump: float = 0.0,
-                 pump_velocity: float = 1.0):
+                 pump_velocity: float = 1.0, stall_boost: float = 0.0):
         from pendubot_model import energy_top
 
         self.ke = ke
         self.pump, self.pump_velocity = pump, pump_velocity
+        self.stall_boost = stall_boost
+        self.stall = StallBoost(stall_boost, self.STALL_TAU)
         self.E_scale = energy_top(plant)
         if kind not in ("top", "mid"):
             raise ValueError(f"kind: top or mid, got {kind!r}")
@@ -171,6 +227,7 @@ class PFLSwingup:
 
     def start(self, t: float, x: Sequence[float], q1_final: float) -> None:
         self.t0 = t
+        self.stall.reset()
         self.q1f = (lift_ccw(q1_final, x[0]) if self.kind == "top"
                     else lift_nearest(q1_final, x[0]))
 
@@ -196,8 +253,9 @@ class PFLSwingup:
             v += self.ke * (E_sp - E) / self.E_scale * x[2]
         if self.pump and self.kind == "mid" and tau >= 2 * math.pi / self.w + self.PUMP_AFTER:
             E2_sp = 2.0 * self.k[4]
-            v -= self.pump * pivot_pump(x, (E2_sp - link2_energy(self.k, x)) / E2_sp,
-                                        self.pump_velocity)
+            E2 = link2_energy(self.k, x) / E2_sp
+            gain = self.stall.update(t, E2, 1.0) if self.stall_boost else 1.0
+            v -= gain * self.pump * pivot_pump(x, 1.0 - E2, self.pump_velocity)
         return pfl_input(self.k, x, v), qd
 
 
@@ -220,14 +278,6 @@ class EnergySwingup:
     # upright, link 2 over the top at 5 rad/s every 0.6 s for 10 s, never caught)
     PASS_DECAY = 0.5
     BRAKE_VELOCITY = 2.0  # rad/s of q1' at which the brake reaches u_max
-    # stall: E more than STALL_BAND (/ E_top) below its target or EXCESS_BAND above it, and
-    # not STALL_PROGRESS closer than its best for STALL_AFTER s. With link 1 held upright
-    # and link 2 whirling over the top the pump has little authority at a few per cent of
-    # error (kourtikakis2014: theta2 -25 % stuck 5 % short, theta2 +12.5 % 3 % over a
-    # lowered target, for 8 s each); the boost falls back once within the CLEAR bands
-    STALL_BAND, STALL_CLEAR, STALL_AFTER, STALL_MAX = 0.03, 0.015, 1.0, 10.0
-    EXCESS_BAND, EXCESS_CLEAR = 0.02, 0.01
-    STALL_PROGRESS = 0.01
 
     def __init__(self, plant, kp: float, kd: float, ke: float, pump: float = 0.0,
                  pump_velocity: float = 1.0, brake: float = math.inf, adapt: float = 0.0,
@@ -253,11 +303,7 @@ class EnergySwingup:
         self._t_avg = None
         self.adaptations = 0
         self.pass_margin = self.margin  # pass kinetic energy aimed at, / E_top
-        self.boost = 1.0         # pump gain factor (stall boost)
-        self._t_boost = None     # time of the last boost update
-        self._t_deficit = None   # since when E has made no progress toward its target
-        self._E_best = 0.0       # ... from this E
-        self._stall_sign = 0     # +1 short of the target, -1 over it
+        self.stall = StallBoost(self.stall_boost)
 
     def start(self, t: float, x: Sequence[float], q1_final: float) -> None:
         self.q1f = lift_nearest(q1_final, x[0])
@@ -293,20 +339,10 @@ class EnergySwingup:
             self.offset = max(-lim, min(lim, self.offset + step))
             self.adaptations += 1
 
-    def _update_boost(self, t: float, deficit: float, E: float) -> None:
-        dt = 0.0 if self._t_boost is None else max(0.0, min(t - self._t_boost, 0.1))
-        self._t_boost = t
-        if deficit > self.STALL_BAND or deficit < -self.EXCESS_BAND:
-            sign = 1 if deficit > 0 else -1
-            if (self._t_deficit is None or sign != self._stall_sign
-                    or sign * (E - self._E_best) > self.STALL_PROGRESS * self.E_scale):
-                self._t_deficit, self._E_best, self._stall_sign = t, E, sign
-            elif t - self._t_deficit > self.STALL_AFTER:
-                self.boost = min(self.STALL_MAX, self.boost + self.stall_boost * dt)
-        else:
-            self._t_deficit = None
-            if -self.EXCESS_CLEAR < deficit < self.STALL_CLEAR:
-                self.boost = max(1.0, self.boost - 2.0 * self.stall_boost * dt)
+    @property
+    def boost(self) -> float:
+        """The pump gain factor of the stall boost (1: none)."""
+        return self.stall.value
 
     def __call__(self, t: float, x: Sequence[float], E: float, E_sp: float) -> Tuple[float, float]:
         q1f = lift_nearest(self.q1f, x[0])
@@ -327,9 +363,9 @@ class EnergySwingup:
                 # link 1 held at the setpoint: pump what decides the catch, link 2's energy
                 E = self.k[3] * (1.0 - math.cos(q1f)) + link2_energy(self.k, x)
             Et = (E_sp - E) / self.E_scale
-            if self.stall_boost:
-                self._update_boost(t, Et, E)
-            v -= self.boost * self.pump * pivot_pump(x, Et, self.pump_velocity)
+            gain = (self.stall.update(t, E / self.E_scale, E_sp / self.E_scale)
+                    if self.stall_boost else 1.0)
+            v -= gain * self.pump * pivot_pump(x, Et, self.pump_velocity)
         return pfl_input(self.k, x, v), q1f
 
 
