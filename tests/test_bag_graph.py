@@ -228,6 +228,7 @@ def test_play_talker_fixture(ros_env):
         assert echo.finish(timeout=60) == 0
     finally:
         echo.kill()
+        play.kill()
     values = [j['value'] for j in echo.json_lines() if 'value' in j]
     assert len(values) >= 5
     # the bag's messages, in the bag's order, none twice; which of the first few arrive
@@ -259,6 +260,7 @@ def test_play_clock_publishes_clock(ros_env):
         assert echo.finish(timeout=60) == 0
     finally:
         echo.kill()
+        play.kill()
     clocks = [j['value'] for j in echo.json_lines() if 'value' in j]
     assert len(clocks) >= 20
     start = 1585866235112411371
@@ -291,5 +293,6 @@ def test_record_then_play_round_trip(tmp_path, ros_env):
         assert echo.finish(timeout=60) == 0
     finally:
         echo.kill()
+        play.kill()
     values = [j['value'] for j in echo.json_lines() if 'value' in j]
     assert values == recorded

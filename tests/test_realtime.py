@@ -90,3 +90,29 @@ def test_realtime_yaml_is_the_up_priorities():
     data = yaml.safe_load((ROOT / "config" / "realtime.yaml").read_text())
     assert {n: v["ros__parameters"][PARAM] for n, v in data.items()} == PRIORITIES
     assert PRIORITIES["sim"] > PRIORITIES["supervisor"] > PRIORITIES["controller"]
+
+
+def test_exit_deadline_ends_a_process_whose_teardown_hangs():
+    # the last step of every node process and bag tool (node destruction) runs under it:
+    # a teardown that spins for good (seen: a bag player in destroy_when_not_in_use) exits
+    # with the code given, after the deadline, saying why; a cancelled one changes nothing
+    import subprocess
+    import sys
+    import time
+
+    code = ("import time, sys\n"
+            "from pendubot_common import exit_deadline\n"
+            "w = exit_deadline(3, 'demo', seconds=0.5)\n"
+            "if sys.argv[1] == 'cancel':\n"
+            "    w.cancel()\n"
+            "    time.sleep(1.0)\n"
+            "    sys.exit(0)\n"
+            "time.sleep(30)\n")
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-c", code, "hang"], capture_output=True, text=True,
+                       timeout=20)
+    assert r.returncode == 3 and time.monotonic() - t0 < 15
+    assert "demo: node destruction did not finish within 0.5 s" in r.stderr
+    r = subprocess.run([sys.executable, "-c", code, "cancel"], capture_output=True, text=True,
+                       timeout=20)
+    assert r.returncode == 0 and r.stderr == ""

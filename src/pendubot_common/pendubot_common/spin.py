@@ -32,6 +32,31 @@ def make_executor(kind: str = None):
     return EventsExecutor()
 
 
+SHUTDOWN_DEADLINE = 5.0  # s
+
+
+def exit_deadline(code: int, what: str = 'node', seconds: float = SHUTDOWN_DEADLINE):
+    """Arm a watchdog for the process's last step, the destruction of its node(s): if it
+    has not exited ``seconds`` later, say so on stderr and ``os._exit(code)``. With these
+    wheels ``Node.destroy_node()`` can spin for good inside the DDS participant's
+    destruction (a bag player seen at 90 % CPU 13 min after its last message, in
+    ``destroy_when_not_in_use``; rclpy #456, Fast-DDS #235 are the same class). Call it
+    only once everything that matters (torque zeroed, bag closed, report printed) is done.
+    Returns the timer (``cancel()`` it if the process goes on)."""
+    def fire():
+        try:
+            sys.stdout.flush()
+            print(f'{what}: node destruction did not finish within {seconds:g} s; exiting',
+                  file=sys.stderr, flush=True)
+        finally:
+            os._exit(code)
+
+    t = threading.Timer(seconds, fire)
+    t.daemon = True
+    t.start()
+    return t
+
+
 def run_node(factory: Callable, args=None, name: str = None, executor: str = None,
              slice_s: float = 0.1) -> int:
     """Create the node with ``factory()`` and spin it until SIGINT/SIGTERM; returns an exit
@@ -66,6 +91,7 @@ def run_node(factory: Callable, args=None, name: str = None, executor: str = Non
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        watchdog = None
         if node is not None:
             on_exit = getattr(node, 'on_exit', None)
             if on_exit is not None:
@@ -73,8 +99,11 @@ def run_node(factory: Callable, args=None, name: str = None, executor: str = Non
                     on_exit()
                 except Exception as exc:  # noqa: BLE001 - shutdown must go on
                     print(f'{name or "node"}: on_exit: {exc}', file=sys.stderr)
+            watchdog = exit_deadline(code, name or 'node')
             node.destroy_node()
         rclpy.try_shutdown()
+        if watchdog is not None:
+            watchdog.cancel()
         for s, h in previous.items():
             signal.signal(s, h)
     return code

@@ -46,6 +46,7 @@ class BagPlayer:
         self.skipped = {}
         self.clock_published = 0
         self._stop = False
+        self._reported = False
 
     def stop(self, *_):
         self._stop = True
@@ -107,7 +108,10 @@ class BagPlayer:
         pub.publish(msg)
         self.clock_published += 1
 
-    def run(self, install_signal_handlers=True):
+    def run(self, install_signal_handlers=True, on_report=None):
+        """Play; returns the report. ``on_report(report)`` is called with it once playing
+        is over and BEFORE the node is destroyed, which is then done under
+        ``pendubot_common.exit_deadline`` (the process exits if it hangs)."""
         import rclpy
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         own = False
@@ -130,7 +134,7 @@ class BagPlayer:
             stats = self.reader.stats()
             if stats['start_ns'] is None or not pubs:
                 self.log('nothing to play')
-                return self.report()
+                return self._done(on_report)
             if self.wait_for:
                 self._wait_for_subscribers(dict(pubs, **({'/clock': clock_pub}
                                                          if clock_pub else {})))
@@ -145,11 +149,21 @@ class BagPlayer:
                 if not self.loop:
                     break
             self._wait_acked(pubs, clock_pub)
+            return self._done(on_report)
         finally:
+            from pendubot_common import exit_deadline
+            watchdog = exit_deadline(0 if self._reported else 1, 'bag_player')
             node.destroy_node()
             if own:
                 rclpy.try_shutdown()
-        return self.report()
+            watchdog.cancel()
+
+    def _done(self, on_report):
+        report = self.report()
+        if on_report is not None:
+            on_report(report)
+        self._reported = True
+        return report
 
     def _wait_acked(self, pubs, clock_pub):
         if self.wait_acked_ms < 0:
@@ -211,8 +225,7 @@ def run_from_args(args):
                        loop=args.loop, start_offset=args.start_offset, delay=args.delay,
                        wait_for=args.wait_for, wait_timeout=args.wait_timeout,
                        wait_acked_ms=args.wait_for_all_acked)
-    report = player.run()
-    print(json.dumps(report), flush=True)
+    player.run(on_report=lambda report: print(json.dumps(report), flush=True))
     return 0
 
 

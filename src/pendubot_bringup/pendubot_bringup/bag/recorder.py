@@ -176,7 +176,10 @@ class BagRecorder:
     def stop(self, *_):
         self._stop.set()
 
-    def run(self, duration=None, install_signal_handlers=True, context=None):
+    def run(self, duration=None, install_signal_handlers=True, context=None, on_report=None):
+        """Record until stopped (or ``duration`` s); returns the report. The bag is closed
+        and ``on_report(report)`` called BEFORE the node is destroyed, which is then done
+        under ``pendubot_common.exit_deadline`` (the process exits if it hangs)."""
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         own_context = False
@@ -217,13 +220,22 @@ class BagRecorder:
                 executor.shutdown(timeout_sec=1.0)
             except Exception:
                 pass
-            self.node.destroy_node()
+            # no callback runs any more: finish the bag first, the DDS teardown last
             self.queue.put(_STOP)
             self._writer_thread.join()
             self.writer.close()
+            report = self.report()
+            if on_report is not None:
+                on_report(report)
+            from pendubot_common import exit_deadline
+            watchdog = exit_deadline(
+                0 if report['dropped'] == 0 and report['write_errors'] == 0 else 1,
+                'bag_recorder')
+            self.node.destroy_node()
             if own_context:
                 rclpy.try_shutdown()
-        return self.report()
+            watchdog.cancel()
+        return report
 
     def report(self):
         rec = sum(self.received.values())
@@ -261,14 +273,16 @@ def run_from_args(args):
                       compression=args.compression, chunk_size=args.chunk_size,
                       max_chunk_age=args.max_chunk_age, exclude=args.exclude,
                       use_events_executor=args.executor == 'events')
-    report = rec.run(duration=args.duration)
-    text = json.dumps(report)
-    print(f'[bag_recorder] received {report["received"]}, written {report["written"]}, '
-          f'dropped {report["dropped"]}', file=sys.stderr, flush=True)
-    print(text, flush=True)
-    if args.report:
-        with open(args.report, 'w') as fh:
-            fh.write(text)
+    def emit(report):
+        text = json.dumps(report)
+        print(f'[bag_recorder] received {report["received"]}, written {report["written"]}, '
+              f'dropped {report["dropped"]}', file=sys.stderr, flush=True)
+        print(text, flush=True)
+        if args.report:
+            with open(args.report, 'w') as fh:
+                fh.write(text)
+
+    report = rec.run(duration=args.duration, on_report=emit)
     return 0 if report['dropped'] == 0 and report['write_errors'] == 0 else 1
 
 
