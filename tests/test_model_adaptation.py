@@ -249,7 +249,8 @@ def _point(rig, criterion, level, **cfg):
 @pytest.mark.parametrize("rig,criterion,level", [
     ("kourtikakis2014", "theta1", -0.25),   # nominal design: the balance fails at the top
     ("kourtikakis2014", "theta3", -0.25),
-    ("quanser_mck", "theta3", 0.25),
+    ("quanser_mck", "theta3", -0.25),   # (theta3 +25 %, here until the held stall boost,
+                                        # is now won without the adaptation too)
 ])
 def test_robustness_points_the_adaptation_wins(rig, criterion, level):
     assert _point(rig, criterion, level) == 2

@@ -206,3 +206,20 @@ def test_mid_pump_stall_boost_swings_up_a_light_link_2():
         res = rb.run_point(("kourtikakis2014", "mid", "theta2", -0.25, run, 10.0,
                             {"rate": 500.0}))
         assert res["error"] is None and res["success"], res
+
+
+def test_held_at_the_top_the_stall_boost_watches_link_2s_shortfall():
+    # Block's rig with twice the reference friction: link 1 held at the top, link 2 11 %
+    # short of upright for 8 s = 2.2 % of E_top, inside the total energy's 3 % band (and
+    # outside the adaptation's 2 %): on link 2's own scale the boost sees it
+    from pendubot_control.swingup import link2_energy
+
+    p, sw = _sw(stall_boost=1.0)
+    E_top = energy_top(p)
+    d = math.acos(2.0 * 0.89 - 1.0)           # link 2's apex at 89 % of its upright energy
+    for n in range(300):                      # 3 s of apexes, link 1 still at pi
+        x = (math.pi, d if n % 2 else -d, 0.0, 0.0)
+        E = 2.0 * sw.k[3] + link2_energy(sw.k, x)   # the arm's energy, link 1 at rest up
+        assert 0.02 < (E_top - E) / E_top < 0.03
+        sw(0.01 * n, x, E, E_top)
+    assert sw.boost > 1.5

@@ -187,8 +187,9 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        "of an uncaught pass above the margin's; within +-0.3 E_top; 0 = off, the model's "
        "energy only)", range=(0.0, 2.0, 0.0)),
     _P("energy_stall_boost", 1.0, "double",
-       "energy swing-up and mid pump: once the pumped energy, > 3 % of its scale below its "
-       "target (2 % above), has come no 1 % closer for 1 s, the pump gain grows by this x its "
+       "energy swing-up and mid pump: once the pumped energy, > 3 % of its scale (E_top; "
+       "2 g theta5 while link 1 is held) below its target (2 % above), has come no 1 % closer "
+       "for 1 s, the pump gain grows by this x its "
        "value per s (at most 10 x; back at twice the rate once within 1.5 % below / 1 % "
        "above; 0 = off)", range=(0.0, 20.0, 0.0)),
     # --- switching -----------------------------------------------------------------------

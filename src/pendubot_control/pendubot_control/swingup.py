@@ -35,7 +35,7 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
   nearly still the term moves E2 toward E2_sp. The total energy is no use there: E = E_mid
   is also reached with both links swinging in anti-phase and link 2 low, and a pump on it
   settled in exactly that mode (block1996_energy, every run). The stall boost below
-  (``StallBoost``, on E2 / E2_sp averaged over STALL_TAU s) raises the gain when E2 stays
+  (``StallBoost``, on E2 / E2_sp averaged over LINK2_AVERAGE s) raises the gain when E2 stays
   short (kourtikakis2014 theta2 -25 %: 5-7 % short for 8 s at gain 50).
 
 * ``EnergySwingup`` (method 'energy'), Spong-style: same inner loop, outer loop
@@ -84,7 +84,11 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
     authority over a few per cent of error. Once E, more than 3 % of E_top below its target
     (or 2 % above it), has come no 1 % closer for 1 s, the pump gain grows by
     ``stall_boost`` x its value per second (at most 10 x); it falls back at twice that rate
-    once within 1.5 % below (1 % above).
+    once within 1.5 % below (1 % above). While link 1 is held the same test runs on the
+    regulated energy in units of link 2's upright energy 2 g th5, averaged over
+    LINK2_AVERAGE s: on Block's rig with twice the reference friction link 2 stayed 11 %
+    short of upright (0.64 rad at each apex) for 8 s, which is 2.2 % of E_top: inside the
+    total's band, and outside the energy adaptation's 2 % "settled" band.
 
 Both saturate at the plant limit in the state machine (u_max, native unit).
 """
@@ -94,6 +98,10 @@ import math
 from typing import Sequence, Tuple
 
 from pendubot_model import scalar_params
+
+# s: link 2's energy swings with link 1's wobble; a stall boost on it watches its average
+# (unaveraged, every swing counted as progress)
+LINK2_AVERAGE = 0.5
 
 
 def link2_energy(k: tuple, x: Sequence[float]) -> float:
@@ -202,8 +210,6 @@ class PFLSwingup:
     # the mid pump starts this long after the trajectory: a shot that works catches within
     # it (block1996_energy: 0.6-0.7 s after), and pumping earlier only moves that catch later
     PUMP_AFTER = 0.75
-    # s: link 2's energy swings with link 1's wobble, the stall boost watches its average
-    STALL_TAU = 0.5
 
     def __init__(self, plant, kind: str, kp: float, kd: float, mid_amplitude: float = 1.4,
                  mid_frequency: float = 5.0, kick_duration: float = 0.0,
@@ -214,7 +220,7 @@ class PFLSwingup:
         self.ke = ke
         self.pump, self.pump_velocity = pump, pump_velocity
         self.stall_boost = stall_boost
-        self.stall = StallBoost(stall_boost, self.STALL_TAU)
+        self.stall = StallBoost(stall_boost, LINK2_AVERAGE)
         self.E_scale = energy_top(plant)
         if kind not in ("top", "mid"):
             raise ValueError(f"kind: top or mid, got {kind!r}")
@@ -303,7 +309,8 @@ class EnergySwingup:
         self._t_avg = None
         self.adaptations = 0
         self.pass_margin = self.margin  # pass kinetic energy aimed at, / E_top
-        self.stall = StallBoost(self.stall_boost)
+        self.stall = StallBoost(self.stall_boost)   # on E / E_top
+        self.stall_held = StallBoost(self.stall_boost, LINK2_AVERAGE)  # link 1 held
 
     def start(self, t: float, x: Sequence[float], q1_final: float) -> None:
         self.q1f = lift_nearest(q1_final, x[0])
@@ -359,12 +366,18 @@ class EnergySwingup:
             self.braking = False
         v = -self.kd * x[2] - self.kp * (x[0] - q1f) + self.ke * (E_sp - E) / self.E_scale * x[2]
         if self.pump:
-            if abs(x[0] - q1f) < self.ADAPT_Q1 and abs(x[2]) < self.ADAPT_DQ1:
+            held = abs(x[0] - q1f) < self.ADAPT_Q1 and abs(x[2]) < self.ADAPT_DQ1
+            if held:
                 # link 1 held at the setpoint: pump what decides the catch, link 2's energy
                 E = self.k[3] * (1.0 - math.cos(q1f)) + link2_energy(self.k, x)
             Et = (E_sp - E) / self.E_scale
-            gain = (self.stall.update(t, E / self.E_scale, E_sp / self.E_scale)
-                    if self.stall_boost else 1.0)
+            gain = 1.0
+            if self.stall_boost:
+                # the boost of what is pumped: held, link 2's shortfall on ITS scale (on
+                # Block's rig 11 % short of upright is 2 % of E_top, inside the total's band)
+                on, off, sc = ((self.stall_held, self.stall, 2.0 * self.k[4]) if held
+                               else (self.stall, self.stall_held, self.E_scale))
+                gain = off.value = on.update(t, E / sc, E_sp / sc)
             v -= gain * self.pump * pivot_pump(x, Et, self.pump_velocity)
         return pfl_input(self.k, x, v), q1f
 
