@@ -21,6 +21,15 @@ def test_lumped_and_friction_perturbations():
     f = perturb.add_friction(p, 2.0)
     (v1, v2), (c1, c2) = perturb.reference_friction(p)
     assert f.fv == pytest.approx((2 * v1, 2 * v2)) and f.fc == pytest.approx((2 * c1, 2 * c2))
+    # 'x1' is Block's assumed friction carried by the gravity torques: the shoulder's Coulomb
+    # friction is the same 1.9 % of the torque that holds the arm out on every rig (scaled
+    # by u_max it was 39 % on quanser_mck, whose actuator is 39 x its gravity torque)
+    share = []
+    for rig in ("block1996_energy", "kourtikakis2014", "quanser_mck"):
+        pl = load_plant(rig)
+        share.append(perturb.reference_friction(pl)[1][0]
+                     / (pl.gravity * (pl.theta[3] + pl.theta[4])))
+    assert share == pytest.approx([0.1 / 5.1724] * 3, rel=1e-3)
 
 
 def test_physical_perturbation_matches_yaml_at_zero():

@@ -70,11 +70,27 @@ def perturb_physical(plant, phys: Dict[str, float], name: str, frac: float):
     return plant.replace(theta=th, name=f"{plant.name}[{name}{frac:+.0%}]")
 
 
+def torque_scale(plant) -> float:
+    """Native input per unit of "Block's rig" input for the disturbances (input noise,
+    pulses, the shoulder's friction): the ratio of the rigs' gravity torques g (theta4 +
+    theta5), the torque it takes to hold the arm out (both in native units: the input gains
+    cancel), against Block's 5.1724 V (``state_machine.THESIS_GRAVITY_TORQUE_SUM``, the
+    reference the balance R scaling uses too). Block's rig (block1996_*): 1 (its figures as
+    defined). Not u_max: quanser_mck's actuator is 39 x its gravity torque (Block's 1.9 x),
+    so a fraction of u_max was a 20 x harder disturbance there than on Block's rig."""
+    from pendubot_control.state_machine import THESIS_GRAVITY_TORQUE_SUM
+
+    return plant.gravity * (plant.theta[3] + plant.theta[4]) / THESIS_GRAVITY_TORQUE_SUM
+
+
 def reference_friction(plant) -> Tuple[Tuple[float, float], Tuple[float, float]]:
     """(fv, fc) of 'level 1' friction: Block's assumed values (block1996_friction.yaml:
     fv = (0.010, 0.0010), fc = (0.100, 0.0050) on a 10 V rig with th5 g = 1.04) scaled to the
-    rig: the shoulder by u_max / 10, the elbow by th5 g / 1.04 (its gravity torque)."""
-    s1 = plant.u_max / 10.0
+    rig: the shoulder by ``torque_scale`` (its gravity torque against Block's), the elbow by
+    th5 g / 1.04 (link 2's). Until 2026-12-16 the shoulder was scaled by u_max / 10, which
+    made quanser_mck's 'x1' a Coulomb friction of 39 % of its gravity torque (Block's: 1.9 %,
+    kourtikakis2014's 3.3 %)."""
+    s1 = torque_scale(plant)
     s2 = plant.theta[4] * plant.gravity / (0.0027 / 0.0254 * 9.8044)
     return (0.010 * s1, 0.0010 * s2), (0.100 * s1, 0.0050 * s2)
 

@@ -18,6 +18,7 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from . import perturb
+from .perturb import torque_scale  # noqa: F401 - used below and by callers
 
 SEED_RIGS = ("block1996_energy", "kourtikakis2014", "quanser_mck")
 PHYSICAL_RIGS = ("kourtikakis2014_physical",)
@@ -40,19 +41,6 @@ PULSES_PER_RUN = 3
 PULSE_WIDTH = 0.02  # s, sigma of each Gaussian pulse
 REF_UMAX = 10.0                    # Block's rig: u_max, V
 REF_GAIN = 0.48072                 # N*m per V
-
-
-def torque_scale(plant) -> float:
-    """Native input per unit of "Block's rig" input for the disturbances (input noise,
-    pulses): the ratio of the rigs' gravity torques g (theta4 + theta5), the torque it takes
-    to hold the arm out (both in native units: the input gains cancel), against Block's
-    5.1724 V (``state_machine.THESIS_GRAVITY_TORQUE_SUM``, the reference the balance R
-    scaling uses too). Block's rig (block1996_*): 1 (its figures as defined). Not u_max:
-    quanser_mck's actuator is 39 x its gravity torque (Block's 1.9 x), so a fraction of
-    u_max was a 20 x harder disturbance there than on Block's rig."""
-    from pendubot_control.state_machine import THESIS_GRAVITY_TORQUE_SUM
-
-    return plant.gravity * (plant.theta[3] + plant.theta[4]) / THESIS_GRAVITY_TORQUE_SUM
 
 
 def points(rigs: Sequence[str] = SEED_RIGS, targets: Sequence[str] = TARGETS,
