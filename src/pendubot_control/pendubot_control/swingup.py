@@ -79,10 +79,11 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
     ``adapt`` and at most 0.03 E_top, the total within +-0.3 E_top. The learnt offset is
     kept across catches (it is the rig's, not the pass's) and reset with ``reset()``.
   - stall boost (energy_stall_boost): friction the model does not have can hold link 1
-    against the small pump input (quanser_mck with Block's friction scaled to it: link 1
-    stuck, E at 0.82 E_top for seconds), and with link 1 held upright the pump has little
-    authority over a few per cent of error. Once E, more than 3 % of E_top below its target
-    (or 2 % above it), has come no 1 % closer for 1 s, the pump gain grows by
+    against the small pump input (quanser_mck with Block's friction scaled to it by u_max,
+    a Coulomb friction of 39 % of its gravity torque: link 1 stuck, E at 0.82 E_top for
+    seconds), and with link 1 held upright the pump has little authority over a few per
+    cent of error. Once E, more than 3 % of E_top below its target (or 2 % above it), has
+    come no 1 % closer for 1 s, the pump gain grows by
     ``stall_boost`` x its value per second (at most 10 x); it falls back at twice that rate
     once within 1.5 % below (1 % above). While link 1 is held the same test runs on the
     regulated energy in units of link 2's upright energy 2 g th5, averaged over
