@@ -12,6 +12,7 @@ controller:
     estimator: 'kalman'
     kalman_accel_noise: 10.0
     kalman_use_model: true
+    velocity_noise: 0.0
     delay_compensation: true
     measurement_delay: 0.0
     input_delay: 0.002

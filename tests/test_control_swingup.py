@@ -244,6 +244,33 @@ def test_estimators_track_velocity():
         assert abs(dq[0] - 2.0) < 0.3
 
 
+def test_measured_velocities_with_a_known_noise_are_fused_not_passed_through():
+    # estimator measured: velocities with noise sigma 0.2 rad/s, the arm at 2 rad/s on
+    # link 1; as measured (velocity_noise 0) the estimate is the noise, told the sensor's
+    # sigma the filter fuses them with the encoder positions
+    import random
+
+    from pendubot_control.estimator import make_estimator
+
+    p = load_plant("block1996_energy")
+
+    def errors(velocity_noise):
+        est = make_estimator("measured", p, 10.0, False, velocity_noise)
+        rng = random.Random(1)
+        err = []
+        for k in range(1000):
+            t = k * 0.002
+            dq = (2.0 + rng.gauss(0.0, 0.2), rng.gauss(0.0, 0.2))
+            _, dqe = est.update(t, (sim.quantise(2.0 * t, 4096), 0.0), 0.0, dq)
+            if k > 100:
+                err.append(dqe[0] - 2.0)
+        return (sum(e * e for e in err) / len(err)) ** 0.5
+
+    raw, fused = errors(0.0), errors(0.2)
+    assert raw == pytest.approx(0.2, rel=0.15)
+    assert fused < 0.3 * raw
+
+
 def test_excitation_and_idle():
     p = load_plant("block1996_energy")
     c = PendubotController(p, {"start_mode": "excitation", "excitation_type": "step"})

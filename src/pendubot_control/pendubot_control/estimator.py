@@ -187,11 +187,13 @@ class KalmanVelocity:
         self._t: Optional[float] = None
 
     def update(self, t: float, q: Sequence[float], u_prev=0.0,
-               dq: Optional[Sequence[float]] = None):
+               dq: Optional[Sequence[float]] = None, dq_var: float = 0.0):
         """Filter the position sample q taken at t. ``u_prev``: the input applied since the
         last sample, a number or an InputHistory (then the prediction follows every input
         change between the two samples). A repeated or older sample (dt <= 0) leaves the
-        estimate unchanged: predict it to the present with ``predict``."""
+        estimate unchanged: predict it to the present with ``predict``. ``dq`` with
+        ``dq_var`` > 0: measured velocities of that variance ((rad/s)^2), fused with the
+        positions (measurement z = [q_j, dq_j], R = diag(quantisation, dq_var))."""
         if self._x is None:
             self._x = [float(q[0]), float(q[1]), 0.0, 0.0]
             # prior: position within a count, velocity unknown (assume at rest +- 1 rad/s)
@@ -216,27 +218,45 @@ class KalmanVelocity:
                 Ppp = Ppp + 2 * dt * Ppv + dt * dt * Pvv + s2 * dt ** 4 / 4
                 Ppv = Ppv + dt * Pvv + s2 * dt ** 3 / 2
                 Pvv = Pvv + s2 * dt * dt
-                # update with z = q_j (innovation wrapped)
-                S = Ppp + self._r[j]
-                kp, kv = Ppp / S, Ppv / S
-                y = _wrap(q[j] - p)
-                p += kp * y
-                v += kv * y
-                Pvv = Pvv - kv * Ppv
-                Ppv = (1 - kp) * Ppv
-                Ppp = (1 - kp) * Ppp
+                y = _wrap(q[j] - p)  # position innovation, wrapped
+                if dq is not None and dq_var > 0.0:
+                    # z = [q_j, dq_j]: S = P + R, K = P S^-1, P <- (I - K) P
+                    r = self._r[j]
+                    a, b, d = Ppp + r, Ppv, Pvv + dq_var
+                    det = a * d - b * b
+                    i11, i12, i22 = d / det, -b / det, a / det
+                    k11, k12 = Ppp * i11 + Ppv * i12, Ppp * i12 + Ppv * i22
+                    k21, k22 = Ppv * i11 + Pvv * i12, Ppv * i12 + Pvv * i22
+                    yv = float(dq[j]) - v
+                    p += k11 * y + k12 * yv
+                    v += k21 * y + k22 * yv
+                    Ppp, Ppv, Pvv = ((1 - k11) * Ppp - k12 * Ppv,
+                                     (1 - k11) * Ppv - k12 * Pvv,
+                                     -k21 * Ppv + (1 - k22) * Pvv)
+                else:
+                    S = Ppp + self._r[j]
+                    kp, kv = Ppp / S, Ppv / S
+                    p += kp * y
+                    v += kv * y
+                    Pvv = Pvv - kv * Ppv
+                    Ppv = (1 - kp) * Ppv
+                    Ppp = (1 - kp) * Ppp
                 self._P[j] = [Ppp, Ppv, Ppv, Pvv]
                 x[j], x[2 + j] = p, v
         return (x[0], x[1]), (x[2], x[3])
 
 
 class MeasuredVelocity:
-    """Use measured velocities when given (positions as measured); else a KalmanVelocity."""
+    """Use measured velocities when given; else a KalmanVelocity. ``velocity_noise`` (std
+    of the measured velocities, rad/s): 0 = take them (and the positions) as measured; > 0 =
+    fuse them into the Kalman filter with that variance (the filter's estimate is used)."""
 
     name = "measured"
 
-    def __init__(self, plant, accel_noise: float = 50.0, use_model: bool = True):
+    def __init__(self, plant, accel_noise: float = 50.0, use_model: bool = True,
+                 velocity_noise: float = 0.0):
         self._kf = KalmanVelocity(plant, accel_noise, use_model)
+        self.velocity_noise = float(velocity_noise)
 
     def set_model(self, plant) -> None:
         self._kf.set_model(plant)
@@ -245,17 +265,21 @@ class MeasuredVelocity:
         self._kf.reset()
 
     def update(self, t, q, u_prev=0.0, dq=None):
-        qe, dqe = self._kf.update(t, q, u_prev)  # keep it warm for samples without velocity
-        if dq is not None and len(dq) >= 2:
+        have = dq is not None and len(dq) >= 2
+        var = self.velocity_noise ** 2
+        # without a variance the filter still runs: warm for samples without velocity
+        qe, dqe = self._kf.update(t, q, u_prev, dq if have else None, var)
+        if have and not var:
             return (float(q[0]), float(q[1])), (float(dq[0]), float(dq[1]))
         return qe, dqe
 
 
-def make_estimator(kind: str, plant, accel_noise: float = 50.0, use_model: bool = True):
+def make_estimator(kind: str, plant, accel_noise: float = 50.0, use_model: bool = True,
+                   velocity_noise: float = 0.0):
     if kind == "fd3":
         return FiniteDifference3(plant)
     if kind == "kalman":
         return KalmanVelocity(plant, accel_noise, use_model)
     if kind == "measured":
-        return MeasuredVelocity(plant, accel_noise, use_model)
+        return MeasuredVelocity(plant, accel_noise, use_model, velocity_noise)
     raise ValueError(f"estimator: must be fd3, kalman or measured; got {kind!r}")

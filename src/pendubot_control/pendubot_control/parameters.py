@@ -85,6 +85,10 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        range=(0.01, 1e5, 0.0)),
     _P("kalman_use_model", True, "bool",
        "Kalman prediction integrates the model with the inputs applied between samples"),
+    _P("velocity_noise", 0.0, "double",
+       "estimator measured: std of the measured velocities, rad/s; 0 = use them as measured, "
+       "> 0 = fuse them with the positions in the Kalman filter at that variance",
+       range=(0.0, 100.0, 0.0)),
     _P("delay_compensation", True, "bool",
        "predict the estimate with the nominal model and the applied-input history from the "
        "sample time (stamp - measurement_delay) to the time the input acts (step time + "

@@ -166,9 +166,9 @@ class _Built:
         # the estimator's state survives a model change (the controller tells it the new
         # model when it installs this; this may be built on another thread)
         same_est = (prev is not None and all(prev.cfg[k] == cfg[k] for k in (
-            "estimator", "kalman_accel_noise", "kalman_use_model")))
+            "estimator", "kalman_accel_noise", "kalman_use_model", "velocity_noise")))
         self.est = prev.est if same_est else make_estimator(
-            cfg.estimator, p, cfg.kalman_accel_noise, cfg.kalman_use_model)
+            cfg.estimator, p, cfg.kalman_accel_noise, cfg.kalman_use_model, cfg.velocity_noise)
         A = cfg.excitation_amplitude
         if math.isnan(A):
             A = excitation.thesis_amplitude(cfg.excitation_type, p)

@@ -77,7 +77,10 @@ def make_perturbation(plant, criterion: str, level: float, rng: random.Random,
         p.plant_true = perturb.add_friction(plant, level)
     elif criterion == "vel_noise":
         p.vel_noise = level
+        # the sensor's noise is on its datasheet: the controller is told (velocity_noise),
+        # as it is told a delay
         extra["estimator"] = "measured"
+        extra["velocity_noise"] = level
     elif criterion == "input_noise":
         p.input_noise = level * REF_UMAX * torque_scale(plant)
     elif criterion == "input_lag":
