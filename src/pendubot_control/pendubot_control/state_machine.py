@@ -532,8 +532,8 @@ class PendubotController:
         if not adopted:
             return
         # the swing in progress goes on: the PFL trajectory keeps its start and target, the
-        # energy swing-up and the mid pump their brake and boost state (the learnt offset and the averages are
-        # in the old model's energy, so they start again)
+        # energy swing-up and the mid pump their brake and boost state (the learnt offset
+        # and the averages are in the old model's energy, so they start again)
         if nb.pfl.kind == old.pfl.kind:
             nb.pfl.t0, nb.pfl.q1f, nb.pfl.stall = old.pfl.t0, old.pfl.q1f, old.pfl.stall
         es, es_old = nb.energy_sw, old.energy_sw
