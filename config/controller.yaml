@@ -44,7 +44,7 @@ controller:
     energy_adapt: 1.0
     energy_stall_boost: 1.0
     catch_window: 'lqr'
-    catch_level: 3.0
+    catch_level: 6.0
     catch_angle: 0.6
     catch_velocity: 3.0
     catch_window_mid: 'kourtikakis'

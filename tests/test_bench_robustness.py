@@ -126,7 +126,7 @@ def test_disturbances_scale_with_the_rigs_gravity_torque():
 @pytest.mark.parametrize("rig,target,criterion,level", [
     ("block1996_energy", "top", "nominal", 0.0),       # settles: ends early, succeeds
     ("quanser_mck", "mid", "theta2", 0.25),            # settles at mid
-    ("kourtikakis2014", "top", "theta3", 0.25),        # fails: never settles
+    ("block1996_energy", "top", "friction", 5.0),      # fails: never settles
     ("block1996_energy", "top", "pulses", 1.0),        # not before its last pulse
     ("block1996_energy", "top", "vel_noise", 0.05)])   # random to the end: never stops
 def test_a_run_ends_early_only_once_settled_and_with_the_full_runs_outcome(

@@ -13,7 +13,7 @@ import pytest
 
 from pendubot_bringup.bench import perturb
 from pendubot_bringup.bench import robustness as rb
-from pendubot_control import sim
+from pendubot_control import adaptation, sim
 from pendubot_control.adaptation import SIGNIFICANCE, ModelAdapter, energy_fit
 from pendubot_control.parameters import ControllerConfig
 from pendubot_control.state_machine import PendubotController
@@ -64,6 +64,62 @@ def test_energy_fit_recovers_the_true_theta_from_one_second_of_swing_up(rig, ind
     # theta5 together are poorly excited, up to +-12 % at an 8-14 % standard error)
     assert np.all(err < 3.0 * se + 0.01), (err, se)
     assert 0.0 <= stats["alpha"] <= 1.0 and stats["energy_rel"] < 0.05
+
+
+def test_energy_fit_leaves_out_the_windows_of_a_whirl_the_filter_cannot_follow(monkeypatch):
+    """kourtikakis2014 with theta3 +25 % (the robustness sweep's run 4 at the top): the catch
+    at 0.4 s on the parameter file's model fails and link 2 whirls at ~110 rad/s, where the
+    cubic Savitzky-Golay filter misses the positions by up to 0.13 rad. The windows ending
+    there bias the fit of the first 2 s (theta1 -9 %, theta3 -5 %); without them it is
+    within 1 %. (With catch_level 3 the same run's fit was theta1 +33 % against 1 %.)"""
+    records = []
+    fit = ModelAdapter.fit
+
+    def keep(self, record, model_theta):
+        records.append(record)
+        return fit(self, record, model_theta)
+
+    monkeypatch.setattr(ModelAdapter, "fit", keep)
+    rb.run_point(("kourtikakis2014", "top", "theta3", 0.25, 4, 2.1,
+                  {"rate": 500.0, "model_adapt": True}))
+    t, q, u = next(r for r in records if abs(r[0][-1] - 2.0) < 0.01)
+    assert np.max(np.abs(np.diff(q[:, 1]))) / np.median(np.diff(t)) > 50.0  # the whirl
+    p, true = _mismatched("kourtikakis2014", 2, 0.25)
+    th, stats, _ = energy_fit(t, q, u, p.gravity)
+    assert stats["rows_dropped"] > 0
+    assert np.max(np.abs(th / np.array(true.theta) - 1.0)) < 0.02
+    monkeypatch.setattr(adaptation, "TRACK_FACTOR", math.inf)
+    th, stats, _ = energy_fit(t, q, u, p.gravity)
+    assert stats["rows_dropped"] == 0
+    assert np.max(np.abs(th / np.array(true.theta) - 1.0)) > 0.06
+
+
+def test_after_an_adopted_fit_the_next_is_due_one_period_on():
+    """Fits that change nothing back off (1, 2, 4 periods); the fit at 4 s was scheduled for
+    8 s, and once it is adopted the next comes at 5 s (kourtikakis2014 theta3 +25 %: the
+    4 s fit a rough one, the good one too late at 8 s)."""
+    ad = ModelAdapter(load_plant("block1996_energy"), after=1.0, period=1.0)
+    n = [0]
+
+    def run_to(t_end):   # samples every 5 ms up to t_end
+        while 0.005 * n[0] <= t_end + 1e-9:
+            ad.push(0.005 * n[0], 0.0, 0.0, 0.0)
+            n[0] += 1
+
+    for t_fit in (1.0, 2.0):
+        run_to(t_fit)
+        assert ad.due(t_fit) and not ad.due(t_fit - 0.005)
+        ad.snapshot()
+        ad.outcome(False)
+    run_to(3.995)
+    assert not ad.due(3.995)
+    run_to(4.0)
+    ad.snapshot()
+    ad.outcome(True)
+    run_to(4.995)
+    assert not ad.due(4.995)
+    run_to(5.0)
+    assert ad.due(5.0)
 
 
 def test_adapter_refuses_what_it_cannot_use():
@@ -125,8 +181,9 @@ def test_switching_it_off_live_goes_back_to_the_parameter_file():
     assert ctl.E_top == pytest.approx(ctl._b.energy_sw.E_scale)
 
 
-@pytest.mark.parametrize("rig,fits", [("block1996_energy", 1), ("quanser_mck", 1),
-                                      ("kourtikakis2014", 0)])  # (caught at 0.43 s: no fit)
+# (kourtikakis2014 and quanser_mck are caught before the first fit, at 0.40 and 0.78 s)
+@pytest.mark.parametrize("rig,fits", [("block1996_energy", 1), ("quanser_mck", 0),
+                                      ("kourtikakis2014", 0)])
 def test_a_rig_that_is_its_parameter_file_keeps_the_nominal_design(rig, fits):
     p = load_plant(rig)
     runs = []
@@ -249,6 +306,7 @@ def _point(rig, criterion, level, **cfg):
 @pytest.mark.parametrize("rig,criterion,level", [
     ("kourtikakis2014", "theta1", -0.25),   # nominal design: the balance fails at the top
     ("kourtikakis2014", "theta3", -0.25),
+    ("kourtikakis2014", "theta3", 0.25),    # (with the whirl left out of the fit: 4 of 6)
     ("quanser_mck", "theta3", -0.25),   # (theta3 +25 %, here until the held stall boost,
                                         # is now won without the adaptation too)
 ])

@@ -50,6 +50,11 @@ SIGNIFICANCE = 3.0
 # predict 0.03-0.43 x, the graph's wrong fits on the nominal block rig 1.05-4.2 x)
 PREDICTION_GAIN = 0.8
 PREDICTION_SEGMENT = 0.3
+# ``energy_fit`` drops a window whose end the smoothed positions miss by more than this many
+# times the record's median miss (quantisation: ~0.3 counts). The first fits on
+# kourtikakis2014 with theta3 +25 % had theta1 +28..+43 % from a failed catch's whirl, and
+# within 1 % without it; 5..10 x gives those same fits, 20 x lets the whirl back in
+TRACK_FACTOR = 10.0
 
 
 @dataclass
@@ -124,8 +129,13 @@ class ModelAdapter:
 
     def outcome(self, adopted: bool) -> None:
         """What came of the last fit: after one that changed nothing the next waits twice as
-        long (at most 8 periods), so a swing-up that goes on long costs little."""
+        long (at most 8 periods), so a swing-up that goes on long costs little; after an adopted one the next is
+        due one period on (the new model is worth checking)."""
         self._backoff = 1.0 if adopted else min(8.0, 2.0 * self._backoff)
+        if adopted and self._next_fit is not None and self._t:
+            # the next fit was scheduled with the old back-off (kourtikakis2014 theta3 +25 %:
+            # a fit adopted at 4 s, the next due at 8 s)
+            self._next_fit = min(self._next_fit, self._t[-1] + self.period)
 
     def fit(self, record, model_theta: Sequence[float]) -> Optional[Fit]:
         """The energy-method fit of ``record`` (from ``snapshot``), or None with
@@ -211,18 +221,29 @@ def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float =
         DL(b) - DL(a)) . theta - alpha (Wa - Wb) = Wb,
     Wa / Wb the work sums with u[k] / u[k+1]. Bounded least squares (theta >= 0,
     0 <= alpha <= 1) on normalised columns; theta3 clipped to 0.99 sqrt(theta1 theta2) if
-    the fit's inertia matrix is not positive definite (kept: a rig can be that close)."""
+    the fit's inertia matrix is not positive definite (kept: a rig can be that close).
+    Windows with an end where the filter does not follow the positions (``TRACK_FACTOR``)
+    are left out (``stats['rows_dropped']``)."""
     run = identification.make_run(t, q, u)
     identification.prepare(run, sg_window)
     DL = identification.energy_regressors(run.q_s, run.dq, gravity)
+    # where the cubic filter does not follow the positions (a whirl: link 2 at 115 rad/s
+    # after a failed catch on kourtikakis2014, the fit 0.15 rad off) its velocities are
+    # biased, and every window ending there is wrong: those windows are dropped
+    miss = np.max(np.abs(run.q - run.q_s), axis=1)
+    tracked = miss <= TRACK_FACTOR * max(float(np.median(miss)), 1e-9)
     dq1 = np.diff(run.q[:, 0])
     Wa = np.zeros(len(run.t))
     Wb = np.zeros(len(run.t))
     Wa[1:] = np.cumsum(run.u[:-1] * dq1)
     Wb[1:] = np.cumsum(run.u[1:] * dq1)
     a, b = identification.window_rows(len(run.t), run.Ts, window, skip=skip)
+    keep = tracked[a] & tracked[b]
+    dropped = int(len(a) - np.count_nonzero(keep))
+    a, b = a[keep], b[keep]
     if len(a) < 8:
-        raise ValueError(f"record too short: {len(a)} windows")
+        raise ValueError(f"record too short: {len(a)} windows"
+                         + (f" ({dropped} more the filter does not follow)" if dropped else ""))
     A = np.column_stack([DL[b] - DL[a], -((Wa[b] - Wa[a]) - (Wb[b] - Wb[a]))])
     rhs = Wb[b] - Wb[a]
     scale = identification.column_scale(A)
@@ -234,7 +255,7 @@ def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float =
     if th[0] * th[1] <= th[2] ** 2:
         th[2] = 0.99 * math.sqrt(th[0] * th[1])
     se = identification.jackknife_se(As, rhs) / scale
-    stats = {"rows": int(len(rhs)), "alpha": float(x[5]),
+    stats = {"rows": int(len(rhs)), "rows_dropped": dropped, "alpha": float(x[5]),
              "energy_rel": float(np.linalg.norm(resid) / max(np.linalg.norm(rhs), 1e-300)),
              "se_rel": [float(v) for v in se[:5] / np.maximum(th, 1e-300)]}
     return th, stats, run

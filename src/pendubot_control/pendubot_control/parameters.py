@@ -202,7 +202,7 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        "level set where the law stays unsaturated and |angle errors| < catch_angle, times "
        "catch_level), thesis (|q1e|<0.10, |q2e|<0.20 rad, ch. 7), kourtikakis (0.35, 0.45), "
        "custom (catch_q1, catch_q2)", choices=("lqr", "thesis", "kourtikakis", "custom")),
-    _P("catch_level", 3.0, "double",
+    _P("catch_level", 6.0, "double",
        "lqr catch: multiple of that level set used (> 1 reaches past the guaranteed "
        "region; the |u| < catch_u_fraction u_max test still applies)", range=(0.0, 100.0, 0.0)),
     _P("catch_angle", 0.6, "double",
