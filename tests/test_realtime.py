@@ -116,3 +116,12 @@ def test_exit_deadline_ends_a_process_whose_teardown_hangs():
     r = subprocess.run([sys.executable, "-c", code, "cancel"], capture_output=True, text=True,
                        timeout=20)
     assert r.returncode == 0 and r.stderr == ""
+    # the form the node processes and bag tools use: a destroy_node() that never returns
+    code = ("import time\n"
+            "from pendubot_common import destroy_under_deadline\n"
+            "class Stuck:\n"
+            "    def destroy_node(self):\n"
+            "        time.sleep(30)\n"
+            "destroy_under_deadline(Stuck(), 4, 'stuck', shutdown=False, seconds=0.5)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=20)
+    assert r.returncode == 4 and "stuck: node destruction did not finish" in r.stderr

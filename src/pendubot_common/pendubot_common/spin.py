@@ -57,6 +57,21 @@ def exit_deadline(code: int, what: str = 'node', seconds: float = SHUTDOWN_DEADL
     return t
 
 
+def destroy_under_deadline(node, code: int, what: str = 'node', shutdown: bool = True,
+                           seconds: float = SHUTDOWN_DEADLINE) -> None:
+    """The last step of a process: ``node.destroy_node()`` and (``shutdown``) rclpy's
+    ``try_shutdown()``, under ``exit_deadline(code, what, seconds)``."""
+    import rclpy
+
+    watchdog = exit_deadline(code, what, seconds)
+    try:
+        node.destroy_node()
+        if shutdown:
+            rclpy.try_shutdown()
+    finally:
+        watchdog.cancel()
+
+
 def run_node(factory: Callable, args=None, name: str = None, executor: str = None,
              slice_s: float = 0.1) -> int:
     """Create the node with ``factory()`` and spin it until SIGINT/SIGTERM; returns an exit
@@ -91,7 +106,6 @@ def run_node(factory: Callable, args=None, name: str = None, executor: str = Non
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        watchdog = None
         if node is not None:
             on_exit = getattr(node, 'on_exit', None)
             if on_exit is not None:
@@ -99,11 +113,9 @@ def run_node(factory: Callable, args=None, name: str = None, executor: str = Non
                     on_exit()
                 except Exception as exc:  # noqa: BLE001 - shutdown must go on
                     print(f'{name or "node"}: on_exit: {exc}', file=sys.stderr)
-            watchdog = exit_deadline(code, name or 'node')
-            node.destroy_node()
-        rclpy.try_shutdown()
-        if watchdog is not None:
-            watchdog.cancel()
+            destroy_under_deadline(node, code, name or 'node')
+        else:
+            rclpy.try_shutdown()
         for s, h in previous.items():
             signal.signal(s, h)
     return code

@@ -111,7 +111,7 @@ class BagPlayer:
     def run(self, install_signal_handlers=True, on_report=None):
         """Play; returns the report. ``on_report(report)`` is called with it once playing
         is over and BEFORE the node is destroyed, which is then done under
-        ``pendubot_common.exit_deadline`` (the process exits if it hangs)."""
+        ``pendubot_common.destroy_under_deadline`` (the process exits if it hangs)."""
         import rclpy
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         own = False
@@ -151,12 +151,8 @@ class BagPlayer:
             self._wait_acked(pubs, clock_pub)
             return self._done(on_report)
         finally:
-            from pendubot_common import exit_deadline
-            watchdog = exit_deadline(0 if self._reported else 1, 'bag_player')
-            node.destroy_node()
-            if own:
-                rclpy.try_shutdown()
-            watchdog.cancel()
+            from pendubot_common import destroy_under_deadline
+            destroy_under_deadline(node, 0 if self._reported else 1, 'bag_player', shutdown=own)
 
     def _done(self, on_report):
         report = self.report()

@@ -179,7 +179,7 @@ class BagRecorder:
     def run(self, duration=None, install_signal_handlers=True, context=None, on_report=None):
         """Record until stopped (or ``duration`` s); returns the report. The bag is closed
         and ``on_report(report)`` called BEFORE the node is destroyed, which is then done
-        under ``pendubot_common.exit_deadline`` (the process exits if it hangs)."""
+        under ``pendubot_common.destroy_under_deadline`` (the process exits if it hangs)."""
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         own_context = False
@@ -227,14 +227,10 @@ class BagRecorder:
             report = self.report()
             if on_report is not None:
                 on_report(report)
-            from pendubot_common import exit_deadline
-            watchdog = exit_deadline(
-                0 if report['dropped'] == 0 and report['write_errors'] == 0 else 1,
-                'bag_recorder')
-            self.node.destroy_node()
-            if own_context:
-                rclpy.try_shutdown()
-            watchdog.cancel()
+            from pendubot_common import destroy_under_deadline
+            destroy_under_deadline(
+                self.node, 0 if report['dropped'] == 0 and report['write_errors'] == 0 else 1,
+                'bag_recorder', shutdown=own_context)
         return report
 
     def report(self):
