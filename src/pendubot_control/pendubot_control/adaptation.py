@@ -52,8 +52,9 @@ PREDICTION_GAIN = 0.8
 PREDICTION_SEGMENT = 0.3
 # ``energy_fit`` drops a window whose end the smoothed positions miss by more than this many
 # times the record's median miss (quantisation: ~0.3 counts). The first fits on
-# kourtikakis2014 with theta3 +25 % had theta1 +28..+43 % from a failed catch's whirl, and
-# within 1 % without it; 5..10 x gives those same fits, 20 x lets the whirl back in
+# kourtikakis2014 with theta3 +25 % (catch_level 3) had theta1 +28..+43 % from a failed
+# catch's whirl, and within 1 % without it; 5..10 x gives those same fits, 20 x lets the
+# whirl back in, and below 5 x too few windows are left
 TRACK_FACTOR = 10.0
 
 
@@ -129,8 +130,8 @@ class ModelAdapter:
 
     def outcome(self, adopted: bool) -> None:
         """What came of the last fit: after one that changed nothing the next waits twice as
-        long (at most 8 periods), so a swing-up that goes on long costs little; after an adopted one the next is
-        due one period on (the new model is worth checking)."""
+        long (at most 8 periods), so a swing-up that goes on long costs little; after an
+        adopted one the next is due one period on (the new model is worth checking)."""
         self._backoff = 1.0 if adopted else min(8.0, 2.0 * self._backoff)
         if adopted and self._next_fit is not None and self._t:
             # the next fit was scheduled with the old back-off (kourtikakis2014 theta3 +25 %:
