@@ -9,6 +9,7 @@ import random
 import pytest
 
 from pendubot_bringup.bench import perturb
+from pendubot_bringup.bench import robustness as rb
 from pendubot_control.state_machine import PendubotController
 from pendubot_model import load_plant
 
@@ -92,8 +93,6 @@ def test_path_actuator_is_hidden_from_the_controller():
 
 
 def test_sweep_points_and_runner():
-    from pendubot_bringup.bench import robustness as rb
-
     pts = rb.points()
     assert ("block1996_energy", "top", "nominal", 0.0) in pts
     assert not any(c in perturb.PHYSICAL_NAMES for r, _, c, _ in pts if r == "quanser_mck")
@@ -106,8 +105,6 @@ def test_sweep_points_and_runner():
 def test_disturbances_scale_with_the_rigs_gravity_torque():
     """Input noise and pulses are defined on Block's rig (sigma / u_max, N*m) and carried to
     another rig by the ratio of the gravity torques g (theta4 + theta5), not by u_max."""
-    from pendubot_bringup.bench import robustness as rb
-
     block, quanser = load_plant("block1996_energy"), load_plant("quanser_mck")
     assert rb.torque_scale(block) == pytest.approx(1.0)
     rng = random.Random(0)
@@ -131,8 +128,6 @@ def test_disturbances_scale_with_the_rigs_gravity_torque():
     ("block1996_energy", "top", "vel_noise", 0.05)])   # random to the end: never stops
 def test_a_run_ends_early_only_once_settled_and_with_the_full_runs_outcome(
         rig, target, criterion, level):
-    from pendubot_bringup.bench import robustness as rb
-
     job = (rig, target, criterion, level, 0, 10.0, {"rate": 500.0}, "graph")
     early, full = rb.run_point(job + (True,)), rb.run_point(job + (False,))
     assert early["error"] is None and full["settled_at"] is None
@@ -161,3 +156,29 @@ def test_settled_waits_while_the_error_grows():
     # swinging up (or a noisy path) never counts
     s = perturb.Settled((math.pi, 0.0), perturb.Perturbation(input_noise=0.1))
     assert not any(s(0.002 * k, (math.pi, 0.0, 0.0, 0.0), "balance") for k in range(2000))
+
+
+def test_part5_targets_count_every_seed_rig_point_and_name_the_misses():
+    # issue 6 part 5 as the bench prints it: a point is met only at success fraction 1, the
+    # physical rig and other criteria do not count, and a group with no point run is left out
+    results = []
+    for rig in rb.SEED_RIGS + rb.PHYSICAL_RIGS:
+        for tgt in rb.TARGETS:
+            for crit in ("theta1", "theta5", "friction"):
+                for lv in (-0.25, 0.25, 5.0):
+                    for run in range(2):
+                        miss = (rig, tgt, crit, lv, run) == ("kourtikakis2014", "top", "theta5",
+                                                             0.25, 1)
+                        results.append({"rig": rig, "target": tgt, "criterion": crit,
+                                        "level": lv, "run": run,
+                                        "success": crit == "friction" or not miss})
+    results.append({"rig": "block1996_energy", "target": "top", "criterion": "friction",
+                    "level": 5.0, "run": 0, "success": False})
+    v = {g["name"]: g for g in rb.targets(rb.summarise(results))}
+    assert set(v) == {"every theta +-25 %"}   # no +-12.5 % or delay point ran
+    g = v["every theta +-25 %"]
+    assert (g["passed"], g["points"], g["met"]) == (23, 24, False)  # 3 rigs x 2 x 2 x 2
+    assert g["fails"] == ["kourtikakis2014/top theta5 +0.25 0.50"]
+    results = [r for r in results if not (r["criterion"] == "theta5" and r["run"] == 1)]
+    g = rb.targets(rb.summarise(results))[0]
+    assert g["met"] and g["passed"] == g["points"] == 24 and g["fails"] == []

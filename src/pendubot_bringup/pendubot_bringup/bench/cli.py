@@ -126,6 +126,11 @@ def cmd_robustness(a) -> int:
     summary = robustness.summarise(res["results"])
     files = robustness.plot(summary, a.plot_dir) if a.plot_dir else []
     text = robustness_table(summary)
+    verdicts = robustness.targets(summary)
+    for v in verdicts:
+        text += (f"\npart 5, {v['name']} (seed rigs, every run): {v['passed']}/{v['points']} "
+                 f"points: {'MET' if v['met'] else 'NOT MET'}"
+                 + (f" ({'; '.join(v['fails'])})" if v["fails"] else ""))
     text += (f"\n{res['runs']} runs ({a.timing} timing) on {res['workers']} workers in "
              f"{res['wall_s']:.1f} s "
              f"(CPU {res['cpu_s']:.1f} s; target < 120 s: "
@@ -142,7 +147,7 @@ def cmd_robustness(a) -> int:
                        "overall": summary["overall"]},
            "wall_s": res["wall_s"], "runs": res["runs"], "config": res["config"],
            "timing": a.timing, "full_runs": a.full_runs,
-           "settled_early": res["settled_early"], "plots": files,
+           "settled_early": res["settled_early"], "plots": files, "targets": verdicts,
            "outcomes": [[r["rig"], r["target"], r["criterion"], r["level"], r["run"],
                          r["success"]] for r in res["results"]]}
     _emit("robustness", text, out, a.json)

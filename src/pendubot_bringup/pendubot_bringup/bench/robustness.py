@@ -192,6 +192,39 @@ def summarise(results: List[Dict]) -> Dict:
     return {"fractions": frac, "scores": scores, "overall": overall}
 
 
+# issue 6 part 5: on every seed rig, at both targets, every point of these passes every run
+# (name, criteria, levels)
+TARGET_GROUPS = (
+    ("every theta +-25 %", perturb.LUMPED_NAMES, (-0.25, 0.25)),
+    ("every theta +-12.5 %", perturb.LUMPED_NAMES, (-0.125, 0.125)),
+    ("delay >= 20 ms", ("delay",), (0.02, 0.04)),
+)
+
+
+def targets(summary: Dict, rigs: Sequence[str] = SEED_RIGS) -> List[Dict]:
+    """The part-5 verdicts (``TARGET_GROUPS``) over the points the sweep ran: per group the
+    points at success fraction 1, the points run and the ones below 1 ("rig/target
+    criterion level fraction"); a group with no point run is left out."""
+    out = []
+    for name, crits, levels in TARGET_GROUPS:
+        ran, fails = 0, []
+        for (rig, tgt), table in sorted(summary["fractions"].items()):
+            if rig not in rigs:
+                continue
+            for crit in crits:
+                for lv in levels:
+                    f = table.get(crit, {}).get(lv)
+                    if f is None:
+                        continue
+                    ran += 1
+                    if f < 1.0:
+                        fails.append(f"{rig}/{tgt} {crit} {lv:+g} {f:.2f}")
+        if ran:
+            out.append({"name": name, "passed": ran - len(fails), "points": ran,
+                        "met": not fails, "fails": fails})
+    return out
+
+
 def plot(summary: Dict, outdir: str) -> List[str]:
     """One PNG per criterion: success fraction vs level, a line per (rig, target)."""
     import matplotlib
