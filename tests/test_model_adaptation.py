@@ -306,7 +306,7 @@ def _point(rig, criterion, level, **cfg):
 @pytest.mark.parametrize("rig,criterion,level", [
     ("kourtikakis2014", "theta1", -0.25),   # nominal design: the balance fails at the top
     ("kourtikakis2014", "theta3", -0.25),
-    ("kourtikakis2014", "theta3", 0.25),    # (with the whirl left out of the fit: 4 of 6)
+    ("kourtikakis2014", "theta3", 0.25),    # (with the whirl kept in the fit: 4 of 6 runs)
     ("quanser_mck", "theta3", -0.25),   # (theta3 +25 %, here until the held stall boost,
                                         # is now won without the adaptation too)
 ])
