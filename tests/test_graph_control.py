@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from _graph_common import Graph, GraphProbe, run_up, start, zero_after
+from _graph_common import STALE_ON_LOAD, Graph, GraphProbe, run_up, start, zero_after
 from pendubot_bringup.paths import find_executable
 
 try:
@@ -17,10 +17,7 @@ except FileNotFoundError:
     pytest.skip('controller node not installed', allow_module_level=True)
 
 
-# The supervisor's 50 ms staleness cut-off is part of the spec; on a shared 2-core machine a
-# scheduling hiccup can trip it and (rightly) drop the arm. Such a run is repeated: only when
-# the first fault of the trial is a staleness one, never for a control failure.
-RERUN_ON_LOAD = pytest.mark.flaky(reruns=2, only_rerun=[r'"faults": \["stale_'])
+RERUN_ON_LOAD = pytest.mark.flaky(reruns=2, only_rerun=STALE_ON_LOAD)
 
 @RERUN_ON_LOAD
 @pytest.mark.parametrize('plant,target', [

@@ -147,3 +147,35 @@ def test_supervisor_kill_zero(graph, tnode):
     dt = t0 - t_kill
     print(f'supervisor kill -> zero: {dt * 1e3:.1f} ms')
     assert dt <= 0.020 + 0.012, dt
+
+
+def test_up_arms_again_after_a_stale_fault_before_the_trial(graph, tnode):
+    """`pendubot up` arms the supervisor before the trial; a stale_* fault that latches then
+    (a process stalled by the start-up load) is cleared by arming again, and one that stays
+    is reported by name."""
+    from pendubot_bringup.up import Monitor
+    start(graph, 'sim', {'plant': 'block1996_energy'})
+    start(graph, 'supervisor', {'plant': 'block1996_energy', 'startup_grace': 0.5,
+                                'require_controller_state': False})
+    wait_samples(tnode, graph)
+    tnode.spin(1.0)  # past the supervisor's start-up grace
+    mon = Monitor(name='arm_test', init=False)   # in the probe's rclpy context
+    said = []
+    try:
+        assert mon.spin_for(10.0, until=lambda: mon.status is not None)
+        graph.signal('sim', signal.SIGSTOP)      # joint_states stop: stale at every arm
+        with pytest.raises(RuntimeError, match=r'after arming: .*\(stale_joint_states'):
+            mon.arm(10.0, log=said.append, attempts=2)
+        assert len(said) == 1 and 'latched stale_joint_states' in said[0], said
+
+        def resume(msg):                         # the stalled process comes back
+            said.append(msg)
+            graph.signal('sim', signal.SIGCONT)
+            mon.spin_for(0.5)
+        mon.arm(10.0, log=resume)
+        assert len(said) == 2, said
+        st = mon.status
+        assert st.armed and not st.fault and not list(st.active_conditions), st
+    finally:
+        graph.signal('sim', signal.SIGCONT)
+        mon.close()

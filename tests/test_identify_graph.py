@@ -7,12 +7,13 @@ import sys
 import numpy as np
 import pytest
 
+from _graph_common import STALE_ON_LOAD
 from pendubot_model import load_plant
 
 PENDUBOT = [sys.executable, '-m', 'pendubot_bringup.cli']
 
 
-@pytest.mark.flaky(reruns=2, only_rerun=[r'"faults": \["stale_'])
+@pytest.mark.flaky(reruns=2, only_rerun=STALE_ON_LOAD)
 def test_identify_from_a_recorded_graph_run(ros_env, tmp_path):
     run = subprocess.run(PENDUBOT + [
         'up', '--headless', '--plant', 'block1996_energy', '--duration', '10',

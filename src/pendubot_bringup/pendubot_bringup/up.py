@@ -27,6 +27,7 @@ from pendubot_bringup.graph import Graph, config_file, ros_env, start_sim_graph
 
 MODE_BALANCE = 2
 BALANCED_TOL = 0.2   # rad, "within 0.2 rad of the setpoint"
+ARM_ATTEMPTS = 3     # arm calls before the trial (stale faults of start-up load)
 HOLD_S = 1.0         # s in balance within BALANCED_TOL for a setpoint to count as held
 
 
@@ -130,6 +131,7 @@ class Monitor:
         self.node = Node(f'{name}_{os.getpid()}', start_parameter_services=False)
         self.stats = RunStats()
         self.status = None
+        self.statuses_seen = 0
         self.statuses = []
         self.keep = keep_efforts
         be = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -166,16 +168,61 @@ class Monitor:
                     and self.node.count_subscribers('joint_states') >= subscribers) or dead()
         return self.spin_for(timeout, until=ready) and not dead()
 
-    def wait_forwarding(self, timeout: float, dead=lambda: False) -> bool:
+    def wait_forwarding(self, timeout: float, dead=lambda: False,
+                        faults_before: Optional[int] = None) -> bool:
         """Until the supervisor reports itself armed with no active condition, i.e. it
         forwards commands (it may still be discovering the controller's topics after the
         monitor has seen them all). A swing-up started earlier runs its first commands into
-        the supervisor's zero."""
-        def ready():
+        the supervisor's zero. Only statuses from the second on after the call count (one
+        may have been published before the caller's last request was served). With
+        `faults_before` (the supervisor's faults_total when it was armed), returns False as
+        soon as a fault latched after that: waiting cannot clear it."""
+        first = self.statuses_seen + 1
+
+        def fresh():
+            return self.statuses_seen > first
+
+        def forwarding():
             s = self.status
-            return (s is not None and s.armed and not s.fault and not list(s.active_conditions)) \
-                or dead()
-        return self.spin_for(timeout, until=ready) and not dead()
+            return fresh() and s.armed and not s.fault and not list(s.active_conditions)
+
+        def new_fault():
+            s = self.status
+            return faults_before is not None and s is not None and s.fault \
+                and s.faults_total > faults_before
+
+        return self.spin_for(timeout, until=lambda: forwarding() or new_fault() or dead()) \
+            and forwarding() and not dead()
+
+    def arm(self, timeout: float, dead=lambda: False, log=lambda msg: None,
+            attempts: int = ARM_ATTEMPTS) -> None:
+        """Arm the supervisor and wait until it forwards. A stale_* fault that latches in
+        between (a process descheduled for longer than stale_timeout under the start-up
+        load, before the trial has begun and while the controller is idle) is cleared by
+        arming again, up to `attempts` arm calls in all, as an operator would; any other
+        fault, or one left after the last call, raises RuntimeError naming it."""
+        from std_srvs.srv import SetBool
+        for attempt in range(1, attempts + 1):
+            faults_before = self.status.faults_total if self.status is not None else 0
+            armed = self.call(SetBool, 'supervisor/arm', SetBool.Request(data=True))
+            if not armed.success:
+                raise RuntimeError(f'supervisor/arm refused: {armed.message}')
+            if self.wait_forwarding(timeout, dead=dead, faults_before=faults_before):
+                return
+            st = self.status
+            if dead() or st is None or not st.fault or not st.fault_reason.startswith('stale_') \
+                    or attempt == attempts:
+                break
+            log(f'arming again ({attempt + 1} of {attempts}): the supervisor latched '
+                f'{st.fault_reason} before the trial started')
+        st = self.status
+        if st is None:
+            why = 'no status'
+        else:
+            why = ', '.join(st.active_conditions) or 'no active condition'
+            if st.fault_reason:
+                why += f' ({st.fault_reason})'
+        raise RuntimeError(f'supervisor not forwarding after arming: {why}')
 
     def restart_stats(self):
         self.stats = RunStats()
@@ -191,6 +238,7 @@ class Monitor:
     def _ss(self, m):
         self.seen.add('supervisor/status')
         self.status = m
+        self.statuses_seen += 1
         if m.fault and m.fault_reason and self.stats.samples:
             if m.fault_reason not in self.stats.faults:
                 self.stats.faults.append(m.fault_reason)
@@ -310,7 +358,6 @@ def run(args, log=None) -> dict:
             raise RuntimeError(f'graph not connected within {args.startup_timeout} s'
                                + (f' (dead: {graph.dead()})' if graph.dead() else ''))
         from pendubot_msgs.srv import ResetState, SetMode
-        from std_srvs.srv import SetBool
         if args.device == 'sim':  # a rig (or the virtual one) starts where the arm hangs
             initial = extra['sim'].get('initial_state', [0.0, 0.0, 0.0, 0.0])
             reset = mon.call(ResetState, 'sim/reset', ResetState.Request(x=[float(v) for v in initial]))
@@ -318,14 +365,7 @@ def run(args, log=None) -> dict:
                 raise RuntimeError(f'sim/reset refused: {reset.message}')
         # arm now: clears whatever the supervisor latched while the graph was still
         # discovering itself (seconds of start-up load), as an operator would before a run
-        armed = mon.call(SetBool, 'supervisor/arm', SetBool.Request(data=True))
-        if not armed.success:
-            raise RuntimeError(f'supervisor/arm refused: {armed.message}')
-        if not mon.wait_forwarding(args.startup_timeout, dead=graph.dead):
-            st = mon.status
-            raise RuntimeError('supervisor not forwarding after arming: '
-                               + (', '.join(st.active_conditions) or st.fault_reason
-                                  if st is not None else 'no status'))
+        mon.arm(args.startup_timeout, dead=graph.dead, log=log)
         mon.restart_stats()
         answer = mon.call(SetMode, 'controller/set_mode', SetMode.Request(mode=start_mode))
         if not answer.success:
