@@ -112,6 +112,10 @@ def test_nan_from_plant_zero_and_fault(graph, tnode):
     assert all(e[0] == 0.0 for s, r, _, _, e in tnode.js if r > t_fault + 0.05)
 
 
+# Once in a full-suite run the first fault was stale_command (a command answering a sample
+# 0.28 s old, just after the sim came back): the supervisor itself had been descheduled for
+# the whole pause. Either fault zeroes the torque; only that one is rerun.
+@pytest.mark.flaky(reruns=1, only_rerun=[r'stale_command'])
 def test_stale_joint_states_latch(graph, tnode):
     # only the joint_states path: the fake controller lives in this (normal-priority) test
     # process, and a hiccup of it would latch stale_controller_state first

@@ -537,7 +537,7 @@ class PendubotController:
         if nb.pfl.kind == old.pfl.kind:
             nb.pfl.t0, nb.pfl.q1f, nb.pfl.stall = old.pfl.t0, old.pfl.q1f, old.pfl.stall
         es, es_old = nb.energy_sw, old.energy_sw
-        es.braking, es.stall, es.stall_held = es_old.braking, es_old.stall, es_old.stall_held
+        es.braking, es.stall = es_old.braking, es_old.stall
         self._install(nb.model, nb)
         self.adaptations += 1
         self.adapted_fit = fit

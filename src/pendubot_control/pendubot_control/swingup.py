@@ -96,7 +96,8 @@ Both saturate at the plant limit in the state machine (u_max, native unit).
 from __future__ import annotations
 
 import math
-from typing import Sequence, Tuple
+from dataclasses import dataclass
+from typing import Mapping, Optional, Sequence, Tuple
 
 from pendubot_model import scalar_params
 
@@ -162,44 +163,54 @@ class StallBoost:
     ``rate`` per second up to MAX; it falls back at twice that rate once within CLEAR below
     (EXCESS_CLEAR above). With link 1 held and link 2 whirling the pump has little
     authority at a few per cent of error (kourtikakis2014: theta2 -25 % stuck 5 % short of
-    the top, 6 % short of mid; theta2 +12.5 % 3 % over a lowered target; 8 s each)."""
+    the top, 6 % short of mid; theta2 +12.5 % 3 % over a lowered target; 8 s each).
+
+    One factor, several energies it may watch (``taus``: name -> s the energy is averaged
+    over, 0: as given): each step passes the one that is pumped now, and each keeps its own
+    average and progress (its energies are on different scales)."""
 
     BAND, CLEAR, AFTER, MAX = 0.03, 0.015, 1.0, 10.0
     EXCESS_BAND, EXCESS_CLEAR = 0.02, 0.01
     PROGRESS = 0.01
 
-    def __init__(self, rate: float, tau: float = 0.0):
+    @dataclass
+    class _Watched:
+        tau: float
+        t: Optional[float] = None          # time of the last update
+        level: Optional[float] = None      # the (averaged) energy, / scale
+        t_deficit: Optional[float] = None  # since when it has made no progress to its target
+        best: float = 0.0                  # ... from this energy (/ scale)
+        sign: int = 0                      # +1 short of the target, -1 over it
+
+    def __init__(self, rate: float, taus: Mapping[str, float]):
         self.rate = rate
-        self.tau = tau          # s: the energy watched is averaged over this (0: as given)
+        self.taus = dict(taus)
         self.reset()
 
     def reset(self) -> None:
         self.value = 1.0
-        self._t = None          # time of the last update
-        self._level = None      # the (averaged) energy, / scale
-        self._t_deficit = None  # since when the energy has made no progress toward its target
-        self._best = 0.0        # ... from this energy (/ scale)
-        self._sign = 0          # +1 short of the target, -1 over it
+        self._watched = {name: self._Watched(tau) for name, tau in self.taus.items()}
 
-    def update(self, t: float, level: float, target: float) -> float:
-        """The factor after one step; level = E / scale, target = E's target / scale."""
-        dt = 0.0 if self._t is None else max(0.0, min(t - self._t, 0.1))
-        self._t = t
-        if self._level is None or not self.tau:
-            self._level = level
+    def update(self, t: float, level: float, target: float, watch: str) -> float:
+        """The factor after one step; level = E / scale, target = E's target / scale, for the
+        energy named `watch`."""
+        w = self._watched[watch]
+        dt = 0.0 if w.t is None else max(0.0, min(t - w.t, 0.1))
+        w.t = t
+        if w.level is None or not w.tau:
+            w.level = level
         else:
-            self._level += min(1.0, dt / self.tau) * (level - self._level)
-        level = self._level
+            w.level += min(1.0, dt / w.tau) * (level - w.level)
+        level = w.level
         deficit = target - level
         if deficit > self.BAND or deficit < -self.EXCESS_BAND:
             sign = 1 if deficit > 0 else -1
-            if (self._t_deficit is None or sign != self._sign
-                    or sign * (level - self._best) > self.PROGRESS):
-                self._t_deficit, self._best, self._sign = t, level, sign
-            elif t - self._t_deficit > self.AFTER:
+            if w.t_deficit is None or sign != w.sign or sign * (level - w.best) > self.PROGRESS:
+                w.t_deficit, w.best, w.sign = t, level, sign
+            elif t - w.t_deficit > self.AFTER:
                 self.value = min(self.MAX, self.value + self.rate * dt)
         else:
-            self._t_deficit = None
+            w.t_deficit = None
             if -self.EXCESS_CLEAR < deficit < self.CLEAR:
                 self.value = max(1.0, self.value - 2.0 * self.rate * dt)
         return self.value
@@ -221,7 +232,7 @@ class PFLSwingup:
         self.ke = ke
         self.pump, self.pump_velocity = pump, pump_velocity
         self.stall_boost = stall_boost
-        self.stall = StallBoost(stall_boost, LINK2_AVERAGE)
+        self.stall = StallBoost(stall_boost, {'link2': LINK2_AVERAGE})
         self.E_scale = energy_top(plant)
         if kind not in ("top", "mid"):
             raise ValueError(f"kind: top or mid, got {kind!r}")
@@ -261,7 +272,7 @@ class PFLSwingup:
         if self.pump and self.kind == "mid" and tau >= 2 * math.pi / self.w + self.PUMP_AFTER:
             E2_sp = 2.0 * self.k[4]
             E2 = link2_energy(self.k, x) / E2_sp
-            gain = self.stall.update(t, E2, 1.0) if self.stall_boost else 1.0
+            gain = self.stall.update(t, E2, 1.0, 'link2') if self.stall_boost else 1.0
             v -= gain * self.pump * pivot_pump(x, 1.0 - E2, self.pump_velocity)
         return pfl_input(self.k, x, v), qd
 
@@ -310,8 +321,8 @@ class EnergySwingup:
         self._t_avg = None
         self.adaptations = 0
         self.pass_margin = self.margin  # pass kinetic energy aimed at, / E_top
-        self.stall = StallBoost(self.stall_boost)   # on E / E_top
-        self.stall_held = StallBoost(self.stall_boost, LINK2_AVERAGE)  # link 1 held
+        # on E / E_top; with link 1 held, on link 2's energy / 2 theta5 g
+        self.stall = StallBoost(self.stall_boost, {'total': 0.0, 'held': LINK2_AVERAGE})
 
     def start(self, t: float, x: Sequence[float], q1_final: float) -> None:
         self.q1f = lift_nearest(q1_final, x[0])
@@ -376,9 +387,8 @@ class EnergySwingup:
             if self.stall_boost:
                 # the boost of what is pumped: held, link 2's shortfall on ITS scale (on
                 # Block's rig 11 % short of upright is 2 % of E_top, inside the total's band)
-                on, off, sc = ((self.stall_held, self.stall, 2.0 * self.k[4]) if held
-                               else (self.stall, self.stall_held, self.E_scale))
-                gain = off.value = on.update(t, E / sc, E_sp / sc)
+                watch, sc = ('held', 2.0 * self.k[4]) if held else ('total', self.E_scale)
+                gain = self.stall.update(t, E / sc, E_sp / sc, watch)
             v -= gain * self.pump * pivot_pump(x, Et, self.pump_velocity)
         return pfl_input(self.k, x, v), q1f
 
