@@ -318,11 +318,12 @@ def test_block_balance_chatter_reduced():
 def test_link2_pump_repumps_with_link1_held():
     """The q1' pump stalls once the PD holds link 1 still at the top (link 2 swinging as
     a free pendulum below upright, for ever). The link-2 pump (energy_pump) still drives
-    the energy to E_top and the arm is caught (this start stalls with the q1' pump)."""
+    the energy to E_top and the arm is caught (this start stalls with the q1' pump at the
+    default energy_kp 60; with the rig's 80 its first swing is caught before any stall)."""
     p = load_plant("block1996_energy")
     stalled = PendubotController(p, ControllerConfig.for_plant("block1996_energy", {
         "energy_ke": 30.0, "energy_pump": 0.0, "energy_margin": 0.0,
-        "catch_window": "kourtikakis"}))
+        "catch_window": "kourtikakis", "energy_kp": 60.0}))
     r0 = sim.run(p, stalled, x0=(0.02, 0.0, 0.0, 0.0), T=5.0)
     assert r0["mode"][-1] == "swingup"
     c = PendubotController(p, ControllerConfig.for_plant("block1996_energy"))

@@ -181,14 +181,20 @@ def test_switching_it_off_live_goes_back_to_the_parameter_file():
     assert ctl.E_top == pytest.approx(ctl._b.energy_sw.E_scale)
 
 
-# (kourtikakis2014 and quanser_mck are caught before the first fit, at 0.40 and 0.78 s)
-@pytest.mark.parametrize("rig,fits", [("block1996_energy", 1), ("quanser_mck", 0),
-                                      ("kourtikakis2014", 0)])
-def test_a_rig_that_is_its_parameter_file_keeps_the_nominal_design(rig, fits):
+# Every seed rig is caught before the first fit at 1 s (block1996_energy at 0.5 s,
+# kourtikakis2014 0.40 s, quanser_mck 0.78 s); block's rig with energy_kp 60 (the default;
+# the rig's overlay has 80) swings up for 1.3 s, so its adapter fits from a nominal swing.
+SLOW_BLOCK = {"energy_kp": 60.0}
+
+
+@pytest.mark.parametrize("rig,cfg,fits", [("block1996_energy", SLOW_BLOCK, 1),
+                                          ("block1996_energy", {}, 0), ("quanser_mck", {}, 0),
+                                          ("kourtikakis2014", {}, 0)])
+def test_a_rig_that_is_its_parameter_file_keeps_the_nominal_design(rig, cfg, fits):
     p = load_plant(rig)
     runs = []
     for adapt in (True, False):
-        ctl = _controller(rig, model_adapt=adapt)
+        ctl = _controller(rig, model_adapt=adapt, **cfg)
         runs.append((sim.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=4.0, seed=5), ctl))
     (on, c_on), (off, _) = runs
     assert c_on.adapter.fits >= fits and c_on.adaptations == 0
@@ -202,11 +208,11 @@ def test_a_nominal_rig_with_the_graphs_transport_jitter_adopts_nothing(jitter):
     # command and tick). On Block's rig that moved theta2/theta5 up to 12 % in 1 s of
     # swing-up at a textbook standard error of 1.5 %: 3 of these 12 runs adopted a wrong model
     # (make demo once adopted 0.8 x). The jackknife standard error keeps them all nominal.
-    rig = "block1996_energy"    # quanser_mck and kourtikakis2014 catch before the first fit
+    rig = "block1996_energy"    # with SLOW_BLOCK: the others catch before the first fit
     p = load_plant(rig)
     fits = 0
     for seed in range(6):
-        ctl = _controller(rig)
+        ctl = _controller(rig, **SLOW_BLOCK)
         sim.run(p, ctl, x0=(0.01 * (seed % 3 - 1), 0.0, 0.0, 0.0), T=2.5, seed=seed,
                 jitter=jitter)
         fits += ctl.adapter.fits

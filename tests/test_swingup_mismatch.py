@@ -144,12 +144,13 @@ def test_brake_saves_a_swing_up_the_pump_would_spin_away():
 
 
 def test_adaptation_finds_the_energy_a_mismatched_model_misses():
-    # theta5 -25 %: the model's upright energy is above the plant's, so at E = the target
-    # link 2 passes upright too fast to catch; the uncaught passes lower the target (by
-    # 0.19 of 10.3 J in 1.75 s). (theta5 +25 %, link 2 short of upright, was the case here
-    # until catch_level 6, which catches it without the adaptation.)
-    assert _run("block1996_energy", "theta5", -0.25)
-    assert not _run("block1996_energy", "theta5", -0.25, energy_adapt=0.0)
+    # theta5 +25 %: the model's upright energy is below the plant's, so at E = the target
+    # link 2's apexes stop short of upright; those apexes raise the target (by 0.21 of
+    # 10.4 J in 2 s) and the arm is caught at 2.4 s, never without. (theta5 -25 %, link 2
+    # passing too fast, was the case here at energy_kp 60, with which block's rig swings up
+    # in 1.3 s instead of 0.5 s; the rig's 80 catches it without the adaptation.)
+    assert _run("block1996_energy", "theta5", 0.25)
+    assert not _run("block1996_energy", "theta5", 0.25, energy_adapt=0.0)
 
 
 @pytest.mark.parametrize("seed,x0", [(0, (0.0188, -0.0279)), (2, (0.0468, -0.0133)),

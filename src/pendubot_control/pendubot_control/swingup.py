@@ -58,8 +58,8 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
   link 2 through upright too fast to catch (block1996_energy with theta2 -25 %, the model
   the true plant: e' P e 4 x the catch level at every pass, 2 of 8 runs caught; with the
   link-2 energy 12 of 12). Far from the setpoint (the first swing) it is the total E, which
-  makes the first pass (block's median catch 1.29 s either way, 1.67 s with the link-2
-  energy throughout).
+  makes the first pass (block at energy_kp 60: median catch 1.29 s either way, 1.67 s with
+  the link-2 energy throughout).
   Three guards against a model that is not the plant (parameters energy_brake,
   energy_adapt, energy_stall_boost; each acts on what the TRUE plant does, not the model):
   - brake: the pump's driven-pivot argument holds only while link 1 is nearly still; with a
