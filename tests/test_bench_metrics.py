@@ -33,8 +33,12 @@ def test_swingup_time_requires_staying():
 
 
 def test_settling_time_uses_velocity():
-    x = traj([math.pi] * 5, dq1=[0.0, 0.0, 0.9, 0.4, 0.1])
+    x = traj([math.pi] * 5, dq1=[0.0, 0.0, 1.2, 0.4, 0.1])
     assert m.settling_time(T, x, SP) == pytest.approx(0.3)
+    # the band is above the balance's quantisation chatter (0.42-0.63 rad/s in the graph)
+    x = traj([math.pi] * 5, dq2=[0.0, 0.0, 0.6, 0.4, 0.1])
+    assert m.settling_time(T, x, SP) == pytest.approx(0.0)
+    assert m.settling_time(T, x, SP, tol_dq=0.5) == pytest.approx(0.3)
 
 
 def test_effort_metrics_by_hand():

@@ -57,7 +57,14 @@ def swingup_time(t, x, x_sp, tol_q1: float = 0.35, tol_q2: float = 0.45) -> Opti
     return None if te is None else te - float(np.asarray(t)[0])
 
 
-def settling_time(t, x, x_sp, tol_q: float = 0.05, tol_dq: float = 0.5) -> Optional[float]:
+# rad/s: the velocity band of the settling time. The estimate's chatter in balance from the
+# encoders' quantisation alone reaches 0.42-0.63 rad/s on dq2 in the ROS graph (Block's rig),
+# so a 0.5 rad/s band timed chatter peaks (settle 6-9 s in runs whose arm stood still from
+# 1.3 s); 1 rad/s is the robustness suite's end criterion too
+SETTLE_DQ = 1.0
+
+
+def settling_time(t, x, x_sp, tol_q: float = 0.05, tol_dq: float = SETTLE_DQ) -> Optional[float]:
     """Time (from t[0]) after which |angle errors| < tol_q and |dq| < tol_dq until the end."""
     te = entry_time_staying(t, in_region(x, x_sp, tol_q, tol_q, tol_dq))
     return None if te is None else te - float(np.asarray(t)[0])

@@ -6,8 +6,9 @@ pure: pendubot_control.sim.run (the controller library's own closed loop), T s f
 ROS:  the sim node + the controller node in an isolated domain (both run by
       ros_probe.node_workaround; sim's effort_command remapped to controller/command, so the
       controller drives the plant directly, without the supervisor gate), recorded by
-      ros_probe record; metrics on controller/state (stamp, x_hat, effort) from the first
-      step on. The sim publishes joint_states at the rig's sample rate (as pendubot up).
+      ros_probe record; the controller starts idle and the recorder switches it to the
+      trial's mode once it hears it; metrics on controller/state (stamp, x_hat, effort) from
+      that switch on. The sim publishes joint_states at the rig's sample rate (as pendubot up).
 Both build the controller as pendubot up does: defaults, the per-rig overlay, then ``config``.
 Both use the state ESTIMATE x_hat (the only velocity the graph has) and u in N*m.
 """
@@ -55,8 +56,13 @@ def ros(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None,
     rate = float(cfg["rate"])
     out_json = os.path.join(log_dir, f"rec_{rig}_{target}.json")
     ready = out_json + ".ready"
+    # the controller starts idle and the recorder starts its trial once it has heard it, as
+    # pendubot up does: a controller/state discovered late would cut the swing-up off the
+    # record (the ROS row once began in balance: settle 0 s, sum u^2 dt 0.24)
+    start_mode = str(cfg.pop("start_mode", "swingup"))
     rec_cmd = procs.python_module("pendubot_bringup.bench.ros_probe", "record", "--seconds",
-                                  str(T + 1.0), "--out", out_json, "--ready", ready)
+                                  str(T + 1.0), "--out", out_json, "--ready", ready,
+                                  "--start-mode", start_mode)
     rec = subprocess.Popen(rec_cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                            text=True, start_new_session=True)
     sim = procs.start(procs.python_module(
@@ -74,7 +80,7 @@ def ros(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None,
         ov = overlay_path(rig)
         if ov is not None:  # the per-rig overlay, as pendubot up passes it
             args += ["--params-file", str(ov)]
-        for k, v in cfg.items():
+        for k, v in {**cfg, "start_mode": "idle"}.items():
             args += ["-p", f"{k}:={v}"]
         ctl = procs.start(procs.python_module("pendubot_bringup.bench.ros_probe", "node",
                                               "pendubot_control.controller_node:ControllerNode",
@@ -91,7 +97,13 @@ def ros(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None,
         data = json.load(open(out_json))
     except (OSError, ValueError):
         return {"error": f"no recording ({rec.stderr.read()[-300:] if rec.stderr else ''})"}
+    if "error" in data:
+        return {"error": f"{data['error']} (logs in {log_dir})"}
     cs = data["controller_state"]
+    while cs and cs[0][1] == "idle":  # published before the mode switch was served
+        cs = cs[1:]
+    if cs and cs[0][1] != start_mode:
+        return {"error": f"the record starts in {cs[0][1]}, not {start_mode} (logs in {log_dir})"}
     if len(cs) < 10:
         return {"error": f"only {len(cs)} controller/state messages (logs in {log_dir})"}
     t = np.array([c[0] for c in cs])
@@ -101,7 +113,7 @@ def ros(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None,
     x_sp = cs[-1][6:10]
     u = np.array([c[11] for c in cs])[keep]
     m = metrics.all_metrics(t[keep], xh, u, x_sp)
-    m["_final_mode"] = cs[-1][1]
+    m["_first_mode"], m["_final_mode"] = cs[0][1], cs[-1][1]
     m["_steps"] = int(keep.sum())
     m["_step_rate"] = float(keep.sum() / max(t[keep][-1], 1e-9))
     return m

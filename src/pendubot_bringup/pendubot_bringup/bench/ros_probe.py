@@ -9,7 +9,8 @@
             or from a timer at --rate with the newest sample (--mode timer, like the
             controller); the timer period it measured goes in ``effort``.
   simwatch  count joint_states and read /diagnostics of the sim node for a window.
-  record    record joint_states and controller/state for a window into a JSON file.
+  record    record joint_states and controller/state for a window into a JSON file
+            (--start-mode: start the idle controller's trial once it is discovered).
 
 Every node uses the EventsExecutor and depth-10 reliable QoS, as the project's nodes do.
 """
@@ -259,11 +260,15 @@ def simwatch(a) -> dict:
 
 
 def record(a) -> dict:
-    """Record joint_states (t, q, dq, effort) and controller/state for a window."""
+    """Record joint_states (t, q, dq, effort) and controller/state for a window. With
+    --start-mode: once the controller's state has come (the controller started idle), ask
+    it for that mode (controller/set_mode) and record from its answer on, so the record
+    holds the whole trial whenever the controller was discovered."""
     import rclpy
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
     from pendubot_msgs.msg import ControllerState
+    from pendubot_msgs.srv import SetMode
 
     rclpy.init()
     node = Node("bench_record", start_parameter_services=False)
@@ -287,12 +292,29 @@ def record(a) -> dict:
     cs.clear()
     if a.ready:
         open(a.ready, "w").write("ready")
-    _spin_until(ex, lambda: False, a.seconds)
+    out = {}
+    if a.start_mode:
+        if not _spin_until(ex, lambda: len(cs) > 0, a.discovery_timeout):
+            out["error"] = f"no controller/state within {a.discovery_timeout} s"
+        else:
+            client = node.create_client(SetMode, "controller/set_mode")
+            answer = None
+            if client.wait_for_service(timeout_sec=a.discovery_timeout):
+                fut = client.call_async(SetMode.Request(mode=a.start_mode))
+                _spin_until(ex, fut.done, a.discovery_timeout)
+                answer = fut.result() if fut.done() else None
+            if answer is None or not answer.success:
+                out["error"] = (f"controller/set_mode {a.start_mode}: "
+                                + (answer.message if answer is not None else "no answer"))
+            js.clear()
+            cs.clear()
+    if "error" not in out:
+        _spin_until(ex, lambda: False, a.seconds)
     node.destroy_node()
     rclpy.try_shutdown()
     with open(a.out, "w") as fh:
-        json.dump({"joint_states": js, "controller_state": cs}, fh)
-    return {"joint_states": len(js), "controller_state": len(cs), "out": a.out}
+        json.dump({"joint_states": js, "controller_state": cs, **out}, fh)
+    return {"joint_states": len(js), "controller_state": len(cs), "out": a.out, **out}
 
 
 def node_workaround(argv) -> None:
@@ -364,6 +386,8 @@ def main(argv=None) -> int:
     r.add_argument("--out", required=True)
     r.add_argument("--ready", default="")
     r.add_argument("--discovery-timeout", type=float, default=30.0)
+    r.add_argument("--start-mode", default="",
+                   help="switch the (idle) controller to this mode once it is discovered")
     a = ap.parse_args(argv)
     if a.cmd == "echo":
         echo(a)
