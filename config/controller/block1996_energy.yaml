@@ -5,7 +5,7 @@
 # missed pass. Chosen by the randomised-timing Monte Carlo of docs/controller.md.
 # A stiffer hold of link 1 (energy_kp 80, default 60): the first swing lands in the catch
 # region (median catch 0.51 s, was 1.26 s), and with start offsets up to 0.1 rad and 3 ms
-# jitter 136 of 144 runs pass (98 with 60); docs/benchmarks.md, 2026-12-16 19:10 UTC.
+# jitter 136 of 144 runs pass (98 with 60); docs/benchmarks.md, 2026-12-16 19:20 UTC.
 controller:
   ros__parameters:
     energy_margin: 0.003
