@@ -106,7 +106,7 @@ def test_disturbances_scale_with_the_rigs_gravity_torque():
     """Input noise and pulses are defined on Block's rig (sigma / u_max, N*m) and carried to
     another rig by the ratio of the gravity torques g (theta4 + theta5), not by u_max."""
     block, quanser = load_plant("block1996_energy"), load_plant("quanser_mck")
-    assert rb.torque_scale(block) == pytest.approx(1.0)
+    assert perturb.torque_scale(block) == pytest.approx(1.0)
     rng = random.Random(0)
     p, _ = rb.make_perturbation(block, "input_noise", 0.05, rng, 10.0)
     assert p.input_noise == pytest.approx(0.05 * block.u_max)          # as defined there

@@ -18,7 +18,6 @@ from concurrent.futures import ProcessPoolExecutor
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from . import perturb
-from .perturb import torque_scale  # noqa: F401 - used below and by callers
 
 SEED_RIGS = ("block1996_energy", "kourtikakis2014", "quanser_mck")
 PHYSICAL_RIGS = ("kourtikakis2014_physical",)
@@ -82,7 +81,7 @@ def make_perturbation(plant, criterion: str, level: float, rng: random.Random,
         extra["estimator"] = "measured"
         extra["velocity_noise"] = level
     elif criterion == "input_noise":
-        p.input_noise = level * REF_UMAX * torque_scale(plant)
+        p.input_noise = level * REF_UMAX * perturb.torque_scale(plant)
     elif criterion == "input_lag":
         p.lag_tau = level
     elif criterion == "delay":
@@ -91,7 +90,7 @@ def make_perturbation(plant, criterion: str, level: float, rng: random.Random,
         # not show it): it predicts over it (measurement_delay, delay compensation)
         extra["measurement_delay"] = level
     elif criterion == "pulses":
-        amp = level / REF_GAIN * torque_scale(plant)  # N*m on Block's rig -> native
+        amp = level / REF_GAIN * perturb.torque_scale(plant)  # N*m on Block's rig -> native
         p.pulses = perturb.pulse_train(rng, T, PULSES_PER_RUN, amp, PULSE_WIDTH)
     elif criterion != "nominal":
         raise ValueError(f"unknown criterion {criterion!r}")
