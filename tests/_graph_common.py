@@ -97,6 +97,22 @@ def zero_after(js, t_event):
     return first
 
 
+def wait_zero(probe, t_event, timeout=3.0, hold=0.3):
+    """Spin `probe` until its joint_states show the effort at zero for good after t_event,
+    then `hold` s more to make sure it stays; returns zero_after's stamp (None if never).
+    A loaded probe can lag the graph by a second: the wait is for the evidence, the
+    deadline itself is judged on the samples' stamps."""
+    probe.spin(timeout, until=lambda: zero_after(probe.js, t_event) is not None)
+    probe.spin(hold)
+    return zero_after(probe.js, t_event)
+
+
+def after(js, t_event, n=40):
+    """(stamp - t_event, effort) of the first n samples stamped after t_event: an assert's
+    message."""
+    return [(round(s - t_event, 4), e[0]) for s, _, _, _, e in js if s >= t_event and e][:n]
+
+
 def start(graph, name, params=None):
     pkg = {'sim': 'pendubot_sim', 'supervisor': 'pendubot_control',
            'controller': 'pendubot_control'}[name]

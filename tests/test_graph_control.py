@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from _graph_common import STALE_ON_LOAD, Graph, GraphProbe, run_up, start, zero_after
+from _graph_common import STALE_ON_LOAD, Graph, GraphProbe, after, run_up, start, wait_zero
 from pendubot_bringup.paths import find_executable
 
 try:
@@ -122,13 +122,8 @@ def test_controller_kill_zero_within_20ms(ros_env, tmp_path):
         assert probe.spin(20.0, until=lambda: balanced_1s() or g.dead()) and not g.dead(), \
             (probe.status[-1:], [(c.name, c.log_text()[-2000:]) for c in g.children.values()])
         t_kill = g.kill('controller')
-        # wait for the evidence (a loaded probe can lag the graph by a second), then make
-        # sure the zero holds; the deadline itself is judged on the samples' stamps
-        probe.spin(3.0, until=lambda: zero_after(probe.js, t_kill) is not None)
-        probe.spin(0.3)
-        t0 = zero_after(probe.js, t_kill)
-        assert t0 is not None, [(round(st - t_kill, 4), e[0]) for st, _, _, _, e in probe.js
-                                if st >= t_kill and e][:40]
+        t0 = wait_zero(probe, t_kill)
+        assert t0 is not None, after(probe.js, t_kill)
         dt = t0 - t_kill
         print(f'controller kill -> zero: {dt * 1e3:.1f} ms')
         assert dt <= 0.020, f'controller kill deadline: {dt * 1e3:.1f} ms'

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from _graph_common import Graph, GraphProbe, ros_env, start, zero_after
+from _graph_common import Graph, GraphProbe, after, ros_env, start, wait_zero
 
 from pendubot_model import load_plant
 from std_srvs.srv import SetBool
@@ -57,15 +57,15 @@ def test_sim_applies_command_then_times_out(graph, tnode):
     start(graph, 'sim', {'plant': 'block1996_energy', 'publish_velocity': True})
     wait_samples(tnode, graph)
     tnode.fake_topic, tnode.fake = 'effort_command', 100.0  # far above u_max: saturates
-    tnode.spin(1.0)
+    n = len(tnode.js)
+    tnode.spin(10.0, until=lambda: len(tnode.js) >= n + 150)
     eff = [e[0] for *_, e in tnode.js[-50:]]
     assert max(eff) == pytest.approx(p.u_max_nm)
     assert len(tnode.js[-1][3]) == 2  # publish_velocity
     tnode.fake = None
     t_stop = time.time()
-    tnode.spin(0.5)
-    t0 = zero_after(tnode.js, t_stop)
-    assert t0 is not None
+    t0 = wait_zero(tnode, t_stop)
+    assert t0 is not None, after(tnode.js, t_stop)
     # zero within the command timeout (+ one sample period, + 5 ms of transport slack)
     assert t0 - t_stop <= 0.012 + p.sample_period + 0.005
 
@@ -77,14 +77,17 @@ def test_sim_reset_and_nan_service(graph, tnode):
     r = tnode.call(ResetState, 'sim/reset', ResetState.Request(x=[math.pi, 0.0, 0.0, 0.0]))
     assert r.success
     n = len(tnode.js)
-    tnode.spin(0.3)
+    # each state is waited for (a loaded probe lags the sim), and must then hold
+    assert tnode.spin(5.0, until=lambda: abs(tnode.js[-1][2][0] - math.pi) < 0.2)
+    tnode.spin(0.2)
     assert abs(tnode.js[-1][2][0] - math.pi) < 0.2
     assert tnode.call(SetBool, 'sim/inject_nan', SetBool.Request(data=True)).success
-    tnode.spin(0.3)
+    assert tnode.spin(5.0, until=lambda: all(math.isnan(v) for v in tnode.js[-1][2]))
+    tnode.spin(0.2)
     assert all(math.isnan(v) for v in tnode.js[-1][2])
     r = tnode.call(ResetState, 'sim/reset', ResetState.Request(x=[0.0, 0.0, 0.0, 0.0]))
-    tnode.spin(0.3)
-    assert all(math.isfinite(v) for v in tnode.js[-1][2]) and len(tnode.js) > n
+    assert tnode.spin(5.0, until=lambda: all(math.isfinite(v) for v in tnode.js[-1][2]))
+    assert len(tnode.js) > n
 
 
 def _armed_forwarding(graph, tnode, plant='block1996_energy', sim_params=None, sup_params=None):
@@ -126,7 +129,7 @@ def test_stale_joint_states_latch(graph, tnode):
     assert tnode.spin(10.0, until=lambda: tnode.status and tnode.status[-1].fault)
     assert tnode.status[-1].fault_reason.startswith('stale_joint_states'), tnode.status[-1].fault_reason
     t = time.time()
-    tnode.spin(0.5)
+    tnode.spin(10.0, until=lambda: sum(1 for _, r, *_ in tnode.js if r > t) >= 100)
     later = [e[0] for s, r, _, _, e in tnode.js if r > t]
     assert later and all(u == 0.0 for u in later)   # latched: the fake controller is ignored
     # re-arming clears the fault and forwarding resumes
@@ -145,9 +148,8 @@ def test_supervisor_kill_zero(graph, tnode):
     _armed_forwarding(graph, tnode)
     tnode.spin(0.5)
     t_kill = graph.kill('supervisor')
-    tnode.spin(0.5)
-    t0 = zero_after(tnode.js, t_kill)
-    assert t0 is not None
+    t0 = wait_zero(tnode, t_kill)
+    assert t0 is not None, after(tnode.js, t_kill)
     dt = t0 - t_kill
     print(f'supervisor kill -> zero: {dt * 1e3:.1f} ms')
     assert dt <= 0.020 + 0.012, dt

@@ -259,7 +259,11 @@ def test_sim_params(ros_env, probe, procs):
         """Stamp span of the nonzero applied effort after one command."""
         n0 = len(samples)
         pub.publish(EffortCommand(effort=0.2))
-        time.sleep(0.4)
+
+        def ended():     # nonzero samples, then a zero one (waited for: the probe may lag)
+            es = [e for _, e in samples[n0:]]
+            return any(es) and es[-1] == 0.0
+        probe.wait(ended, 5.0)
         on = [t for (t, e) in samples[n0:] if e != 0.0]
         assert on, 'command not applied'
         return on[-1] - on[0]

@@ -71,6 +71,11 @@ def pub(args):
             cmd.data = [float(seq), 0.25]
             pubs['cmd'].publish(cmd)
         seq += 1
+    # reliable subscribers have the whole sequence before `sent` is reported (a loaded
+    # recorder can be a second behind)
+    from rclpy.duration import Duration
+    for p in pubs.values():
+        p.wait_for_all_acked(Duration(seconds=10.0))
     time.sleep(args.linger)
     print(json.dumps({'sent': seq}), flush=True)
     node.destroy_node()
