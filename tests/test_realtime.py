@@ -34,9 +34,10 @@ def test_set_fifo_applies_to_every_thread_or_says_why():
     child = subprocess.Popen([sys.executable, "-c",
                               "import threading, time\n"
                               "for _ in range(3): threading.Thread(target=time.sleep, args=(30,), daemon=True).start()\n"
-                              "time.sleep(30)"])
+                              "print('ready', flush=True)\n"
+                              "time.sleep(30)"], stdout=subprocess.PIPE, text=True)
     try:
-        time.sleep(0.5)
+        assert child.stdout.readline().strip() == "ready"   # its threads are running
         assert set_fifo(0, child.pid) is None  # 0 = off: nothing changes
         assert all(p == os.SCHED_OTHER for p, _ in _policies(child.pid).values())
         why = set_fifo(5, child.pid)
