@@ -47,8 +47,17 @@ class Proc:
     def last_status(self):
         return self.status[-1][1] if self.status else None
 
-    def status_since(self, t):
-        return [s for (ts, s) in self.status if ts >= t]
+    def status_since(self, t, at_least=0, timeout=10.0):
+        """STATUS dicts received from monotonic t on; with `at_least`, waits (up to
+        `timeout` s: a loaded test process can lag the device) until that many have come,
+        or fails."""
+        deadline = time.monotonic() + timeout
+        while True:
+            got = [s for (ts, s) in self.status if ts >= t]
+            if len(got) >= at_least:
+                return got
+            assert time.monotonic() < deadline, f'{len(got)} of {at_least} status lines since t'
+            time.sleep(0.02)
 
     def signal(self, sig):
         os.kill(self.p.pid, sig)

@@ -95,8 +95,7 @@ def test_driver_zero_torque_while_unplugged_and_reconnects(ros_env, link, probe,
     va.signal(signal.SIGUSR1)
     assert va.wait_line('UNPLUGGED', 5)
     time.sleep(1.0)
-    assert probe.wait(lambda: len(va.status_since(t_unplug + 0.2)) >= 10, 10)
-    down = [s for s in va.status_since(t_unplug + 0.2) if not s['connected']]
+    down = [s for s in va.status_since(t_unplug + 0.2, at_least=10) if not s['connected']]
     assert down and all(s['out_mv'] == 0 for s in down), down[-3:]
     assert probe.wait(lambda: probe.diag['link_state'] != 'up', 5), probe.diag
     assert va.wait_line('REPLUGGED', 5)
@@ -107,8 +106,7 @@ def test_driver_zero_torque_while_unplugged_and_reconnects(ros_env, link, probe,
     # ... but no torque until commands resume
     t_back = time.monotonic()
     time.sleep(0.5)
-    assert probe.wait(lambda: len(va.status_since(t_back)) >= 10, 10)
-    after = va.status_since(t_back)
+    after = va.status_since(t_back, at_least=10)
     assert after and all(s['out_mv'] == 0 for s in after), after[-3:]
     probe.effort = 0.05
     assert probe.wait(lambda: va.last_status()['out_mv'] != 0, 5), va.last_status()
@@ -175,8 +173,7 @@ def test_driver_lifecycle_transitions(ros_env, link, probe, procs):
     assert probe.wait(lambda: not va.last_status()['enabled'], 2)
     t = time.monotonic()
     time.sleep(0.3)
-    assert probe.wait(lambda: len(va.status_since(t)) >= 10, 10)
-    assert all(s['out_mv'] == 0 and not s['enabled'] for s in va.status_since(t))
+    assert all(s['out_mv'] == 0 and not s['enabled'] for s in va.status_since(t, at_least=10))
     probe.effort = None
     assert probe.transition('cleanup')
     assert probe.state() == 'unconfigured'
