@@ -4,28 +4,33 @@ The supervisor sits on the only command path to the plant (docs/interfaces.md,
 docs/supervisor.md). ``Safety`` decides, for each controller command, whether it may be
 forwarded, and latches a fault (zero torque until re-armed) when
 
-- ``out_of_bounds``           in balance mode, |wrap(q1 - q1_setpoint)| > max_balance_error
+- ``out_of_bounds``           in balance mode, |wrap(q1 - q1_setpoint)| > max_balance_error,
+                              or the setpoint is missing or non-finite (no bound to check)
 - ``stale_joint_states``      no joint_states for more than stale_timeout (after the first one)
 - ``stale_controller_state``  no controller/state for more than stale_timeout (after the first)
-- ``nonfinite_joint_states``  NaN/inf in a joint_states position, velocity or effort
+- ``nonfinite_joint_states``  NaN/inf (or no) position, NaN/inf velocity, effort or stamp
 - ``nonfinite_command``       NaN/inf command
 - ``effort_limit``            |command| > effort_limit (N*m)
-- ``stale_command``           the command answers a joint sample older than stale_timeout
-                              (by stamp, relative to the newest joint sample)
+- ``stale_command``           the command answers a joint sample older than stale_timeout, or
+                              is stamped more than stale_timeout after the newest joint sample,
+                              or is unstamped (None or <= 0) while the plant stamps its samples
+                              (all by stamp, relative to the newest joint sample)
+- ``clock_backwards``         the caller's clock went backwards (ages on it mean nothing)
 
 Before the first joint_states / controller/state (``waiting_joint_states``,
 ``waiting_controller_state``) and while disarmed (``not_armed``) nothing is forwarded but no
-fault latches. Faults latch only while armed; ``arm()`` clears a latched fault (a condition
-still present latches again at the next check).
+fault latches. Faults latch only while armed; ``arm()`` clears a latched fault and latches
+again at once if the newest inputs still violate a condition (non-finite joint sample, out of
+bounds); staleness is judged by the next command and check.
 
-Times are seconds on one clock chosen by the caller (the node's ROS clock: wall or sim time);
+Times are seconds on one monotonic clock chosen by the caller (the node: time.monotonic());
 stamps are seconds on the plant's stamp clock.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import List, Optional, Sequence
+from typing import List, Optional, Sequence, Tuple
 
 MODE_BALANCE = 2  # pendubot_msgs/ControllerState.MODE_BALANCE
 
@@ -36,13 +41,14 @@ NONFINITE_JOINT_STATES = 'nonfinite_joint_states'
 NONFINITE_COMMAND = 'nonfinite_command'
 EFFORT_LIMIT = 'effort_limit'
 STALE_COMMAND = 'stale_command'
+CLOCK_BACKWARDS = 'clock_backwards'
 WAITING_JOINT_STATES = 'waiting_joint_states'
 WAITING_CONTROLLER_STATE = 'waiting_controller_state'
 NOT_ARMED = 'not_armed'
 FAULT_LATCHED = 'fault_latched'
 
 FAULTS = (OUT_OF_BOUNDS, STALE_JOINT_STATES, STALE_CONTROLLER_STATE, NONFINITE_JOINT_STATES,
-          NONFINITE_COMMAND, EFFORT_LIMIT, STALE_COMMAND)
+          NONFINITE_COMMAND, EFFORT_LIMIT, STALE_COMMAND, CLOCK_BACKWARDS)
 
 
 def wrap(a: float) -> float:
@@ -51,21 +57,50 @@ def wrap(a: float) -> float:
     return math.pi if w == -math.pi else w
 
 
+def _finite_in(lo: float, hi: float, lo_closed: bool = False, hi_closed: bool = False):
+    def ok(v) -> bool:
+        return (math.isfinite(v) and (v >= lo if lo_closed else v > lo)
+                and (v <= hi if hi_closed else v < hi))
+    return ok
+
+
+# field -> (accepts the value, refusal)
+_LIMITS = {
+    'effort_limit': (_finite_in(0.0, math.inf), 'effort_limit must be a positive finite number (N*m)'),
+    'max_balance_error': (_finite_in(0.0, math.pi),
+                          'max_balance_error must be in (0, pi) rad: |wrap(q1 - q1_setpoint)| '
+                          'is at most pi, so pi or more would never fault'),
+    'stale_timeout': (_finite_in(0.0, math.inf), 'stale_timeout must be a positive finite number (s)'),
+    'startup_grace': (_finite_in(0.0, math.inf, lo_closed=True),
+                      'startup_grace must be a finite number >= 0 (s)'),
+}
+
+
 @dataclass
 class SafetyConfig:
     effort_limit: float                 # N*m, |command| above this is a fault
-    max_balance_error: float = 1.0      # rad
+    max_balance_error: float = 1.0      # rad, in (0, pi)
     stale_timeout: float = 0.05         # s
     require_controller_state: bool = True
-    startup_grace: float = 2.0          # s after the first joint sample: stale blocks, not latches
+    startup_grace: float = 2.0          # s after each input's first arrival: stale blocks, not latches
 
     def validate(self) -> None:
-        if not (self.effort_limit > 0 and math.isfinite(self.effort_limit)):
-            raise ValueError('effort_limit must be a positive finite number (N*m)')
-        if not self.max_balance_error > 0:
-            raise ValueError('max_balance_error must be > 0 (rad)')
-        if not self.stale_timeout > 0:
-            raise ValueError('stale_timeout must be > 0 (s)')
+        """Raise ValueError naming the first field out of its range. Once this has passed,
+        every later assignment is checked too and refused (value kept) if out of range, so
+        a live parameter change cannot bypass it."""
+        for name, (ok, refusal) in _LIMITS.items():
+            if not ok(getattr(self, name)):
+                raise ValueError(refusal)
+        object.__setattr__(self, '_validated', True)
+
+    def __setattr__(self, name, value):
+        if not self.__dict__.get('_validated') or name not in _LIMITS:
+            object.__setattr__(self, name, value)
+            return
+        ok, refusal = _LIMITS[name]
+        if not ok(value):
+            raise ValueError(refusal)
+        object.__setattr__(self, name, value)
 
 
 @dataclass
@@ -77,12 +112,16 @@ class Safety:
     faults_total: int = 0
     js_time: Optional[float] = None       # receive time of the newest joint sample
     js_first: Optional[float] = None      # receive time of the first joint sample
-    js_stamp: Optional[float] = None      # its stamp
+    js_stamp: Optional[float] = None      # its stamp (None if it had no finite stamp)
+    js_bad: str = ''                      # why the newest joint sample is unusable, '' if it is not
     cs_time: Optional[float] = None       # receive time of the newest controller state
+    cs_first: Optional[float] = None      # receive time of the first controller state
     cmd_time: Optional[float] = None      # receive time of the newest command
+    t_newest: Optional[float] = None      # newest time passed in by the caller
     q1: Optional[float] = None
     balance: bool = False
-    q1_setpoint: Optional[float] = None
+    q1_setpoint: Optional[float] = None   # None when missing or non-finite
+    _setpoint_raw: float = math.nan
     _transient: List[str] = field(default_factory=list)
     _suspect: set = field(default_factory=set)
 
@@ -91,12 +130,17 @@ class Safety:
 
     # -- arming -------------------------------------------------------------------------
     def arm(self) -> str:
+        """Arm and clear a latched fault; a standing condition of the newest inputs
+        (non-finite joint sample, out of bounds) latches again at once."""
         was = self.fault_reason
         self.armed = True
         self.fault = False
         self.fault_reason = ''
         self._transient = []
-        return f'armed (cleared fault: {was})' if was else 'armed'
+        msg = f'armed (cleared fault: {was})' if was else 'armed'
+        if self._latch_standing():
+            msg += f'; fault again: {self.fault_reason}'
+        return msg
 
     def disarm(self) -> str:
         self.armed = False
@@ -113,58 +157,113 @@ class Safety:
         self.faults_total += 1
         return True
 
+    def _standing(self) -> Optional[Tuple[str, str]]:
+        """(reason, detail) of a condition the newest inputs violate, or None: a non-finite
+        joint sample; in balance a missing/non-finite setpoint or q1 out of bounds."""
+        if self.js_bad:
+            return NONFINITE_JOINT_STATES, self.js_bad
+        if not self.balance:
+            return None
+        if self.q1_setpoint is None:
+            return OUT_OF_BOUNDS, f'non-finite setpoint {self._setpoint_raw}'
+        if self.q1 is None:
+            return None
+        err = abs(wrap(self.q1 - self.q1_setpoint))
+        if err > self.config.max_balance_error:
+            return OUT_OF_BOUNDS, (f'|q1 - q1_setpoint| = {err:.3f} rad > '
+                                   f'{self.config.max_balance_error:g}')
+        return None
+
+    def _latch_standing(self) -> bool:
+        s = self._standing()
+        return self._latch(*s) if s else False
+
+    def _observe(self, now: float) -> bool:
+        """Track the newest caller time. If ``now`` went backwards, latch clock_backwards and
+        shift the stored receive times by the step, so ages continue from where they were
+        (as if no time had passed) instead of being negative, i.e. forever fresh."""
+        if self.t_newest is None or now >= self.t_newest:
+            self.t_newest = now
+            return False
+        step = now - self.t_newest
+        for name in ('js_time', 'js_first', 'cs_time', 'cs_first', 'cmd_time'):
+            t = getattr(self, name)
+            if t is not None:
+                setattr(self, name, t + step)
+        self.t_newest = now
+        return self._latch(CLOCK_BACKWARDS, f'stepped {step:.6f} s')
+
     # -- inputs -------------------------------------------------------------------------
-    def joint_state(self, now: float, stamp: float, position: Sequence[float],
+    def joint_state(self, now: float, stamp: Optional[float], position: Sequence[float],
                     velocity: Sequence[float] = (), effort: Sequence[float] = ()) -> bool:
         """A joint sample arrived. Returns True if it latched a fault."""
+        latched = self._observe(now)
         self.js_time = now
         if self.js_first is None:
             self.js_first = now
-        self.js_stamp = stamp
+        stamp_ok = stamp is not None and math.isfinite(stamp)
+        self.js_stamp = float(stamp) if stamp_ok else None
         bad = [v for v in list(position) + list(velocity) + list(effort) if not math.isfinite(v)]
-        if bad or len(position) < 1:
-            return self._latch(NONFINITE_JOINT_STATES,
-                               f'{bad[0]} in joint_states' if bad else 'no position')
-        self.q1 = float(position[0])
-        return self._check_bounds()
+        if bad:
+            self.js_bad = f'{bad[0]} in joint_states'
+        elif len(position) < 1:
+            self.js_bad = 'no position'
+        elif not stamp_ok:
+            self.js_bad = f'stamp {stamp}'
+        else:
+            self.js_bad = ''
+            self.q1 = float(position[0])
+        return self._latch_standing() or latched
 
     def controller_state(self, now: float, mode_id: int, x_setpoint: Sequence[float]) -> bool:
         """A controller state arrived. Returns True if it latched a fault."""
+        latched = self._observe(now)
         self.cs_time = now
+        if self.cs_first is None:
+            self.cs_first = now
         self.balance = int(mode_id) == MODE_BALANCE
         sp = float(x_setpoint[0]) if len(x_setpoint) else math.nan
+        self._setpoint_raw = sp
         self.q1_setpoint = sp if math.isfinite(sp) else None
-        return self._check_bounds()
-
-    def _check_bounds(self) -> bool:
-        if not self.balance or self.q1 is None or self.q1_setpoint is None:
-            return False
-        err = wrap(self.q1 - self.q1_setpoint)
-        if abs(err) > self.config.max_balance_error:
-            return self._latch(OUT_OF_BOUNDS, f'|q1 - q1_setpoint| = {abs(err):.3f} rad > '
-                               f'{self.config.max_balance_error:g}')
-        return False
+        return self._latch_standing() or latched
 
     def command(self, now: float, stamp: Optional[float], effort: float):
         """A controller command arrived: returns (effort to forward or None, newly_latched).
 
-        None means "send zero instead"."""
+        None means "send zero instead". An unstamped command (stamp None, non-finite or
+        <= 0) is never forwarded; it latches stale_command unless the newest joint sample is
+        itself stamped <= 0 (sim time starts at 0: the answer to that sample is 'unstamped')."""
+        latched = self._observe(now)
         self.cmd_time = now
-        latched = False
+        latched = self._latch_standing() or latched
+        c = self.config
+        stamped = stamp is not None and math.isfinite(stamp) and stamp > 0
         if not math.isfinite(effort):
-            latched = self._latch(NONFINITE_COMMAND, f'{effort}')
-        elif abs(effort) > self.config.effort_limit:
-            latched = self._latch(EFFORT_LIMIT, f'|{effort:.4g}| N*m > {self.config.effort_limit:.4g}')
-        elif (stamp is not None and stamp > 0 and self.js_stamp is not None
-              and self.js_stamp - stamp > self.config.stale_timeout):
-            latched = self._latch(STALE_COMMAND, f'answers a sample {self.js_stamp - stamp:.3f} s old')
-        ok = self.may_forward() and self.fresh(now) and math.isfinite(effort)
+            latched = self._latch(NONFINITE_COMMAND, f'{effort}') or latched
+        elif abs(effort) > c.effort_limit:
+            latched = self._latch(EFFORT_LIMIT, f'|{effort:.4g}| N*m > {c.effort_limit:.4g}') or latched
+        elif not stamped:
+            if self.js_stamp is not None and self.js_stamp > 0:
+                latched = self._latch(STALE_COMMAND, f'unstamped ({stamp})') or latched
+            elif STALE_COMMAND not in self._transient:
+                self._transient.append(STALE_COMMAND)
+        elif self.js_stamp is not None and self.js_stamp - stamp > c.stale_timeout:
+            latched = self._latch(STALE_COMMAND,
+                                  f'answers a sample {self.js_stamp - stamp:.3f} s old') or latched
+        elif self.js_stamp is not None and stamp - self.js_stamp > c.stale_timeout:
+            # a command may be a little ahead of the newest sample the supervisor has taken
+            # (both subscribe to the same stream), but not by more than stale_timeout
+            latched = self._latch(STALE_COMMAND, f'stamped {stamp - self.js_stamp:.3f} s after '
+                                  'the newest joint sample') or latched
+        ok = stamped and self.may_forward() and self.fresh(now) and math.isfinite(effort)
         return (float(effort) if ok else None), latched
 
     def fresh(self, now: float) -> bool:
-        """Both inputs younger than stale_timeout (forwarding needs this; the watchdog's
-        check() latches the fault)."""
+        """Both inputs younger than stale_timeout, and ``now`` not before the newest time
+        seen (forwarding needs this; the watchdog's check() latches the fault)."""
         c = self.config
+        if self.t_newest is not None and now < self.t_newest:
+            return False
         if self.js_time is None or now - self.js_time > c.stale_timeout:
             return False
         if c.require_controller_state and (self.cs_time is None or now - self.cs_time > c.stale_timeout):
@@ -172,26 +271,31 @@ class Safety:
         return True
 
     # -- evaluation ---------------------------------------------------------------------
+    def _stale_inputs(self, now: float):
+        """(condition, age, first arrival) of each input older than stale_timeout."""
+        c = self.config
+        inputs = [(STALE_JOINT_STATES, self.js_time, self.js_first)]
+        if c.require_controller_state:
+            inputs.append((STALE_CONTROLLER_STATE, self.cs_time, self.cs_first))
+        return [(name, now - t, first) for name, t, first in inputs
+                if t is not None and now - t > c.stale_timeout]
+
     def check(self, now: float) -> bool:
         """Evaluate the time-based conditions; True if a fault was newly latched.
 
         A stale input latches on the SECOND consecutive check that sees it stale: if this
         process itself was descheduled, the first check after waking runs before the queued
-        messages are taken, and must not fault on them (costs one watchdog period)."""
-        latched = False
-        c = self.config
+        messages are taken, and must not fault on them (costs one watchdog period).
+        Start-up grace is per input: within startup_grace of an input's own first arrival
+        its staleness blocks forwarding (fresh() is False) but does not latch."""
+        latched = self._observe(now)
         stale = set()
-        if self.js_time is not None and now - self.js_time > c.stale_timeout:
-            stale.add(STALE_JOINT_STATES)
-            if STALE_JOINT_STATES in self._suspect and now - self.js_first >= c.startup_grace:
-                latched = self._latch(STALE_JOINT_STATES, f'{now - self.js_time:.3f} s old') or latched
-        if (c.require_controller_state and self.cs_time is not None
-                and now - self.cs_time > c.stale_timeout):
-            stale.add(STALE_CONTROLLER_STATE)
-            if STALE_CONTROLLER_STATE in self._suspect and now - self.js_first >= c.startup_grace:
-                latched = self._latch(STALE_CONTROLLER_STATE, f'{now - self.cs_time:.3f} s old') or latched
-        if self.js_first is not None and now - self.js_first < c.startup_grace:
-            stale = set()  # start-up (discovery, imports): not forwarded, but no latch yet
+        for name, age, first in self._stale_inputs(now):
+            if now - first < self.config.startup_grace:
+                continue  # start-up (discovery, imports): not forwarded, but no latch yet
+            stale.add(name)
+            if name in self._suspect:
+                latched = self._latch(name, f'{age:.3f} s old') or latched
         self._suspect = stale
         return latched
 
@@ -208,19 +312,17 @@ class Safety:
         return self.armed and not self.fault and not self.waiting()
 
     def active_conditions(self, now: float) -> List[str]:
-        """Conditions failing now (for status): staleness, waiting, disarmed, latched, plus
-        event conditions seen since the last call (NaN, limit, bounds)."""
-        c = self.config
+        """Conditions failing now (for status): staleness, standing conditions of the newest
+        inputs, waiting, disarmed, latched, plus event conditions seen since the last call
+        (NaN, limit, bounds, stamps, clock)."""
         out = list(self._transient)
         self._transient = []
-        if self.js_time is not None and now - self.js_time > c.stale_timeout:
-            out.append(STALE_JOINT_STATES)
-        if (c.require_controller_state and self.cs_time is not None
-                and now - self.cs_time > c.stale_timeout):
-            out.append(STALE_CONTROLLER_STATE)
-        if (self.balance and self.q1 is not None and self.q1_setpoint is not None
-                and abs(wrap(self.q1 - self.q1_setpoint)) > c.max_balance_error):
-            out.append(OUT_OF_BOUNDS)
+        out += [name for name, _, _ in self._stale_inputs(now)]
+        s = self._standing()
+        if s:
+            out.append(s[0])
+        if self.t_newest is not None and now < self.t_newest:
+            out.append(CLOCK_BACKWARDS)
         out += self.waiting()
         if not self.armed:
             out.append(NOT_ARMED)
