@@ -301,24 +301,33 @@ def test_offloaded_fit_runs_after_the_step_and_is_adopted_by_a_later_one():
     assert ctl.adapter.rejected >= 1 and "boom" in ctl.adapter.last_reason
 
 
-def _point(rig, criterion, level, **cfg):
+def _wins(rig, criterion, level, runs, **cfg):
+    """Successes at one robustness point over its first `runs` seeds (the sweep's runs)."""
     base = {"rate": 500.0, "model_adapt": True}
     base.update(cfg)
-    out = [rb.run_point((rig, "top", criterion, level, i, 10.0, base)) for i in range(2)]
+    out = [rb.run_point((rig, "top", criterion, level, i, 10.0, base)) for i in range(runs)]
     assert all(r["error"] is None for r in out), out
     return sum(r["success"] for r in out)
 
 
-@pytest.mark.parametrize("rig,criterion,level", [
-    ("kourtikakis2014", "theta1", -0.25),   # nominal design: the balance fails at the top
-    ("kourtikakis2014", "theta3", -0.25),
-    ("kourtikakis2014", "theta3", 0.25),    # (with the whirl kept in the fit: 4 of 6 runs)
-    ("quanser_mck", "theta3", -0.25),   # (theta3 +25 %, here until the held stall boost,
-                                        # is now won without the adaptation too)
+# Each run is a chaotic swing-up whose outcome flips with the last bits of the arithmetic
+# (another CPU's SIMD path), so a point asserts a fraction of its seeds against thresholds
+# well clear of the fractions seen with the adaptation and without it (in the comments)
+@pytest.mark.parametrize("rig,criterion,level,runs,at_least,at_most", [
+    ("kourtikakis2014", "theta1", -0.25, 4, 3, 1),   # all / none: the balance fails at the top
+    ("kourtikakis2014", "theta3", -0.25, 4, 3, 1),   # all / none
+    # an inertia matrix 3 % from singular: ~60 % / none (with the whirl kept in the fit:
+    # 4 of 6 runs)
+    ("kourtikakis2014", "theta3", 0.25, 10, 3, 1),
+    # all / ~40 % (theta3 +25 %, here until the held stall boost, is now won without the
+    # adaptation too)
+    ("quanser_mck", "theta3", -0.25, 10, 8, 7),
 ])
-def test_robustness_points_the_adaptation_wins(rig, criterion, level):
-    assert _point(rig, criterion, level) == 2
-    assert _point(rig, criterion, level, model_adapt=False) < 2
+def test_robustness_points_the_adaptation_wins(rig, criterion, level, runs, at_least, at_most):
+    won = _wins(rig, criterion, level, runs)
+    assert won >= at_least, (won, runs)
+    won = _wins(rig, criterion, level, runs, model_adapt=False)
+    assert won <= at_most, (won, runs)
 
 
 def test_the_adaptation_schedule_follows_its_parameters_from_the_first_fit():

@@ -136,11 +136,22 @@ def _run(rig, criterion, level, **cfg):
     return res["success"]
 
 
+def _wins(rig, criterion, level, runs, **cfg):
+    """Successes over the point's first `runs` seeds, the guards on their own as in _run:
+    one chaotic run's outcome flips with the last bits of the arithmetic (another CPU)."""
+    base = {"rate": 500.0, "model_adapt": False}
+    base.update(cfg)
+    out = [rb.run_point((rig, "top", criterion, level, i, 10.0, base)) for i in range(runs)]
+    assert all(r["error"] is None for r in out), out
+    return sum(r["success"] for r in out)
+
+
 def test_brake_saves_a_swing_up_the_pump_would_spin_away():
     # block1996_energy with theta2 -25 %: without the brake the pump drives link 1 into a
-    # spin that gains energy without bound
-    assert _run("block1996_energy", "theta2", -0.25)
-    assert not _run("block1996_energy", "theta2", -0.25, energy_brake=0.0)
+    # spin that gains energy without bound (no seed is caught); with it ~60 % of the seeds
+    # are, the threshold well below that
+    assert _wins("block1996_energy", "theta2", -0.25, 8) >= 2
+    assert _wins("block1996_energy", "theta2", -0.25, 4, energy_brake=0.0) <= 1
 
 
 def test_adaptation_finds_the_energy_a_mismatched_model_misses():
