@@ -19,7 +19,7 @@ COMMANDS = {
     'bag': ('pendubot_bringup.bag.cli', 'record / play / info / reindex rosbag2-layout MCAP bags'),
     'plot': ('pendubot_bringup.plot', 'plot a run from a bag'),
     'identify': ('pendubot_bringup.identify_cli', 'fit theta1..theta5 (and friction) from a bag'),
-    'bench': ('pendubot_bringup.bench', 'benchmarks: loop, sim, quality, robustness'),
+    'bench': ('pendubot_bringup.bench', 'benchmarks: loop, sim, cpu, quality, robustness, timing'),
 }
 
 

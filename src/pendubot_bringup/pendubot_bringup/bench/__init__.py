@@ -1,4 +1,4 @@
-"""``pendubot bench``: loop, sim, quality and robustness benchmarks (docs/benchmarks.md).
+"""``pendubot bench``: loop, sim, cpu, quality and robustness benchmarks (docs/benchmarks.md).
 
 The ``pendubot`` dispatcher imports this module and calls ``main(argv)``.
 """

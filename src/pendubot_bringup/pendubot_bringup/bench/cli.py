@@ -1,4 +1,4 @@
-"""``pendubot bench {loop,sim,quality,robustness,timing,all}``: print tables; ``--json`` adds one
+"""``pendubot bench {loop,sim,quality,robustness,timing,cpu,all}``: print tables; ``--json`` adds one
 JSON line (the full result). See docs/benchmarks.md."""
 from __future__ import annotations
 
@@ -163,9 +163,18 @@ def cmd_timing(a) -> int:
     return 0 if all(r["ok"] for r in res["results"]) or not a.check else 1
 
 
+def cmd_cpu(a) -> int:
+    from . import cpu
+
+    res = cpu.run(a.plant or list(cpu.RIGS), a.skip, a.window, a.attempts)
+    _emit("cpu", cpu.table(res), res, a.json)
+    return 0 if not any(r.get("error") for r in res["rigs"]) else 1
+
+
 def cmd_all(a) -> int:
     rc = 0
-    for argv in (["sim"], ["loop"], ["quality"], ["robustness", "--plot-dir", a.plot_dir]):
+    for argv in (["sim"], ["loop"], ["cpu"], ["quality"],
+                 ["robustness", "--plot-dir", a.plot_dir]):
         rc |= main(argv + (["--json"] if a.json else []))
     return rc
 
@@ -221,7 +230,15 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--check", action="store_true", help="exit 1 unless every run passed")
     p.add_argument("--set", action="append", help="controller parameter KEY=VALUE")
-    p = add("all", cmd_all, "sim, loop, quality, robustness with defaults")
+    p = add("cpu", cmd_cpu, "CPU of the whole `pendubot up` graph vs a bare rclpy pair")
+    p.add_argument("--plant", action="append",
+                   help="rig (repeatable; default block1996_energy and kourtikakis2014)")
+    p.add_argument("--skip", type=float, default=5.0,
+                   help="s after the trial start before the graph's window (the swing-up)")
+    p.add_argument("--window", type=float, default=8.0, help="measurement window, s")
+    p.add_argument("--attempts", type=int, default=1,
+                   help="graph runs per rig until one is in balance through its window")
+    p = add("all", cmd_all, "sim, loop, cpu, quality, robustness with defaults")
     p.add_argument("--plot-dir", default="runs/bench")
     a = ap.parse_args(argv)
     return a.fn(a)

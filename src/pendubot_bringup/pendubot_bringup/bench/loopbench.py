@@ -18,10 +18,8 @@ gives latency_in (sample receipt - stamp, measured in the node's callback) and c
 """
 from __future__ import annotations
 
-import json
 import math
 import os
-import subprocess
 import tempfile
 import time
 from typing import Dict, List
@@ -36,18 +34,6 @@ PLANT = "block1996_energy"
 
 def _ms(d: Dict) -> Dict:
     return {k: (v * 1e3 if k != "n" else v) for k, v in d.items()}
-
-
-def _stimulus(env, rate, seconds, reply_topic, pids, extra=()) -> Dict:
-    cmd = procs.python_module("pendubot_bringup.bench.ros_probe", "stimulus",
-                              "--rate", str(rate), "--seconds", str(seconds),
-                              "--reply-topic", reply_topic, "--pids", ",".join(map(str, pids)),
-                              *extra)
-    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=seconds + 90)
-    lines = [l for l in r.stdout.splitlines() if l.startswith("{")]
-    if not lines:
-        return {"error": f"stimulus failed (rc {r.returncode}): {r.stderr[-800:]}"}
-    return json.loads(lines[-1])
 
 
 def _summary(res: Dict, rate: float, fresh_only: bool = False) -> Dict:
@@ -81,7 +67,7 @@ def bench_rate(rate: float, seconds: float, log_dir: str, priority: int = 0) -> 
                                                "--reply-topic", "bench/echo"), env,
                            os.path.join(log_dir, f"echo_{mode}_{rate:g}.log"))
         try:
-            res = _stimulus(env, rate, seconds, "bench/echo", [echo.pid],
+            res = procs.stimulus(env, rate, seconds, "bench/echo", [echo.pid],
                             ("--echo-period",) if mode == "timer" else ())
         finally:
             procs.stop(echo)
@@ -106,7 +92,7 @@ def bench_rate(rate: float, seconds: float, log_dir: str, priority: int = 0) -> 
         env = procs.isolated_env()
         ctl = procs.start(cmd, env, os.path.join(log_dir, f"controller_{key}_{rate:g}.log"))
         try:
-            res = _stimulus(env, rate, seconds, "controller/command", [ctl.pid],
+            res = procs.stimulus(env, rate, seconds, "controller/command", [ctl.pid],
                             ("--controller-state", "--state", f"{math.pi},0,0,0",
                              "--discovery-timeout", "8" if key == "real_installed" else "20"))
         finally:

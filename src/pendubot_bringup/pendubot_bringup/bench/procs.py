@@ -1,7 +1,8 @@
 """Process helpers for the graph benchmarks: isolated ROS environment, starting installed
-executables, CPU time from /proc."""
+executables and the ros_probe stimulus, process trees and CPU time from /proc."""
 from __future__ import annotations
 
+import json
 import os
 import random
 import signal
@@ -68,3 +69,63 @@ def stop(p: subprocess.Popen, timeout: float = 5.0) -> None:
 
 def python_module(module: str, *args: str) -> List[str]:
     return [sys.executable, "-m", module, *args]
+
+
+def stimulus(env: Dict[str, str], rate: float, seconds: float, reply_topic: str,
+             pids: List[int], extra=()) -> Dict:
+    """Run ``ros_probe stimulus`` (joint_states at ``rate`` for a ``seconds`` window, replies on
+    ``reply_topic``, CPU of ``pids`` and of itself); its JSON result, or {"error": ...}."""
+    cmd = python_module("pendubot_bringup.bench.ros_probe", "stimulus",
+                        "--rate", str(rate), "--seconds", str(seconds),
+                        "--reply-topic", reply_topic, "--pids", ",".join(map(str, pids)),
+                        *extra)
+    r = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=seconds + 90)
+    lines = [l for l in r.stdout.splitlines() if l.startswith("{")]
+    if not lines:
+        return {"error": f"stimulus failed (rc {r.returncode}): {r.stderr[-800:]}"}
+    return json.loads(lines[-1])
+
+
+def _ppid(pid: int) -> Optional[int]:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            s = fh.read()
+    except OSError:
+        return None
+    return int(s[s.rindex(")") + 2:].split()[1])
+
+
+def process_tree(root: int) -> List[int]:
+    """``root`` and all its descendants alive now (by the parent pid in /proc/<pid>/stat),
+    root first, then breadth first; [] if root is gone."""
+    children: Dict[int, List[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            pp = _ppid(int(entry))
+            if pp is not None:
+                children.setdefault(pp, []).append(int(entry))
+    if _ppid(root) is None:
+        return []
+    out, todo = [], [root]
+    while todo:
+        pid = todo.pop(0)
+        out.append(pid)
+        todo += sorted(children.get(pid, []))
+    return out
+
+
+def cmdline(pid: int) -> List[str]:
+    """argv of a process ([] if gone or a kernel thread)."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as fh:
+            raw = fh.read()
+    except OSError:
+        return []
+    return [a.decode(errors="replace") for a in raw.split(b"\0") if a]
+
+
+def machine_busy_seconds() -> float:
+    """CPU seconds all cores have spent not idle since boot (/proc/stat)."""
+    with open("/proc/stat") as fh:
+        f = [int(v) for v in fh.readline().split()[1:9]]
+    return (sum(f) - f[3] - f[4]) / CLK_TCK

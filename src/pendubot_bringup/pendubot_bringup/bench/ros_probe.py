@@ -3,7 +3,8 @@
   stimulus  publish joint_states at --rate with header.stamp = publish time (a held state),
             collect replies on --reply-topic (EffortCommand, stamp = the sample answered):
             latency = receive time - stamp (same clock, same machine); optionally
-            controller/state (period, compute_time, latency); CPU of --pids over the window.
+            controller/state (period, compute_time, latency); CPU of itself and of --pids
+            over the window, and the machine's busy CPU seconds in it (all cores).
             Prints one JSON line.
   echo      the bare pair's other half: answers each joint_states sample at once (--mode event)
             or from a timer at --rate with the newest sample (--mode timer, like the
@@ -23,7 +24,7 @@ import os
 import sys
 import time
 
-from .procs import cpu_seconds
+from .procs import cpu_seconds, machine_busy_seconds
 
 
 def _executor():
@@ -130,11 +131,13 @@ def stimulus(a) -> dict:
         import os
         pids_all = [os.getpid()] + pids
         c0 = [cpu_seconds(p) for p in pids_all]
+        busy0 = machine_busy_seconds()
         w0 = time.monotonic()
         state["measuring"] = True
         _spin_until(ex, lambda: False, a.seconds)
         state["measuring"] = False
         w1 = time.monotonic()
+        busy1 = machine_busy_seconds()
         c1 = [cpu_seconds(p) for p in pids_all]
         win = w1 - w0
         out.update({
@@ -143,7 +146,7 @@ def stimulus(a) -> dict:
             "sent": len(pub_t), "stimulus_rate": len(pub_t) / win,
             "replies": len(lat), "reply_rate": len(lat) / win,
             "cpu": {str(p): (b - a_) / win for p, a_, b in zip(pids_all, c0, c1)},
-            "stimulus_pid": os.getpid(),
+            "stimulus_pid": os.getpid(), "machine_busy_s": busy1 - busy0,
         })
     node.destroy_node()
     rclpy.try_shutdown()

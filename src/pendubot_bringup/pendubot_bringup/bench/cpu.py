@@ -1,0 +1,295 @@
+"""CPU the whole node graph costs, against the least rclpy needs for the same traffic.
+
+Per rig, two measurements one after the other (never concurrently: the machine has 2 cores),
+each in an isolated ROS domain of its own:
+
+  graph  ``pendubot up --plant P --headless --duration D`` as a child process, exactly what a
+         user runs. Once it logs that the trial started, skip ``skip`` s (the swing-up), then
+         read utime + stime (/proc/<pid>/stat) of every process in its tree - the launcher
+         (which is also the monitor node) and all its descendants - over ``window`` s.
+         Processes are named by their ROS node (``__node:=``) or executable when they take
+         ``--ros-args``, else by their command line.
+  pair   ``ros_probe stimulus`` (a timer node publishing JointState at the rig's rate) and
+         ``ros_probe echo --mode event`` (an EventsExecutor node answering each sample with one
+         EffortCommand, which the stimulus receives); CPU of both over a window as long.
+
+rate = 1 / plant.sample_period; ratio = graph / pair; target ratio <= 2.5 up to 300 Hz, else
+<= 1.6. ``pendubot up`` prints a summary when it ends: the window counts as in balance when the
+arm entered balance (``swingup_s``) no later than ``skip`` s into the trial and was still
+balanced at the end; otherwise the rig is an error row (its figures stay in the JSON).
+The other load on the machine during each window (busy CPU of /proc/stat minus the measured
+processes) is reported beside the figures: the pair in the same run is what keeps the ratio fair.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Dict, List, Optional
+
+from . import procs
+
+RIGS = ("block1996_energy", "kourtikakis2014")
+LAUNCHER = "launcher/monitor"
+NODE_ORDER = ("sim", "controller", "supervisor", LAUNCHER)
+TRIAL_STARTED = "[up] trial started"
+TAIL_S = 2.0          # s of `pendubot up` run after the window (its end is not measured)
+STARTUP_S = 120.0     # s to wait for the trial to start (discovery on a loaded machine)
+SHUTDOWN_S = 60.0     # s to wait for `pendubot up` to stop its graph and print its summary
+
+
+# -- pure parts ------------------------------------------------------------------------
+def target_ratio(rate: float) -> float:
+    """The graph/pair CPU ratio a rig must stay within, by its sample rate."""
+    return 2.5 if rate <= 300.0 else 1.6
+
+
+def verdict(graph_pct: Optional[float], pair_pct: Optional[float], rate: float) -> Dict:
+    """{"ratio", "target", "met"}; ratio and met are None when a figure is missing."""
+    target = target_ratio(rate)
+    if graph_pct is None or pair_pct is None or not pair_pct > 0 or not math.isfinite(graph_pct):
+        return {"ratio": None, "target": target, "met": None}
+    ratio = graph_pct / pair_pct
+    return {"ratio": ratio, "target": target, "met": bool(ratio <= target)}
+
+
+def name_from_argv(argv: List[str]) -> str:
+    """A ROS node process (``--ros-args`` in argv): its ``__node:=`` remap, else the basename of
+    its executable (after the interpreter of a script). Anything else: its command line."""
+    if "--ros-args" in argv:
+        i = argv.index("--ros-args")
+        for a in argv[i + 1:]:
+            if a.startswith("__node:="):
+                return a.split(":=", 1)[1]
+        words = argv[:i]
+        if words and os.path.basename(words[0]).startswith("python") and len(words) > 1:
+            words = words[1:]
+        if words:
+            return os.path.basename(words[0])
+    text = " ".join(argv) or "?"
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def label_processes(pids: List[int], root: int) -> Dict[int, str]:
+    """{pid: name}: ``root`` is the launcher/monitor; names that repeat get their pid."""
+    names = {pid: LAUNCHER if pid == root else name_from_argv(procs.cmdline(pid)) for pid in pids}
+    repeated = {n for n in names.values() if list(names.values()).count(n) > 1}
+    return {pid: f"{n} (pid {pid})" if n in repeated else n for pid, n in names.items()}
+
+
+def ordered_nodes(per_node: Dict[str, float]) -> List[str]:
+    """The known node names first (sim, controller, supervisor, launcher), then the rest."""
+    known = [n for n in NODE_ORDER if n in per_node]
+    return known + sorted(n for n in per_node if n not in NODE_ORDER)
+
+
+def table(res: Dict) -> str:
+    def pct(v):
+        return "     -" if v is None else f"{v:6.1f}"
+
+    lines = [f"windows {res['window_s']:g} s, graph window from {res['skip_s']:g} s after the "
+             f"trial start; CPU in % of one core; 'others' = the rest of the machine's busy "
+             f"CPU in the window (of {res.get('nproc', '?')} cores x 100 %)",
+             "rig              |  rate Hz | graph % | pair % | graph/pair | target  | verdict"]
+    for r in res["rigs"]:
+        g, p, v = r.get("graph", {}), r.get("pair", {}), r.get("verdict", {})
+        rate = r.get("rate")
+        head = f"{r['plant']:<16} | {'-' if rate is None else f'{rate:.0f}':>8} | "
+        if r.get("error"):
+            lines.append(head + f"ERROR {r['error'][:160]}")
+        else:
+            ratio = "-" if v.get("ratio") is None else f"{v['ratio']:.2f}"
+            met = {True: "MET", False: "NOT MET", None: "-"}[v.get("met")]
+            lines.append(head + f"{pct(g.get('total_pct')):>7} | {pct(p.get('total_pct')):>6} | "
+                         f"{ratio:>10} | <= {v.get('target', 0):<4g} | {met}")
+        if g.get("per_node_pct"):
+            nodes = ", ".join(f"{n} {g['per_node_pct'][n]:.1f}"
+                              for n in ordered_nodes(g["per_node_pct"]))
+            extra = f"; swing-up {g['swingup_s']:.2f} s" if g.get("swingup_s") is not None else ""
+            lines.append(f"    graph: {nodes}; others {pct(g.get('others_pct')).strip()}, "
+                         f"load {g.get('loadavg', [math.nan])[0]:.2f}{extra}")
+        for i, why in enumerate(g.get("failed_attempts") or [], 1):
+            lines.append(f"    graph attempt {i} failed (run again): {why[:140]}")
+        if p.get("total_pct") is not None:
+            lines.append(f"    pair: stimulus {p['stimulus_pct']:.1f}, echo {p['echo_pct']:.1f}; "
+                         f"{p['stimulus_rate']:.1f} samples/s sent, {p['reply_rate']:.1f} "
+                         f"replies/s; others {pct(p.get('others_pct')).strip()}, "
+                         f"load {p.get('loadavg', [math.nan])[0]:.2f}")
+        elif p.get("error"):
+            lines.append(f"    pair ERROR {p['error'][:160]}")
+    return "\n".join(lines)
+
+
+# -- measurements ----------------------------------------------------------------------
+def _others_pct(busy0: float, busy1: float, own_s: float, window: float) -> float:
+    return 100.0 * max(0.0, busy1 - busy0 - own_s) / window
+
+
+def measure_tree(root: int, window: float) -> Dict:
+    """CPU of every process in ``root``'s tree over ``window`` s: {"window_s", "processes":
+    [{"pid", "name", "cpu_pct"}], "total_pct", "others_pct", "gone"}. A process that appears
+    during the window counts with its whole CPU time; one that goes is listed in "gone"."""
+    pids0 = procs.process_tree(root)
+    names = label_processes(pids0, root)
+    busy0 = procs.machine_busy_seconds()
+    c0 = {pid: procs.cpu_seconds(pid) for pid in pids0}
+    t0 = time.monotonic()
+    time.sleep(window)
+    pids1 = procs.process_tree(root)
+    c1 = {pid: procs.cpu_seconds(pid) for pid in pids1}
+    win = time.monotonic() - t0
+    busy1 = procs.machine_busy_seconds()
+    names.update({pid: n for pid, n in label_processes(pids1, root).items() if pid not in names})
+    rows, gone = [], []
+    for pid in dict.fromkeys(pids0 + pids1):
+        end = c1.get(pid, math.nan)
+        start = c0.get(pid, 0.0)
+        if not (math.isfinite(end) and math.isfinite(start)):
+            gone.append(names[pid])
+            continue
+        rows.append({"pid": pid, "name": names[pid], "cpu_pct": 100.0 * (end - start) / win})
+    own = sum(r["cpu_pct"] for r in rows) * win / 100.0
+    return {"window_s": win, "processes": rows, "total_pct": sum(r["cpu_pct"] for r in rows),
+            "others_pct": _others_pct(busy0, busy1, own, win), "gone": gone,
+            "loadavg": list(os.getloadavg())}
+
+
+def pendubot_command() -> List[str]:
+    """The installed ``pendubot`` command beside this interpreter (else on PATH, else the
+    module)."""
+    here = os.path.join(os.path.dirname(sys.executable), "pendubot")
+    exe = here if os.access(here, os.X_OK) else shutil.which("pendubot")
+    return [exe] if exe else procs.python_module("pendubot_bringup.cli")
+
+
+def _read(path: str) -> str:
+    try:
+        with open(path, errors="replace") as fh:
+            return fh.read()
+    except OSError:
+        return ""
+
+
+def _summary(log_text: str) -> Optional[Dict]:
+    for line in reversed(log_text.splitlines()):
+        if line.startswith("{"):
+            try:
+                return json.loads(line)
+            except ValueError:
+                return None
+    return None
+
+
+def run_graph(plant: str, skip: float, window: float, log: str) -> Dict:
+    """``pendubot up`` for ``skip + window + TAIL_S`` s of trial; the tree's CPU over the
+    window from ``skip`` s after the trial start; {"error": ...} when it failed or the window
+    was not in balance (with whatever was measured)."""
+    env = procs.isolated_env()
+    cmd = pendubot_command() + ["up", "--plant", plant, "--headless",
+                                "--duration", f"{skip + window + TAIL_S:g}"]
+    p = procs.start(cmd, env, log)
+    out: Dict = {"command": " ".join(cmd[-7:]), "log": log}
+    try:
+        deadline = time.monotonic() + STARTUP_S
+        while TRIAL_STARTED not in _read(log) and p.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        if TRIAL_STARTED not in _read(log):
+            why = f"exited with {p.returncode}" if p.poll() is not None else \
+                f"no trial start within {STARTUP_S:g} s"
+            out["error"] = f"pendubot up {why}: {_read(log)[-300:].strip()}"
+            return out
+        time.sleep(skip)
+        if p.poll() is not None:
+            out["error"] = f"pendubot up exited with {p.returncode} during the skip"
+            return out
+        m = measure_tree(p.pid, window)
+        per_node: Dict[str, float] = {}
+        for row in m["processes"]:
+            per_node[row["name"]] = per_node.get(row["name"], 0.0) + row["cpu_pct"]
+        out.update(m, per_node_pct=per_node)
+        try:
+            p.wait(skip + window + TAIL_S + SHUTDOWN_S)
+        except subprocess.TimeoutExpired:
+            procs.stop(p)
+    finally:
+        procs.stop(p)
+    s = _summary(_read(log))
+    out["summary"] = s
+    if s is None:
+        out["error"] = f"pendubot up printed no summary (exit {p.returncode})"
+        return out
+    out["swingup_s"] = s.get("swingup_s")
+    problems = []
+    if m["gone"]:
+        problems.append(f"processes gone during the window: {', '.join(m['gone'])}")
+    if s.get("dead"):
+        problems.append(f"dead children {s['dead']}")
+    if s.get("swingup_s") is None or s["swingup_s"] > skip or not s.get("balanced"):
+        problems.append(f"not in balance through the window (swing-up {s.get('swingup_s')} s, "
+                        f"skip {skip:g} s, balanced at the end: {s.get('balanced')}, "
+                        f"stop: {s.get('stop')}, faults {s.get('faults')})")
+    if problems:
+        out["error"] = "; ".join(problems)
+    return out
+
+
+def run_pair(rate: float, window: float, log: str) -> Dict:
+    """The stimulus and the event echo for one ``window``: CPU of both (the stimulus measures
+    itself and the echo over the same window)."""
+    env = procs.isolated_env()
+    echo = procs.start(procs.python_module("pendubot_bringup.bench.ros_probe", "echo",
+                                           "--mode", "event", "--reply-topic", "bench/echo"),
+                       env, log)
+    try:
+        res = procs.stimulus(env, rate, window, "bench/echo", [echo.pid])
+    finally:
+        procs.stop(echo)
+    if "error" in res:
+        return {"error": res["error"]}
+    stim = 100.0 * res["cpu"][str(res["stimulus_pid"])]
+    ech = 100.0 * res["cpu"][str(echo.pid)]
+    own = (stim + ech) * res["window_s"] / 100.0
+    return {"window_s": res["window_s"], "stimulus_pct": stim, "echo_pct": ech,
+            "total_pct": stim + ech, "stimulus_rate": res["stimulus_rate"],
+            "reply_rate": res["reply_rate"], "loadavg": list(os.getloadavg()),
+            "others_pct": _others_pct(0.0, res["machine_busy_s"], own, res["window_s"])}
+
+
+def bench_rig(plant: str, skip: float, window: float, log_dir: str, attempts: int = 1) -> Dict:
+    """Graph, then pair, of one rig. With ``attempts`` > 1 a graph run that failed or was not
+    in balance is run again (its errors kept in ``failed_attempts``), up to that many runs."""
+    from pendubot_model import load_plant
+
+    out: Dict = {"plant": plant, "rate": None}
+    try:
+        out["rate"] = rate = 1.0 / load_plant(plant).sample_period
+    except (OSError, ValueError, KeyError) as exc:
+        out["error"] = f"plant {plant}: {exc}"
+        return out
+    failed = []
+    for i in range(max(1, attempts)):
+        g = run_graph(plant, skip, window, os.path.join(log_dir, f"up_{plant}_{i + 1}.log"))
+        if "error" not in g or i + 1 == max(1, attempts):
+            break
+        failed.append(g["error"])
+    out["graph"] = g
+    g["failed_attempts"] = failed
+    out["pair"] = p = run_pair(rate, window, os.path.join(log_dir, f"echo_{plant}.log"))
+    out["verdict"] = verdict(g.get("total_pct"), p.get("total_pct"), rate)
+    errs = [f"graph: {g['error']}"] if "error" in g else []
+    errs += [f"pair: {p['error']}"] if "error" in p else []
+    if errs:
+        out["error"] = "; ".join(errs)
+    return out
+
+
+def run(plants: List[str], skip: float = 5.0, window: float = 8.0, attempts: int = 1) -> Dict:
+    log_dir = tempfile.mkdtemp(prefix="pendubot_bench_cpu_")
+    return {"skip_s": skip, "window_s": window, "log_dir": log_dir, "nproc": os.cpu_count(),
+            "attempts": attempts,
+            "rigs": [bench_rig(p, skip, window, log_dir, attempts) for p in plants]}
