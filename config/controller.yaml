@@ -3,6 +3,8 @@ controller:
     plant: 'block1996_energy'
     rate: 500.0
     trigger: 'sample'
+    fill_in: false
+    state_rate: 25.0
     start_mode: 'swingup'
     target: 'top'
     setpoint_q1: .nan
@@ -72,3 +74,4 @@ controller:
     chirp_f0: 0.2
     chirp_f1: 5.0
     chirp_duration: 20.0
+    thread_priority: 60

@@ -6,9 +6,12 @@ sim:
     publish_rate: 0.0             # Hz; 0 = 1/plant.sample_period (what the rig publishes)
     publish_velocity: false       # the rig publishes no velocity
     command_timeout: 0.012        # s: zero torque when no effort_command for this long
+    require_enable: true          # apply commands only under the supervisor's enable
     initial_state: [0.0, 0.0, 0.0, 0.0]   # hanging down
     publish_clock: false
     real_time_factor: 1.0         # != 1 needs publish_clock: true
     max_catchup: 0.05             # s
     inject_nan_at: -1.0           # s of sim time; < 0 = no fault injection
+    status_rate: 25.0             # Hz, plant/status
     diagnostics_period: 1.0       # s
+    thread_priority: 80           # SCHED_FIFO where permitted (docs/parameters.md); 0 = normal

@@ -8,6 +8,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>pendubot_model</exec_depend>
+  <exec_depend>pendubot_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -10,6 +10,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/EffortCommand.msg"
   "msg/ControllerState.msg"
   "msg/SupervisorStatus.msg"
+  "msg/TorqueEnable.msg"
+  "msg/PlantStatus.msg"
   "srv/SetMode.srv"
   "srv/SetSetpoint.srv"
   "srv/ResetState.srv"

@@ -5,8 +5,9 @@
 
 Starts ``sim``, ``supervisor`` and ``controller`` (the same executables and ``--ros-args``
 ``ros2 run`` would use; parameters from config/<node>.yaml plus ``-p plant:=NAME`` etc.),
-optionally the bag recorder, and watches ``controller/state`` and ``joint_states`` from a node
-of its own. At the end (duration, Ctrl-C, or a dead child) it stops the children (SIGINT,
+optionally the bag recorder, and watches the summaries ``plant/status``, ``controller/state``
+and ``supervisor/status`` from a node of its own (not every joint sample: a few tens of
+messages a second). At the end (duration, Ctrl-C, or a dead child) it stops the children (SIGINT,
 then SIGTERM/SIGKILL after a grace period) and prints a one-line JSON summary as its LAST
 line of stdout. Children's output goes to stderr (or DIR/logs with --record).
 """
@@ -41,7 +42,7 @@ def _sec(stamp) -> float:
 
 
 class RunStats:
-    """What the summary needs, fed from joint_states and controller/state (pure)."""
+    """What the summary needs, fed from supervisor/status (the rig's summary) (pure)."""
 
     def __init__(self):
         self.t_first: Optional[float] = None   # stamp of the first joint sample
@@ -53,30 +54,40 @@ class RunStats:
         self.mode = ''
         self.x_setpoint = None
         self.balance_since: Optional[float] = None  # stamp of the latest entry into balance
+        self._since: Optional[float] = None
         self.held: List[float] = []
         self._hold_key = None
         self._hold_start = None
         self.efforts = []  # (stamp, effort) for fault tests
         self.faults: List[str] = []  # supervisor fault reasons latched during the trial
 
-    def joint_state(self, stamp: float, position, effort, keep_efforts=False):
+    def plant(self, stamp: float, position, effort_max: float, samples: int):
+        """The plant's newest sample: stamp and position, the largest |applied effort| since
+        the previous report, the plant's sample count."""
         if self.t_first is None:
             self.t_first = stamp
+            self._samples0 = samples
         self.t_last = stamp
-        self.samples += 1
+        self.samples = samples - self._samples0 + 1
         if len(position) >= 2:
             self.q = [float(position[0]), float(position[1])]
-        if len(effort) >= 1 and math.isfinite(effort[0]):
-            self.max_abs_u = max(self.max_abs_u, abs(float(effort[0])))
-        if keep_efforts and len(effort) >= 1:
+        if math.isfinite(effort_max):
+            self.max_abs_u = max(self.max_abs_u, abs(float(effort_max)))
+
+    def joint_state(self, stamp: float, effort):
+        """A joint sample (tests keep every applied effort)."""
+        if len(effort) >= 1:
             self.efforts.append((stamp, float(effort[0])))
 
-    def controller_state(self, stamp: float, mode_id: int, mode: str, x_setpoint):
-        if mode_id == MODE_BALANCE and self.mode_id != MODE_BALANCE:
-            self.balance_since = stamp
+    def controller_state(self, stamp: float, mode_id: int, mode: str, x_setpoint,
+                         since: Optional[float] = None):
+        """The controller's mode and setpoint at stamp; ``since``: the stamp it entered the
+        mode (default: stamp)."""
+        if mode_id == MODE_BALANCE and (self.mode_id != MODE_BALANCE or since != self._since):
+            self.balance_since = stamp if since is None or not math.isfinite(since) else since
         elif mode_id != MODE_BALANCE:
             self.balance_since = None
-        self.mode_id, self.mode = mode_id, mode
+        self.mode_id, self.mode, self._since = mode_id, mode, since
         self.x_setpoint = [float(v) for v in x_setpoint]
         if self.within_tol():
             key = round(self.x_setpoint[0], 4)
@@ -114,15 +125,15 @@ class RunStats:
 
 
 class Monitor:
-    """An rclpy node in this process feeding a RunStats (and optionally keeping the
-    supervisor status and every effort sample, for tests)."""
+    """An rclpy node in this process feeding a RunStats from the summaries (and optionally
+    keeping the supervisor status and, from joint_states, every effort sample, for tests)."""
 
     def __init__(self, name: str = 'pendubot_up', keep_efforts: bool = False, init: bool = True):
         import rclpy
         from rclpy.node import Node
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
         from rclpy.signals import SignalHandlerOptions
-        from pendubot_msgs.msg import ControllerState, SupervisorStatus
+        from pendubot_msgs.msg import SupervisorStatus
         from sensor_msgs.msg import JointState
         self.rclpy = rclpy
         if init:
@@ -136,10 +147,8 @@ class Monitor:
         self.keep = keep_efforts
         be = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.BEST_EFFORT)
         rel = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=50, reliability=ReliabilityPolicy.RELIABLE)
-        # a passive monitor takes joint_states best-effort (sensor-data QoS): it adds no reliable
-        # reader the sim has to serve (at 1250 Hz about a tenth of the sim's core)
-        self.node.create_subscription(JointState, 'joint_states', self._js, be)
-        self.node.create_subscription(ControllerState, 'controller/state', self._cs, rel)
+        if keep_efforts:  # every sample, best effort: no reliable reader the sim must serve
+            self.node.create_subscription(JointState, 'joint_states', self._js, be)
         self.node.create_subscription(SupervisorStatus, 'supervisor/status', self._ss, rel)
         self._be = be
         self.seen = set()  # topics that have delivered at least one message
@@ -161,11 +170,17 @@ class Monitor:
             self.node.destroy_client(client)
 
     def wait_connected(self, timeout: float, subscribers: int, dead=lambda: False) -> bool:
-        """Until every stream has delivered and joint_states has `subscribers` subscribers
-        (discovery of a new process takes seconds on a loaded machine)."""
+        """Until every stream has delivered, joint_states has `subscribers` subscribers and
+        the plant hears the controller and the supervisor (discovery of a new process takes
+        seconds on a loaded machine)."""
+        n = self.node
+
         def ready():
-            return ({'joint_states', 'controller/state', 'supervisor/status'} <= self.seen
-                    and self.node.count_subscribers('joint_states') >= subscribers) or dead()
+            st = self.status
+            return (st is not None and st.samples > 0 and st.mode
+                    and n.count_subscribers('joint_states') >= subscribers
+                    and n.count_subscribers('effort_command') >= 1
+                    and n.count_subscribers('supervisor/enable') >= 1) or dead()
         return self.spin_for(timeout, until=ready) and not dead()
 
     def wait_forwarding(self, timeout: float, dead=lambda: False,
@@ -228,16 +243,15 @@ class Monitor:
         self.stats = RunStats()
 
     def _js(self, m):
-        self.seen.add('joint_states')
-        self.stats.joint_state(_sec(m.header.stamp), m.position, m.effort, self.keep)
-
-    def _cs(self, m):
-        self.seen.add('controller/state')
-        self.stats.controller_state(_sec(m.header.stamp), m.mode_id, m.mode, m.x_setpoint)
+        self.stats.joint_state(_sec(m.header.stamp), m.effort)
 
     def _ss(self, m):
-        self.seen.add('supervisor/status')
         self.status = m
+        if m.samples > 0 and math.isfinite(m.sample_stamp):
+            self.stats.plant(m.sample_stamp, m.position, m.effort_applied_max, m.samples)
+            if m.mode:
+                self.stats.controller_state(m.sample_stamp, m.mode_id, m.mode, m.x_setpoint,
+                                            since=m.mode_since)
         self.statuses_seen += 1
         if m.fault and m.fault_reason and self.stats.samples:
             if m.fault_reason not in self.stats.faults:
@@ -353,8 +367,8 @@ def run(args, log=None) -> dict:
                                supervisor_params=sup, vdev_link=args.vdev_link,
                                vdev_args=args.vdev_arg)
         log(f'started {", ".join(f"{n} (pid {c.pid})" for n, c in graph.children.items())}')
-        # joint_states subscribers: controller, supervisor, this monitor (+ the recorder)
-        if not mon.wait_connected(args.startup_timeout, 4 if bag else 3, dead=graph.dead):
+        # joint_states subscribers: the controller (+ the recorder)
+        if not mon.wait_connected(args.startup_timeout, 2 if bag else 1, dead=graph.dead):
             raise RuntimeError(f'graph not connected within {args.startup_timeout} s'
                                + (f' (dead: {graph.dead()})' if graph.dead() else ''))
         from pendubot_msgs.srv import ResetState, SetMode

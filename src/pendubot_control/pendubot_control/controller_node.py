@@ -7,16 +7,17 @@ of one request validated first, applied atomically; refusals come back with the 
 the old values stay). ``rate`` and ``trigger`` may change live: the timer is re-created.
 
 When a step runs: pendubot_control.trigger.StepTrigger (``trigger`` sample: in the
-joint_states callback, decimated to ``rate``, the timer filling in when samples are slower;
-timer: a free-running timer at ``rate``), the same rule ``pendubot_control.sim.run`` models.
+joint_states callback, decimated to ``rate``, with ``fill_in`` the timer filling in when
+samples are slower; timer: a free-running timer at ``rate``), the same rule
+``pendubot_control.sim.run`` models.
 
-Topics (docs/interfaces.md):
-  sub joint_states (sensor_msgs/JointState; joints 'shoulder', 'elbow' found by name)
-      QoS best-effort keep_last 5: compatible with reliable and best-effort publishers, and
-      a late sample is worth nothing to a control loop
-  pub controller/command (pendubot_msgs/EffortCommand, N*m = u * plant.input_gain,
-      header.stamp = stamp of the joint sample used)   QoS reliable keep_last 10
-  pub controller/state (pendubot_msgs/ControllerState)  QoS reliable keep_last 10
+Topics (docs/interfaces.md; QoS pendubot_common.qos):
+  sub joint_states (sensor_msgs/JointState; joints 'shoulder', 'elbow' found by name) SENSOR
+  pub effort_command (pendubot_msgs/EffortCommand, N*m = u * plant.input_gain,
+      header.stamp = stamp of the joint sample used) COMMAND: straight to the plant, which
+      applies it while the supervisor's enable holds
+  pub controller/state (pendubot_msgs/ControllerState) COMMAND, at ``state_rate`` (and at
+      once when the mode or the setpoint changes)
 Services: controller/set_mode (SetMode), controller/set_setpoint (SetSetpoint; implemented
 as an atomic set of the parameters setpoint_q1/setpoint_branch, so they stay in sync).
 Nothing is published before the first joint sample. Executor and shutdown: pendubot_common.run_node
@@ -30,19 +31,17 @@ points, past the supervisor's 50 ms staleness bound.)
 """
 from __future__ import annotations
 
-from pendubot_common import run_node
+from pendubot_common import qos, run_node
 import math
 import sys
 import time
 from concurrent.futures import Future
 from typing import Any, Dict, List, Optional
 
-import rclpy
 from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
                                 SetParametersResult)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 
 from pendubot_msgs.msg import ControllerState, EffortCommand
@@ -56,13 +55,8 @@ _PTYPE = {"double": ParameterType.PARAMETER_DOUBLE, "integer": ParameterType.PAR
           "string": ParameterType.PARAMETER_STRING, "bool": ParameterType.PARAMETER_BOOL,
           "double_array": ParameterType.PARAMETER_DOUBLE_ARRAY}
 
-CMD_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                     reliability=ReliabilityPolicy.RELIABLE)
 # deferred work (model adaptation) runs after a step only if that step's sample is younger
 DEFER_MAX_AGE = 0.01  # s
-
-JOINT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
-                       reliability=ReliabilityPolicy.BEST_EFFORT)
 
 
 def descriptor(spec) -> ParameterDescriptor:
@@ -116,9 +110,11 @@ class ControllerNode(Node):
         self._names: Optional[List[str]] = None
         self._steps = 0
         self._last_step_wall: Optional[float] = None
-        self.pub_cmd = self.create_publisher(EffortCommand, "controller/command", CMD_QOS)
-        self.pub_state = self.create_publisher(ControllerState, "controller/state", CMD_QOS)
-        self.sub = self.create_subscription(JointState, "joint_states", self._on_joints, JOINT_QOS)
+        self._state_due = -math.inf     # stamp at which the next controller/state is due
+        self._state_key = None          # (mode, setpoint) of the last one published
+        self.pub_cmd = self.create_publisher(EffortCommand, "effort_command", qos.COMMAND)
+        self.pub_state = self.create_publisher(ControllerState, "controller/state", qos.COMMAND)
+        self.sub = self.create_subscription(JointState, "joint_states", self._on_joints, qos.SENSOR)
         self.srv_mode = self.create_service(SetMode, "controller/set_mode", self._srv_mode)
         self.srv_sp = self.create_service(SetSetpoint, "controller/set_setpoint", self._srv_setpoint)
         self.timer = None
@@ -137,21 +133,29 @@ class ControllerNode(Node):
             changes[p.name] = _pyval(p.value)
         if not changes:
             return SetParametersResult(successful=True)
-        old = (self.ctl.config.rate, self.ctl.config.trigger)
+        old = self._trigger_key()
         try:
             self.ctl.update(changes)
         except ValueError as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        if (self.ctl.config.rate, self.ctl.config.trigger) != old:
+        if self._trigger_key() != old:
             self._make_timer()
         return SetParametersResult(successful=True)
 
-    def _make_timer(self) -> None:
+    def _trigger_key(self):
         cfg = self.ctl.config
+        return (cfg.rate, cfg.trigger, cfg.fill_in)
+
+    def _make_timer(self) -> None:
+        """The step trigger, and the timer only where it steps: trigger timer, or fill_in
+        (a sample-triggered loop without fill-in has nothing for a timer to do)."""
         if self.timer is not None:
             self.destroy_timer(self.timer)
-        self.trigger = StepTrigger(cfg.rate, cfg.trigger)
-        self.timer = self.create_timer(1.0 / cfg.rate, self._on_timer)
+            self.timer = None
+        self.trigger = StepTrigger(*self._trigger_key())
+        cfg = self.ctl.config
+        if cfg.trigger == "timer" or cfg.fill_in:
+            self.timer = self.create_timer(1.0 / cfg.rate, self._on_timer)
 
     # -- services -------------------------------------------------------------------------
     def _srv_mode(self, req, resp):
@@ -208,7 +212,7 @@ class ControllerNode(Node):
 
     def _step(self) -> None:
         s = self._sample
-        if self.trigger.mode == "sample":
+        if self.trigger.mode == "sample" and self.timer is not None:
             self.timer.reset()  # the fill-in timer fires 1 / rate after this step
         t0 = time.perf_counter()
         period = 0.0 if self._last_step_wall is None else t0 - self._last_step_wall
@@ -233,6 +237,27 @@ class ControllerNode(Node):
         cmd.effort = float(effort)
         self.pub_cmd.publish(cmd)
         self._steps += 1
+        if self._state_is_due(t, r):
+            self._publish_state(r, stamp, effort, period, latency, t0)
+        # one deferred job, and only while the loop is on time: the sample just answered is
+        # fresh (a job stretches the next period by 5-15 ms; piled on a late sample on a
+        # loaded machine it could pass the supervisor's 50 ms staleness bound)
+        if self._deferred and self.get_clock().now().nanoseconds * 1e-9 - t < DEFER_MAX_AGE:
+            self._run_deferred()
+
+    def _state_is_due(self, t: float, r) -> bool:
+        """controller/state at state_rate on the step stamps, and at once on a change of
+        mode or setpoint (the supervisor's bounds check follows them)."""
+        key = (r.mode, tuple(r.x_setpoint))
+        rate = self.ctl.config.state_rate
+        if key != self._state_key or rate <= 0 or t >= self._state_due - 1e-6 \
+                or t < self._state_due - 2.0 / rate:  # stamps went back (reset)
+            self._state_key = key
+            self._state_due = t + (1.0 / rate if rate > 0 else 0.0)
+            return True
+        return False
+
+    def _publish_state(self, r, stamp, effort, period, latency, t0) -> None:
         m = ControllerState()
         m.header.stamp = stamp
         m.mode_id = MODE_IDS[r.mode]
@@ -255,11 +280,6 @@ class ControllerNode(Node):
         m.step = self._steps
         m.compute_time = time.perf_counter() - t0
         self.pub_state.publish(m)
-        # one deferred job, and only while the loop is on time: the sample just answered is
-        # fresh (a job stretches the next period by 5-15 ms; piled on a late sample on a
-        # loaded machine it could pass the supervisor's 50 ms staleness bound)
-        if self._deferred and self.get_clock().now().nanoseconds * 1e-9 - t < DEFER_MAX_AGE:
-            self._run_deferred()
 
     def _defer(self, fn, *args) -> Future:
         """ctl.offload: run fn(*args) once this step has published (see module docstring)."""

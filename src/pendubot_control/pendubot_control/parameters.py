@@ -54,9 +54,15 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
        "control rate, Hz (200, 500, 1250 tested); changing it live re-creates the timer and "
        "redesigns the discrete gains", range=(20.0, 2000.0, 0.0)),
     _P("trigger", "sample", "string",
-       "when a step runs: sample = on each new joint sample (decimated to rate; the timer "
-       "fills in when samples are slower than rate), timer = free-running timer at rate "
-       "(pendubot_control.trigger)", choices=("sample", "timer")),
+       "when a step runs: sample = on each new joint sample (decimated to rate), timer = "
+       "free-running timer at rate (pendubot_control.trigger)", choices=("sample", "timer")),
+    _P("fill_in", False, "bool",
+       "trigger sample: also step from the timer between samples slower than rate, on the "
+       "held sample predicted to the step (more commands than samples); false = one command "
+       "per sample at most"),
+    _P("state_rate", 25.0, "double",
+       "controller/state rate, Hz (decimated on the step stamps; a mode or setpoint change "
+       "is published at once); 0 = every step", range=(0.0, 2000.0, 0.0)),
     _P("start_mode", "swingup", "string", "mode entered at start-up and on reset",
        choices=MODES),
     _P("target", "top", "string",

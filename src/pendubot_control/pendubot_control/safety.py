@@ -32,15 +32,15 @@ import math
 from dataclasses import dataclass, field
 from typing import List, Optional, Sequence, Tuple
 
+# the faults the plant's torque gate latches itself (and reports): one name each
+from pendubot_model.torque_gate import (EFFORT_LIMIT, NONFINITE_COMMAND,
+                                        NONFINITE_JOINT_STATES, OUT_OF_BOUNDS, STALE_COMMAND)
+
 MODE_BALANCE = 2  # pendubot_msgs/ControllerState.MODE_BALANCE
 
-OUT_OF_BOUNDS = 'out_of_bounds'
+
 STALE_JOINT_STATES = 'stale_joint_states'
 STALE_CONTROLLER_STATE = 'stale_controller_state'
-NONFINITE_JOINT_STATES = 'nonfinite_joint_states'
-NONFINITE_COMMAND = 'nonfinite_command'
-EFFORT_LIMIT = 'effort_limit'
-STALE_COMMAND = 'stale_command'
 CLOCK_BACKWARDS = 'clock_backwards'
 WAITING_JOINT_STATES = 'waiting_joint_states'
 WAITING_CONTROLLER_STATE = 'waiting_controller_state'
@@ -257,6 +257,13 @@ class Safety:
                                   'the newest joint sample') or latched
         ok = stamped and self.may_forward() and self.fresh(now) and math.isfinite(effort)
         return (float(effort) if ok else None), latched
+
+    def plant_fault(self, now: float, fault: str) -> bool:
+        """The plant's torque gate latched ``fault`` ('reason: detail', a name of FAULTS):
+        latch it here too (the plant zeroed the torque already). True if newly latched."""
+        latched = self._observe(now)
+        reason, _, detail = fault.partition(': ')
+        return self._latch(reason, detail) or latched
 
     def fresh(self, now: float) -> bool:
         """Both inputs younger than stale_timeout, and ``now`` not before the newest time

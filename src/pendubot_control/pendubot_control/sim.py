@@ -88,7 +88,7 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
     u_motor = 0.0              # what the actuator makes of it
     ci = si = 0                # next command to apply, next sample to deliver
     latest = None
-    trig_key = (ctl.config.rate, ctl.config.trigger)
+    trig_key = (ctl.config.rate, ctl.config.trigger, ctl.config.fill_in)
     trig = StepTrigger(*trig_key)
     k_tick = 1
     t_timer = phase + trig.Ts + late()
@@ -128,7 +128,7 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
                 break
             if events is not None:
                 events(te, ctl)
-            key = (ctl.config.rate, ctl.config.trigger)
+            key = (ctl.config.rate, ctl.config.trigger, ctl.config.fill_in)
             if key != trig_key:
                 trig_key, trig = key, StepTrigger(*key)
             if t_s <= t_timer:

@@ -1,10 +1,17 @@
 """Supervisor node ``supervisor``: the gate on the command path, and setpoint cycling.
 
-Forwards ``controller/command`` to ``effort_command`` (the plant's input) while armed and
-healthy, event-driven (each command is checked and forwarded in its own callback: no extra
-delay, and the supervisor never re-sends an old command). Otherwise it sends zero, once per
-joint sample (stamped with the sample), and immediately when a fault latches. The checks are
-the pure ``pendubot_control.safety.Safety``; a watchdog timer evaluates staleness.
+The controller's ``effort_command`` goes straight to the plant; the supervisor holds the right
+to cut it. It publishes ``supervisor/enable`` (TorqueEnable, reliable, transient-local) at
+every watchdog tick and at once on every change: enabled while armed, without a latched
+fault, once both inputs have arrived and while both are younger than stale_timeout; with the
+effort limit, the stale-command age and, in balance, the bound around the setpoint. The plant
+(pendubot_model.TorqueGate in the sim and the driver) applies commands only while it holds an
+enable younger than its lease, so a dead supervisor withdraws it by silence, and checks every
+command and sample against those limits itself: a violation zeroes the torque at the plant at
+once, and the plant reports it on ``plant/status``, where the supervisor latches it. The
+supervisor watches ``plant/status`` and ``controller/state`` (a few tens of messages a second,
+not every sample) with the pure ``pendubot_control.safety.Safety``. Ages are on the monotonic
+clock.
 
 Services: ``supervisor/arm`` (std_srvs/SetBool; arming clears a latched fault),
 ``supervisor/cycle_setpoint`` (std_srvs/Trigger). Publishes ``supervisor/status``
@@ -13,29 +20,36 @@ See docs/supervisor.md.
 """
 from __future__ import annotations
 
-from pendubot_common import run_node
+from pendubot_common import qos, run_node
 from pendubot_common.params import (ParamSpec, ParamTable, current_values, declare_all,
                                      make_on_set)
 import math
 import sys
+import time
 
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from pendubot_msgs.msg import ControllerState, EffortCommand, SupervisorStatus
+from pendubot_msgs.msg import ControllerState, PlantStatus, SupervisorStatus, TorqueEnable
 from pendubot_msgs.srv import SetSetpoint
-from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
 
 from pendubot_control.safety import Safety, SafetyConfig, SetpointCycler
 
-RELIABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
-                      reliability=ReliabilityPolicy.RELIABLE)
-SENSOR = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
-                    reliability=ReliabilityPolicy.BEST_EFFORT)
-
 TWO_PI = 2.0 * math.pi
+
+
+def _lease_covers_ticks(v):
+    if v['enable_lease'] < 2.0 / v['watchdog_rate']:
+        return (f"enable_lease {v['enable_lease']:g} s must cover at least two watchdog periods "
+                f"(2 / watchdog_rate = {2.0 / v['watchdog_rate']:g} s)")
+    return None
+
+
+def _below_pi(v):
+    return None if v < math.pi else (
+        f'must be below pi: |wrap(q1 - q1_setpoint)| never exceeds pi, got {v:g}')
+
 
 PARAMETERS = ParamTable('supervisor', (
     ParamSpec('plant', 'block1996_energy', 'string',
@@ -47,20 +61,29 @@ PARAMETERS = ParamTable('supervisor', (
               'relative margin over the plant saturation for the default effort_limit',
               range=(0.0, 1.0), read_only=True),
     ParamSpec('max_balance_error', 1.0, 'double',
-              'fault when in balance and |wrap(q1 - q1_setpoint)| exceeds this, rad',
-              range=(0.0, TWO_PI), lo_open=True),
-    ParamSpec('stale_timeout', 0.05, 'double',
-              'fault when joint_states or controller/state is older than this, s',
+              'fault when in balance and |wrap(q1 - q1_setpoint)| exceeds this, rad; below pi',
+              range=(0.0, math.pi), lo_open=True, validator=_below_pi),
+    ParamSpec('stale_timeout', 0.15, 'double',
+              'fault when plant/status or controller/state (each at 25 Hz by default) is older '
+              'than this, s', range=(0.0, 1.0), lo_open=True),
+    ParamSpec('max_command_age', 0.05, 'double',
+              'fault (at the plant, which checks every command) when an effort_command answers '
+              'a sample older than the plant\'s newest by more than this, s',
               range=(0.0, 1.0), lo_open=True),
     ParamSpec('startup_grace', 2.0, 'double',
-              's after the first joint sample in which staleness blocks forwarding but does '
+              "s after each input's first arrival in which its staleness disables but does "
               'not latch', range=(0.0, 60.0), read_only=True),
     ParamSpec('require_controller_state', True, 'bool',
               'forward only after (and fault when stale) controller/state', read_only=True),
     ParamSpec('arm_on_start', True, 'bool',
               'armed at start (the demo); false: call supervisor/arm', read_only=True),
-    ParamSpec('watchdog_rate', 200.0, 'double', 'staleness check rate, Hz',
+    ParamSpec('watchdog_rate', 25.0, 'double',
+              'staleness check and supervisor/enable heartbeat rate, Hz',
               range=(0.0, 2000.0), lo_open=True, read_only=True),
+    ParamSpec('enable_lease', 0.1, 'double',
+              'the plant drops the torque enable this long after the newest one it received, '
+              's: a dead supervisor means zero torque within it; >= 2 / watchdog_rate',
+              range=(0.0, 1.0), lo_open=True),
     ParamSpec('status_rate', 20.0, 'double', 'supervisor/status rate, Hz',
               range=(0.0, 1000.0), lo_open=True, read_only=True),
     ParamSpec('setpoints', None, 'double_array',
@@ -77,7 +100,7 @@ PARAMETERS = ParamTable('supervisor', (
               '0.0873 every 2.0 s)', range=(0.0, math.pi)),
     ParamSpec('setpoint_step_period', 0.5, 'double', 'time between those steps, s',
               range=(0.0, 60.0), lo_open=True),
-))
+), check=_lease_covers_ticks)
 
 
 def _sec(stamp) -> float:
@@ -101,20 +124,27 @@ class SupervisorNode(Node):
                                      float(self._p('setpoint_step')), float(self._p('setpoint_step_period')))
         if bool(self._p('arm_on_start')):
             self.safety.arm()
-        self.effort_forwarded = 0.0
-        self.forwarded_total = 0
-        self.zeros_total = 0
+        self.effort_applied = 0.0
+        self.effort_applied_max = 0.0   # since the previous supervisor/status
+        self.position = [math.nan, math.nan]
+        self.sample_stamp = math.nan
+        self.plant_samples = 0
+        self.mode = (0, '', math.nan)   # mode_id, mode, stamp it was entered
+        self.commands_refused = 0
+        self.enables_sent = 0
+        self.arm_id = 1 if self.safety.armed else 0
+        self.enabled = None             # what the newest supervisor/enable said
+        self._enable_key_sent = None    # (enabled, balance, q1_setpoint) of the newest one
         self.x_setpoint = [math.nan] * 4
         self.setpoint_result = ''
         self._sp_future = None
         self._pending_q1 = None
 
-        self.pub_cmd = self.create_publisher(EffortCommand, 'effort_command', RELIABLE)
-        self.pub_status = self.create_publisher(SupervisorStatus, 'supervisor/status', RELIABLE)
+        self.pub_enable = self.create_publisher(TorqueEnable, 'supervisor/enable', qos.ENABLE)
+        self.pub_status = self.create_publisher(SupervisorStatus, 'supervisor/status', qos.COMMAND)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(JointState, 'joint_states', self._on_joints, SENSOR)
-        self.create_subscription(EffortCommand, 'controller/command', self._on_command, RELIABLE)
-        self.create_subscription(ControllerState, 'controller/state', self._on_cstate, RELIABLE)
+        self.create_subscription(PlantStatus, 'plant/status', self._on_plant, qos.COMMAND)
+        self.create_subscription(ControllerState, 'controller/state', self._on_cstate, qos.COMMAND)
         self.create_service(SetBool, 'supervisor/arm', self._srv_arm)
         self.create_service(Trigger, 'supervisor/cycle_setpoint', self._srv_cycle)
         self.sp_client = self.create_client(SetSetpoint, 'controller/set_setpoint')
@@ -124,8 +154,10 @@ class SupervisorNode(Node):
         self.create_timer(1.0 / float(self._p('status_rate')), self._publish_status)
         self.create_timer(0.05, self._cycle_tick)
         self.create_timer(1.0, self._publish_diagnostics)
+        self._publish_enable()
         self.get_logger().info(
             f'effort_limit {limit:.4g} N*m, stale_timeout {self.safety.config.stale_timeout:g} s, '
+            f'enable_lease {self._p("enable_lease"):g} s, '
             f'max_balance_error {self.safety.config.max_balance_error:g} rad, '
             f'{"armed" if self.safety.armed else "disarmed"}, setpoints {self.cycler.setpoints}')
 
@@ -144,65 +176,110 @@ class SupervisorNode(Node):
                 raise ValueError(f'effort_limit 0 needs the plant {self._p("plant")!r}: {exc}') from None
         return self.plant.u_max_nm * (1.0 + float(self._p('effort_margin')))
 
-    def _now(self) -> float:
-        return self.get_clock().now().nanoseconds * 1e-9
+    @staticmethod
+    def _now() -> float:
+        """Receive times and ages: the monotonic clock (a wall-clock step must not make a
+        dead stream look fresh)."""
+        return time.monotonic()
 
-    # -- command path -------------------------------------------------------------------
-    def _send(self, effort: float, stamp) -> None:
-        m = EffortCommand()
-        m.header.stamp = stamp
-        m.effort = float(effort)
-        self.pub_cmd.publish(m)
-        self.effort_forwarded = float(effort)
+    # -- the enable ---------------------------------------------------------------------
+    def _should_enable(self, now: float) -> bool:
+        return self.safety.may_forward() and self.safety.fresh(now)
 
-    def _send_zero(self, stamp=None) -> None:
-        if stamp is None:
-            stamp = self.get_clock().now().to_msg()
-        self._send(0.0, stamp)
-        self.zeros_total += 1
+    def _disable_reason(self, now: float) -> str:
+        s = self.safety
+        if s.fault:
+            return f'fault: {s.fault_reason}'
+        if not s.armed:
+            return 'not armed'
+        if s.waiting():
+            return 'waiting for ' + ', '.join(s.waiting())
+        return 'inputs stale'
+
+    def _enable_key(self, now: float):
+        s = self.safety
+        bounded = s.balance and s.q1_setpoint is not None
+        return (self._should_enable(now), bounded, s.q1_setpoint if bounded else None)
+
+    def _publish_enable(self) -> None:
+        now = self._now()
+        key = self._enable_key(now)
+        en, bounded, q1_sp = key
+        c = self.safety.config
+        m = TorqueEnable()
+        m.header.stamp = self.get_clock().now().to_msg()
+        m.enabled = en
+        m.lease = float(self._p('enable_lease'))
+        m.effort_limit = float(c.effort_limit)
+        m.max_command_age = float(self._p('max_command_age'))
+        m.arm_id = self.arm_id
+        m.balance = bounded
+        m.q1_setpoint = float(q1_sp) if bounded else math.nan
+        m.max_balance_error = float(c.max_balance_error)
+        m.reason = '' if en else self._disable_reason(now)
+        self.enables_sent += 1
+        m.sequence = self.enables_sent
+        self.pub_enable.publish(m)
+        self.enabled, self._enable_key_sent = en, key
+
+    def _enable_changed(self) -> None:
+        if self._enable_key(self._now()) != self._enable_key_sent:
+            self._publish_enable()
 
     def _latched(self) -> None:
         self.get_logger().error(f'FAULT: {self.safety.fault_reason} -> zero torque until re-armed')
-        self._send_zero(self._last_js_stamp_msg())
+        self._publish_enable()
         self._publish_status()
 
-    def _last_js_stamp_msg(self):
-        return getattr(self, '_js_stamp_msg', None)
-
-    def _on_command(self, msg: EffortCommand) -> None:
-        stamp = _sec(msg.header.stamp)
-        effort, latched = self.safety.command(self._now(), stamp if stamp > 0 else None, msg.effort)
+    # -- inputs -------------------------------------------------------------------------
+    def _on_plant(self, msg: PlantStatus) -> None:
+        now = self._now()
+        self.effort_applied = float(msg.effort_applied)
+        self.effort_applied_max = max(self.effort_applied_max, float(msg.effort_applied_max))
+        self.position = [float(v) for v in msg.position]
+        self.sample_stamp = _sec(msg.header.stamp)
+        self.plant_samples = msg.samples
+        self.commands_refused = msg.commands_refused
+        s = self.safety
+        latched = s.joint_state(now, _sec(msg.header.stamp), msg.position, (),
+                                [msg.effort_applied])
+        # a fault of this arming (one latched under an earlier one clears with this enable)
+        if msg.fault and msg.arm_id == self.arm_id:
+            latched = s.plant_fault(now, msg.fault) or latched
         if latched:
             self._latched()
-        elif effort is not None:
-            self._send(effort, msg.header.stamp)
-            self.forwarded_total += 1
-
-    def _on_joints(self, msg: JointState) -> None:
-        self._js_stamp_msg = msg.header.stamp
-        if self.safety.joint_state(self._now(), _sec(msg.header.stamp), msg.position,
-                                   msg.velocity, msg.effort):
-            self._latched()
-        elif not self.safety.may_forward():
-            self._send_zero(msg.header.stamp)
+        else:
+            self._enable_changed()
 
     def _on_cstate(self, msg: ControllerState) -> None:
         self.x_setpoint = [float(v) for v in msg.x_setpoint]
+        if msg.mode_id != self.mode[0] or msg.mode != self.mode[1]:
+            self.mode = (int(msg.mode_id), msg.mode, _sec(msg.header.stamp))
         if self.safety.controller_state(self._now(), msg.mode_id, msg.x_setpoint):
             self._latched()
+        else:
+            self._enable_changed()
 
     def _watchdog(self) -> None:
         if self.safety.check(self._now()):
             self._latched()
+        else:
+            self._publish_enable()  # the heartbeat that renews the plant's lease
 
     # -- services -----------------------------------------------------------------------
     def _srv_arm(self, req, resp):
-        resp.message = self.safety.arm() if req.data else self.safety.disarm()
+        if req.data:
+            self.arm_id += 1  # the plant's gate clears a fault it latched under an earlier one
+            resp.message = self.safety.arm()
+        else:
+            resp.message = self.safety.disarm()
         resp.success = True
-        if not req.data:
-            self._send_zero(self._last_js_stamp_msg())
         self.get_logger().info(resp.message)
-        self._publish_status()
+        if self.safety.fault:  # a standing condition latched again at once
+            self._latched()
+        else:
+            self._publish_enable()
+            self._publish_status()
         return resp
 
     def _srv_cycle(self, req, resp):
@@ -253,8 +330,6 @@ class SupervisorNode(Node):
         """Live parameters, already checked against PARAMETERS (the others are read-only)."""
         c = self.safety.config
         limit = self._effort_limit(changes['effort_limit']) if 'effort_limit' in changes else None
-        for k, v in changes.items():
-            self.values[k] = v
         if limit is not None:
             c.effort_limit = limit
             self.get_logger().info(f'effort_limit {limit:.4g} N*m')
@@ -268,6 +343,8 @@ class SupervisorNode(Node):
             self.cycler.step = changes['setpoint_step']
         if 'setpoint_step_period' in changes:
             self.cycler.step_period = changes['setpoint_step_period']
+        for k, v in changes.items():  # after the config took them (it may refuse one)
+            self.values[k] = v
 
     # -- reporting ----------------------------------------------------------------------
     def _publish_status(self) -> None:
@@ -276,12 +353,19 @@ class SupervisorNode(Node):
         m = SupervisorStatus()
         m.header.stamp = self.get_clock().now().to_msg()
         m.armed = s.armed
+        m.torque_enabled = bool(self.enabled)
         m.fault = s.fault
         m.fault_reason = s.fault_reason
         self._conditions = s.active_conditions(now)
         m.active_conditions = self._conditions
-        m.joint_state_age, m.controller_state_age, m.command_age = s.ages(now)
-        m.effort_forwarded = self.effort_forwarded
+        m.joint_state_age, m.controller_state_age, _ = s.ages(now)
+        m.effort_applied = self.effort_applied
+        m.effort_applied_max = self.effort_applied_max
+        self.effort_applied_max = 0.0
+        m.position = self.position
+        m.sample_stamp = self.sample_stamp
+        m.samples = self.plant_samples
+        m.mode_id, m.mode, m.mode_since = self.mode
         m.setpoint_index = self.cycler.index
         m.x_setpoint = [float(v) for v in self.x_setpoint]
         m.faults_total = s.faults_total
@@ -293,19 +377,20 @@ class SupervisorNode(Node):
         st = DiagnosticStatus(name='supervisor', hardware_id=str(self._p('plant')))
         if s.fault:
             st.level, st.message = DiagnosticStatus.ERROR, f'fault: {s.fault_reason}'
-        elif not s.may_forward():
-            st.level = DiagnosticStatus.WARN
-            st.message = 'disarmed' if not s.armed else 'waiting for ' + ', '.join(s.waiting())
+        elif not self.enabled:
+            st.level, st.message = DiagnosticStatus.WARN, self._disable_reason(now)
         else:
-            st.level, st.message = DiagnosticStatus.OK, 'armed, forwarding'
+            st.level, st.message = DiagnosticStatus.OK, 'armed, torque enabled'
         js, cs, cmd = s.ages(now)
         kv = {
             'armed': str(s.armed), 'fault': str(s.fault), 'fault_reason': s.fault_reason,
             'active_conditions': ','.join(getattr(self, '_conditions', [])),
             'joint_state_age': f'{js:.4f}', 'controller_state_age': f'{cs:.4f}',
-            'command_age': f'{cmd:.4f}', 'effort_forwarded': f'{self.effort_forwarded:.4f}',
-            'effort_limit': f'{s.config.effort_limit:.4f}', 'forwarded_total': str(self.forwarded_total),
-            'zeros_total': str(self.zeros_total), 'faults_total': str(s.faults_total),
+            'command_age': f'{cmd:.4f}', 'effort_applied': f'{self.effort_applied:.4f}',
+            'effort_limit': f'{s.config.effort_limit:.4f}', 'torque_enabled': str(self.enabled),
+            'plant_samples': str(self.plant_samples), 'commands_refused': str(self.commands_refused),
+            'enables_sent': str(self.enables_sent), 'arm_id': str(self.arm_id),
+            'faults_total': str(s.faults_total),
             'setpoint_index': str(self.cycler.index),
             'x_setpoint': '[' + ', '.join(f'{v:.4f}' for v in self.x_setpoint) + ']',
             'last_setpoint_result': self.setpoint_result,

@@ -6,9 +6,9 @@ command answers the sample it was computed from without waiting for a timer (lat
 transport + compute). Samples faster than ``rate`` are decimated on their stamps: a sample
 steps when its stamp reaches the next due time and the due time advances by 1 / rate (1250 Hz
 samples at rate 500 step every 2 or 3 samples, 500 per second on average). Samples slower than
-``rate`` (200 Hz samples, rate 500) are filled in: the node's timer, restarted at every step,
-fires 1 / rate after the last step and steps on the held sample, predicted to the time of the
-step by the model (delay compensation).
+``rate`` (200 Hz samples, rate 500) step once each; with ``fill_in`` they are filled in: the
+node's timer, restarted at every step, fires 1 / rate after the last step and steps on the
+held sample, predicted to the time of the step by the model (delay compensation).
 
 ``trigger = 'timer'``: a free-running timer at ``rate`` steps on the newest sample (one period
 of phase between a sample and its answer, at worst).
@@ -21,10 +21,11 @@ TRIGGERS = ("sample", "timer")
 
 
 class StepTrigger:
-    def __init__(self, rate: float, mode: str = "sample"):
+    def __init__(self, rate: float, mode: str = "sample", fill_in: bool = False):
         if mode not in TRIGGERS:
             raise ValueError(f"trigger: must be one of {', '.join(TRIGGERS)}; got {mode!r}")
         self.mode = mode
+        self.fill = bool(fill_in)
         self.Ts = 1.0 / float(rate)
         self._due: Optional[float] = None      # stamp at which the next sample steps
         self._last: Optional[float] = None     # stamp of the previous sample
@@ -32,10 +33,11 @@ class StepTrigger:
 
     @property
     def fill_in(self) -> bool:
-        """Whether timer steps run between samples (samples slower than 1.5 / rate)."""
+        """Whether timer steps run between samples (fill_in, and samples slower than
+        1.5 / rate)."""
         if self.mode == "timer":
             return True
-        return self.sample_period is not None and self.sample_period > 1.5 * self.Ts
+        return self.fill and self.sample_period is not None and self.sample_period > 1.5 * self.Ts
 
     def sample(self, stamp: float) -> bool:
         """A new sample with this stamp (s) arrived: step now?"""

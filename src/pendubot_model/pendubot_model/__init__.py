@@ -9,6 +9,7 @@ from .equilibria import equilibrium, is_equilibrium, named_equilibrium, wrap
 from .linearize import (controllability_margin, controllability_matrix, is_controllable,
                         linearize)
 from .integrate import Integrator, rk4_step, saturate, simulate
+from .torque_gate import TorqueGate
 
 __all__ = [
     "Plant", "config_dir", "list_plants", "load_plant", "plant_from_dict",
@@ -16,5 +17,5 @@ __all__ = [
     "energy_top", "kinetic", "potential", "total",
     "equilibrium", "is_equilibrium", "named_equilibrium", "wrap",
     "controllability_margin", "controllability_matrix", "is_controllable", "linearize",
-    "Integrator", "rk4_step", "saturate", "simulate",
+    "Integrator", "rk4_step", "saturate", "simulate", "TorqueGate",
 ]

@@ -2,25 +2,28 @@
 
 Publishes what the driver publishes (docs/interfaces.md): ``joint_states`` at the rig's sample
 rate with encoder-quantised positions, the applied shoulder torque (N*m, after saturation) in
-``effort[0]``, header.stamp = the sample's time. Applies ``effort_command`` (N*m) converted to the
-plant's native unit and saturated at u_max, and applies ZERO when no command has arrived for
-``command_timeout``. All the math is pendubot_model's (Integrator = RK4, zero-order hold); this
-node is the shell: timing, topics, services, diagnostics. See docs/sim.md.
+``effort[0]``, header.stamp = the sample's time. Applies ``effort_command`` (N*m) through the
+plant-side gate (pendubot_model.TorqueGate: only while the supervisor's leased enable holds,
+zero when no command has arrived for ``command_timeout``), converted to the plant's native
+unit and saturated at u_max. All the math is pendubot_model's (Integrator = RK4, zero-order
+hold); this node is the shell: timing, topics, services, diagnostics. See docs/sim.md.
 
-Timing: one timer at ``step_rate`` on the STEADY clock. Each tick integrates as many steps as
-the wall clock demands since the start (catch-up without drift); a lag larger than
-``max_catchup`` is dropped (counted) instead of being raced through.
+Timing: one timer at the publish rate on the steady clock. Each tick integrates the steps the
+wall clock demands since the start (catch-up without drift), applying every command and
+enable from the first step that starts at or after its arrival, and publishes each sample as
+soon as it is integrated; a lag larger than ``max_catchup`` is dropped (counted) instead of
+being raced through.
 """
 from __future__ import annotations
 
-from pendubot_common import run_node
+from pendubot_common import qos, run_node
+from pendubot_common.plant_io import PlantIO
 from pendubot_common.params import (ParamSpec, ParamTable, current_values, declare_all,
                                      make_on_set)
 import math
-import os
 import time
+from collections import deque
 
-import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 
@@ -32,7 +35,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
-from pendubot_model import Integrator, load_plant, saturate
+from pendubot_model import Integrator, TorqueGate, load_plant, saturate
 
 JOINT_NAMES = ['shoulder', 'elbow']
 TWO_PI = 2.0 * math.pi
@@ -61,8 +64,12 @@ PARAMETERS = ParamTable('sim', (
               'publish true joint velocities (the rig publishes none)'),
     ParamSpec('command_timeout', 0.012, 'double',
               'apply zero when no effort_command for this long, s (sim time); at most 50 ms: '
-              "the graph's safety deadline (a dead controller or supervisor -> zero torque) "
-              'is this timeout', range=(0.0, 0.05), lo_open=True),
+              "the graph's deadline for a dead controller -> zero torque", range=(0.0, 0.05),
+              lo_open=True),
+    ParamSpec('require_enable', True, 'bool',
+              "apply effort_command only while the supervisor's leased enable "
+              '(supervisor/enable) holds; false: no supervisor (benches, a lab\'s own gate)',
+              read_only=True),
     ParamSpec('initial_state', [0.0, 0.0, 0.0, 0.0], 'double_array',
               'x0 = [q1, q2, dq1, dq2], rad and rad/s (floats); [0, 0, 0, 0] = hanging down',
               range=(-100.0, 100.0), length=(4,), read_only=True),
@@ -78,6 +85,9 @@ PARAMETERS = ParamTable('sim', (
     ParamSpec('inject_nan_at', -1.0, 'double',
               'fault injection: positions NaN from this sim time on (s since start; < 0 off); '
               'setting it re-arms the injection', range=(-1.0, 1e6)),
+    ParamSpec('status_rate', 25.0, 'double',
+              'plant/status rate, Hz, on the sample stamps (and at once when the torque gate '
+              'latches a fault)', range=(0.0, MAX_RATE), lo_open=True, read_only=True),
     ParamSpec('diagnostics_period', 1.0, 'double', '/diagnostics period, s (wall)',
               range=(0.0, 60.0), lo_open=True, read_only=True),
 ), check=_rtf_needs_clock)
@@ -135,48 +145,49 @@ class SimNode(Node):
         self.x = tuple(x0)
         self.n = 0                      # steps integrated
         self.t = 0.0                    # time of self.x, s since start (the stamp time base)
-        self.cmd_native = 0.0           # command in force, native unit (unsaturated)
-        self.cmd_time = None            # sim time it arrived
-        self.cmd_pending = None         # (u, arrival sim time): acts from the first step after
-        self.cmd_active = False
-        self.u_applied = 0.0            # native, saturated
+        self.gate = TorqueGate(self.command_timeout, bool(gp('require_enable')))
+        self.events = deque()           # (arrival sim time, fn, args): applied in step order
+        self.u_applied = 0.0            # native, saturated: the input from self.t on
+        self.last_stamp = None          # stamp of the newest published sample, s
         self.nan_active = False
         self.nan_fired = False
         # statistics
         self.late_steps = 0             # steps integrated later than one tick after due
         self.dropped_steps = 0          # steps skipped because the lag exceeded max_catchup
         self.commands_received = 0
-        self.bad_commands = 0
-        self.command_timeouts = 0
         self.samples_published = 0
         self._win = (time.monotonic(), 0, 0.0, 0, 0)   # wall, n, t, samples, dropped
-
-        # time base: stamps are epoch + self.t; epoch = ROS time now, or 0 with /clock
-        self.epoch = 0.0 if self.publish_clock else self.get_clock().now().nanoseconds * 1e-9
 
         self.js_pub = self.create_publisher(JointState, 'joint_states', 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
         self.clock_pub = self.create_publisher(ClockMsg, '/clock', 10) if self.publish_clock else None
-        self.create_subscription(EffortCommand, 'effort_command', self._on_command, 10)
+        self.create_subscription(EffortCommand, 'effort_command', self._on_command, qos.COMMAND)
+        self.io = PlantIO(self, self.gate, float(gp('status_rate')), self._on_enable)
         self.create_service(ResetState, 'sim/reset', self._on_reset)
         self.create_service(SetBool, 'sim/inject_nan', self._on_inject_nan)
         self.add_on_set_parameters_callback(make_on_set(
             PARAMETERS, apply=self._apply_parameters, current=current_values(self, PARAMETERS)))
 
-        self._loop_clock = Clock(clock_type=ClockType.SYSTEM_TIME) if os.environ.get("PENDUBOT_SIM_CLOCK", "system") == "system" else Clock(clock_type=ClockType.STEADY_TIME)
+        # time base: stamps are epoch + self.t; epoch = ROS time now, or 0 with /clock
+        self._loop_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self.t0_mono = time.monotonic()
-        if not self.publish_clock:
-            self.epoch = self.get_clock().now().nanoseconds * 1e-9
-        self.create_timer(self.h, self._tick, clock=self._loop_clock)
+        self.epoch = 0.0 if self.publish_clock else self.get_clock().now().nanoseconds * 1e-9
+        self._begin_step()
+        self.create_timer(self.h * self.pub_every / self.rtf, self._tick, clock=self._loop_clock)
         self.create_timer(float(gp("diagnostics_period")), self._publish_diagnostics, clock=self._loop_clock)
         self.get_logger().info(
             f'plant {self.plant.name}: step {step_rate:g} Hz, joint_states {self.publish_rate:g} Hz, '
             f'command_timeout {self.command_timeout * 1e3:g} ms, '
+            + ('gated by supervisor/enable, ' if self.gate.require_enable else 'NO enable gate, ')
             + (f'/clock at x{self.rtf:g}' if self.publish_clock else 'real time'))
 
     # -- loop ---------------------------------------------------------------------------
+    def _sim_now(self) -> float:
+        """Now on the sim's time axis (what self.t is measured on)."""
+        return (time.monotonic() - self.t0_mono) * self.rtf
+
     def _tick(self):
-        due = int((time.monotonic() - self.t0_mono) * self.rtf / self.h) - self.n
+        due = int(self._sim_now() / self.h + 1e-6) - self.n
         if due <= 0:
             return
         if due > self.max_catchup_steps:
@@ -189,37 +200,43 @@ class SimNode(Node):
                 # stamps stay wall time: the physics pauses for `drop` steps (gap in samples)
                 self.n += drop
                 self.t = self.n * self.h
+                self._begin_step()
             due = self.max_catchup_steps
-        self.late_steps += due - 1
+        self.late_steps += max(0, due - self.pub_every)
         for _ in range(due):
-            self._step()
+            self.x = self.integ.step(self.x, self.u_applied, self.h)
+            self.n += 1
+            self.t = self.n * self.h
+            self._begin_step()
 
-    def _step(self):
-        p = self.cmd_pending
-        if p is not None and p[1] <= self.t + 1e-9:
-            self.cmd_native, self.cmd_time = p
-            self.cmd_pending = None
-        if self.cmd_time is not None and self.t - self.cmd_time <= self.command_timeout + 1e-9:
-            u = self.cmd_native
-            self.cmd_active = True
-        else:
-            if self.cmd_active:
-                self.command_timeouts += 1
-                self.cmd_active = False
-            u = 0.0
-        u = saturate(self.plant, u)
-        self.u_applied = u
+    def _begin_step(self):
+        """At self.t: take the commands and enables that arrived by now (causal zero-order
+        hold: one acts from the first step that starts at or after its arrival, never on
+        steps integrated late in a catch-up), fix the input of the step, publish the sample
+        when one is due."""
+        ev = self.events
+        while ev and ev[0][0] <= self.t + 1e-9:
+            _, fn, args = ev.popleft()
+            fn(*args)
         if not self.nan_fired and 0.0 <= self.inject_nan_at <= self.t:
             self.nan_fired = self.nan_active = True
             self.get_logger().warn(f'fault injection: NaN positions from t = {self.t:.3f} s')
+        msg = None
         if self.n % self.pub_every == 0:
-            self._publish_sample(u)
-        self.x = self.integ.step(self.x, u, self.h)
-        self.n += 1
-        self.t = self.n * self.h
+            msg = self._sample_msg()
+            self.io.check(self.t, self.last_stamp, msg.position)
+        u = self.gate.effort(self.t)
+        self.u_applied = saturate(self.plant, u / self.plant.input_gain)
+        if msg is not None:
+            effort = self.u_applied * self.plant.input_gain
+            msg.effort = [effort, 0.0]
+            self.js_pub.publish(msg)
+            self.samples_published += 1
+            self.io.published(self.t, msg.header.stamp, self.last_stamp, msg.position, effort)
 
-    def _publish_sample(self, u):
+    def _sample_msg(self) -> JointState:
         stamp = stamp_from_seconds(self.epoch + self.t)
+        self.last_stamp = self.epoch + self.t
         if self.clock_pub is not None:
             self.clock_pub.publish(ClockMsg(clock=stamp))
         msg = JointState()
@@ -232,21 +249,23 @@ class SimNode(Node):
             cpr = self.plant.counts_per_rev
             msg.position = [quantise(q1, cpr[0]), quantise(q2, cpr[1])]
         msg.velocity = [dq1, dq2] if self.publish_velocity else []
-        msg.effort = [u * self.plant.input_gain, 0.0]
-        self.js_pub.publish(msg)
-        self.samples_published += 1
+        return msg
 
     # -- inputs -------------------------------------------------------------------------
     def _on_command(self, msg: EffortCommand):
-        e = msg.effort
         self.commands_received += 1
-        if not math.isfinite(e):
-            self.bad_commands += 1
-            e = 0.0
-        # causal zero-order hold: the command acts from the first step that starts at or
-        # after its arrival (mapped to sim time), never on steps the sim integrates late
-        self.cmd_pending = (e / self.plant.input_gain,
-                            (time.monotonic() - self.t0_mono) * self.rtf)
+        st = msg.header.stamp
+        stamp = st.sec + 1e-9 * st.nanosec
+        now = self._sim_now()
+        self.events.append((now, self._take_command, (now, float(msg.effort), stamp)))
+
+    def _take_command(self, arrival, effort, stamp):
+        self.gate.command(arrival, effort, stamp)
+        self.io.after_command(arrival)
+
+    def _on_enable(self, enable):
+        now = self._sim_now()
+        self.events.append((now, self.gate.enable, (now, enable)))
 
     def _on_reset(self, req, resp):
         x = [float(v) for v in req.x]
@@ -254,9 +273,8 @@ class SimNode(Node):
             resp.success, resp.message = False, 'x must be finite'
             return resp
         self.x = tuple(x)
-        self.cmd_time = None
-        self.cmd_pending = None
-        self.cmd_active = False
+        self.events = deque(e for e in self.events if e[1] != self._take_command)
+        self.gate._drop()
         self.nan_active = False
         self.nan_fired = True  # inject_nan_at fires once; reset clears it
         resp.success, resp.message = True, f'state reset at t = {self.t:.3f} s'
@@ -275,6 +293,7 @@ class SimNode(Node):
         """Live parameters, already checked against PARAMETERS (the others are read-only)."""
         if 'command_timeout' in changes:
             self.command_timeout = changes['command_timeout']
+            self.gate.command_timeout = self.command_timeout
         if 'publish_velocity' in changes:
             self.publish_velocity = changes['publish_velocity']
         if 'inject_nan_at' in changes:
@@ -301,7 +320,6 @@ class SimNode(Node):
             st.level, st.message = DiagnosticStatus.WARN, 'falling behind real time'
         else:
             st.level, st.message = DiagnosticStatus.OK, 'running'
-        age = (self.t - self.cmd_time) if self.cmd_time is not None else math.inf
         kv = {
             'plant': self.plant.name,
             'sim_time': f'{self.t:.4f}',
@@ -312,9 +330,8 @@ class SimNode(Node):
             'late_steps': str(self.late_steps),
             'dropped_steps': str(self.dropped_steps),
             'commands_received': str(self.commands_received),
-            'bad_commands': str(self.bad_commands),
-            'command_timeouts': str(self.command_timeouts),
-            'command_age': f'{age:.4f}',
+            'enables_received': str(self.io.enables_received),
+            **self.gate.report(self.t),
             'u_applied_nm': f'{self.u_applied * self.plant.input_gain:.4f}',
             'x': '[' + ', '.join(f'{v:.4f}' for v in self.x) + ']',
         }

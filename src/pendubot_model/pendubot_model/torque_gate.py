@@ -1,0 +1,205 @@
+"""The plant side of the command path, pure: which shoulder torque to apply now.
+
+The sim and the driver both hold a ``TorqueGate`` (docs/interfaces.md, "The safe command
+path"). The controller's ``effort_command`` goes straight to the plant; the supervisor is not
+on that path but decides whether it is open, through a leased ``Enable`` (the
+``supervisor/enable`` topic). The gate applies the newest accepted command only while
+
+- the newest enable says enabled and was received less than its ``lease`` ago (a dead or
+  stuck supervisor withdraws the enable by silence);
+- the command was received less than ``command_timeout`` ago (a dead controller);
+- no fault is latched in the gate.
+
+It checks what only the plant sees at its own rate, and on a violation applies zero at once
+and latches the fault until an enable of a later arming (``arm_id``) arrives; the plant
+reports the fault (``plant/status``) and the supervisor latches it too:
+
+- ``nonfinite_command``       a non-finite effort
+- ``effort_limit``            |effort| above the enable's effort_limit (N*m)
+- ``stale_command``           unstamped, or answering a sample older than the plant's newest
+                              by more than max_command_age (or stamped that far ahead of it)
+- ``nonfinite_joint_states``  a sample with a non-finite position
+- ``out_of_bounds``           while the enable says balance: |wrap(q1 - q1_setpoint)| above
+                              max_balance_error
+
+Times are seconds on the caller's receive clock (the sim's sim time, the driver's monotonic
+clock); stamps are seconds on the plant's sample-stamp clock. Efforts are N*m.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Dict, Optional, Sequence
+
+NONFINITE_COMMAND = 'nonfinite_command'
+EFFORT_LIMIT = 'effort_limit'
+STALE_COMMAND = 'stale_command'
+NONFINITE_JOINT_STATES = 'nonfinite_joint_states'
+OUT_OF_BOUNDS = 'out_of_bounds'
+GATE_FAULTS = (NONFINITE_COMMAND, EFFORT_LIMIT, STALE_COMMAND, NONFINITE_JOINT_STATES,
+               OUT_OF_BOUNDS)
+DISABLED = 'disabled'   # a command while not enabled: refused, not a fault
+
+DEFAULT_MAX_COMMAND_AGE = 0.05  # s: the supervisor's stale_timeout, until an enable says
+
+
+def _wrap(a: float) -> float:
+    w = math.remainder(a, 2.0 * math.pi)
+    return math.pi if w == -math.pi else w
+
+
+@dataclass(frozen=True)
+class Enable:
+    """What the supervisor grants (pendubot_msgs/TorqueEnable, pure)."""
+    enabled: bool
+    lease: float                          # s
+    effort_limit: float = math.inf        # N*m
+    max_command_age: float = DEFAULT_MAX_COMMAND_AGE   # s
+    arm_id: int = 0                       # counts the supervisor's armings
+    balance: bool = False                 # bounds active
+    q1_setpoint: float = math.nan         # rad
+    max_balance_error: float = math.inf   # rad
+    reason: str = ''
+
+    def problem(self) -> Optional[str]:
+        """Why this enable cannot open the gate (None if it can)."""
+        if not self.enabled:
+            return self.reason or 'disabled'
+        if not (math.isfinite(self.lease) and self.lease > 0):
+            return f'enable with lease {self.lease}'
+        if not self.effort_limit > 0:
+            return f'enable with effort_limit {self.effort_limit}'
+        if not (math.isfinite(self.max_command_age) and self.max_command_age > 0):
+            return f'enable with max_command_age {self.max_command_age}'
+        if self.balance and not (math.isfinite(self.q1_setpoint)
+                                 and 0 < self.max_balance_error < math.pi):
+            return 'enable in balance without a finite setpoint and bound'
+        return None
+
+
+@dataclass
+class TorqueGate:
+    command_timeout: float = 0.012       # s
+    require_enable: bool = True          # False: no supervisor (a bench, a lab's own gate)
+    grant: Optional[Enable] = None       # the newest usable enable
+    lease_until: float = -math.inf
+    reason: str = 'no enable received'   # why closed, when it is
+    fault: str = ''                      # latched in the gate: reason[: detail]
+    fault_arm_id: int = -1               # the arming it latched under
+    effort_in_force: float = 0.0
+    cmd_time: Optional[float] = None     # receive time of the command in force
+    sample_stamp: Optional[float] = None  # the plant's newest sample
+    refused: Dict[str, int] = field(default_factory=lambda: {
+        r: 0 for r in GATE_FAULTS + (DISABLED,)})
+    timeouts: int = 0
+    lapses: int = 0                      # enables that ran out with no renewal
+    _was_applying: bool = False
+
+    def __post_init__(self):
+        if not (math.isfinite(self.command_timeout) and self.command_timeout > 0):
+            raise ValueError('command_timeout must be a positive finite number (s)')
+
+    # -- inputs -------------------------------------------------------------------------
+    def enable(self, t: float, e: Enable) -> None:
+        """An enable received at t. One that cannot open the gate closes it and zeroes the
+        command in force; one of a later arming clears a fault latched in the gate."""
+        why = e.problem()
+        if self.fault and e.arm_id > self.fault_arm_id:
+            self.fault, self.fault_arm_id = '', -1
+        if why is not None:
+            self.grant, self.lease_until, self.reason = None, -math.inf, why
+            self._drop()
+            return
+        self.grant, self.lease_until, self.reason = e, t + e.lease, ''
+
+    def sample(self, t: float, stamp: float, position: Sequence[float]) -> Optional[str]:
+        """The plant took a sample at t: checks it while the gate is open (closed, there is
+        nothing to protect and nothing latches); returns the violation, if any."""
+        self.sample_stamp = stamp
+        if not self.open_at(t):
+            return None
+        if len(position) < 2 or not all(math.isfinite(v) for v in position):
+            return self._latch(NONFINITE_JOINT_STATES, f'position {list(position)}')
+        g = self.grant
+        if g is not None and g.balance:
+            err = _wrap(position[0] - g.q1_setpoint)
+            if abs(err) > g.max_balance_error:
+                return self._latch(OUT_OF_BOUNDS, f'|q1 - q1_setpoint| = {abs(err):.3f} rad > '
+                                   f'{g.max_balance_error:g}')
+        return None
+
+    def command(self, t: float, effort: float, stamp: Optional[float]) -> Optional[str]:
+        """A command received at t answering the sample stamped ``stamp``. Returns None if
+        accepted, else the refusal: DISABLED while closed, or the fault it latched; the
+        command in force is zeroed either way."""
+        if not self.open_at(t):
+            self.refused[DISABLED] += 1
+            self._drop()
+            return DISABLED
+        if not math.isfinite(effort):
+            return self._latch(NONFINITE_COMMAND, f'{effort}')
+        limit = self.grant.effort_limit if self.grant is not None else math.inf
+        age = self.grant.max_command_age if self.grant is not None else DEFAULT_MAX_COMMAND_AGE
+        if abs(effort) > limit:
+            return self._latch(EFFORT_LIMIT, f'|{effort:.4g}| N*m > {limit:.4g}')
+        if stamp is None or not (math.isfinite(stamp) and stamp > 0):
+            return self._latch(STALE_COMMAND, 'unstamped')
+        if self.sample_stamp is not None:
+            if self.sample_stamp - stamp > age:
+                return self._latch(STALE_COMMAND, f'answers a sample {self.sample_stamp - stamp:.3f} s old')
+            if stamp - self.sample_stamp > age:
+                return self._latch(STALE_COMMAND, f'stamped {stamp - self.sample_stamp:.3f} s ahead')
+        self.effort_in_force = float(effort)
+        self.cmd_time = t
+        return None
+
+    # -- output -------------------------------------------------------------------------
+    def open_at(self, t: float) -> bool:
+        """Whether commands may act at t: no fault, and (require_enable) a live enable."""
+        if self.fault:
+            return False
+        return (not self.require_enable) or (self.grant is not None and t < self.lease_until)
+
+    def effort(self, t: float) -> float:
+        """The torque to apply from t on (N*m): the command in force while open and
+        fresh, else 0."""
+        if self.require_enable and self.grant is not None and t >= self.lease_until:
+            self.lapses += 1
+            self.grant, self.reason = None, 'enable lapsed (no renewal within its lease)'
+            self._drop()
+        is_open = self.open_at(t)
+        fresh = self.cmd_time is not None and t - self.cmd_time <= self.command_timeout + 1e-9
+        applying = is_open and fresh
+        if self._was_applying and not applying and is_open:
+            self.timeouts += 1
+        self._was_applying = applying
+        return self.effort_in_force if applying else 0.0
+
+    def closed_reason(self, t: float) -> str:
+        """'' while open, else why not."""
+        if self.fault:
+            return f'fault: {self.fault}'
+        return '' if self.open_at(t) else self.reason
+
+    def report(self, t: float) -> Dict[str, str]:
+        """The gate's state for /diagnostics (key -> text)."""
+        age = (t - self.cmd_time) if self.cmd_time is not None else math.inf
+        out = {'torque_enabled': str(self.open_at(t)), 'gate_closed_reason': self.closed_reason(t),
+               'command_age': f'{age:.4f}', 'command_timeouts': str(self.timeouts),
+               'enable_lapses': str(self.lapses)}
+        out.update({f'refused_{k}': str(v) for k, v in self.refused.items()})
+        return out
+
+    def _latch(self, reason: str, detail: str) -> str:
+        """Zero, count, and latch (the first fault only; without require_enable nothing
+        could clear a latch, so the refusal is per command there)."""
+        self.refused[reason] += 1
+        self._drop()
+        if not self.fault and self.require_enable:
+            self.fault = f'{reason}: {detail}'
+            self.fault_arm_id = self.grant.arm_id if self.grant is not None else -1
+        return reason
+
+    def _drop(self) -> None:
+        self.effort_in_force = 0.0
+        self.cmd_time = None
