@@ -24,3 +24,4 @@ driver:
     reenable_after_trip: true
     ping_period: 1.0
     diagnostics_period: 1.0
+    thread_priority: 70

@@ -26,12 +26,8 @@ RERUN_ON_LOAD = pytest.mark.flaky(reruns=2, only_rerun=STALE_ON_LOAD)
     ('quanser_mck', 'top'),
     ('block1996_energy', 'mid')])
 def test_swingup_and_balance(ros_env, plant, target):
-    # kourtikakis2014 samples at 1250 Hz: its graph is CPU-bound on 2 cores, and at normal
-    # priority on a slow VM the command latency p90 reached ~18 ms and the first pass was
-    # missed (3 of 4 clean-clone runs one day); it runs at real-time priority, as a lab runs a
-    # 1250 Hz rig (config/realtime.yaml): 4 of 4 caught on the first pass on that VM
-    rt = ['--realtime'] if plant == 'kourtikakis2014' else []
-    s, err = run_up(['--plant', plant, '--target', target, '--duration', '12'] + rt, ros_env, 120)
+    # the graph as a user starts it: real-time priority where permitted (config/<node>.yaml)
+    s, err = run_up(['--plant', plant, '--target', target, '--duration', '12'], ros_env, 120)
     assert not s['dead'], err[-3000:]
     assert s['balanced'], f'{json.dumps(s)}\n{err[-3000:]}'
     assert s['swingup_s'] is not None and s['swingup_s'] <= 5.0, json.dumps(s)

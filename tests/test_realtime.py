@@ -81,16 +81,52 @@ def test_controller_process_runs_fifo_with_thread_priority(ros_env, tmp_path):
         log.close()
 
 
-def test_realtime_yaml_is_the_up_priorities():
-    """config/realtime.yaml (stock install) and `pendubot up --realtime` give the same
-    priorities: the plant first, the controller last."""
+def test_node_configs_carry_the_priorities():
+    """config/<node>.yaml (what `ros2 run`, the launch file and `pendubot up` read) give the
+    loop's nodes their real-time priorities: the plant first, the controller last."""
     import yaml
 
     from pendubot_common.realtime import PARAM, PRIORITIES
 
-    data = yaml.safe_load((ROOT / "config" / "realtime.yaml").read_text())
-    assert {n: v["ros__parameters"][PARAM] for n, v in data.items()} == PRIORITIES
+    for node, prio in PRIORITIES.items():
+        data = yaml.safe_load((ROOT / "config" / f"{node}.yaml").read_text())
+        assert data[node]["ros__parameters"][PARAM] == prio, node
     assert PRIORITIES["sim"] > PRIORITIES["supervisor"] > PRIORITIES["controller"]
+
+
+def test_permitted_probe_changes_nothing_and_agrees_with_set_fifo():
+    from pendubot_common.realtime import permitted
+
+    before = _policies(os.getpid())
+    why = permitted(5)
+    assert _policies(os.getpid()) == before  # the probe thread is gone, nothing else moved
+    assert (why is None) == _permitted(5)
+
+
+def test_a_realtime_node_drops_to_normal_scheduling_before_teardown(tmp_path, ros_env):
+    # a teardown that spins at SCHED_FIFO would starve its core: run_node reverts first
+    if not _permitted(9):
+        pytest.skip("SCHED_FIFO not permitted here")
+    code = ("import os, sys\n"
+            "from rclpy.node import Node\n"
+            "from pendubot_common import run_node\n"
+            "class N(Node):\n"
+            "    def __init__(self):\n"
+            "        super().__init__('teardown_probe')\n"
+            "        self.create_timer(0.05, self.tick)\n"
+            "        self.n = 0\n"
+            "    def tick(self):\n"
+            "        self.n += 1\n"
+            "        if self.n == 3:\n"
+            "            print('running', os.sched_getscheduler(0), flush=True)\n"
+            "            os.kill(os.getpid(), 2)\n"
+            "    def on_exit(self):\n"
+            "        print('exit', os.sched_getscheduler(0), flush=True)\n"
+            "sys.exit(run_node(N, ['x', '--ros-args', '-p', 'thread_priority:=9']))\n")
+    r = subprocess.run([sys.executable, "-c", code], env=ros_env, capture_output=True,
+                       text=True, timeout=60)
+    lines = dict(ln.split() for ln in r.stdout.splitlines() if ln.split()[0] in ("running", "exit"))
+    assert lines == {"running": str(os.SCHED_FIFO), "exit": str(os.SCHED_OTHER)}, r.stdout + r.stderr
 
 
 def test_exit_deadline_ends_a_process_whose_teardown_hangs():

@@ -185,10 +185,10 @@ class Monitor:
 
     def wait_forwarding(self, timeout: float, dead=lambda: False,
                         faults_before: Optional[int] = None) -> bool:
-        """Until the supervisor reports itself armed with no active condition, i.e. it
-        forwards commands (it may still be discovering the controller's topics after the
-        monitor has seen them all). A swing-up started earlier runs its first commands into
-        the supervisor's zero. Only statuses from the second on after the call count (one
+        """Until the supervisor reports itself armed with no active condition and the plant
+        enabled (it may still be discovering the controller's topics after the monitor has
+        seen them all). A swing-up started earlier runs its first commands into a closed
+        gate. Only statuses from the second on after the call count (one
         may have been published before the caller's last request was served). With
         `faults_before` (the supervisor's faults_total when it was armed), returns False as
         soon as a fault latched after that: waiting cannot clear it."""
@@ -199,7 +199,8 @@ class Monitor:
 
         def forwarding():
             s = self.status
-            return fresh() and s.armed and not s.fault and not list(s.active_conditions)
+            return fresh() and s.armed and s.torque_enabled and not s.fault \
+                and not list(s.active_conditions)
 
         def new_fault():
             s = self.status
@@ -237,7 +238,7 @@ class Monitor:
             why = ', '.join(st.active_conditions) or 'no active condition'
             if st.fault_reason:
                 why += f' ({st.fault_reason})'
-        raise RuntimeError(f'supervisor not forwarding after arming: {why}')
+        raise RuntimeError(f'supervisor not enabling the plant after arming: {why}')
 
     def restart_stats(self):
         self.stats = RunStats()
@@ -292,9 +293,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--record', metavar='DIR', help='record all topics to DIR/bag; logs in DIR/logs')
     p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID for the graph (and this monitor)')
     p.add_argument('--startup-timeout', type=float, default=30.0, help='s to wait for the first joint sample')
-    p.add_argument('--realtime', action='store_true',
-                   help='SCHED_FIFO for every node (thread_priority as config/realtime.yaml; '
-                        'needs root/CAP_SYS_NICE/rtprio, else a warning)')
+    p.add_argument('--no-realtime', dest='realtime', action='store_false',
+                   help='normal scheduling for every node (default: SCHED_FIFO, the '
+                        'thread_priority of config/<node>.yaml, where the OS permits it)')
+    p.add_argument('--realtime', dest='realtime', action='store_true', help=argparse.SUPPRESS)
     p.add_argument('-p', '--param', action='append', default=[], metavar='NODE.NAME=VALUE',
                    help='extra parameter override, e.g. sim.publish_velocity=true (repeatable)')
     add_device_args(p)
@@ -322,10 +324,14 @@ def run(args, log=None) -> dict:
     env = ros_env(localhost=os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST') == 'LOCALHOST')
     log_dir = os.path.join(args.record, 'logs') if args.record else None
     extra = _extra_params(args.param)
-    if getattr(args, 'realtime', False):
-        from pendubot_common.realtime import PARAM, PRIORITIES
-        for node, prio in PRIORITIES.items():
-            extra[node].setdefault(PARAM, prio)
+    from pendubot_common.realtime import HOW_TO_GRANT, PARAM, PRIORITIES, permitted
+    why = permitted(max(PRIORITIES.values())) if getattr(args, 'realtime', True) else 'off'
+    if why is not None:
+        if why != 'off':
+            log(f'real-time scheduling {why}: the nodes run at normal priority, where a busy '
+                f'machine can delay the loop ({HOW_TO_GRANT})')
+        for node in PRIORITIES:
+            extra[node].setdefault(PARAM, 0)
     sup = dict(extra['supervisor'])
     if args.setpoints:
         sup.setdefault('cycle_period', float(args.cycle_period))

@@ -1,9 +1,12 @@
 """Real-time scheduling for a node process (``thread_priority``), as ros2_control's
 controller manager does it: SCHED_FIFO at the given priority for every thread of the
-process (the executor's and the middleware's), when the OS permits it; otherwise a warning
-and normal scheduling. On a loaded machine this keeps the control path (driver or sim ->
-controller -> supervisor) running ahead of builds, plots and test runners, which is what the
-supervisor's 50 ms staleness cut-off needs.
+process (the executor's and the middleware's) and its memory locked (mlockall), when the OS
+permits it; otherwise a warning and normal scheduling. On a loaded machine this keeps the
+loop (driver or sim -> controller -> plant, and the supervisor's enable) running ahead of
+builds, viewers and test runners. The loop's nodes have it by default (config/<node>.yaml);
+``thread_priority: 0`` (``pendubot up --no-realtime``) turns it off. A process drops back to
+normal scheduling before it tears down (``to_normal``), so a teardown that spins cannot
+starve its core.
 
 Permission: root, CAP_SYS_NICE, or an ``rtprio`` limit >= the priority
 (/etc/security/limits.conf: ``@realtime - rtprio 99``). The kernel's RT throttling
@@ -17,9 +20,59 @@ import os
 from typing import Optional
 
 PARAM = 'thread_priority'
-# config/realtime.yaml, `pendubot up --realtime`: the plant (sim) first, then the safety and
-# I/O path, the controller last
+# config/<node>.yaml: the plant (sim) first, then the safety and I/O path, the controller last
 PRIORITIES = {'sim': 80, 'supervisor': 70, 'driver': 70, 'controller': 60}
+HOW_TO_GRANT = ('grant it with an rtprio limit (/etc/security/limits.conf: "@realtime - rtprio '
+                '99" and "@realtime - memlock unlimited", then log in again), CAP_SYS_NICE, or '
+                'in a container --cap-add=SYS_NICE --ulimit rtprio=99')
+
+
+def permitted(priority: int = 99) -> Optional[str]:
+    """None if this process may use SCHED_FIFO at ``priority``, else why not. Asks the OS
+    by trying it on a short-lived thread (the only test that knows about containers, RT
+    group scheduling and seccomp), so nothing of this process changes."""
+    import threading
+    if not hasattr(os, 'sched_setscheduler'):
+        return 'SCHED_FIFO not available on this OS'
+    out = []
+
+    def probe():
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(priority)))
+            out.append(None)
+        except OSError as exc:
+            out.append(f'not permitted ({exc.strerror})')
+
+    t = threading.Thread(target=probe, daemon=True)
+    t.start()
+    t.join(5.0)
+    return out[0] if out else 'no answer'
+
+
+def lock_memory() -> Optional[str]:
+    """mlockall(MCL_CURRENT | MCL_FUTURE): no page faults in the loop. None on success."""
+    import ctypes
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.mlockall(1 | 2) != 0:
+            return f'mlockall: {os.strerror(ctypes.get_errno())}'
+    except (OSError, AttributeError) as exc:
+        return f'mlockall: {exc}'
+    return None
+
+
+def to_normal(pid: int = 0) -> None:
+    """Every thread of process ``pid`` (0 = this one) back to SCHED_OTHER."""
+    task_dir = f'/proc/{pid or os.getpid()}/task'
+    try:
+        tids = [int(t) for t in os.listdir(task_dir)]
+    except OSError:
+        return
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
+        except OSError:
+            pass
 DESCRIPTION = ('SCHED_FIFO priority 1-99 for every thread of this node process (0 = normal '
                'scheduling); needs root/CAP_SYS_NICE/rtprio, else a warning (docs/parameters.md)')
 
@@ -51,13 +104,14 @@ def set_fifo(priority: int, pid: int = 0) -> Optional[str]:
                 os.sched_setscheduler(tid, os.SCHED_OTHER, os.sched_param(0))
             except OSError:
                 pass
-        return f'not permitted ({exc.strerror}): needs root, CAP_SYS_NICE or an rtprio limit'
+        return f'not permitted ({exc.strerror}): {HOW_TO_GRANT}'
     return None
 
 
-def apply_to_node(node) -> None:
+def apply_to_node(node) -> bool:
     """Declare ``thread_priority`` on the node (integer 0-99, read-only; a value from the
-    params file or ``-p`` is picked up) and apply it to this process; log the outcome."""
+    params file or ``-p`` is picked up) and apply it to this process; log the outcome.
+    True if the process now runs SCHED_FIFO."""
     from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 
     if not node.has_parameter(PARAM):
@@ -66,9 +120,12 @@ def apply_to_node(node) -> None:
             read_only=True, integer_range=[IntegerRange(from_value=0, to_value=99, step=1)]))
     prio = int(node.get_parameter(PARAM).value)
     if prio <= 0:
-        return
+        return False
     why = set_fifo(prio)
     if why is None:
-        node.get_logger().info(f'{PARAM} {prio}: SCHED_FIFO for all threads of pid {os.getpid()}')
-    else:
-        node.get_logger().warn(f'{PARAM} {prio}: {why}; running with normal scheduling')
+        mem = lock_memory()
+        node.get_logger().info(f'{PARAM} {prio}: SCHED_FIFO for all threads of pid {os.getpid()}'
+                               + (f' ({mem}: memory not locked)' if mem else ', memory locked'))
+        return True
+    node.get_logger().warn(f'{PARAM} {prio}: {why}; running with normal scheduling')
+    return False

@@ -89,14 +89,15 @@ def run_node(factory: Callable, args=None, name: str = None, executor: str = Non
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
     code = 0
+    realtime = False
     try:
         try:
             node = factory()
         except (ValueError, FileNotFoundError, KeyError) as exc:
             print(f'{name or "node"}: {exc}', file=sys.stderr)
             return 2
-        from .realtime import apply_to_node
-        apply_to_node(node)  # thread_priority: SCHED_FIFO when set and permitted
+        from .realtime import apply_to_node, to_normal
+        realtime = apply_to_node(node)  # thread_priority: SCHED_FIFO when set and permitted
         ex = make_executor(executor)
         ex.add_node(node)
         never = rclpy.task.Future()
@@ -106,6 +107,8 @@ def run_node(factory: Callable, args=None, name: str = None, executor: str = Non
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if realtime:
+            to_normal()  # a teardown that spins must not starve its core
         if node is not None:
             on_exit = getattr(node, 'on_exit', None)
             if on_exit is not None:

@@ -74,7 +74,7 @@ PARAMETERS = ParamTable('supervisor', (
               "s after each input's first arrival in which its staleness disables but does "
               'not latch', range=(0.0, 60.0), read_only=True),
     ParamSpec('require_controller_state', True, 'bool',
-              'forward only after (and fault when stale) controller/state', read_only=True),
+              'enable the plant only after (and fault when stale) controller/state', read_only=True),
     ParamSpec('arm_on_start', True, 'bool',
               'armed at start (the demo); false: call supervisor/arm', read_only=True),
     ParamSpec('watchdog_rate', 25.0, 'double',

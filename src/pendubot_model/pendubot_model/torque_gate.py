@@ -142,7 +142,8 @@ class TorqueGate:
         age = self.grant.max_command_age if self.grant is not None else DEFAULT_MAX_COMMAND_AGE
         if abs(effort) > limit:
             return self._latch(EFFORT_LIMIT, f'|{effort:.4g}| N*m > {limit:.4g}')
-        if stamp is None or not (math.isfinite(stamp) and stamp > 0):
+        if stamp is None or not math.isfinite(stamp) or (stamp <= 0 and stamp != self.sample_stamp):
+            # (a stamp of 0 is "unset" in ROS, but also the first sample of sim time)
             return self._latch(STALE_COMMAND, 'unstamped')
         if self.sample_stamp is not None:
             if self.sample_stamp - stamp > age:

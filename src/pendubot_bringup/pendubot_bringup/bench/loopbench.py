@@ -7,7 +7,9 @@ concurrently: the machine has 2 cores):
   bare-timer  stimulus -> echo answering from a timer at R with the newest sample
               (the same structure as the controller: includes the timer phase)
   real        stimulus -> the INSTALLED controller executable (rate R, start_mode balance,
-              the held state at its setpoint, so it stays in balance)
+              the held state at its setpoint, so it stays in balance); its reply is the
+              effort_command the plant takes, so this is the whole path from a sample to
+              the torque command at the plant (one hop after the sample: the design's least)
 
 latency = receive time of the reply - header.stamp of the sample it answers (both ROS system
 time on one machine). The real and bare-timer figures include up to one period of timer
@@ -81,7 +83,7 @@ def bench_rate(rate: float, seconds: float, log_dir: str, priority: int = 0) -> 
     if exe is None:
         out["real_installed"] = {"error": "controller executable not installed (tools/setup.sh)"}
     ros_args = ["--ros-args", "-p", f"plant:={PLANT}", "-p", f"rate:={float(rate)}",
-                "-p", "start_mode:=balance", "-p", "estimator:=kalman",
+                "-p", "start_mode:=balance", "-p", "estimator:=kalman", "-p", "state_rate:=0.0",
                 "-p", f"thread_priority:={int(priority)}"]
     for key, cmd in (("real_installed", [exe] + ros_args if exe else None),
                      ("real", procs.python_module("pendubot_bringup.bench.ros_probe", "node",
@@ -92,7 +94,7 @@ def bench_rate(rate: float, seconds: float, log_dir: str, priority: int = 0) -> 
         env = procs.isolated_env()
         ctl = procs.start(cmd, env, os.path.join(log_dir, f"controller_{key}_{rate:g}.log"))
         try:
-            res = procs.stimulus(env, rate, seconds, "controller/command", [ctl.pid],
+            res = procs.stimulus(env, rate, seconds, "effort_command", [ctl.pid],
                             ("--controller-state", "--state", f"{math.pi},0,0,0",
                              "--discovery-timeout", "8" if key == "real_installed" else "20"))
         finally:

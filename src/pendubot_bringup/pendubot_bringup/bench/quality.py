@@ -4,10 +4,10 @@ graph, side by side.
 pure: pendubot_control.sim.run (the controller library's own closed loop), T s from hanging
       down, metrics on (t, x_hat, u in N*m) per control step.
 ROS:  the sim node + the controller node in an isolated domain (both run by
-      ros_probe.node_workaround; sim's effort_command remapped to controller/command, so the
-      controller drives the plant directly, without the supervisor gate), recorded by
-      ros_probe record; the controller starts idle and the recorder switches it to the
-      trial's mode once it hears it; metrics on controller/state (stamp, x_hat, effort) from
+      ros_probe.node_workaround; the sim without the supervisor's enable, require_enable
+      false, so the controller drives it alone), recorded by ros_probe record; the
+      controller starts idle and the recorder switches it to the trial's mode once it hears
+      it; metrics on controller/state (stamp, x_hat, effort; state_rate 0: every step) from
       that switch on. The sim publishes joint_states at the rig's sample rate (as pendubot up).
 Both build the controller as pendubot up does: defaults, the per-rig overlay, then ``config``.
 Both use the state ESTIMATE x_hat (the only velocity the graph has) and u in N*m.
@@ -68,7 +68,7 @@ def ros(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None,
     sim = procs.start(procs.python_module(
         "pendubot_bringup.bench.ros_probe", "node", "pendubot_sim.sim_node:SimNode",
         "--ros-args", "-p", f"plant:={rig}", "-p", "command_timeout:=0.05",
-        "-r", "effort_command:=controller/command"), env, os.path.join(log_dir, f"sim_{rig}_{target}.log"))
+        "-p", "require_enable:=false"), env, os.path.join(log_dir, f"sim_{rig}_{target}.log"))
     ctl = None
     try:
         deadline = time.monotonic() + 40
@@ -80,7 +80,7 @@ def ros(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None,
         ov = overlay_path(rig)
         if ov is not None:  # the per-rig overlay, as pendubot up passes it
             args += ["--params-file", str(ov)]
-        for k, v in {**cfg, "start_mode": "idle"}.items():
+        for k, v in {**cfg, "start_mode": "idle", "state_rate": 0.0}.items():
             args += ["-p", f"{k}:={v}"]
         ctl = procs.start(procs.python_module("pendubot_bringup.bench.ros_probe", "node",
                                               "pendubot_control.controller_node:ControllerNode",

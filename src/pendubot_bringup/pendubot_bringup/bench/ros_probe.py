@@ -368,7 +368,7 @@ def main(argv=None) -> int:
     s = sub.add_parser("stimulus")
     s.add_argument("--rate", type=float, default=1000.0)
     s.add_argument("--seconds", type=float, default=5.0)
-    s.add_argument("--reply-topic", default="controller/command")
+    s.add_argument("--reply-topic", default="effort_command")
     s.add_argument("--state", default="3.141592653589793,0,0,0")
     s.add_argument("--velocity", action="store_true")
     s.add_argument("--controller-state", action="store_true")

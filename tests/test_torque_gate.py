@@ -1,0 +1,168 @@
+"""The plant side of the command path (pendubot_model.torque_gate), pure: the guarantees the
+sim and the driver give, whatever the rest of the graph does."""
+import math
+
+import pytest
+
+from pendubot_model import torque_gate as G
+from pendubot_model.torque_gate import Enable, TorqueGate
+
+LEASE = 0.1
+T0 = 1000.0   # sample stamps: seconds on a plant clock well away from 0
+
+
+def grant(arm_id=1, **kw):
+    return Enable(**{'enabled': True, 'lease': LEASE, 'effort_limit': 5.0,
+                     'max_command_age': 0.05, 'arm_id': arm_id, **kw})
+
+
+def open_gate(t=0.0, **kw):
+    g = TorqueGate(command_timeout=0.012)
+    g.enable(t, grant(**kw))
+    g.sample(t, T0 + t, [math.pi, 0.0])
+    return g
+
+
+def test_nothing_moves_without_an_enable():
+    g = TorqueGate(command_timeout=0.012)
+    g.sample(0.0, T0, [0.0, 0.0])
+    assert g.command(0.001, 1.0, T0) == G.DISABLED
+    assert g.effort(0.002) == 0.0 and not g.fault
+    assert g.refused[G.DISABLED] == 1
+
+
+def test_a_fresh_command_acts_until_its_timeout():
+    g = open_gate()
+    assert g.command(0.001, 1.5, T0) is None
+    assert g.effort(0.002) == 1.5
+    assert g.effort(0.001 + 0.012) == 1.5
+    assert g.effort(0.001 + 0.013) == 0.0       # a dead controller: zero
+    assert g.timeouts == 1
+
+
+def test_the_enable_lapses_without_renewal_and_holds_with_it():
+    g = open_gate()
+    for k in range(1, 20):                       # renewed every 40 ms: never lapses
+        t = 0.04 * k
+        g.enable(t, grant())
+        g.command(t, 1.0, T0 + t)
+        g.sample(t, T0 + t, [math.pi, 0.0])
+        assert g.effort(t + 0.001) == 1.0
+    t_last = 0.04 * 19
+    g.command(t_last + 0.05, 1.0, T0 + t_last + 0.04)
+    assert g.effort(t_last + 0.06) == 1.0
+    assert g.effort(t_last + LEASE + 0.001) == 0.0   # a dead supervisor: zero
+    assert g.lapses == 1 and 'lapsed' in g.closed_reason(t_last + LEASE + 0.001)
+    # commands while lapsed are refused; the next enable opens again, with no old command
+    assert g.command(t_last + 0.2, 1.0, T0 + t_last + 0.2) == G.DISABLED
+    g.enable(t_last + 0.3, grant())
+    assert g.effort(t_last + 0.3) == 0.0
+
+
+def test_a_disable_zeroes_at_once_and_drops_the_command_in_force():
+    g = open_gate()
+    g.command(0.001, 2.0, T0)
+    g.enable(0.002, Enable(enabled=False, lease=LEASE, reason='not armed'))
+    assert g.effort(0.003) == 0.0 and g.closed_reason(0.003) == 'not armed'
+    g.enable(0.004, grant())
+    assert g.effort(0.005) == 0.0   # the old command does not come back
+
+
+@pytest.mark.parametrize('effort,stamp,reason', [
+    (math.nan, T0, G.NONFINITE_COMMAND),
+    (math.inf, T0, G.NONFINITE_COMMAND),
+    (5.01, T0, G.EFFORT_LIMIT),
+    (-6.0, T0, G.EFFORT_LIMIT),
+    (1.0, None, G.STALE_COMMAND),            # unstamped
+    (1.0, 0.0, G.STALE_COMMAND),
+    (1.0, -1.0, G.STALE_COMMAND),
+    (1.0, T0 - 0.051, G.STALE_COMMAND),      # answers a sample older than max_command_age
+    (1.0, T0 + 0.051, G.STALE_COMMAND),      # stamped ahead of the plant's newest sample
+])
+def test_a_bad_command_zeroes_at_once_and_latches_until_a_later_arming(effort, stamp, reason):
+    g = open_gate()
+    assert g.command(0.001, 1.0, T0) is None
+    assert g.command(0.002, effort, stamp) == reason
+    assert g.effort(0.002) == 0.0 and g.fault.startswith(reason)
+    # latched: good commands are refused, a renewal of the same arming does not clear it
+    assert g.command(0.003, 1.0, T0) == G.DISABLED
+    g.enable(0.004, grant(arm_id=1))
+    assert g.command(0.005, 1.0, T0) == G.DISABLED and g.effort(0.006) == 0.0
+    g.enable(0.007, grant(arm_id=2))
+    assert not g.fault and g.command(0.008, 1.0, T0) is None and g.effort(0.009) == 1.0
+
+
+def test_a_command_slightly_ahead_of_the_newest_sample_is_fine():
+    # the controller may answer a sample the plant has published but whose successor the
+    # gate has not yet been told of: only more than max_command_age ahead is a fault
+    g = open_gate()
+    assert g.command(0.001, 1.0, T0 + 0.005) is None
+
+
+def test_the_answer_to_the_first_sample_of_sim_time_is_stamped():
+    # with /clock the sim's first sample is stamped 0, which ROS also uses for "unset"
+    g = TorqueGate(command_timeout=0.012)
+    g.enable(0.0, grant())
+    g.sample(0.0, 0.0, [0.0, 0.0])
+    assert g.command(0.001, 1.0, 0.0) is None and g.effort(0.002) == 1.0
+
+
+def test_a_bad_sample_latches_while_open():
+    g = open_gate()
+    g.command(0.001, 1.0, T0)
+    assert g.sample(0.005, T0 + 0.005, [math.nan, 0.0]) == G.NONFINITE_JOINT_STATES
+    assert g.effort(0.005) == 0.0 and g.fault.startswith(G.NONFINITE_JOINT_STATES)
+
+
+def test_out_of_bounds_only_while_the_enable_says_balance():
+    g = open_gate()
+    assert g.sample(0.005, T0 + 0.005, [math.pi + 1.5, 0.0]) is None   # swing-up: no bound
+    g.enable(0.006, grant(balance=True, q1_setpoint=math.pi, max_balance_error=1.0))
+    assert g.sample(0.007, T0 + 0.007, [math.pi + 0.99, 0.0]) is None
+    assert g.sample(0.008, T0 + 0.008, [-math.pi + 0.99, 0.0]) is None  # wrapped: same angle
+    assert g.sample(0.009, T0 + 0.009, [math.pi - 1.01, 0.0]) == G.OUT_OF_BOUNDS
+    assert g.effort(0.009) == 0.0
+
+
+def test_a_closed_gate_latches_nothing():
+    g = TorqueGate(command_timeout=0.012)
+    assert g.sample(0.0, T0, [math.nan, 0.0]) is None
+    assert g.command(0.001, math.nan, T0) == G.DISABLED
+    assert not g.fault
+
+
+@pytest.mark.parametrize('bad', [
+    dict(lease=math.inf), dict(lease=0.0), dict(lease=math.nan), dict(effort_limit=0.0),
+    dict(max_command_age=0.0), dict(max_command_age=math.inf),
+    dict(balance=True, q1_setpoint=math.nan, max_balance_error=1.0),
+    dict(balance=True, q1_setpoint=math.pi, max_balance_error=math.pi),
+])
+def test_an_enable_that_cannot_bound_the_plant_closes_the_gate(bad):
+    g = open_gate()
+    g.command(0.001, 1.0, T0)
+    g.enable(0.002, grant(**bad))
+    assert g.effort(0.003) == 0.0 and g.command(0.004, 1.0, T0) == G.DISABLED
+    assert g.closed_reason(0.004).startswith('enable')
+
+
+def test_without_a_supervisor_commands_act_and_bad_ones_are_refused_one_by_one():
+    g = TorqueGate(command_timeout=0.012, require_enable=False)
+    g.sample(0.0, T0, [0.0, 0.0])
+    assert g.command(0.001, 1.0, T0) is None and g.effort(0.002) == 1.0
+    assert g.command(0.003, math.nan, T0) == G.NONFINITE_COMMAND and g.effort(0.004) == 0.0
+    assert not g.fault   # nothing could clear a latch: the next good command acts
+    assert g.command(0.005, 1.0, T0) is None and g.effort(0.006) == 1.0
+
+
+def test_bad_configuration_is_refused():
+    for bad in (0.0, -1.0, math.inf, math.nan):
+        with pytest.raises(ValueError):
+            TorqueGate(command_timeout=bad)
+
+
+def test_report_names_the_state():
+    g = open_gate()
+    g.command(0.001, 9.0, T0)
+    r = g.report(0.002)
+    assert r['torque_enabled'] == 'False' and r['gate_closed_reason'].startswith('fault: effort_limit')
+    assert r['refused_effort_limit'] == '1'
