@@ -13,6 +13,8 @@ driver:
     ka: 1.25
     v_limit: 10.0
     command_timeout: 0.012
+    require_enable: true
+    status_rate: 25.0
     plant: ''
     auto_activate: false
     auto_rezero: false
@@ -24,3 +26,4 @@ driver:
     reenable_after_trip: true
     ping_period: 1.0
     diagnostics_period: 1.0
+    thread_priority: 70           # SCHED_FIFO where permitted (docs/parameters.md); 0 = normal

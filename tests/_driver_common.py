@@ -98,15 +98,29 @@ def start_driver(env, link, **params):
     return Proc([exe('pendubot_driver', 'driver'), '--ros-args', *args], env)
 
 
+def device_time_base(proc):
+    """The virtual Arduino's start on this process's monotonic clock, from its STATUS lines
+    (their ``t`` is s since its start; the least-delayed line defines it), so a line's
+    ``t`` says when the device applied what it reports, however late the line was read."""
+    return min(ts - st['t'] for (ts, st) in proc.status)
+
+
+ENABLE_DEFAULTS = dict(enabled=True, lease=0.3, effort_limit=1.0, max_command_age=1.0,
+                       arm_id=1, balance=False, q1_setpoint=float('nan'),
+                       max_balance_error=float('inf'), reason='')
+
+
 class Probe:
-    """In-test node: counts joint_states, keeps the driver's last diagnostics, publishes
-    effort_command, calls the lifecycle services."""
+    """In-test node: counts joint_states, keeps the driver's last diagnostics and its
+    plant/status, publishes effort_command and (standing in for the supervisor)
+    supervisor/enable, calls the lifecycle services."""
 
     def __init__(self):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from lifecycle_msgs.srv import ChangeState, GetState
-        from pendubot_msgs.msg import EffortCommand
+        from pendubot_common import qos
+        from pendubot_msgs.msg import EffortCommand, PlantStatus, TorqueEnable
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import JointState
 
@@ -119,7 +133,14 @@ class Probe:
         self.lock = threading.Lock()
         self.node.create_subscription(JointState, 'joint_states', self._on_js, 50)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
-        self.pub = self.node.create_publisher(EffortCommand, 'effort_command', 10)
+        self.plant_status = []   # (monotonic, PlantStatus)
+        self.node.create_subscription(PlantStatus, 'plant/status', self._on_status, qos.COMMAND)
+        self.pub = self.node.create_publisher(EffortCommand, 'effort_command', qos.COMMAND)
+        self.enable_pub = self.node.create_publisher(TorqueEnable, 'supervisor/enable',
+                                                     qos.ENABLE)
+        self.TorqueEnable = TorqueEnable
+        self.enable = None    # TorqueEnable fields, published at 25 Hz when not None
+        self.node.create_timer(0.04, self._tick_enable)
         self.cs = self.node.create_client(ChangeState, 'driver/change_state')
         self.gs = self.node.create_client(GetState, 'driver/get_state')
         self.EffortCommand = EffortCommand
@@ -148,6 +169,30 @@ class Probe:
                 d['_level'] = st.level
                 d['_message'] = st.message
                 self.diag = d
+
+    def _on_status(self, msg):
+        with self.lock:
+            self.plant_status.append((time.monotonic(), msg))
+
+    def grant(self, **fields):
+        """Publish an enable (ENABLE_DEFAULTS with ``fields``) at 25 Hz from now on, as the
+        supervisor does; ``withdraw()`` stops publishing (the enable then lapses)."""
+        self.enable = dict(ENABLE_DEFAULTS, **fields)
+        self._tick_enable()
+
+    def withdraw(self):
+        self.enable = None
+
+    def _tick_enable(self):
+        e = self.enable
+        if e is not None:
+            m = self.TorqueEnable(**e)
+            m.header.stamp = self.node.get_clock().now().to_msg()
+            self.enable_pub.publish(m)
+
+    def statuses(self):
+        with self.lock:
+            return [m for (_, m) in self.plant_status]
 
     def _tick(self):
         if self.effort is not None:
@@ -204,6 +249,7 @@ class Probe:
 
     def close(self):
         self.effort = None
+        self.enable = None
         self.ex.shutdown()
         self.node.destroy_node()
         self.rclpy.try_shutdown(context=self.ctx)

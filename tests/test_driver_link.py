@@ -110,19 +110,36 @@ def test_link_health_state_machine():
 
 
 def test_command_gate():
-    g = L.CommandGate(timeout=0.012)
-    g.command(500, 0.0)
-    assert g.output(0.001) == 0              # gate closed (not enabled yet)
+    """The device-enable rule on top of the torque gate's decision."""
+    g = L.CommandGate()
+    assert g.output(0.5, 0.0) == 0.0            # output not enabled yet
     g.open(0.005)
-    assert g.output(0.006) == 0              # command older than the (re)enable
-    g.command(700, 0.007)
-    assert g.output(0.010) == 700
-    assert g.output(0.019) == 700
-    assert g.output(0.0195) == 0             # stale: zero after command_timeout
-    assert g.timeouts == 1
-    g.command(300, 0.02)
+    assert g.output(0.5, 0.004) == 0.0          # command older than the (re)enable
+    assert g.output(0.5, None) == 0.0           # no command in force
+    assert g.output(0.7, 0.007) == 0.7
+    assert g.output(-0.7, 0.005) == -0.7        # received at the enable: counts
     g.close()
-    assert g.output(0.021) == 0
+    assert g.output(0.7, 0.007) == 0.0
+    g.open(0.02)
+    assert g.output(0.7, 0.007) == 0.0          # re-enabled: the old command stays out
+
+
+def test_command_gate_under_torque_gate():
+    """How the driver combines them: the torque gate's timeout is THE command timeout."""
+    from pendubot_model.torque_gate import Enable, TorqueGate
+    tg, dg = TorqueGate(command_timeout=0.012), L.CommandGate()
+    out = lambda t: dg.output(tg.effort(t), tg.cmd_time)  # noqa: E731
+    tg.sample(0.0, 100.0, [0.0, 0.0])
+    tg.command(0.001, 0.5, 100.0)
+    dg.open(0.0)
+    assert out(0.002) == 0.0                    # no enable: refused
+    tg.enable(0.003, Enable(True, lease=0.1))
+    tg.command(0.004, 0.5, 100.0)
+    assert out(0.005) == 0.5
+    assert out(0.0165) == 0.0                   # the gate's command timeout
+    tg.command(0.017, 0.5, 100.0)
+    dg.open(0.018)                              # device re-enabled after that command
+    assert out(0.019) == 0.0
 
 
 def test_check_config_and_flags():

@@ -2,7 +2,8 @@
 
 No performance assertions: rates are checked in loose bands only.  The virtual device's
 STATUS lines (what it applies: enabled, out_mv, watchdog flag) are the ground truth for
-the output-side assertions."""
+the output-side assertions.  The probe stands in for the supervisor: commands act only under
+the enable it publishes (the driver's torque gate, require_enable on)."""
 import os
 import signal
 import time
@@ -10,7 +11,7 @@ import uuid
 
 import pytest
 
-from _driver_common import Probe, start_driver, start_virtual
+from _driver_common import Probe, device_time_base, start_driver, start_virtual
 
 pytest.importorskip('serial')
 pytest.importorskip('rclpy')
@@ -43,6 +44,16 @@ def _active(probe):
     return probe.diag['lifecycle_state'] == 'active' and probe.diag['enabled'] == 'True'
 
 
+def _start_active(env, link, probe, procs, *va_args, **params):
+    """The virtual Arduino and the driver (auto_activate), until the driver is active."""
+    va = start_virtual(env, link, *va_args)
+    procs.append(va)
+    drv = start_driver(env, link, auto_activate=True, **params)
+    procs.append(drv)
+    assert probe.wait(lambda: probe.diag and _active(probe), 20), drv.log()
+    return va, drv
+
+
 def _diag_int(probe, key):
     return int(probe.diag[key])
 
@@ -66,11 +77,7 @@ def test_driver_streams_at_configured_rate(ros_env, link, probe, procs):
 
 
 def test_driver_survives_corruption(ros_env, link, probe, procs):
-    va = start_virtual(ros_env, link, '--corrupt', '0.01', '--seed', '7')
-    procs.append(va)
-    drv = start_driver(ros_env, link, auto_activate=True)
-    procs.append(drv)
-    assert probe.wait(lambda: probe.diag and _active(probe), 20), drv.log()
+    va, drv = _start_active(ros_env, link, probe, procs, '--corrupt', '0.01', '--seed', '7')
     t0 = time.monotonic()
     time.sleep(3.0)
     n = probe.count_js(t0, t0 + 3.0)
@@ -83,11 +90,8 @@ def test_driver_survives_corruption(ros_env, link, probe, procs):
 
 
 def test_driver_zero_torque_while_unplugged_and_reconnects(ros_env, link, probe, procs):
-    va = start_virtual(ros_env, link, '--unplug-time', '1.5')
-    procs.append(va)
-    drv = start_driver(ros_env, link, auto_activate=True)
-    procs.append(drv)
-    assert probe.wait(lambda: probe.diag and _active(probe), 20), drv.log()
+    va, drv = _start_active(ros_env, link, probe, procs, '--unplug-time', '1.5')
+    probe.grant(lease=0.5)
     probe.effort = 0.05  # N*m -> ~0.10 V
     assert probe.wait(lambda: va.last_status()['out_mv'] != 0, 5), va.last_status()
     probe.effort = None  # commands stop with the unplug
@@ -114,11 +118,8 @@ def test_driver_zero_torque_while_unplugged_and_reconnects(ros_env, link, probe,
 
 
 def test_driver_device_reset_loses_zero_until_rest(ros_env, link, probe, procs):
-    va = start_virtual(ros_env, link, '--unplug-time', '0.8', '--replug-reset')
-    procs.append(va)
-    drv = start_driver(ros_env, link, auto_activate=True, auto_rezero=True, rest_time=0.5)
-    procs.append(drv)
-    assert probe.wait(lambda: probe.diag and _active(probe), 20), drv.log()
+    va, drv = _start_active(ros_env, link, probe, procs, '--unplug-time', '0.8',
+                            '--replug-reset', auto_rezero=True, rest_time=0.5)
     va.signal(signal.SIGUSR1)
     assert va.wait_line('REPLUGGED', 5)
     assert probe.wait(lambda: int(probe.diag['device_resets']) >= 1, 10), drv.log()
@@ -129,11 +130,8 @@ def test_driver_device_reset_loses_zero_until_rest(ros_env, link, probe, procs):
 
 
 def test_device_watchdog_zeroes_output_when_host_stalls(ros_env, link, probe, procs):
-    va = start_virtual(ros_env, link)
-    procs.append(va)
-    drv = start_driver(ros_env, link, auto_activate=True, watchdog_timeout=0.05)
-    procs.append(drv)
-    assert probe.wait(lambda: probe.diag and _active(probe), 20), drv.log()
+    va, drv = _start_active(ros_env, link, probe, procs, watchdog_timeout=0.05)
+    probe.grant()
     probe.effort = 0.05
     assert probe.wait(lambda: va.last_status()['out_mv'] != 0, 5), va.last_status()
     os.kill(drv.p.pid, signal.SIGSTOP)
@@ -163,6 +161,7 @@ def test_driver_lifecycle_transitions(ros_env, link, probe, procs):
     assert probe.transition('configure'), drv.log()
     assert probe.state() == 'inactive'
     assert probe.wait(lambda: probe.last_js() is not None, 5)       # streams while inactive
+    probe.grant()
     probe.effort = 0.05
     time.sleep(0.3)
     assert not va.last_status()['enabled'] and va.last_status()['out_mv'] == 0
@@ -191,3 +190,76 @@ def test_driver_configure_fails_cleanly_without_device(ros_env, link, probe, pro
     assert not probe.transition('configure')
     assert probe.state() == 'unconfigured'
     assert drv.wait_line('cannot open', 5), drv.log()
+
+
+# -- the torque gate (pendubot_model.TorqueGate): the supervisor's enable holds the output --
+def _zero_from(va, t, seconds=1.0, at_least=20):
+    """The STATUS lines the device made from t (this process's monotonic clock) over
+    `seconds`: every one must show 0 output."""
+    time.sleep(max(0.0, t + seconds - time.monotonic()))
+    va.status_since(t, at_least=at_least)
+    base = device_time_base(va)
+    made = [st for (_, st) in va.status if t <= base + st['t'] <= t + seconds]
+    assert len(made) >= at_least, f'{len(made)} status lines made in [t, t + {seconds}]'
+    bad = [st for st in made if st['out_mv'] != 0]
+    assert not bad, f'{len(bad)} of {len(made)} status lines with torque: {bad[:3]}'
+    return made
+
+
+def test_no_enable_no_torque(ros_env, link, probe, procs):
+    va, drv = _start_active(ros_env, link, probe, procs)
+    probe.effort = 0.05            # commands flow, but no supervisor enable
+    made = _zero_from(va, time.monotonic() + 0.2)
+    assert all(st['enabled'] for st in made)      # the device is enabled: the gate holds it
+    assert int(probe.diag['refused_disabled']) > 50, probe.diag
+    assert probe.diag['torque_enabled'] == 'False'
+    assert probe.diag['gate_closed_reason'] == 'no enable received'
+    assert probe.wait(lambda: probe.statuses() and not probe.statuses()[-1].torque_enabled, 5)
+    probe.grant()                  # the same commands act once the enable holds
+    assert probe.wait(lambda: va.last_status()['out_mv'] != 0, 5), va.last_status()
+    assert probe.wait(lambda: probe.statuses()[-1].torque_enabled, 5)
+    probe.effort = None
+
+
+def test_enable_lapse_zeroes_output(ros_env, link, probe, procs):
+    lease = 0.2
+    va, drv = _start_active(ros_env, link, probe, procs)
+    probe.grant(lease=lease)
+    probe.effort = 0.05
+    assert probe.wait(lambda: va.last_status()['out_mv'] != 0, 5), va.last_status()
+    time.sleep(0.3)
+    probe.withdraw()               # the supervisor dies: no renewal
+    t_stop = time.monotonic()
+    # zero within the lease + one sample (+ one STATUS period and scheduling slack)
+    _zero_from(va, t_stop + lease + 0.1)
+    base = device_time_base(va)
+    first_zero = min(base + st['t'] for (_, st) in va.status
+                     if base + st['t'] >= t_stop and st['out_mv'] == 0)
+    assert first_zero - t_stop <= lease + 0.1, first_zero - t_stop
+    assert probe.wait(lambda: int(probe.diag['enable_lapses']) >= 1
+                      and 'lapsed' in probe.diag['gate_closed_reason'], 5), probe.diag
+    probe.grant(lease=lease)       # renewed: the commands act again
+    assert probe.wait(lambda: va.last_status()['out_mv'] != 0, 5), va.last_status()
+    probe.effort = None
+
+
+def test_gate_fault_latches_until_later_arming(ros_env, link, probe, procs):
+    va, drv = _start_active(ros_env, link, probe, procs)
+    probe.grant(effort_limit=0.2, arm_id=1)
+    probe.effort = 0.05
+    assert probe.wait(lambda: va.last_status()['out_mv'] != 0, 5), va.last_status()
+    probe.effort = 0.5             # above the enable's effort_limit: a fault at the plant
+    time.sleep(0.2)
+    probe.effort = 0.05            # good commands again, same arming: still latched
+    made = _zero_from(va, time.monotonic())
+    assert all(st['enabled'] for st in made)
+    assert any(m.fault.startswith('effort_limit') for m in probe.statuses()), \
+        probe.statuses()[-1:]
+    assert probe.diag['gate_closed_reason'].startswith('fault: effort_limit'), probe.diag
+    assert int(probe.diag['refused_effort_limit']) >= 1
+    m = probe.statuses()[-1]
+    assert m.fault.startswith('effort_limit') and not m.torque_enabled and m.arm_id == 1
+    probe.grant(effort_limit=0.2, arm_id=2)   # a later arming clears it
+    assert probe.wait(lambda: va.last_status()['out_mv'] != 0, 5), va.last_status()
+    assert probe.wait(lambda: probe.statuses()[-1].fault == '', 5)
+    probe.effort = None

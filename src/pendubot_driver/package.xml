@@ -7,6 +7,7 @@
   <maintainer email="pendubot@example.org">pendubot maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>pendubot_model</exec_depend>
   <exec_depend>pendubot_msgs</exec_depend>
   <exec_depend>pendubot_common</exec_depend>
   <exec_depend>rclpy</exec_depend>

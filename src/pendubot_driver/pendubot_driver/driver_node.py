@@ -1,22 +1,29 @@
 """Lifecycle node ``driver``: the Arduino Mega I/O module (firmware/, docs/serial-protocol.md)
 as the plant of the ROS graph, with the same topics as ``sim`` (docs/interfaces.md).
 
-Thin shell: the protocol is pendubot_driver.protocol, the logic (zeroing, scaling, command
-gate, rest detection, session continuity, statistics) pendubot_driver.link.  docs/driver.md
-has the parameters, lifecycle, zeroing and recovery rules and the diagnostics keys.
+Thin shell: the protocol is pendubot_driver.protocol, the logic (zeroing, scaling, the
+device-enable rule, rest detection, session continuity, statistics) pendubot_driver.link, the
+command path's gate pendubot_model.TorqueGate (effort_command acts only while the
+supervisor's leased enable holds; its command timeout; the faults it latches) with its ROS
+ends pendubot_common.plant_io.PlantIO (supervisor/enable in, plant/status out), as in the
+sim.  docs/driver.md has the parameters, lifecycle, zeroing and recovery rules and the
+diagnostics keys.
 
 Threads: one serial thread owns reading (FrameDecoder) and publishes joint_states straight
 from there, answering every SAMPLE with one COMMAND (lowest latency: no executor hop).
-The executor thread (SingleThreadedExecutor) runs the effort_command subscription, the lifecycle
-services, the rezero service and the diagnostics timer.  Writes to the port go through one
-lock; requests that need an ACK (ENABLE, DISABLE) are matched by the serial thread.
+The executor thread (SingleThreadedExecutor) runs the effort_command and supervisor/enable
+subscriptions, the lifecycle services, the rezero service and the diagnostics timer.  Writes
+to the port go through one lock (``wlock``); requests that need an ACK (ENABLE, DISABLE) are
+matched by the serial thread.  Both threads use the torque gate: every call on it and on
+PlantIO (which reads it) holds a lock of its own (``glock``), taken for a few lines and never
+together with ``wlock``.
 """
 from __future__ import annotations
 
-from pendubot_common import run_node
+from pendubot_common import qos, run_node
+from pendubot_common.plant_io import PlantIO
 from pendubot_common.params import (ParamSpec, ParamTable, current_values, declare_all,
                                      make_on_set)
-import math
 import random
 import sys
 import threading
@@ -30,6 +37,8 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from pendubot_msgs.msg import EffortCommand
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
+
+from pendubot_model import TorqueGate
 
 from . import link as L
 from . import protocol as P
@@ -76,8 +85,17 @@ PARAMETERS = ParamTable('driver', (
     ParamSpec('v_limit', 10.0, 'double', 'amplifier command clamp, V',
               range=(0.0, 10.0), lo_open=True),
     ParamSpec('command_timeout', 0.012, 'double',
-              "zero output when no effort_command for this long, s; at most 50 ms (the graph's "
-              'safety deadline)', range=(0.0, 0.05), lo_open=True),
+              'zero output when no effort_command for this long, s (the torque gate\'s); at most '
+              "50 ms: the graph's deadline for a dead controller -> zero torque",
+              range=(0.0, 0.05), lo_open=True),
+    ParamSpec('require_enable', True, 'bool',
+              "apply effort_command only while the supervisor's leased enable "
+              '(supervisor/enable) holds; false: no supervisor (benches, a lab\'s own gate)',
+              read_only=True),
+    ParamSpec('status_rate', 25.0, 'double',
+              'plant/status rate, Hz, on the sample stamps (and at once when the torque gate '
+              'latches a fault)', range=(0.0, float(P.RATE_MAX_HZ)), lo_open=True,
+              read_only=True),
     ParamSpec('plant', '', 'string',
               "plant set: counts_per_rev from it, and for a volts-input plant kt*ka = "
               "input_gain ('' = the parameters)", at_configure=True),
@@ -119,7 +137,7 @@ class LinkError(Exception):
 class DriverNode(LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__('driver', **kwargs)
-        declare_all(self, PARAMETERS)  # ValueError(reason): exit 2
+        values = declare_all(self, PARAMETERS)  # ValueError(reason): exit 2
         self.add_on_set_parameters_callback(make_on_set(
             PARAMETERS, apply=self._apply_parameters, current=current_values(self, PARAMETERS),
             configured=lambda: self.lifecycle_state() != 'unconfigured'))
@@ -132,7 +150,10 @@ class DriverNode(LifecycleNode):
         self.latency = L.LatencyTracker()
         self.ping_rtt = L.Window()
         self.clock = L.DeviceClock()
-        self.gate = L.CommandGate()
+        # the command path (times: time.monotonic()); glock guards gate and io
+        self.glock = threading.Lock()
+        self.gate = TorqueGate(float(values['command_timeout']), bool(values['require_enable']))
+        self.device_gate = L.CommandGate()
         self.zero: Optional[L.EncoderZero] = None
         self.rest = L.RestDetector()
         self.thread: Optional[threading.Thread] = None
@@ -153,7 +174,8 @@ class DriverNode(LifecycleNode):
         self._diag_win = (time.monotonic(), 0, 0)
         self.js_pub = self.create_publisher(JointState, 'joint_states', 10)
         self.diag_pub = self.create_publisher(DiagnosticArray, '/diagnostics', 10)
-        self.create_subscription(EffortCommand, 'effort_command', self._on_command, 10)
+        self.create_subscription(EffortCommand, 'effort_command', self._on_command, qos.COMMAND)
+        self.io = PlantIO(self, self.gate, float(values['status_rate']), self._on_enable)
         self.create_service(Trigger, 'driver/rezero', self._on_rezero)
         self.create_timer(float(self.get_parameter('diagnostics_period').value),
                           self._publish_diagnostics)
@@ -166,9 +188,8 @@ class DriverNode(LifecycleNode):
         """Live changes, checked against PARAMETERS; configure-time ones arrive here only
         while unconfigured, and on_configure reads them."""
         if 'command_timeout' in changes:
-            self.gate.timeout = changes['command_timeout']
-            if self.cfg is not None:
-                self.cfg['command_timeout'] = changes['command_timeout']
+            with self.glock:
+                self.gate.command_timeout = changes['command_timeout']
         if 'v_limit' in changes and self.cfg is not None:
             self.cfg['v_limit'] = changes['v_limit']
         if 'auto_activate' in changes:
@@ -187,8 +208,7 @@ class DriverNode(LifecycleNode):
         cfg = dict(port=str(gp('port')), baud=int(gp('baud')), rate=int(gp('sample_rate')),
                    wd_ms=int(round(float(gp('watchdog_timeout')) * 1000)), cpr=cpr,
                    sign=[int(v) for v in gp('joint_sign')], kt=kt, ka=ka,
-                   v_limit=float(gp('v_limit')), command_timeout=float(gp('command_timeout')),
-                   plant=plant_name)
+                   v_limit=float(gp('v_limit')), plant=plant_name)
         why = L.check_config(cfg['rate'], cfg['wd_ms'], cpr)
         if why:
             raise ValueError(why)
@@ -211,7 +231,6 @@ class DriverNode(LifecycleNode):
         self.rest = L.RestDetector(float(self.get_parameter('rest_time').value),
                                    int(self.get_parameter('rest_tolerance').value))
         self.health.timeout = float(self.get_parameter('link_timeout').value)
-        self.gate = L.CommandGate(c['command_timeout'])
         try:
             first = self._connect()
         except LinkError as exc:
@@ -223,8 +242,10 @@ class DriverNode(LifecycleNode):
         self.zero.set(first.count1, first.count2)
         self.log.info(
             f'configured {c["port"]}: {c["rate"]} Hz, watchdog {c["wd_ms"]} ms, cpr {c["cpr"]}, '
-            f'kt*ka {c["kt"] * c["ka"]:.5f} N*m/V; zero at counts '
-            f'({first.count1}, {first.count2}) - the arm must be hanging at rest now')
+            f'kt*ka {c["kt"] * c["ka"]:.5f} N*m/V, '
+            + ('gated by supervisor/enable' if self.gate.require_enable else 'NO enable gate')
+            + f'; zero at counts ({first.count1}, {first.count2}) - the arm must be hanging '
+            'at rest now')
         self.stop_evt.clear()
         self.thread = threading.Thread(target=self._serial_loop, name='driver-serial', daemon=True)
         self.thread.start()
@@ -417,7 +438,7 @@ class DriverNode(LifecycleNode):
     # ------------------------------------------------------------------ safe state ---
     def _safe_output(self, wait: bool = False):
         """Zero command + DISABLE (best effort; the device watchdog backs this up)."""
-        self.gate.close()
+        self.device_gate.close()
         if self.ser is None:
             return
         try:
@@ -515,7 +536,7 @@ class DriverNode(LifecycleNode):
 
     def _link_lost(self, reason: str):
         self.log.error(f'link lost: {reason}; output is zero (device watchdog), reconnecting')
-        self.gate.close()
+        self.device_gate.close()
         self._close()
         self.health.down(time.monotonic(), reason)
 
@@ -555,7 +576,7 @@ class DriverNode(LifecycleNode):
                 if m.code == P.NAK_SUPPLY_LOW:
                     self.log.warn('ENABLE refused: supply low', throttle_duration_sec=2.0)
             if ty == P.T_ENABLE and t == P.T_ACK:
-                self.gate.open(now)
+                self.device_gate.open(now)
             slot = self.pending
             if slot is not None and slot[0] == ty and slot[1] == sq:
                 slot[3] = ('ack', 0) if t == P.T_ACK else ('nak', fr.msg.code)
@@ -598,32 +619,52 @@ class DriverNode(LifecycleNode):
                 self.auto_pending = self.auto_pending or bool(
                     self.get_parameter('auto_activate').value)
         enabled = bool(flags & P.FLAG_ENABLED)
-        if z.valid:
-            q1, q2 = z.angles(s.count1, s.count2)
-            c = self.cfg
-            msg = JointState()
-            sec = int(stamp)
-            msg.header.stamp.sec = sec
-            msg.header.stamp.nanosec = min(999_999_999, int((stamp - sec) * 1e9))
-            msg.name = JOINT_NAMES
-            msg.position = [q1, q2]
-            msg.effort = [L.mv_to_effort(s.out_mv, c['kt'], c['ka']), 0.0]
-            if self.context.ok():
-                self.js_pub.publish(msg)
-                h.c.published += 1
-        # output
-        if self.active and z.valid:
+        if not z.valid:
+            self._output(False, enabled, flags, now)
+            return
+        q1, q2 = z.angles(s.count1, s.count2)
+        c = self.cfg
+        msg = JointState()
+        sec = int(stamp)
+        msg.header.stamp.sec = sec
+        msg.header.stamp.nanosec = min(999_999_999, int((stamp - sec) * 1e9))
+        msg.name = JOINT_NAMES
+        msg.position = [q1, q2]
+        msg.effort = [L.mv_to_effort(s.out_mv, c['kt'], c['ka']), 0.0]
+        if self.context.ok():
+            self.js_pub.publish(msg)
+            h.c.published += 1
+        # the torque from this sample on: the gate's, unless the command predates the
+        # device's (re)enable
+        with self.glock:
+            self.io.check(now, stamp, [q1, q2])
+            effort = self.device_gate.output(self.gate.effort(now), self.gate.cmd_time)
+        mv = self._output(True, enabled, flags, now, effort)
+        applied = L.mv_to_effort(mv, c['kt'], c['ka'])
+        if self.context.ok():
+            with self.glock:
+                self.io.published(now, msg.header.stamp, stamp, [q1, q2], applied)
+
+    def _output(self, zero_valid: bool, enabled: bool, flags: int, now: float,
+                effort: float = 0.0) -> int:
+        """Answer a sample: COMMAND with ``effort`` (N*m) while active with a valid zero and
+        the output enabled, else (re-)ENABLE or zero + DISABLE as the state asks; returns
+        the mV sent (0 when none)."""
+        h = self.health
+        if self.active and zero_valid:
             if enabled:
-                mv = self.gate.output(now)
+                c = self.cfg
+                mv = L.effort_to_mv(effort, c['kt'], c['ka'], c['v_limit'])
                 seq = self._write(P.encode_command, mv)
                 h.c.commands_sent += 1
                 self.latency.sent(seq, now)
+                return mv
             elif (now - self.last_enable_try > 0.3 and self.pending is None
                   and (self.get_parameter('reenable_after_trip').value
                        or not (flags & P.FLAG_WATCHDOG_TRIPPED))
                   and flags & P.FLAG_SUPPLY_OK):
                 self.last_enable_try = now
-                self.gate.close()
+                self.device_gate.close()
                 self.log.warn('output not enabled while active: sending ENABLE',
                               throttle_duration_sec=2.0)
                 self._write(P.encode_enable)
@@ -631,18 +672,20 @@ class DriverNode(LifecycleNode):
             self.last_disable_try = now
             self._write(P.encode_command, 0)
             self._write(P.encode_disable)
+        return 0
 
     # ------------------------------------------------------------------ executor side -
     def _on_command(self, msg: EffortCommand):
-        c = self.cfg
         self.health.c.commands_received += 1
-        e = msg.effort
-        if not math.isfinite(e):
-            self.health.c.bad_commands += 1
-            e = 0.0
-        if c is None:
-            return
-        self.gate.command(L.effort_to_mv(e, c['kt'], c['ka'], c['v_limit']), time.monotonic())
+        st = msg.header.stamp
+        now = time.monotonic()
+        with self.glock:
+            self.gate.command(now, float(msg.effort), st.sec + 1e-9 * st.nanosec)
+            self.io.after_command(now)
+
+    def _on_enable(self, enable):
+        with self.glock:
+            self.gate.enable(time.monotonic(), enable)
 
     def _on_rezero(self, req, resp):
         if self.zero is None or self.health.state != L.UP:
@@ -694,6 +737,9 @@ class DriverNode(LifecycleNode):
         st = DiagnosticStatus(name='driver', hardware_id=str(self.cfg['port'] if self.cfg else ''))
         zs = self.zero.state if self.zero else 'unconfigured'
         lstate = self.lifecycle_state()
+        with self.glock:
+            gate = self.gate.report(now)
+            fault = self.gate.fault
         if h.state != L.UP and lstate in ('inactive', 'active'):
             st.level, st.message = DiagnosticStatus.ERROR, f'link {h.state}: {h.reason}'
         elif zs == L.ZERO_LOST:
@@ -703,6 +749,8 @@ class DriverNode(LifecycleNode):
                 ', '.join(L.flag_names(flags)) or 'no flags')
         elif lstate == 'unconfigured':
             st.level, st.message = DiagnosticStatus.WARN, f'unconfigured ({h.reason})'
+        elif fault:
+            st.level, st.message = DiagnosticStatus.WARN, f'{lstate}, torque gate fault: {fault}'
         else:
             st.level, st.message = DiagnosticStatus.OK, f'{lstate}, link up'
         ms = lambda w, k: f'{w[k] * 1e3:.3f}' if w.get('n') else 'nan'  # noqa: E731
@@ -748,8 +796,8 @@ class DriverNode(LifecycleNode):
             'at_rest': str(self.rest.at_rest),
             'commands_received': str(c.commands_received),
             'commands_sent': str(c.commands_sent),
-            'bad_commands': str(c.bad_commands),
-            'command_timeouts': str(self.gate.timeouts),
+            'enables_received': str(self.io.enables_received),
+            **gate,
             'watchdog_trips': str(c.watchdog_trips),
             'supply_low_events': str(c.supply_low_events),
             'disconnects': str(c.disconnects),

@@ -1,6 +1,7 @@
 """Pure helpers of the driver node (no rclpy, no serial): encoder zeroing and scaling,
-torque <-> command scaling, rest detection, device-session continuity, latency and
-link statistics.  Everything here is unit-tested in tests/test_driver_link.py.
+torque <-> command scaling, the device-enable rule of the command path, rest detection,
+device-session continuity, latency and link statistics.  Everything here is unit-tested
+in tests/test_driver_link.py.
 
 See docs/driver.md for how the node uses them.
 """
@@ -261,8 +262,6 @@ class LinkCounters:
     published: int = 0
     commands_sent: int = 0
     commands_received: int = 0
-    bad_commands: int = 0
-    command_timeouts: int = 0
     disconnects: int = 0
     reconnects: int = 0
     handshake_failures: int = 0
@@ -322,21 +321,14 @@ class LinkHealth:
 
 
 class CommandGate:
-    """What to send each period: the latest effort_command if it is fresh (received within
-    ``timeout`` s) and newer than the last (re)enable; else 0 V.  Never torque from a
-    command that arrived before the output stage was (re)enabled."""
+    """The device side of the command path: the torque gate (pendubot_model.TorqueGate)
+    decides the torque and its command timeout; this adds the rule only the driver knows,
+    that a command received before the device's output stage was last (re)enabled never
+    acts.  ``output(effort, cmd_time)`` passes the gate's effort while the output is open
+    and the command in force (received at ``cmd_time``) came after the (re)enable, else 0."""
 
-    def __init__(self, timeout: float = 0.012) -> None:
-        self.timeout = float(timeout)
-        self.mv = 0
-        self.t: Optional[float] = None
+    def __init__(self) -> None:
         self.gate_t = math.inf
-        self.was_fresh = False
-        self.timeouts = 0
-
-    def command(self, mv: int, t: float) -> None:
-        self.mv = int(mv)
-        self.t = t
 
     def open(self, t: float) -> None:
         """Output (re)enabled at t: only commands received after t count."""
@@ -344,18 +336,11 @@ class CommandGate:
 
     def close(self) -> None:
         self.gate_t = math.inf
-        self.was_fresh = False
 
-    def output(self, now: float) -> int:
-        fresh = (self.t is not None and self.t >= self.gate_t
-                 and now - self.t <= self.timeout)
-        if not fresh:
-            if self.was_fresh:
-                self.timeouts += 1
-            self.was_fresh = False
-            return 0
-        self.was_fresh = True
-        return self.mv
+    def output(self, effort: float, cmd_time: Optional[float]) -> float:
+        if cmd_time is None or cmd_time < self.gate_t:
+            return 0.0
+        return effort
 
 
 def check_config(sample_rate: int, watchdog_ms: int, cpr: Sequence[int]) -> Optional[str]:
