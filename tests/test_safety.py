@@ -18,36 +18,79 @@ def healthy(now=0.0, limit=5.0):
     return s
 
 
-def test_forwards_when_armed_and_healthy():
+def enables(s, now):
+    """What the supervisor's enable is computed from."""
+    return s.may_forward() and s.fresh(now)
+
+
+def test_enables_when_armed_and_healthy():
     s = healthy()
-    assert s.command(0.001, T0, 1.5) == (1.5, False)
+    assert not s.check(0.001) and enables(s, 0.001)
     assert not s.fault
 
 
-def test_nothing_forwarded_before_inputs_or_when_disarmed():
+def test_no_enable_before_inputs_or_when_disarmed():
     s = Safety(SafetyConfig(effort_limit=5.0))
     s.arm()
-    assert s.command(0.0, None, 1.0)[0] is None
+    assert not s.check(0.0) and not enables(s, 0.0)
     assert S.WAITING_JOINT_STATES in s.active_conditions(0.0)
     s = healthy()
     s.disarm()
-    eff, latched = s.command(0.001, T0, 1.0)
-    assert eff is None and not latched and not s.fault
+    assert not s.check(0.001) and not enables(s, 0.001) and not s.fault
     assert S.NOT_ARMED in s.active_conditions(0.001)
 
 
-@pytest.mark.parametrize('effort,reason', [(math.nan, S.NONFINITE_COMMAND),
-                                           (math.inf, S.NONFINITE_COMMAND),
-                                           (5.01, S.EFFORT_LIMIT), (-6.0, S.EFFORT_LIMIT)])
-def test_bad_command_latches(effort, reason):
+# -- faults the plant's torque gate latched and reported (plant/status) -----------------
+
+@pytest.mark.parametrize('fault', [
+    'nonfinite_command: nan',
+    'effort_limit: |5.01| N*m > 5',
+    'stale_command: unstamped',
+    'stale_command: answers a sample 0.060 s old',
+    'nonfinite_joint_states: position [nan, 0.0]',
+    'out_of_bounds: |q1 - q1_setpoint| = 1.500 rad > 1',
+])
+def test_plant_fault_latches_its_reason_with_detail_while_armed(fault):
     s = healthy()
-    eff, latched = s.command(0.001, T0, effort)
-    assert eff is None and latched and s.fault and s.fault_reason.startswith(reason)
-    # latched: a good command is not forwarded until re-armed
-    assert s.command(0.002, T0, 1.0) == (None, False)
-    s.arm()
-    assert s.command(0.003, T0, 1.0) == (1.0, False)
+    assert s.plant_fault(0.001, fault)
+    assert s.fault and s.fault_reason == fault
+    assert fault.partition(': ')[0] in S.FAULTS
+    # latched: no enable until re-armed, though the inputs stay fresh and in bounds
+    s.joint_state(0.002, T0 + 0.002, [math.pi, 0.0])
+    s.controller_state(0.002, S.MODE_BALANCE, [math.pi, 0.0, 0.0, 0.0])
+    assert not s.check(0.003) and not enables(s, 0.003)
+    assert S.FAULT_LATCHED in s.active_conditions(0.003)
+    # the plant reports its latched fault on every status: one fault, counted once
+    assert not s.plant_fault(0.004, fault) and s.fault_reason == fault
     assert s.faults_total == 1
+
+
+def test_plant_fault_without_detail_latches_the_bare_reason():
+    s = healthy()
+    assert s.plant_fault(0.001, S.STALE_COMMAND)
+    assert s.fault_reason == S.STALE_COMMAND
+
+
+def test_plant_fault_does_not_latch_while_disarmed():
+    s = healthy()
+    s.disarm()
+    assert not s.plant_fault(0.001, 'effort_limit: |9| N*m > 5')
+    assert not s.fault and s.fault_reason == '' and s.faults_total == 0
+    assert S.EFFORT_LIMIT in s.active_conditions(0.001)   # seen, for status
+    s.arm()
+    assert not s.fault and enables(s, 0.002)
+
+
+def test_a_new_arming_clears_a_plant_fault_and_faults_total_counts_each():
+    s = healthy()
+    assert s.plant_fault(0.001, 'nonfinite_command: inf')
+    assert s.faults_total == 1
+    msg = s.arm()
+    assert 'cleared fault: nonfinite_command: inf' in msg
+    assert not s.fault and s.fault_reason == '' and enables(s, 0.002)
+    assert s.plant_fault(0.003, 'effort_limit: |-6| N*m > 5')
+    assert s.fault_reason == 'effort_limit: |-6| N*m > 5' and not enables(s, 0.003)
+    assert s.faults_total == 2
 
 
 def test_nonfinite_joint_state_latches():
@@ -73,12 +116,12 @@ def test_out_of_bounds_only_in_balance():
 
 def test_stale_inputs_latch_after_two_checks():
     s = healthy(now=0.0)
-    assert s.command(0.049, T0, 1.0)[0] == 1.0
+    assert not s.check(0.049) and enables(s, 0.049)
     assert not s.check(0.051)            # first sighting: suspect only
-    assert s.command(0.052, T0, 1.0)[0] is None   # but not forwarded
+    assert not enables(s, 0.052)         # but no enable
     assert s.check(0.056)                # confirmed
-    assert s.fault and s.fault_reason.startswith(S.STALE_JOINT_STATES) or \
-        s.fault_reason.startswith(S.STALE_CONTROLLER_STATE)
+    assert s.fault and (s.fault_reason.startswith(S.STALE_JOINT_STATES)
+                        or s.fault_reason.startswith(S.STALE_CONTROLLER_STATE))
 
 
 def test_stale_controller_state_alone():
@@ -88,24 +131,6 @@ def test_stale_controller_state_alone():
         s.joint_state(t, T0 + t, [math.pi, 0.0])
         s.check(t)
     assert s.fault and s.fault_reason.startswith(S.STALE_CONTROLLER_STATE)
-
-
-def test_stale_command_by_stamp():
-    s = healthy(now=0.0)
-    s.joint_state(0.04, T0 + 0.10, [math.pi, 0.0])
-    eff, latched = s.command(0.041, T0 + 0.04, 1.0)
-    assert eff is None and latched and s.fault_reason.startswith(S.STALE_COMMAND)
-
-
-def test_no_latch_while_disarmed_and_arm_clears():
-    s = healthy()
-    s.disarm()
-    s.command(0.001, T0, math.nan)
-    assert not s.fault
-    s.arm()
-    s.command(0.002, T0, math.nan)
-    assert s.fault
-    assert 'cleared' in s.arm() and not s.fault
 
 
 def test_config_validation():
@@ -146,7 +171,7 @@ def test_startup_grace_blocks_but_does_not_latch():
     s.joint_state(0.0, T0, [0.0, 0.0])
     s.controller_state(0.0, 1, [math.pi, 0, 0, 0])
     assert not s.check(0.5) and not s.check(0.6) and not s.fault
-    assert s.command(0.6, T0, 1.0) == (None, False)   # stale: not forwarded
+    assert not enables(s, 0.6) and not s.fault   # stale: no enable
     assert not s.check(2.1) and s.check(2.2) and s.fault
 
 
@@ -165,28 +190,30 @@ def test_controller_state_stale_before_any_joint_state(grace):
     assert s.check(t + 0.005) and s.fault_reason.startswith(S.STALE_CONTROLLER_STATE)
 
 
-def _forwarded_after_step_back(arm_after_step):
+def _enabled_after_step_back(arm_after_step):
+    """Milliseconds enabled in the 2 s after the clock stepped back 100 s, with no new
+    joint sample or controller state (the watchdog checks every 5 ms)."""
     s = healthy(now=100.0)
-    assert s.command(100.001, T0 + 100.0, 1.0)[0] == 1.0
+    assert not s.check(100.001) and enables(s, 100.001)
     if arm_after_step:
         s.disarm()
-    sent = 0
-    for k in range(2000):  # the clock stepped back 100 s; no joint sample for 2 s
+    enabled = 0
+    for k in range(2000):
         now = 0.001 * k
         if k == 1 and arm_after_step:
             s.arm()
         if k % 5 == 0:
             s.check(now)
-        sent += s.command(now, T0 + 100.0, 1.0)[0] is not None
-    return s, sent
+        enabled += enables(s, now)
+    return s, enabled
 
 
-def test_clock_step_backwards_latches_and_never_keeps_forwarding():
-    s, sent = _forwarded_after_step_back(arm_after_step=False)
-    assert sent == 0 and s.fault_reason.startswith(S.CLOCK_BACKWARDS)
+def test_after_a_clock_step_backwards_the_enable_never_stays_without_new_samples():
+    s, enabled = _enabled_after_step_back(arm_after_step=False)
+    assert enabled == 0 and s.fault_reason.startswith(S.CLOCK_BACKWARDS)
     # disarmed across the step: no latch, but ages continue, so the dead stream goes stale
-    s, sent = _forwarded_after_step_back(arm_after_step=True)
-    assert sent <= 50 and s.fault_reason.startswith(S.STALE_JOINT_STATES)
+    s, enabled = _enabled_after_step_back(arm_after_step=True)
+    assert enabled <= 50 and s.fault_reason.startswith(S.STALE_JOINT_STATES)
     assert not s.fresh(-1.0)   # before the newest time seen: never fresh
 
 
@@ -197,12 +224,12 @@ def test_arm_relatches_a_standing_condition(position):
     assert not s.joint_state(0.002, T0 + 0.002, position)   # disarmed: no latch
     msg = s.arm()
     assert s.fault and 'fault again' in msg
-    assert s.command(0.003, T0 + 0.002, 1.0)[0] is None
+    assert not enables(s, 0.003)
     # a latched fault, re-armed while the condition stands, latches again too
     s = healthy()
     assert s.joint_state(0.002, T0 + 0.002, position)
     s.arm()
-    assert s.fault and s.command(0.003, T0 + 0.002, 1.0)[0] is None
+    assert s.fault and not enables(s, 0.003)
     assert s.faults_total == 2
 
 
@@ -211,35 +238,9 @@ def test_nonfinite_setpoint_in_balance_latches(x_setpoint):
     s = healthy()
     assert s.controller_state(0.001, S.MODE_BALANCE, x_setpoint)
     assert s.fault_reason.startswith(S.OUT_OF_BOUNDS) and 'non-finite setpoint' in s.fault_reason
-    assert s.command(0.002, T0, 1.0)[0] is None
+    assert not enables(s, 0.002)
     s = healthy()
     assert not s.controller_state(0.001, 1, x_setpoint)   # swingup: no bound to check
-
-
-@pytest.mark.parametrize('stamp', [None, 0.0, -1.0, math.nan])
-def test_unstamped_command_latches(stamp):
-    s = healthy()
-    eff, latched = s.command(0.001, stamp, 1.0)
-    assert eff is None and latched and s.fault_reason.startswith(S.STALE_COMMAND)
-    assert 'unstamped' in s.fault_reason
-
-
-def test_unstamped_answer_to_a_sample_stamped_zero_is_dropped_not_latched():
-    s = Safety(SafetyConfig(effort_limit=5.0, startup_grace=0.0))   # sim time starts at 0
-    s.arm()
-    s.joint_state(0.0, 0.0, [math.pi, 0.0])
-    s.controller_state(0.0, S.MODE_BALANCE, [math.pi, 0, 0, 0])
-    assert s.command(0.001, None, 1.0) == (None, False) and not s.fault
-    s.joint_state(0.002, 0.002, [math.pi, 0.0])
-    assert s.command(0.003, 0.002, 1.0) == (1.0, False)
-
-
-def test_command_stamped_in_the_future_latches():
-    s = healthy()
-    assert s.command(0.001, T0 + 0.04, 1.0) == (1.0, False)   # a little ahead: fine
-    eff, latched = s.command(0.002, T0 + 0.051, 1.0)
-    assert eff is None and latched and s.fault_reason.startswith(S.STALE_COMMAND)
-    assert 'after the newest joint sample' in s.fault_reason
 
 
 @pytest.mark.parametrize('stamp', [math.nan, math.inf, None])

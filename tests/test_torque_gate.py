@@ -68,22 +68,23 @@ def test_a_disable_zeroes_at_once_and_drops_the_command_in_force():
     assert g.effort(0.005) == 0.0   # the old command does not come back
 
 
-@pytest.mark.parametrize('effort,stamp,reason', [
-    (math.nan, T0, G.NONFINITE_COMMAND),
-    (math.inf, T0, G.NONFINITE_COMMAND),
-    (5.01, T0, G.EFFORT_LIMIT),
-    (-6.0, T0, G.EFFORT_LIMIT),
-    (1.0, None, G.STALE_COMMAND),            # unstamped
-    (1.0, 0.0, G.STALE_COMMAND),
-    (1.0, -1.0, G.STALE_COMMAND),
-    (1.0, T0 - 0.051, G.STALE_COMMAND),      # answers a sample older than max_command_age
-    (1.0, T0 + 0.051, G.STALE_COMMAND),      # stamped ahead of the plant's newest sample
+@pytest.mark.parametrize('effort,stamp,reason,says', [
+    (math.nan, T0, G.NONFINITE_COMMAND, 'nan'),
+    (math.inf, T0, G.NONFINITE_COMMAND, 'inf'),
+    (5.01, T0, G.EFFORT_LIMIT, '|5.01| N*m > 5'),
+    (-6.0, T0, G.EFFORT_LIMIT, '|-6| N*m > 5'),
+    (1.0, None, G.STALE_COMMAND, 'unstamped'),
+    (1.0, 0.0, G.STALE_COMMAND, 'unstamped'),
+    (1.0, -1.0, G.STALE_COMMAND, 'unstamped'),
+    (1.0, math.nan, G.STALE_COMMAND, 'unstamped'),
+    (1.0, T0 - 0.051, G.STALE_COMMAND, 's old'),    # answers a sample older than max_command_age
+    (1.0, T0 + 0.051, G.STALE_COMMAND, 's ahead'),  # stamped ahead of the plant's newest sample
 ])
-def test_a_bad_command_zeroes_at_once_and_latches_until_a_later_arming(effort, stamp, reason):
+def test_a_bad_command_zeroes_at_once_and_latches_until_a_later_arming(effort, stamp, reason, says):
     g = open_gate()
     assert g.command(0.001, 1.0, T0) is None
     assert g.command(0.002, effort, stamp) == reason
-    assert g.effort(0.002) == 0.0 and g.fault.startswith(reason)
+    assert g.effort(0.002) == 0.0 and g.fault.startswith(reason) and says in g.fault
     # latched: good commands are refused, a renewal of the same arming does not clear it
     assert g.command(0.003, 1.0, T0) == G.DISABLED
     g.enable(0.004, grant(arm_id=1))
@@ -92,11 +93,12 @@ def test_a_bad_command_zeroes_at_once_and_latches_until_a_later_arming(effort, s
     assert not g.fault and g.command(0.008, 1.0, T0) is None and g.effort(0.009) == 1.0
 
 
-def test_a_command_slightly_ahead_of_the_newest_sample_is_fine():
+@pytest.mark.parametrize('ahead', [0.005, 0.04])
+def test_a_command_slightly_ahead_of_the_newest_sample_is_fine(ahead):
     # the controller may answer a sample the plant has published but whose successor the
     # gate has not yet been told of: only more than max_command_age ahead is a fault
     g = open_gate()
-    assert g.command(0.001, 1.0, T0 + 0.005) is None
+    assert g.command(0.001, 1.0, T0 + ahead) is None and not g.fault
 
 
 def test_the_answer_to_the_first_sample_of_sim_time_is_stamped():
@@ -105,6 +107,10 @@ def test_the_answer_to_the_first_sample_of_sim_time_is_stamped():
     g.enable(0.0, grant())
     g.sample(0.0, 0.0, [0.0, 0.0])
     assert g.command(0.001, 1.0, 0.0) is None and g.effort(0.002) == 1.0
+    assert not g.fault
+    # the next sample is stamped after 0: its answer is stamped and acts
+    g.sample(0.002, 0.002, [0.0, 0.0])
+    assert g.command(0.003, 2.0, 0.002) is None and g.effort(0.004) == 2.0
 
 
 def test_a_bad_sample_latches_while_open():

@@ -1,27 +1,32 @@
-"""The supervisor's safety checks as a pure class (no rclpy): what the node wraps.
+"""The supervisor's view as a pure class (no rclpy): what the node wraps.
 
-The supervisor sits on the only command path to the plant (docs/interfaces.md,
-docs/supervisor.md). ``Safety`` decides, for each controller command, whether it may be
-forwarded, and latches a fault (zero torque until re-armed) when
+The supervisor is not on the command path (docs/interfaces.md, "The safe command path"): the
+controller's effort_command goes straight to the plant, whose ``TorqueGate`` checks every
+command and every sample. The supervisor decides the leased enable it publishes, from
+``may_forward() and fresh(now)``, i.e. from what ``Safety`` holds:
+
+- the staleness of its inputs: the plant's samples (plant/status, fed to ``joint_state``) and
+  controller/state (``controller_state``);
+- standing conditions of the newest inputs: a non-finite sample, out of bounds in balance;
+- faults the plant reports latched in its gate (``plant_fault``);
+- arming.
+
+It latches a fault (no enable until re-armed) when
 
 - ``out_of_bounds``           in balance mode, |wrap(q1 - q1_setpoint)| > max_balance_error,
                               or the setpoint is missing or non-finite (no bound to check)
-- ``stale_joint_states``      no joint_states for more than stale_timeout (after the first one)
+- ``stale_joint_states``      no joint sample for more than stale_timeout (after the first one)
 - ``stale_controller_state``  no controller/state for more than stale_timeout (after the first)
 - ``nonfinite_joint_states``  NaN/inf (or no) position, NaN/inf velocity, effort or stamp
-- ``nonfinite_command``       NaN/inf command
-- ``effort_limit``            |command| > effort_limit (N*m)
-- ``stale_command``           the command answers a joint sample older than stale_timeout, or
-                              is stamped more than stale_timeout after the newest joint sample,
-                              or is unstamped (None or <= 0) while the plant stamps its samples
-                              (all by stamp, relative to the newest joint sample)
 - ``clock_backwards``         the caller's clock went backwards (ages on it mean nothing)
+- any fault the plant reports (``plant_fault``): the gate's ``nonfinite_command``,
+  ``effort_limit``, ``stale_command``, ``nonfinite_joint_states``, ``out_of_bounds``
 
-Before the first joint_states / controller/state (``waiting_joint_states``,
-``waiting_controller_state``) and while disarmed (``not_armed``) nothing is forwarded but no
+Before the first joint sample / controller/state (``waiting_joint_states``,
+``waiting_controller_state``) and while disarmed (``not_armed``) the enable is withheld but no
 fault latches. Faults latch only while armed; ``arm()`` clears a latched fault and latches
 again at once if the newest inputs still violate a condition (non-finite joint sample, out of
-bounds); staleness is judged by the next command and check.
+bounds); staleness is judged by the next check.
 
 Times are seconds on one monotonic clock chosen by the caller (the node: time.monotonic());
 stamps are seconds on the plant's stamp clock.
@@ -78,7 +83,7 @@ _LIMITS = {
 
 @dataclass
 class SafetyConfig:
-    effort_limit: float                 # N*m, |command| above this is a fault
+    effort_limit: float                 # N*m, sent in the enable: the gate faults above it
     max_balance_error: float = 1.0      # rad, in (0, pi)
     stale_timeout: float = 0.05         # s
     require_controller_state: bool = True
@@ -116,7 +121,6 @@ class Safety:
     js_bad: str = ''                      # why the newest joint sample is unusable, '' if it is not
     cs_time: Optional[float] = None       # receive time of the newest controller state
     cs_first: Optional[float] = None      # receive time of the first controller state
-    cmd_time: Optional[float] = None      # receive time of the newest command
     t_newest: Optional[float] = None      # newest time passed in by the caller
     q1: Optional[float] = None
     balance: bool = False
@@ -186,7 +190,7 @@ class Safety:
             self.t_newest = now
             return False
         step = now - self.t_newest
-        for name in ('js_time', 'js_first', 'cs_time', 'cs_first', 'cmd_time'):
+        for name in ('js_time', 'js_first', 'cs_time', 'cs_first'):
             t = getattr(self, name)
             if t is not None:
                 setattr(self, name, t + step)
@@ -227,37 +231,6 @@ class Safety:
         self.q1_setpoint = sp if math.isfinite(sp) else None
         return self._latch_standing() or latched
 
-    def command(self, now: float, stamp: Optional[float], effort: float):
-        """A controller command arrived: returns (effort to forward or None, newly_latched).
-
-        None means "send zero instead". An unstamped command (stamp None, non-finite or
-        <= 0) is never forwarded; it latches stale_command unless the newest joint sample is
-        itself stamped <= 0 (sim time starts at 0: the answer to that sample is 'unstamped')."""
-        latched = self._observe(now)
-        self.cmd_time = now
-        latched = self._latch_standing() or latched
-        c = self.config
-        stamped = stamp is not None and math.isfinite(stamp) and stamp > 0
-        if not math.isfinite(effort):
-            latched = self._latch(NONFINITE_COMMAND, f'{effort}') or latched
-        elif abs(effort) > c.effort_limit:
-            latched = self._latch(EFFORT_LIMIT, f'|{effort:.4g}| N*m > {c.effort_limit:.4g}') or latched
-        elif not stamped:
-            if self.js_stamp is not None and self.js_stamp > 0:
-                latched = self._latch(STALE_COMMAND, f'unstamped ({stamp})') or latched
-            elif STALE_COMMAND not in self._transient:
-                self._transient.append(STALE_COMMAND)
-        elif self.js_stamp is not None and self.js_stamp - stamp > c.stale_timeout:
-            latched = self._latch(STALE_COMMAND,
-                                  f'answers a sample {self.js_stamp - stamp:.3f} s old') or latched
-        elif self.js_stamp is not None and stamp - self.js_stamp > c.stale_timeout:
-            # a command may be a little ahead of the newest sample the supervisor has taken
-            # (both subscribe to the same stream), but not by more than stale_timeout
-            latched = self._latch(STALE_COMMAND, f'stamped {stamp - self.js_stamp:.3f} s after '
-                                  'the newest joint sample') or latched
-        ok = stamped and self.may_forward() and self.fresh(now) and math.isfinite(effort)
-        return (float(effort) if ok else None), latched
-
     def plant_fault(self, now: float, fault: str) -> bool:
         """The plant's torque gate latched ``fault`` ('reason: detail', a name of FAULTS):
         latch it here too (the plant zeroed the torque already). True if newly latched."""
@@ -267,7 +240,7 @@ class Safety:
 
     def fresh(self, now: float) -> bool:
         """Both inputs younger than stale_timeout, and ``now`` not before the newest time
-        seen (forwarding needs this; the watchdog's check() latches the fault)."""
+        seen (the enable needs this; the watchdog's check() latches the fault)."""
         c = self.config
         if self.t_newest is not None and now < self.t_newest:
             return False
@@ -294,12 +267,12 @@ class Safety:
         process itself was descheduled, the first check after waking runs before the queued
         messages are taken, and must not fault on them (costs one watchdog period).
         Start-up grace is per input: within startup_grace of an input's own first arrival
-        its staleness blocks forwarding (fresh() is False) but does not latch."""
+        its staleness withholds the enable (fresh() is False) but does not latch."""
         latched = self._observe(now)
         stale = set()
         for name, age, first in self._stale_inputs(now):
             if now - first < self.config.startup_grace:
-                continue  # start-up (discovery, imports): not forwarded, but no latch yet
+                continue  # start-up (discovery, imports): no enable, but no latch yet
             stale.add(name)
             if name in self._suspect:
                 latched = self._latch(name, f'{age:.3f} s old') or latched
@@ -315,13 +288,14 @@ class Safety:
         return out
 
     def may_forward(self) -> bool:
-        """Commands pass only while armed, without a latched fault, once both inputs came."""
+        """The enable may be granted only while armed, without a latched fault, once both
+        inputs came (and, with fresh(), while they are fresh)."""
         return self.armed and not self.fault and not self.waiting()
 
     def active_conditions(self, now: float) -> List[str]:
         """Conditions failing now (for status): staleness, standing conditions of the newest
         inputs, waiting, disarmed, latched, plus event conditions seen since the last call
-        (NaN, limit, bounds, stamps, clock)."""
+        (NaN, bounds, clock, faults the plant reported)."""
         out = list(self._transient)
         self._transient = []
         out += [name for name, _, _ in self._stale_inputs(now)]
@@ -339,9 +313,9 @@ class Safety:
         return [x for x in out if not (x in seen or seen.add(x))]
 
     def ages(self, now: float):
-        """(joint_state_age, controller_state_age, command_age), inf when never received."""
+        """(joint_state_age, controller_state_age), inf when never received."""
         a = lambda t: (now - t) if t is not None else math.inf  # noqa: E731
-        return a(self.js_time), a(self.cs_time), a(self.cmd_time)
+        return a(self.js_time), a(self.cs_time)
 
 
 class SetpointCycler:

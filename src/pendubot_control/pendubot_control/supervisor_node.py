@@ -358,7 +358,7 @@ class SupervisorNode(Node):
         m.fault_reason = s.fault_reason
         self._conditions = s.active_conditions(now)
         m.active_conditions = self._conditions
-        m.joint_state_age, m.controller_state_age, _ = s.ages(now)
+        m.joint_state_age, m.controller_state_age = s.ages(now)
         m.effort_applied = self.effort_applied
         m.effort_applied_max = self.effort_applied_max
         self.effort_applied_max = 0.0
@@ -381,12 +381,12 @@ class SupervisorNode(Node):
             st.level, st.message = DiagnosticStatus.WARN, self._disable_reason(now)
         else:
             st.level, st.message = DiagnosticStatus.OK, 'armed, torque enabled'
-        js, cs, cmd = s.ages(now)
+        js, cs = s.ages(now)
         kv = {
             'armed': str(s.armed), 'fault': str(s.fault), 'fault_reason': s.fault_reason,
             'active_conditions': ','.join(getattr(self, '_conditions', [])),
             'joint_state_age': f'{js:.4f}', 'controller_state_age': f'{cs:.4f}',
-            'command_age': f'{cmd:.4f}', 'effort_applied': f'{self.effort_applied:.4f}',
+            'effort_applied': f'{self.effort_applied:.4f}',
             'effort_limit': f'{s.config.effort_limit:.4f}', 'torque_enabled': str(self.enabled),
             'plant_samples': str(self.plant_samples), 'commands_refused': str(self.commands_refused),
             'enables_sent': str(self.enables_sent), 'arm_id': str(self.arm_id),
