@@ -3,7 +3,7 @@ controller:
     plant: 'block1996_energy'
     rate: 500.0
     trigger: 'sample'
-    fill_in: false
+    fill_in: true
     state_rate: 25.0
     start_mode: 'swingup'
     target: 'top'

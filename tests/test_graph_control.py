@@ -87,8 +87,12 @@ def test_controller_kill_zero_within_20ms(ros_env, tmp_path):
     probe.node.create_subscription(ControllerState, 'controller/state', cs.append, 50)
     try:
         start(g, 'sim', {'plant': 'block1996_energy'})
-        start(g, 'supervisor', {'plant': 'block1996_energy'})
-        start(g, 'controller', {'plant': 'block1996_energy', 'target': 'top', 'start_mode': 'idle'})
+        # a controller/state every 10 ms and a 50 ms staleness bound, so that the supervisor
+        # names the dead controller before the arm, at zero torque, falls out of bounds
+        start(g, 'supervisor', {'plant': 'block1996_energy', 'stale_timeout': 0.05,
+                                'watchdog_rate': 100.0})
+        start(g, 'controller', {'plant': 'block1996_energy', 'target': 'top', 'start_mode': 'idle',
+                                'state_rate': 100.0})
         # once every process is connected: the arm at the top, armed (clearing what start-up
         # latched), and once the supervisor forwards, balance (the test is about the kill, so
         # it does not spend seconds of swing-up exposed to a scheduling hiccup)

@@ -7,9 +7,10 @@ of one request validated first, applied atomically; refusals come back with the 
 the old values stay). ``rate`` and ``trigger`` may change live: the timer is re-created.
 
 When a step runs: pendubot_control.trigger.StepTrigger (``trigger`` sample: in the
-joint_states callback, decimated to ``rate``, with ``fill_in`` the timer filling in when
-samples are slower; timer: a free-running timer at ``rate``), the same rule
-``pendubot_control.sim.run`` models.
+joint_states callback, decimated to ``rate``; with ``fill_in``, when samples are slower than
+``rate``, the steps of the rest of the sample period are planned with it and sent in the
+same message (``effort_next``), for the plant to apply at their offsets; timer: a
+free-running timer at ``rate``), the same rule ``pendubot_control.sim.run`` models.
 
 Topics (docs/interfaces.md; QoS pendubot_common.qos):
   sub joint_states (sensor_msgs/JointState; joints 'shoulder', 'elbow' found by name) SENSOR
@@ -147,14 +148,14 @@ class ControllerNode(Node):
         return (cfg.rate, cfg.trigger, cfg.fill_in)
 
     def _make_timer(self) -> None:
-        """The step trigger, and the timer only where it steps: trigger timer, or fill_in
-        (a sample-triggered loop without fill-in has nothing for a timer to do)."""
+        """The step trigger, and a timer only for trigger timer (a sample-triggered loop
+        plans its fill-in steps with the sample)."""
         if self.timer is not None:
             self.destroy_timer(self.timer)
             self.timer = None
         self.trigger = StepTrigger(*self._trigger_key())
         cfg = self.ctl.config
-        if cfg.trigger == "timer" or cfg.fill_in:
+        if cfg.trigger == "timer":
             self.timer = self.create_timer(1.0 / cfg.rate, self._on_timer)
 
     # -- services -------------------------------------------------------------------------
@@ -212,8 +213,6 @@ class ControllerNode(Node):
 
     def _step(self) -> None:
         s = self._sample
-        if self.trigger.mode == "sample" and self.timer is not None:
-            self.timer.reset()  # the fill-in timer fires 1 / rate after this step
         t0 = time.perf_counter()
         period = 0.0 if self._last_step_wall is None else t0 - self._last_step_wall
         self._last_step_wall = t0
@@ -222,6 +221,10 @@ class ControllerNode(Node):
         # to now + input_delay (delay compensation; also when no new sample arrived)
         now = self.get_clock().now().nanoseconds * 1e-9
         r = self.ctl.step(t, q, dq, t_now=now, u_applied=u_applied)
+        # fill_in: the steps of the rest of the sample period, planned now on the held
+        # sample (what steps between samples would compute) and sent with this command
+        plan = [self.ctl.step(t, q, dq, t_now=now + off, u_applied=u_applied)
+                for off in self.trigger.fill_offsets()]
         if self.ctl.adaptations != self._adaptations:
             self._adaptations = self.ctl.adaptations
             if self._adaptations:
@@ -235,10 +238,15 @@ class ControllerNode(Node):
         cmd = EffortCommand()
         cmd.header.stamp = stamp
         cmd.effort = float(effort)
+        if plan:
+            cmd.effort_next = [float(p.u * self.plant.input_gain) for p in plan]
+            cmd.period = self.trigger.Ts
         self.pub_cmd.publish(cmd)
-        self._steps += 1
-        if self._state_is_due(t, r):
-            self._publish_state(r, stamp, effort, period, latency, t0)
+        self._steps += 1 + len(plan)
+        for res in [r] + plan:
+            if self._state_is_due(t, res):
+                self._publish_state(res, stamp, res.u * self.plant.input_gain, period,
+                                    latency, t0)
         # one deferred job, and only while the loop is on time: the sample just answered is
         # fresh (a job stretches the next period by 5-15 ms; piled on a late sample on a
         # loaded machine it could pass the supervisor's 50 ms staleness bound)

@@ -1,5 +1,5 @@
 """Closed-loop pure simulation of a PendubotController (no ROS), modelling the ROS graph
-(sim -> joint_states -> controller -> supervisor -> sim):
+(sim -> joint_states -> controller -> effort_command -> sim):
 
 * the plant is integrated by RK4 at step h <= h_max (the sim node's step; a divisor of the
   sample period), with the applied input held over each step;
@@ -8,8 +8,9 @@
   sim node publishes, 200 Hz for block1996/quanser, 1250 Hz for kourtikakis), encoder
   quantised, stamped with its sample time, and reaches the controller ``meas_delay`` s later;
 * the controller steps when ``pendubot_control.trigger.StepTrigger`` says so, as the node
-  does: on sample arrival (``trigger: sample``, decimated to the rate, the timer restarted at
-  each step filling in when samples are slower) or on a free-running timer (ticks
+  does: on sample arrival (``trigger: sample``, decimated to the rate; with ``fill_in`` the
+  steps planned between samples slower than the rate travel with the sample's command and
+  act at their offsets after its arrival) or on a free-running timer (ticks
   k / rate + ``phase``, on the LATEST sample that has arrived), with ``t_now`` = the step time;
 * its input reaches the plant ``input_delay`` s later and acts from the plant's next step
   (zero-order hold until the next command), saturated at the rig's u_max (the driver's clamp;
@@ -91,9 +92,12 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
     trig_key = (ctl.config.rate, ctl.config.trigger, ctl.config.fill_in)
     trig = StepTrigger(*trig_key)
     k_tick = 1
-    t_timer = phase + trig.Ts + late()
+    t_timer = phase + trig.Ts + late() if trig.mode == "timer" else math.inf
 
-    def control_step(te: float) -> None:
+    def control_step(te: float, arr: Optional[float] = None) -> None:
+        """A step at te; its command acts at arr (default: te + transport); the steps
+        planned with a sample (trigger.fill_offsets) come in the sample's message, at their
+        offsets after its arrival."""
         stamp, q, dq, ua = latest
         r = ctl.step(stamp, q, dq if measured_velocity else None, t_now=te, u_applied=ua)
         ts.append(te)
@@ -102,7 +106,8 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
         XH.append(r.x_hat)
         modes.append(r.mode)
         # the plant picks a command up at its first step at or after its arrival
-        arr = te + input_delay + late()
+        if arr is None:
+            arr = te + input_delay + late()
         c_arr.append(max(arr, c_arr[-1] if c_arr else arr))
         c_val.append(r.u)
         return stop is not None and stop(te, x, r.mode)
@@ -131,21 +136,22 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
             key = (ctl.config.rate, ctl.config.trigger, ctl.config.fill_in)
             if key != trig_key:
                 trig_key, trig = key, StepTrigger(*key)
+                t_timer = te + trig.Ts if trig.mode == "timer" else math.inf
             if t_s <= t_timer:
                 latest = s_val[si]
                 si += 1
                 if trig.sample(latest[0]):
                     if control_step(te):
                         stopped = te
-                    t_timer = te + trig.Ts + late()  # the node resets its timer
+                    arr0 = c_arr[-1]
+                    for off in trig.fill_offsets():
+                        if stopped is None and control_step(te + off, arr0 + off):
+                            stopped = te + off
             else:
                 if latest is not None and trig.timer() and control_step(te):
                     stopped = te
-                if trig.mode == "timer":
-                    k_tick += 1
-                    t_timer = phase + k_tick * trig.Ts + late()
-                else:
-                    t_timer = te + trig.Ts + late()
+                k_tick += 1
+                t_timer = phase + k_tick * trig.Ts + late()
             if stopped is not None:
                 break
         if stopped is not None:

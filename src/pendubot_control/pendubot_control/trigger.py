@@ -6,16 +6,19 @@ command answers the sample it was computed from without waiting for a timer (lat
 transport + compute). Samples faster than ``rate`` are decimated on their stamps: a sample
 steps when its stamp reaches the next due time and the due time advances by 1 / rate (1250 Hz
 samples at rate 500 step every 2 or 3 samples, 500 per second on average). Samples slower than
-``rate`` (200 Hz samples, rate 500) step once each; with ``fill_in`` they are filled in: the
-node's timer, restarted at every step, fires 1 / rate after the last step and steps on the
-held sample, predicted to the time of the step by the model (delay compensation).
+``rate`` (200 Hz samples, rate 500) step once each; with ``fill_in`` each such step also
+plans the steps of the rest of the sample period (``fill_offsets``: at 1 / rate, 2 / rate,
+... after it, on the held sample predicted to each step's time by the model: what a timer
+stepping between samples would compute, since no new information arrives in between) and the
+node sends them with the sample's command, one message per sample, for the plant to apply at
+their offsets.
 
 ``trigger = 'timer'``: a free-running timer at ``rate`` steps on the newest sample (one period
 of phase between a sample and its answer, at worst).
 """
 from __future__ import annotations
 
-from typing import Optional
+from typing import List, Optional
 
 TRIGGERS = ("sample", "timer")
 
@@ -33,11 +36,22 @@ class StepTrigger:
 
     @property
     def fill_in(self) -> bool:
-        """Whether timer steps run between samples (fill_in, and samples slower than
+        """Whether steps are planned between samples (fill_in, and samples slower than
         1.5 / rate)."""
-        if self.mode == "timer":
-            return True
-        return self.fill and self.sample_period is not None and self.sample_period > 1.5 * self.Ts
+        return (self.mode == "sample" and self.fill and self.sample_period is not None
+                and self.sample_period > 1.5 * self.Ts)
+
+    def fill_offsets(self) -> List[float]:
+        """Offsets (s) after a sample's step of the steps planned with it: k / rate while
+        earlier than the next sample (a quarter period of margin); [] without fill-in."""
+        if not self.fill_in:
+            return []
+        end = self.sample_period - 0.25 * self.Ts
+        out, k = [], 1
+        while k * self.Ts < end and k < 64:
+            out.append(k * self.Ts)
+            k += 1
+        return out
 
     def sample(self, stamp: float) -> bool:
         """A new sample with this stamp (s) arrived: step now?"""
@@ -60,8 +74,8 @@ class StepTrigger:
         return True
 
     def timer(self) -> bool:
-        """The timer fired (in 'sample' mode: 1 / rate after the last step): step now?"""
-        return self.fill_in
+        """The timer fired: step now? (Only trigger 'timer' runs a timer.)"""
+        return self.mode == "timer"
 
     def reset(self) -> None:
         self._due = self._last = self.sample_period = None

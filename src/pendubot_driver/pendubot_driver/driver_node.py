@@ -680,7 +680,8 @@ class DriverNode(LifecycleNode):
         st = msg.header.stamp
         now = time.monotonic()
         with self.glock:
-            self.gate.command(now, float(msg.effort), st.sec + 1e-9 * st.nanosec)
+            self.gate.command(now, float(msg.effort), st.sec + 1e-9 * st.nanosec,
+                              tuple(msg.effort_next), float(msg.period))
             self.io.after_command(now)
 
     def _on_enable(self, enable):

@@ -3,7 +3,8 @@
 The sim and the driver both hold a ``TorqueGate`` (docs/interfaces.md, "The safe command
 path"). The controller's ``effort_command`` goes straight to the plant; the supervisor is not
 on that path but decides whether it is open, through a leased ``Enable`` (the
-``supervisor/enable`` topic). The gate applies the newest accepted command only while
+``supervisor/enable`` topic). The gate applies the newest accepted command (and the inputs the controller planned with it
+for the rest of the sample period, each at its offset) only while
 
 - the newest enable says enabled and was received less than its ``lease`` ago (a dead or
   stuck supervisor withdraws the enable by silence);
@@ -29,7 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Dict, Optional, Sequence
+from typing import Dict, Optional, Sequence, Tuple
 
 NONFINITE_COMMAND = 'nonfinite_command'
 EFFORT_LIMIT = 'effort_limit'
@@ -86,7 +87,8 @@ class TorqueGate:
     reason: str = 'no enable received'   # why closed, when it is
     fault: str = ''                      # latched in the gate: reason[: detail]
     fault_arm_id: int = -1               # the arming it latched under
-    effort_in_force: float = 0.0
+    effort_in_force: Tuple[float, ...] = (0.0,)   # the command in force and its plan
+    period: float = 0.0                  # s between the planned values
     cmd_time: Optional[float] = None     # receive time of the command in force
     sample_stamp: Optional[float] = None  # the plant's newest sample
     refused: Dict[str, int] = field(default_factory=lambda: {
@@ -128,20 +130,26 @@ class TorqueGate:
                                    f'{g.max_balance_error:g}')
         return None
 
-    def command(self, t: float, effort: float, stamp: Optional[float]) -> Optional[str]:
-        """A command received at t answering the sample stamped ``stamp``. Returns None if
-        accepted, else the refusal: DISABLED while closed, or the fault it latched; the
-        command in force is zeroed either way."""
+    def command(self, t: float, effort: float, stamp: Optional[float],
+                effort_next: Sequence[float] = (), period: float = 0.0) -> Optional[str]:
+        """A command received at t answering the sample stamped ``stamp``: ``effort`` from
+        t on, then each of ``effort_next`` ``period`` s after the one before (the inputs the
+        controller planned for the rest of the sample period). Returns None if accepted,
+        else the refusal: DISABLED while closed, or the fault it latched; the command in
+        force is zeroed either way. Every value is checked."""
         if not self.open_at(t):
             self.refused[DISABLED] += 1
             self._drop()
             return DISABLED
-        if not math.isfinite(effort):
-            return self._latch(NONFINITE_COMMAND, f'{effort}')
+        values = (effort,) + tuple(effort_next)
+        bad = [v for v in values if not math.isfinite(v)]
+        if bad or (effort_next and not (math.isfinite(period) and period > 0)):
+            return self._latch(NONFINITE_COMMAND, f'{bad[0] if bad else f"period {period}"}')
         limit = self.grant.effort_limit if self.grant is not None else math.inf
         age = self.grant.max_command_age if self.grant is not None else DEFAULT_MAX_COMMAND_AGE
-        if abs(effort) > limit:
-            return self._latch(EFFORT_LIMIT, f'|{effort:.4g}| N*m > {limit:.4g}')
+        peak = max(values, key=abs)
+        if abs(peak) > limit:
+            return self._latch(EFFORT_LIMIT, f'|{peak:.4g}| N*m > {limit:.4g}')
         if stamp is None or not math.isfinite(stamp) or (stamp <= 0 and stamp != self.sample_stamp):
             # (a stamp of 0 is "unset" in ROS, but also the first sample of sim time)
             return self._latch(STALE_COMMAND, 'unstamped')
@@ -150,7 +158,8 @@ class TorqueGate:
                 return self._latch(STALE_COMMAND, f'answers a sample {self.sample_stamp - stamp:.3f} s old')
             if stamp - self.sample_stamp > age:
                 return self._latch(STALE_COMMAND, f'stamped {stamp - self.sample_stamp:.3f} s ahead')
-        self.effort_in_force = float(effort)
+        self.effort_in_force = values
+        self.period = float(period) if effort_next else 0.0
         self.cmd_time = t
         return None
 
@@ -174,7 +183,11 @@ class TorqueGate:
         if self._was_applying and not applying and is_open:
             self.timeouts += 1
         self._was_applying = applying
-        return self.effort_in_force if applying else 0.0
+        if not applying:
+            return 0.0
+        plan = self.effort_in_force
+        k = int((t - self.cmd_time) / self.period + 1e-6) if self.period > 0 else 0
+        return plan[min(k, len(plan) - 1)]
 
     def closed_reason(self, t: float) -> str:
         """'' while open, else why not."""
@@ -202,5 +215,6 @@ class TorqueGate:
         return reason
 
     def _drop(self) -> None:
-        self.effort_in_force = 0.0
+        self.effort_in_force = (0.0,)
+        self.period = 0.0
         self.cmd_time = None

@@ -3,3 +3,6 @@
 # sample's stamp, so receivers can measure sensor -> command latency); frame_id is unused.
 std_msgs/Header header
 float64 effort
+float64[] effort_next       # N*m: the controller's planned inputs for the rest of the sample period
+                            # (fill_in), each acting `period` s after the one before it
+float64 period              # s between those inputs (0 when there are none)

@@ -257,10 +257,11 @@ class SimNode(Node):
         st = msg.header.stamp
         stamp = st.sec + 1e-9 * st.nanosec
         now = self._sim_now()
-        self.events.append((now, self._take_command, (now, float(msg.effort), stamp)))
+        self.events.append((now, self._take_command, (
+            now, float(msg.effort), stamp, tuple(msg.effort_next), float(msg.period))))
 
-    def _take_command(self, arrival, effort, stamp):
-        self.gate.command(arrival, effort, stamp)
+    def _take_command(self, arrival, effort, stamp, effort_next, period):
+        self.gate.command(arrival, effort, stamp, effort_next, period)
         self.io.after_command(arrival)
 
     def _on_enable(self, enable):
