@@ -26,12 +26,32 @@ def sec(stamp):
 
 
 class GraphProbe:
-    """Test-side node: records joint_states / supervisor status; can play a fake controller."""
+    """Test-side node (spun by ``spin``/``call``; its timers run only while it spins).
+
+    Records:
+      ``js``            joint_states as (stamp, receive_time, position, velocity, effort)
+      ``status``        SupervisorStatus messages
+      ``plant_status``  PlantStatus messages (the plant's gate: fault, torque_enabled, ...)
+    Plays:
+      ``fake``          a fake controller: not None = every 5 ms an ``effort_command`` of
+                        this effort (N*m), stamped with the newest joint_states stamp, and
+                        (``fake_state`` true, the default) a ``controller/state`` (swingup,
+                        setpoint the top) the supervisor watches; ``fake_state`` false = a
+                        bare effort_command publisher (a stray node). None = silent.
+      ``enable(...)``   a fake supervisor: publishes ``supervisor/enable`` (TorqueEnable,
+                        QoS pendubot_common.qos.ENABLE) at once and then at 25 Hz with these
+                        fields; call again to change them, ``enable(None)`` to stop (the
+                        plant's lease then lapses, as with a dead supervisor).
+    """
+
+    ENABLE_RATE = 25.0  # Hz, the supervisor's default watchdog_rate
 
     def __init__(self):
         from rclpy.node import Node
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
-        from pendubot_msgs.msg import ControllerState, EffortCommand, SupervisorStatus
+        from pendubot_common import qos
+        from pendubot_msgs.msg import (ControllerState, EffortCommand, PlantStatus,
+                                       SupervisorStatus, TorqueEnable)
         from sensor_msgs.msg import JointState
         rclpy.init()
         self.node = Node(f'graph_test_{os.getpid()}')
@@ -40,16 +60,46 @@ class GraphProbe:
         rel = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100, reliability=ReliabilityPolicy.RELIABLE)
         self.js = []        # (stamp, receive_time, position, velocity, effort)
         self.status = []
+        self.plant_status = []
         self.node.create_subscription(JointState, 'joint_states', lambda m: self.js.append(
             (sec(m.header.stamp), time.time(), list(m.position), list(m.velocity), list(m.effort))), rel)
         self.node.create_subscription(SupervisorStatus, 'supervisor/status', self.status.append, rel)
+        self.node.create_subscription(PlantStatus, 'plant/status', self.plant_status.append, rel)
         self.EffortCommand, self.ControllerState = EffortCommand, ControllerState
-        self.cmd_pub = self.node.create_publisher(EffortCommand, 'controller/command', rel)
+        self.TorqueEnable = TorqueEnable
         self.cs_pub = self.node.create_publisher(ControllerState, 'controller/state', rel)
-        self.eff_pub = self.node.create_publisher(EffortCommand, 'effort_command', rel)
-        self.fake = None   # effort of the fake controller (None = silent)
-        self.fake_topic = 'controller/command'
+        self.eff_pub = self.node.create_publisher(EffortCommand, 'effort_command', qos.COMMAND)
+        self.enable_pub = self.node.create_publisher(TorqueEnable, 'supervisor/enable', qos.ENABLE)
+        self.fake = None        # effort of the fake controller (None = silent)
+        self.fake_state = True  # the fake controller also publishes controller/state
+        self._enable = None     # TorqueEnable fields of the heartbeat (None = silent)
+        self._enables_sent = 0
         self.node.create_timer(0.005, self._fake_tick)
+        self.node.create_timer(1.0 / self.ENABLE_RATE, self._enable_tick)
+
+    def enable(self, enabled=True, arm_id=1, effort_limit=5.0, lease=0.1, balance=False,
+               q1_setpoint=math.nan, max_balance_error=1.0, max_command_age=0.05, reason=''):
+        """Act as the supervisor: publish this TorqueEnable now and at 25 Hz from now on
+        (until the next call); ``enable(None)`` stops publishing."""
+        if enabled is None:
+            self._enable = None
+            return
+        self._enable = dict(enabled=bool(enabled), arm_id=int(arm_id),
+                            effort_limit=float(effort_limit), lease=float(lease),
+                            balance=bool(balance), q1_setpoint=float(q1_setpoint),
+                            max_balance_error=float(max_balance_error),
+                            max_command_age=float(max_command_age),
+                            reason=str(reason))
+        self._enable_tick()
+
+    def _enable_tick(self):
+        if self._enable is None:
+            return
+        m = self.TorqueEnable(**self._enable)
+        m.header.stamp = self.node.get_clock().now().to_msg()
+        self._enables_sent += 1
+        m.sequence = self._enables_sent
+        self.enable_pub.publish(m)
 
     def _fake_tick(self):
         if self.fake is None:
@@ -59,8 +109,8 @@ class GraphProbe:
             s = self.js[-1][0]
             m.header.stamp.sec, m.header.stamp.nanosec = int(s), int((s % 1) * 1e9)
         m.effort = float(self.fake)
-        (self.cmd_pub if self.fake_topic == 'controller/command' else self.eff_pub).publish(m)
-        if self.fake_topic == 'controller/command':
+        self.eff_pub.publish(m)
+        if self.fake_state:
             cs = self.ControllerState()
             cs.header.stamp = m.header.stamp
             cs.mode_id, cs.mode = 1, 'swingup'

@@ -30,9 +30,16 @@ def test_samples_at_the_rate_all_step_and_slow_samples_are_filled_in():
     tr = StepTrigger(200.0, "sample")
     assert _steps(tr, [k * 0.005 for k in range(100)]) == [k * 0.005 for k in range(100)]
     assert not tr.fill_in and not tr.timer()
-    slow = StepTrigger(500.0, "sample")  # 200 Hz samples at rate 500: timer fills in
-    assert len(_steps(slow, [k * 0.005 for k in range(100)])) == 100
-    assert slow.fill_in and slow.timer()
+    # 200 Hz samples at rate 500: each sample steps once; the timer fills in between them
+    # only with fill_in (the default is one command per sample at most)
+    for fill_in in (False, True):
+        slow = StepTrigger(500.0, "sample", fill_in=fill_in)
+        assert len(_steps(slow, [k * 0.005 for k in range(100)])) == 100
+        assert slow.fill_in is fill_in and slow.timer() is fill_in
+    # with fill_in, samples at the rate are not filled in (the timer never steps)
+    at_rate = StepTrigger(200.0, "sample", fill_in=True)
+    assert len(_steps(at_rate, [k * 0.005 for k in range(100)])) == 100
+    assert not at_rate.fill_in and not at_rate.timer()
 
 
 def test_gap_and_clock_reset_restart_the_schedule():

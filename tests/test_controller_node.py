@@ -1,5 +1,7 @@
-"""Controller node as a separate process: commands answer joint samples with their stamps;
-parameters set through AsyncParameterClient (what `ros2 param set` does) are validated."""
+"""Controller node as a separate process: commands (effort_command) answer joint samples with
+their stamps; controller/state comes at state_rate on the step stamps and at once on a change
+of mode or setpoint; parameters set through AsyncParameterClient (what `ros2 param set` does)
+are validated."""
 import math
 import os
 import signal
@@ -78,7 +80,7 @@ def test_commands_and_parameters(graph):
 
     node, ex, proc = graph
     cmds, states = [], []
-    node.create_subscription(EffortCommand, "controller/command", cmds.append, 10)
+    node.create_subscription(EffortCommand, "effort_command", cmds.append, 10)
     node.create_subscription(ControllerState, "controller/state", states.append, 10)
     pub = node.create_publisher(JointState, "joint_states", 10)
 
@@ -153,16 +155,22 @@ def test_commands_and_parameters(graph):
     assert not r[0].successful
 
     # good setpoint through the parameter: visible in behaviour (state's x_setpoint)
+    # (state_rate 25 Hz: one state per 20 steps; a setpoint change is published at once,
+    # from the first step after it, so the first state after the set carries it)
     r = set_params([Parameter("setpoint_q1", Parameter.Type.DOUBLE, math.pi + 0.1)])
     assert r[0].successful, r[0].reason
-    n0 = len(states)
+    n0, k0 = len(states), k
     for _ in range(50):
         send(k)
         k += 1
         ex.spin_once(timeout_sec=0.003)
-    _spin_until(ex, lambda: len(states) > n0 + 5, 2)
-    assert abs(states[-1].x_setpoint[0] - (math.pi + 0.1)) < 1e-9
-    assert abs(states[-1].x_setpoint[1] + 0.1) < 1e-9
+    _spin_until(ex, lambda: len(states) > n0, 2)
+    first = states[n0]
+    assert (first.header.stamp.sec, first.header.stamp.nanosec) == (
+        1000 + k0 // 500, (k0 % 500) * 2_000_000)
+    for s in (first, states[-1]):
+        assert abs(s.x_setpoint[0] - (math.pi + 0.1)) < 1e-9
+        assert abs(s.x_setpoint[1] + 0.1) < 1e-9
 
     # the service keeps the parameters in sync, refuses with a reason
     cli = node.create_client(SetSetpoint, "controller/set_setpoint")
@@ -185,6 +193,8 @@ def test_commands_and_parameters(graph):
 def test_trigger_sample_decimates_on_stamps_and_timer_repeats(graph):
     """trigger sample (default): a command per due sample, decided on the samples' stamps
     (rate 20 Hz, samples stamped every 10 ms: every 5th answers), none once samples stop;
+    fill_in (set live, samples slower than rate: rate 200 Hz): the timer fills in on the
+    held sample, and keeps answering it once samples stop; fill_in false again: none;
     trigger timer (set live): the timer keeps answering the last sample."""
     from builtin_interfaces.msg import Time
     from rclpy.parameter import Parameter
@@ -194,7 +204,7 @@ def test_trigger_sample_decimates_on_stamps_and_timer_repeats(graph):
 
     node, ex, proc = graph
     cmds = []
-    node.create_subscription(EffortCommand, "controller/command", cmds.append, 50)
+    node.create_subscription(EffortCommand, "effort_command", cmds.append, 50)
     pub = node.create_publisher(JointState, "joint_states", 50)
     _, set_params = _param_setter(node, ex)
     r = set_params([Parameter("rate", Parameter.Type.DOUBLE, 20.0)])
@@ -206,6 +216,12 @@ def test_trigger_sample_decimates_on_stamps_and_timer_repeats(graph):
         m.name = ["shoulder", "elbow"]
         m.position = [math.pi + 0.01, -0.01]
         pub.publish(m)
+
+    def stamp_of(k):
+        return (2000 + k // 100, (k % 100) * 10_000_000)
+
+    def key(c):
+        return (c.header.stamp.sec, c.header.stamp.nanosec)
 
     k = 0
     end = time.monotonic() + 20
@@ -229,11 +245,121 @@ def test_trigger_sample_decimates_on_stamps_and_timer_repeats(graph):
     _spin_until(ex, lambda: False, 0.4)
     assert len(cmds) == n_stopped, "sample trigger answered without a new sample"
 
-    r = set_params([Parameter("trigger", Parameter.Type.STRING, "timer")])
+    # fill_in, samples (every 10 ms) slower than rate (200 Hz): every sample is answered, and
+    # the timer steps between them on the held sample, so more commands than samples
+    r = set_params([Parameter("rate", Parameter.Type.DOUBLE, 200.0),
+                    Parameter("fill_in", Parameter.Type.BOOL, True)])
+    assert all(x.successful for x in r), [x.reason for x in r]
+    n0, k0 = len(cmds), k
+    for _ in range(30):
+        send(k)
+        k += 1
+        _spin_until(ex, lambda: False, 0.01)
+    last_sent = stamp_of(k - 1)
+    _spin_until(ex, lambda: sum(key(c) == last_sent for c in cmds[n0:]) >= 4, 2.0)
+    filled = cmds[n0:]
+    answered = {key(c) for c in filled}
+    assert answered <= {stamp_of(i) for i in range(k0, k)}, answered
+    assert len(answered) >= 25, len(answered)          # (the first ones set up the estimate)
+    assert len(filled) > len(answered) + 10, (len(filled), len(answered))
+    assert sum(key(c) == last_sent for c in filled) >= 4, "no fill-in after the last sample"
+    # fill_in false again: one command per sample at most, none once samples stop
+    r = set_params([Parameter("fill_in", Parameter.Type.BOOL, False)])
     assert r[0].successful, r[0].reason
+    _spin_until(ex, lambda: False, 0.1)
+    n_stopped = len(cmds)
+    _spin_until(ex, lambda: False, 0.4)
+    assert len(cmds) == n_stopped, "fill_in false: the timer still answers"
+
+    r = set_params([Parameter("rate", Parameter.Type.DOUBLE, 20.0),
+                    Parameter("trigger", Parameter.Type.STRING, "timer")])
+    assert all(x.successful for x in r), [x.reason for x in r]
     r = set_params([Parameter("trigger", Parameter.Type.STRING, "whenever")])
     assert not r[0].successful and "sample, timer" in r[0].reason
     _spin_until(ex, lambda: len(cmds) >= n_stopped + 4, 3.0)
-    repeated = [(c.header.stamp.sec, c.header.stamp.nanosec) for c in cmds[n_stopped:]]
-    last_sent = (2000 + (k - 1) // 100, ((k - 1) % 100) * 10_000_000)
+    repeated = [key(c) for c in cmds[n_stopped:]]
     assert len(repeated) >= 4 and set(repeated) == {last_sent}, (repeated, last_sent)
+
+
+def test_state_comes_at_state_rate_and_at_once_on_a_mode_change(graph):
+    """controller/state at state_rate (default 25 Hz) on the step stamps, whatever the step
+    rate (500 Hz here), and at once, from the first step in the new mode, on a mode change;
+    state_rate 0: one per step."""
+    from builtin_interfaces.msg import Time
+    from rclpy.parameter import Parameter
+    from sensor_msgs.msg import JointState
+
+    from pendubot_msgs.msg import ControllerState, EffortCommand
+    from pendubot_msgs.srv import SetMode
+
+    node, ex, proc = graph
+    cmds, states = [], []
+    node.create_subscription(EffortCommand, "effort_command", cmds.append, 50)
+    node.create_subscription(ControllerState, "controller/state", states.append, 50)
+    pub = node.create_publisher(JointState, "joint_states", 50)
+    _, set_params = _param_setter(node, ex)
+
+    def send(k):
+        m = JointState()
+        m.header.stamp = Time(sec=3000 + k // 500, nanosec=(k % 500) * 2_000_000)
+        m.name = ["shoulder", "elbow"]
+        m.position = [math.pi + 0.01, -0.01]
+        pub.publish(m)
+
+    def sec(m):
+        return m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+
+    def run(n, k):
+        for _ in range(n):
+            send(k)
+            k += 1
+            _spin_until(ex, lambda: False, 0.002)
+        _spin_until(ex, lambda: False, 0.3)
+        return k
+
+    k = 0
+    end = time.monotonic() + 20
+    while not states and time.monotonic() < end:  # discovery
+        send(k)
+        k += 1
+        _spin_until(ex, lambda: False, 0.01)
+    assert states, "no state"
+    k = run(10, k)
+    del cmds[:], states[:]
+    # 1 s of samples stamped every 2 ms, each one a step (rate 500): 25 states
+    k = run(500, k)
+    steps = [sec(c) for c in cmds]
+    assert len(steps) >= 450, len(steps)
+    st = [sec(m) for m in states]
+    assert 23 <= len(st) <= 26, (len(st), st)
+    gaps = [b - a for a, b in zip(st, st[1:])]
+    assert all(0.04 - 1e-6 <= g for g in gaps), gaps           # never faster than state_rate
+    assert sorted(gaps)[len(gaps) // 2] == pytest.approx(0.04, abs=0.0021), gaps
+    assert all(m.mode == "balance" for m in states)
+
+    # a mode change: published from the first step in the new mode, not at the next due time
+    cli = node.create_client(SetMode, "controller/set_mode")
+    assert cli.wait_for_service(timeout_sec=5)
+    def t_of(k):
+        return 3000 + k // 500 + (k % 500) * 0.002
+
+    while t_of(k) - sec(states[-1]) > 0.03:   # the next sample's state is not due
+        k = run(2, k)
+    n0 = len(states)
+    fut = cli.call_async(SetMode.Request(mode="idle"))
+    assert _spin_until(ex, fut.done, 5) and fut.result().success, fut.result()
+    t_first = t_of(k)
+    k = run(5, k)
+    new = states[n0:]
+    assert new and new[0].mode == "idle", [(sec(m), m.mode) for m in new]
+    assert sec(new[0]) == pytest.approx(t_first, abs=1e-6), (sec(new[0]), t_first)
+    assert t_first - sec(states[n0 - 1]) < 0.04 - 1e-3     # before the next due time
+    assert len(new) == 1, [(sec(m), m.mode) for m in new]   # then decimated again
+
+    # state_rate 0: one state per step
+    r = set_params([Parameter("state_rate", Parameter.Type.DOUBLE, 0.0)])
+    assert r[0].successful, r[0].reason
+    n0, c0 = len(states), len(cmds)
+    k = run(50, k)
+    assert len(states) - n0 == len(cmds) - c0 and len(cmds) - c0 >= 45, (
+        len(states) - n0, len(cmds) - c0)

@@ -229,8 +229,27 @@ def accepted(probe, target, name, value, expect=None):
     return got
 
 
+def grant(probe, **fields):
+    """Stand in for the supervisor: publish supervisor/enable (TorqueEnable, these fields)
+    now and at 25 Hz from ``probe``'s node; returns the list of fields (clear it to stop)."""
+    from pendubot_common import qos
+    from pendubot_msgs.msg import TorqueEnable
+    pub = probe.node.create_publisher(TorqueEnable, 'supervisor/enable', qos.ENABLE)
+    state = [dict(enabled=True, lease=0.3, effort_limit=1.0, max_command_age=1.0, arm_id=1,
+                  q1_setpoint=math.nan, max_balance_error=1.0, **fields)]
+
+    def tick():
+        if state:
+            m = TorqueEnable(**state[0])
+            m.header.stamp = probe.node.get_clock().now().to_msg()
+            pub.publish(m)
+    tick()
+    probe.node.create_timer(0.04, tick)
+    return state
+
+
 def test_sim_params(ros_env, probe, procs):
-    from pendubot_msgs.msg import EffortCommand
+    from pendubot_msgs.msg import EffortCommand, PlantStatus
     from sensor_msgs.msg import JointState
 
     sim = start_node(ros_env, 'pendubot_sim', 'sim', procs)
@@ -244,34 +263,43 @@ def test_sim_params(ros_env, probe, procs):
     refused(probe, 'sim', 'command_timeout', 'soon', 'type')
     refused(probe, 'sim', 'step_rate', 2000.0, 'read-only')
     refused(probe, 'sim', 'plant', 'quanser_mck', 'read-only')
+    refused(probe, 'sim', 'require_enable', False, 'read-only')
     refused(probe, 'sim', 'inject_nan_at', math.nan)
 
-    # behaviour: one command is applied for command_timeout of sim time, then zero
-    samples = []
+    # behaviour: one command is applied for command_timeout of sim time, then zero (under an
+    # enable from the test, standing in for the supervisor; each command stamped with the
+    # newest sample, as the controller does)
+    samples, status = [], []
     probe.node.create_subscription(
         JointState, 'joint_states',
-        lambda m: samples.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec,
-                                  m.effort[0])), 50)
+        lambda m: samples.append((m.header.stamp, m.header.stamp.sec
+                                  + 1e-9 * m.header.stamp.nanosec, m.effort[0])), 50)
+    probe.node.create_subscription(PlantStatus, 'plant/status', status.append, 10)
     pub = probe.node.create_publisher(EffortCommand, 'effort_command', 10)
-    assert probe.wait(lambda: len(samples) > 20 and pub.get_subscription_count() > 0, 10)
+    grant(probe)
+    assert probe.wait(lambda: len(samples) > 20 and pub.get_subscription_count() > 0
+                      and status and status[-1].torque_enabled, 10), (status[-1:], sim.log())
 
     def applied_for():
         """Stamp span of the nonzero applied effort after one command."""
         n0 = len(samples)
-        pub.publish(EffortCommand(effort=0.2))
+        cmd = EffortCommand(effort=0.2)
+        cmd.header.stamp = samples[-1][0]
+        pub.publish(cmd)
 
         def ended():     # nonzero samples, then a zero one (waited for: the probe may lag)
-            es = [e for _, e in samples[n0:]]
+            es = [e for _, _, e in samples[n0:]]
             return any(es) and es[-1] == 0.0
         probe.wait(ended, 5.0)
-        on = [t for (t, e) in samples[n0:] if e != 0.0]
-        assert on, 'command not applied'
+        on = [t for (_, t, e) in samples[n0:] if e != 0.0]
+        assert on, ('command not applied', status[-1:])
         return on[-1] - on[0]
 
     short = applied_for()
     accepted(probe, 'sim', 'command_timeout', 0.05)
     long = applied_for()
     assert short < 0.025 and 0.035 < long < 0.07, (short, long)
+    assert not any(m.fault for m in status), [m.fault for m in status if m.fault]
     # an integer for a double is taken as the double
     r = probe.set('sim', 'inject_nan_at', 100000)
     assert r.successful, r.reason
@@ -280,34 +308,81 @@ def test_sim_params(ros_env, probe, procs):
 
 
 def test_supervisor_params(ros_env, probe, procs):
-    from pendubot_msgs.msg import EffortCommand, SupervisorStatus
+    """The supervisor's live limits take effect in what it publishes, the enable the plant
+    checks every command and sample against (a refused set leaves the old value there too);
+    and end to end, a command above a limit set live is a fault at the plant, which the
+    supervisor reports."""
+    from pendubot_common import qos
+    from pendubot_model import load_plant
+    from pendubot_msgs.msg import EffortCommand, SupervisorStatus, TorqueEnable
+    from sensor_msgs.msg import JointState
 
-    sup = start_node(ros_env, 'pendubot_control', 'supervisor', procs)
+    sup = start_node(ros_env, 'pendubot_control', 'supervisor', procs,
+                     'require_controller_state:=false')   # no controller in this test
     assert probe.get('supervisor', 'effort_limit') == 0.0, sup.log()
-    refused(probe, 'supervisor', 'effort_limit', -1.0, 'out of range')
     refused(probe, 'supervisor', 'effort_limit', 'big', 'type')
     refused(probe, 'supervisor', 'stale_timeout', 0.0, '(0.0, 1.0]')
     refused(probe, 'supervisor', 'stale_timeout', 2.0, 'out of range')
     refused(probe, 'supervisor', 'setpoint_branch', 'down', 'read-only')
     refused(probe, 'supervisor', 'watchdog_rate', 100.0, 'read-only')
 
-    status = []
+    enables, status = [], []
+    probe.node.create_subscription(TorqueEnable, 'supervisor/enable', enables.append, qos.ENABLE)
     probe.node.create_subscription(SupervisorStatus, 'supervisor/status', status.append, 10)
-    pub = probe.node.create_publisher(EffortCommand, 'controller/command', 10)
-    assert probe.wait(lambda: status and pub.get_subscription_count() > 0, 10), sup.log()
+    assert probe.wait(lambda: enables and status, 10), sup.log()
+
+    def enable_after(change):
+        """The first enable the supervisor sends after ``change()`` returned."""
+        seq = enables[-1].sequence
+        out = change()
+        assert probe.wait(lambda: enables[-1].sequence > seq, 2.0), 'no enable'
+        return out, next(e for e in enables if e.sequence > seq)
+
+    default_limit = load_plant(PLANT).u_max_nm * 1.05
+    _, e = enable_after(lambda: None)
+    assert e.effort_limit == pytest.approx(default_limit)            # 4.8 N*m * 1.05
+    assert (e.max_command_age, e.max_balance_error, e.lease) == (0.05, 1.0, 0.1), e
+    # each limit set live is in the next enable; a refused set leaves the old value there
+    for name, field, good, bad, words in (
+            ('effort_limit', 'effort_limit', 0.5, -1.0, ['out of range']),
+            ('max_command_age', 'max_command_age', 0.03, 0.0, ['(0.0, 1.0]']),
+            ('max_balance_error', 'max_balance_error', 0.5, math.pi, ['below pi']),
+            ('max_balance_error', 'max_balance_error', 0.5, 4.0, ['out of range']),
+            ('enable_lease', 'lease', 0.2, 0.05, ['two watchdog periods'])):
+        _, e = enable_after(lambda: accepted(probe, 'supervisor', name, good))
+        assert getattr(e, field) == pytest.approx(good), (name, e)
+        _, e = enable_after(lambda: refused(probe, 'supervisor', name, bad, *words))
+        assert getattr(e, field) == pytest.approx(good), (name, e)
+    _, e = enable_after(lambda: accepted(probe, 'supervisor', 'effort_limit', 2, expect=2.0))
+    assert e.effort_limit == 2.0                                     # integer -> double
+    _, e = enable_after(lambda: accepted(probe, 'supervisor', 'effort_limit', 0.0))
+    assert e.effort_limit == pytest.approx(default_limit)            # 0: the default again
+
+    # end to end with a sim: the supervisor enables it; a command of 1 N*m is fine under the
+    # default limit and a fault at the plant under 0.5 set live, reported by the supervisor
+    samples = []
+    probe.node.create_subscription(JointState, 'joint_states',
+                                   lambda m: samples.append(m.header.stamp), 50)
+    pub = probe.node.create_publisher(EffortCommand, 'effort_command', qos.COMMAND)
+    accepted(probe, 'supervisor', 'max_command_age', 1.0)   # the probe may lag the samples
+    sim = start_node(ros_env, 'pendubot_sim', 'sim', procs)
+    assert probe.wait(lambda: samples and pub.get_subscription_count() > 0
+                      and status[-1].torque_enabled, 20), (status[-1], sim.log(), sup.log())
 
     def fault_after(effort):
         n0 = len(status)
-        pub.publish(EffortCommand(effort=effort))
+        cmd = EffortCommand(effort=effort)
+        cmd.header.stamp = samples[-1]
+        pub.publish(cmd)
         probe.wait(lambda: any(s.fault for s in status[n0:]), 1.0)
         return next((s.fault_reason for s in status[n0:] if s.fault), None)
 
-    assert fault_after(1.0) is None        # default limit: 4.8 N*m * 1.05
-    accepted(probe, 'supervisor', 'effort_limit', 0.5)
+    assert fault_after(1.0) is None, status[-1]
+    _, e = enable_after(lambda: accepted(probe, 'supervisor', 'effort_limit', 0.5))
+    assert e.enabled and e.effort_limit == 0.5, e
     reason = fault_after(1.0)
     assert reason and reason.startswith('effort_limit') and '0.5' in reason, reason
-    accepted(probe, 'supervisor', 'effort_limit', 2, expect=2.0)   # integer -> double
-    assert sup.p.poll() is None, sup.log()
+    assert sup.p.poll() is None and sim.p.poll() is None, sup.log() + sim.log()
 
 
 def test_driver_params(ros_env, probe, procs):
