@@ -29,17 +29,22 @@ def test_fast_samples_are_decimated_to_the_rate_on_their_stamps():
 def test_samples_at_the_rate_all_step_and_slow_samples_are_filled_in():
     tr = StepTrigger(200.0, "sample")
     assert _steps(tr, [k * 0.005 for k in range(100)]) == [k * 0.005 for k in range(100)]
-    assert not tr.fill_in and not tr.timer()
-    # 200 Hz samples at rate 500: each sample steps once; the timer fills in between them
-    # only with fill_in (the default is one command per sample at most)
+    assert not tr.fill_in and tr.fill_offsets() == [] and not tr.timer()
+    # 200 Hz samples at rate 500: each sample steps once; with fill_in it plans the steps of
+    # the rest of its period, at 2 and 4 ms (the next sample comes at 5 ms)
     for fill_in in (False, True):
         slow = StepTrigger(500.0, "sample", fill_in=fill_in)
         assert len(_steps(slow, [k * 0.005 for k in range(100)])) == 100
-        assert slow.fill_in is fill_in and slow.timer() is fill_in
-    # with fill_in, samples at the rate are not filled in (the timer never steps)
+        assert slow.fill_in is fill_in and not slow.timer()
+        assert slow.fill_offsets() == (pytest.approx([0.002, 0.004]) if fill_in else [])
+    # 100 Hz samples: 4 planned steps, all before the next sample
+    slower = StepTrigger(500.0, "sample", fill_in=True)
+    _steps(slower, [k * 0.01 for k in range(50)])
+    assert slower.fill_offsets() == pytest.approx([0.002, 0.004, 0.006, 0.008])
+    # samples at the rate are not filled in
     at_rate = StepTrigger(200.0, "sample", fill_in=True)
     assert len(_steps(at_rate, [k * 0.005 for k in range(100)])) == 100
-    assert not at_rate.fill_in and not at_rate.timer()
+    assert not at_rate.fill_in and at_rate.fill_offsets() == []
 
 
 def test_gap_and_clock_reset_restart_the_schedule():

@@ -193,8 +193,8 @@ def test_commands_and_parameters(graph):
 def test_trigger_sample_decimates_on_stamps_and_timer_repeats(graph):
     """trigger sample (default): a command per due sample, decided on the samples' stamps
     (rate 20 Hz, samples stamped every 10 ms: every 5th answers), none once samples stop;
-    fill_in (set live, samples slower than rate: rate 200 Hz): the timer fills in on the
-    held sample, and keeps answering it once samples stop; fill_in false again: none;
+    fill_in (set live, samples slower than rate: rate 200 Hz): one command per sample, with
+    the step planned for the rest of its period; fill_in false again: nothing planned;
     trigger timer (set live): the timer keeps answering the last sample."""
     from builtin_interfaces.msg import Time
     from rclpy.parameter import Parameter
@@ -245,8 +245,8 @@ def test_trigger_sample_decimates_on_stamps_and_timer_repeats(graph):
     _spin_until(ex, lambda: False, 0.4)
     assert len(cmds) == n_stopped, "sample trigger answered without a new sample"
 
-    # fill_in, samples (every 10 ms) slower than rate (200 Hz): every sample is answered, and
-    # the timer steps between them on the held sample, so more commands than samples
+    # fill_in, samples (every 10 ms) slower than rate (200 Hz): every sample is answered by
+    # ONE command that carries the step planned for 5 ms later (effort_next, period 1/rate)
     r = set_params([Parameter("rate", Parameter.Type.DOUBLE, 200.0),
                     Parameter("fill_in", Parameter.Type.BOOL, True)])
     assert all(x.successful for x in r), [x.reason for x in r]
@@ -256,20 +256,28 @@ def test_trigger_sample_decimates_on_stamps_and_timer_repeats(graph):
         k += 1
         _spin_until(ex, lambda: False, 0.01)
     last_sent = stamp_of(k - 1)
-    _spin_until(ex, lambda: sum(key(c) == last_sent for c in cmds[n0:]) >= 4, 2.0)
+    _spin_until(ex, lambda: any(key(c) == last_sent for c in cmds[n0:]), 2.0)
     filled = cmds[n0:]
-    answered = {key(c) for c in filled}
-    assert answered <= {stamp_of(i) for i in range(k0, k)}, answered
-    assert len(answered) >= 25, len(answered)          # (the first ones set up the estimate)
-    assert len(filled) > len(answered) + 10, (len(filled), len(answered))
-    assert sum(key(c) == last_sent for c in filled) >= 4, "no fill-in after the last sample"
-    # fill_in false again: one command per sample at most, none once samples stop
+    answered = [key(c) for c in filled]
+    assert set(answered) <= {stamp_of(i) for i in range(k0, k)}, answered
+    assert len(answered) == len(set(answered)) >= 25, answered   # one message per sample
+    planned = [c for c in filled if len(c.effort_next)]
+    assert len(planned) >= 20, [(len(c.effort_next), c.period) for c in filled]
+    assert all(len(c.effort_next) == 1 and c.period == pytest.approx(0.005) for c in planned)
+    _spin_until(ex, lambda: False, 0.3)
+    assert len(cmds) == n0 + len(filled), "a command without a new sample"
+    # fill_in false again: one input per sample, nothing planned
     r = set_params([Parameter("fill_in", Parameter.Type.BOOL, False)])
     assert r[0].successful, r[0].reason
-    _spin_until(ex, lambda: False, 0.1)
+    n1 = len(cmds)
+    for _ in range(5):
+        send(k)
+        k += 1
+        _spin_until(ex, lambda: False, 0.01)
+    _spin_until(ex, lambda: len(cmds) >= n1 + 5, 2.0)
+    assert cmds[n1:] and all(len(c.effort_next) == 0 and c.period == 0.0 for c in cmds[n1:])
+    last_sent = stamp_of(k - 1)
     n_stopped = len(cmds)
-    _spin_until(ex, lambda: False, 0.4)
-    assert len(cmds) == n_stopped, "fill_in false: the timer still answers"
 
     r = set_params([Parameter("rate", Parameter.Type.DOUBLE, 20.0),
                     Parameter("trigger", Parameter.Type.STRING, "timer")])

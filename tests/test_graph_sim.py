@@ -56,7 +56,8 @@ def test_sim_applies_command_then_times_out(graph, tnode):
     p = load_plant('block1996_energy')
     start(graph, 'sim', {'plant': 'block1996_energy', 'publish_velocity': True})
     wait_samples(tnode, graph)
-    tnode.fake_topic, tnode.fake = 'effort_command', 100.0  # far above u_max: saturates
+    tnode.enable(effort_limit=1000.0)          # a supervisor's enable, from the test
+    tnode.fake_state, tnode.fake = False, 100.0  # far above u_max: saturates
     n = len(tnode.js)
     tnode.spin(10.0, until=lambda: len(tnode.js) >= n + 150)
     eff = [e[0] for *_, e in tnode.js[-50:]]
@@ -68,6 +69,27 @@ def test_sim_applies_command_then_times_out(graph, tnode):
     assert t0 is not None, after(tnode.js, t_stop)
     # zero within the command timeout (+ one sample period, + 5 ms of transport slack)
     assert t0 - t_stop <= 0.012 + p.sample_period + 0.005
+
+
+def test_a_command_without_the_supervisors_enable_moves_nothing(graph, tnode):
+    # a stray node publishing effort_command (no supervisor, or one that has not enabled
+    # the plant): the sim applies zero and says why; an enable that then lapses zeroes again
+    p = load_plant('block1996_energy')
+    start(graph, 'sim', {'plant': 'block1996_energy'})
+    wait_samples(tnode, graph)
+    tnode.fake_state, tnode.fake = False, 1.0
+    t = time.time()
+    tnode.spin(10.0, until=lambda: sum(1 for _, r, *_ in tnode.js if r > t) >= 100)
+    assert all(e[0] == 0.0 for _, r, _, _, e in tnode.js if r > t)
+    assert tnode.plant_status and not tnode.plant_status[-1].torque_enabled
+    tnode.enable(effort_limit=5.0, lease=0.1)
+    assert tnode.spin(10.0, until=lambda: tnode.js[-1][4][0] == pytest.approx(1.0))
+    tnode.enable(None)                          # the supervisor falls silent
+    t_quiet = time.time()
+    t0 = wait_zero(tnode, t_quiet)
+    assert t0 is not None, after(tnode.js, t_quiet)
+    # within the lease (counted from the last enable, sent before t_quiet) + one sample
+    assert t0 - t_quiet <= 0.1 + p.sample_period + 0.005, t0 - t_quiet
 
 
 def test_sim_reset_and_nan_service(graph, tnode):
@@ -90,7 +112,7 @@ def test_sim_reset_and_nan_service(graph, tnode):
     assert len(tnode.js) > n
 
 
-def _armed_forwarding(graph, tnode, plant='block1996_energy', sim_params=None, sup_params=None):
+def _armed_enabled(graph, tnode, plant='block1996_energy', sim_params=None, sup_params=None):
     start(graph, 'sim', {'plant': plant, **(sim_params or {})})
     start(graph, 'supervisor', {'plant': plant, 'startup_grace': 0.5, **(sup_params or {})})
     wait_samples(tnode, graph)
@@ -98,33 +120,29 @@ def _armed_forwarding(graph, tnode, plant='block1996_energy', sim_params=None, s
     assert tnode.call(SetBool, 'supervisor/arm', SetBool.Request(data=True)).success
     tnode.fake = 0.5
     assert tnode.spin(30.0, until=lambda: tnode.js and tnode.js[-1][4][0] == pytest.approx(0.5)), \
-        'supervisor does not forward'
+        'the supervisor does not enable the plant'
     tnode.spin(1.0)  # past the supervisor's start-up grace
 
 
 def test_nan_from_plant_zero_and_fault(graph, tnode):
-    # the joint_states path only: a hiccup of the fake controller in this test process
-    # latched stale_controller_state first once (0.056 s, in a full-suite run)
-    _armed_forwarding(graph, tnode, sup_params={'require_controller_state': False})
+    _armed_enabled(graph, tnode, sup_params={'require_controller_state': False})
     assert tnode.call(SetBool, 'sim/inject_nan', SetBool.Request(data=True)).success
     assert tnode.spin(30.0, until=lambda: tnode.status and tnode.status[-1].fault)
     st = tnode.status[-1]
     assert st.fault_reason.startswith('nonfinite_joint_states'), st.fault_reason
-    t_fault = time.time()
     tnode.spin(0.5)
-    assert all(e[0] == 0.0 for s, r, _, _, e in tnode.js if r > t_fault + 0.05)
+    # the plant's gate zeroes the very sample that is NaN, and every one after it
+    nan = [i for i, (_, _, pos, _, _) in enumerate(tnode.js) if any(math.isnan(v) for v in pos)]
+    assert nan and all(e[0] == 0.0 for *_, e in tnode.js[nan[0]:])
+    assert any(ps.fault.startswith('nonfinite_joint_states') for ps in tnode.plant_status)
 
 
-# Once in a full-suite run the first fault was stale_command (a command answering a sample
-# 0.28 s old, just after the sim came back): the supervisor itself had been descheduled for
-# the whole pause. Either fault zeroes the torque; only that one is rerun.
-@pytest.mark.flaky(reruns=1, only_rerun=[r'stale_command'])
 def test_stale_joint_states_latch(graph, tnode):
-    # only the joint_states path: the fake controller lives in this (normal-priority) test
+    # only the plant/status path: the fake controller lives in this (normal-priority) test
     # process, and a hiccup of it would latch stale_controller_state first
-    _armed_forwarding(graph, tnode, sup_params={'require_controller_state': False})
+    _armed_enabled(graph, tnode, sup_params={'require_controller_state': False})
     graph.signal('sim', signal.SIGSTOP)     # the source the supervisor watches goes quiet
-    time.sleep(0.3)
+    time.sleep(0.4)
     graph.signal('sim', signal.SIGCONT)
     assert tnode.spin(10.0, until=lambda: tnode.status and tnode.status[-1].fault)
     assert tnode.status[-1].fault_reason.startswith('stale_joint_states'), tnode.status[-1].fault_reason
@@ -132,27 +150,29 @@ def test_stale_joint_states_latch(graph, tnode):
     tnode.spin(10.0, until=lambda: sum(1 for _, r, *_ in tnode.js if r > t) >= 100)
     later = [e[0] for s, r, _, _, e in tnode.js if r > t]
     assert later and all(u == 0.0 for u in later)   # latched: the fake controller is ignored
-    # re-arming clears the fault and forwarding resumes
+    # re-arming clears the fault and the plant applies commands again
     assert tnode.call(SetBool, 'supervisor/arm', SetBool.Request(data=True)).success
     assert tnode.spin(5.0, until=lambda: tnode.js[-1][4][0] == pytest.approx(0.5))
 
 
 def test_stale_controller_latch(graph, tnode):
-    _armed_forwarding(graph, tnode)
+    _armed_enabled(graph, tnode)
     tnode.fake = None                       # the controller goes quiet
     assert tnode.spin(10.0, until=lambda: tnode.status and tnode.status[-1].fault)
     assert tnode.status[-1].fault_reason.startswith('stale_controller_state')
 
 
 def test_supervisor_kill_zero(graph, tnode):
-    _armed_forwarding(graph, tnode)
+    p = load_plant('block1996_energy')
+    _armed_enabled(graph, tnode)
     tnode.spin(0.5)
     t_kill = graph.kill('supervisor')
     t0 = wait_zero(tnode, t_kill)
     assert t0 is not None, after(tnode.js, t_kill)
     dt = t0 - t_kill
     print(f'supervisor kill -> zero: {dt * 1e3:.1f} ms')
-    assert dt <= 0.020 + 0.012, dt
+    # the plant's enable lapses: within the lease (0.1 s) + one sample + transport slack
+    assert dt <= 0.1 + p.sample_period + 0.005, dt
 
 
 def test_up_arms_again_after_a_stale_fault_before_the_trial(graph, tnode):
@@ -168,8 +188,11 @@ def test_up_arms_again_after_a_stale_fault_before_the_trial(graph, tnode):
     mon = Monitor(name='arm_test', init=False)   # in the probe's rclpy context
     said = []
     try:
-        assert mon.spin_for(10.0, until=lambda: mon.status is not None)
-        graph.signal('sim', signal.SIGSTOP)      # joint_states stop: stale at every arm
+        # the supervisor hears the plant, and is past its start-up grace for it
+        assert mon.spin_for(20.0, until=lambda: mon.status is not None and mon.status.samples > 0)
+        mon.spin_for(0.6)
+        graph.signal('sim', signal.SIGSTOP)      # plant/status stops: stale at every arm
+        mon.spin_for(0.3)                        # (past the supervisor's stale_timeout)
         with pytest.raises(RuntimeError, match=r'after arming: .*\(stale_joint_states'):
             mon.arm(10.0, log=said.append, attempts=2)
         assert len(said) == 1 and 'latched stale_joint_states' in said[0], said

@@ -56,10 +56,11 @@ PARAMETERS: Tuple[ParamSpec, ...] = (
     _P("trigger", "sample", "string",
        "when a step runs: sample = on each new joint sample (decimated to rate), timer = "
        "free-running timer at rate (pendubot_control.trigger)", choices=("sample", "timer")),
-    _P("fill_in", False, "bool",
-       "trigger sample: also step from the timer between samples slower than rate, on the "
-       "held sample predicted to the step (more commands than samples); false = one command "
-       "per sample at most"),
+    _P("fill_in", True, "bool",
+       "trigger sample, samples slower than rate: plan the steps of the rest of the sample "
+       "period (at 1 / rate, on the held sample predicted to each step) and send them with "
+       "the sample's command (effort_next), one message per sample; false = one input per "
+       "sample"),
     _P("state_rate", 25.0, "double",
        "controller/state rate, Hz (decimated on the step stamps; a mode or setpoint change "
        "is published at once); 0 = every step", range=(0.0, 2000.0, 0.0)),
