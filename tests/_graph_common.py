@@ -14,12 +14,6 @@ from pendubot_bringup.graph import Graph, config_files, ros_env  # noqa: E402
 from pendubot_common import make_executor, spin_for  # noqa: E402
 
 
-# The supervisor's 50 ms staleness cut-off is part of the spec; on a shared 2-core machine a
-# scheduling hiccup can trip it and (rightly) drop the arm. A `pendubot up` run is repeated
-# then, and only then: when the first fault of its trial is a staleness one, or one stayed
-# through every arm call before the trial (never for a control failure).
-STALE_ON_LOAD = [r'"faults": \["stale_', r'after arming: .*\(stale_']
-
 
 def sec(stamp):
     return stamp.sec + 1e-9 * stamp.nanosec

@@ -21,9 +21,6 @@ from pendubot_bringup.hardware import cleanup_link, start_device_graph  # noqa: 
 from pendubot_bringup.paths import find_executable  # noqa: E402
 
 
-# a supervisor staleness cut-off is a scheduling hiccup of this shared 2-core machine, not a
-# driver fault: rerun then (as the graph swing-up tests do), and only then
-@pytest.mark.flaky(reruns=2, only_rerun=[r"'faults': \['stale_"])
 def test_driver_graph_balances(ros_env, tmp_path):
     try:
         find_executable('pendubot_control', 'supervisor')

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from _graph_common import STALE_ON_LOAD, Graph, GraphProbe, after, run_up, start, wait_zero
+from _graph_common import Graph, GraphProbe, after, run_up, sec, start, wait_zero
 from pendubot_bringup.paths import find_executable
 
 try:
@@ -17,9 +17,6 @@ except FileNotFoundError:
     pytest.skip('controller node not installed', allow_module_level=True)
 
 
-RERUN_ON_LOAD = pytest.mark.flaky(reruns=2, only_rerun=STALE_ON_LOAD)
-
-@RERUN_ON_LOAD
 @pytest.mark.parametrize('plant,target', [
     ('block1996_energy', 'top'),
     ('kourtikakis2014', 'top'),
@@ -33,7 +30,6 @@ def test_swingup_and_balance(ros_env, plant, target):
     assert s['swingup_s'] is not None and s['swingup_s'] <= 5.0, json.dumps(s)
 
 
-@RERUN_ON_LOAD
 def test_graph_adapts_to_a_rig_that_is_not_its_parameter_file(ros_env, tmp_path):
     # the sim runs kourtikakis2014 with theta3 25 % low, the controller the parameter file:
     # the nominal balance cannot hold it (pure: tests/test_model_adaptation.py); the
@@ -63,7 +59,6 @@ def test_graph_adapts_to_a_rig_that_is_not_its_parameter_file(ros_env, tmp_path)
     assert abs(ratio[2] / 0.75 - 1.0) < min(0.10, 3.0 * se3 + 0.01), adopted
 
 
-@RERUN_ON_LOAD
 def test_setpoint_cycling(ros_env):
     sps = [math.pi - 0.25, math.pi + 0.25, math.pi - 0.15]
     s, err = run_up(['--plant', 'block1996_energy', '--target', 'top', '--duration', '30', '--setpoint-step', '0.05',
@@ -75,11 +70,7 @@ def test_setpoint_cycling(ros_env):
         assert any(abs(h - round(v, 4)) < 1e-3 for h in held), f'{held} {json.dumps(s)}\n{err[-3000:]}'
 
 
-# the zero itself must come and hold on every try; only the 20 ms deadline, a timing on a
-# shared 2-core VM, gets one more try (a full-suite run once saw 954 ms, then 11-17 ms in
-# each of 3 runs of the test alone)
-@pytest.mark.flaky(reruns=1, only_rerun=[r'controller kill deadline'])
-def test_controller_kill_zero_within_20ms(ros_env, tmp_path):
+def test_controller_kill_zero_within_the_command_timeout(ros_env, tmp_path):
     g = Graph(env=ros_env, log_dir=tmp_path / 'logs')
     probe = GraphProbe()
     cs = []
@@ -89,8 +80,9 @@ def test_controller_kill_zero_within_20ms(ros_env, tmp_path):
         start(g, 'sim', {'plant': 'block1996_energy'})
         # a controller/state every 10 ms and a 50 ms staleness bound, so that the supervisor
         # names the dead controller before the arm, at zero torque, falls out of bounds
+        # (and a start-up grace well inside the run: staleness within it does not latch)
         start(g, 'supervisor', {'plant': 'block1996_energy', 'stale_timeout': 0.05,
-                                'watchdog_rate': 100.0})
+                                'watchdog_rate': 100.0, 'startup_grace': 0.5})
         start(g, 'controller', {'plant': 'block1996_energy', 'target': 'top', 'start_mode': 'idle',
                                 'state_rate': 100.0})
         # once every process is connected: the arm at the top, armed (clearing what start-up
@@ -126,10 +118,13 @@ def test_controller_kill_zero_within_20ms(ros_env, tmp_path):
         assert t0 is not None, after(probe.js, t_kill)
         dt = t0 - t_kill
         print(f'controller kill -> zero: {dt * 1e3:.1f} ms')
-        assert dt <= 0.020, f'controller kill deadline: {dt * 1e3:.1f} ms'
+        # the sim's command_timeout (12 ms) + one sample period + 5 ms of transport slack
+        assert dt <= 0.012 + 0.005 + 0.005, f'controller kill deadline: {dt * 1e3:.1f} ms'
         # and the supervisor reports the dead controller
         assert probe.spin(5.0, until=lambda: probe.status and probe.status[-1].fault)
-        assert probe.status[-1].fault_reason.startswith('stale_controller_state')
+        assert probe.status[-1].fault_reason.startswith('stale_controller_state'), [
+            (round(sec(m.header.stamp) - t_kill, 3), list(m.active_conditions), round(m.controller_state_age, 3))
+            for m in probe.status if sec(m.header.stamp) > t_kill - 0.1]
     finally:
         g.stop()
         probe.close()

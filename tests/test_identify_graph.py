@@ -7,13 +7,11 @@ import sys
 import numpy as np
 import pytest
 
-from _graph_common import STALE_ON_LOAD
 from pendubot_model import load_plant
 
 PENDUBOT = [sys.executable, '-m', 'pendubot_bringup.cli']
 
 
-@pytest.mark.flaky(reruns=2, only_rerun=STALE_ON_LOAD)
 def test_identify_from_a_recorded_graph_run(ros_env, tmp_path):
     run = subprocess.run(PENDUBOT + [
         'up', '--headless', '--plant', 'block1996_energy', '--duration', '10',
@@ -25,7 +23,7 @@ def test_identify_from_a_recorded_graph_run(ros_env, tmp_path):
         '--record', str(tmp_path / 'run')], env=ros_env, capture_output=True, text=True, timeout=180)
     assert run.returncode == 0, run.stderr[-3000:]
     summary = json.loads(run.stdout.strip().splitlines()[-1])
-    # a supervisor staleness cut-off (a scheduling hiccup) zeroes the excitation: rerun then
+    # a staleness cut-off would have zeroed the excitation
     assert not [f for f in summary['faults'] if f.startswith('stale_')], json.dumps(summary)
     fitted = tmp_path / 'fitted.yaml'
     fit = subprocess.run(PENDUBOT + [

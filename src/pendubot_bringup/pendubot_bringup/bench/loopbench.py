@@ -83,7 +83,7 @@ def bench_rate(rate: float, seconds: float, log_dir: str, priority: int = 0) -> 
     if exe is None:
         out["real_installed"] = {"error": "controller executable not installed (tools/setup.sh)"}
     ros_args = ["--ros-args", "-p", f"plant:={PLANT}", "-p", f"rate:={float(rate)}",
-                "-p", "start_mode:=balance", "-p", "estimator:=kalman", "-p", "state_rate:=0.0",
+                "-p", "start_mode:=balance", "-p", "estimator:=kalman", "-p", "state_rate:=100.0",
                 "-p", f"thread_priority:={int(priority)}"]
     for key, cmd in (("real_installed", [exe] + ros_args if exe else None),
                      ("real", procs.python_module("pendubot_bringup.bench.ros_probe", "node",
