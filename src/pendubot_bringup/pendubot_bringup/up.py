@@ -212,7 +212,7 @@ class Monitor:
 
     def arm(self, timeout: float, dead=lambda: False, log=lambda msg: None,
             attempts: int = ARM_ATTEMPTS) -> None:
-        """Arm the supervisor and wait until it forwards. A stale_* fault that latches in
+        """Arm the supervisor and wait until it enables the plant. A stale_* fault that latches in
         between (a process descheduled for longer than stale_timeout under the start-up
         load, before the trial has begun and while the controller is idle) is cleared by
         arming again, up to `attempts` arm calls in all, as an operator would; any other

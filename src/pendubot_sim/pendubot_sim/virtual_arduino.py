@@ -315,6 +315,9 @@ def parse_args(argv):
     ap.add_argument("--sag-at", type=float, default=-1.0)
     ap.add_argument("--sag-for", type=float, default=1.0)
     ap.add_argument("--exit-after", type=float, default=-1.0, help="exit after this many s")
+    ap.add_argument("--priority", type=int, default=80,
+                    help="SCHED_FIFO priority where permitted (it stands for the hardware, "
+                         "whose timing no host load changes, as the sim does); 0 = normal")
     return ap.parse_args(argv)
 
 
@@ -323,6 +326,14 @@ def main(args=None) -> int:
     from pendubot_model import load_plant
     from pendubot_driver.link import SEED001_KA, SEED001_KT, gains_from_plant
 
+    if a.priority > 0:
+        from pendubot_common.realtime import lock_memory, set_fifo
+        why = set_fifo(a.priority)
+        if why is None:
+            lock_memory()
+        else:
+            print(f"virtual_arduino: priority {a.priority}: {why}; normal scheduling",
+                  file=sys.stderr, flush=True)
     plant = load_plant(a.plant)
     kt, ka = gains_from_plant(plant, SEED001_KT, SEED001_KA)
     if a.kt is not None:
