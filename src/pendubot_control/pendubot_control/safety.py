@@ -37,6 +37,7 @@ import math
 from dataclasses import dataclass, field
 from typing import List, Optional, Sequence, Tuple
 
+from pendubot_model import wrap
 # the faults the plant's torque gate latches itself (and reports): one name each
 from pendubot_model.torque_gate import (EFFORT_LIMIT, NONFINITE_COMMAND,
                                         NONFINITE_JOINT_STATES, OUT_OF_BOUNDS, STALE_COMMAND)
@@ -54,12 +55,6 @@ FAULT_LATCHED = 'fault_latched'
 
 FAULTS = (OUT_OF_BOUNDS, STALE_JOINT_STATES, STALE_CONTROLLER_STATE, NONFINITE_JOINT_STATES,
           NONFINITE_COMMAND, EFFORT_LIMIT, STALE_COMMAND, CLOCK_BACKWARDS)
-
-
-def wrap(a: float) -> float:
-    """Angle to (-pi, pi]."""
-    w = math.remainder(a, 2.0 * math.pi)
-    return math.pi if w == -math.pi else w
 
 
 def _finite_in(lo: float, hi: float, lo_closed: bool = False, hi_closed: bool = False):

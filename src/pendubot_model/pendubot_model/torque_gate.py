@@ -32,6 +32,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Dict, Optional, Sequence, Tuple
 
+from .equilibria import wrap
+
 NONFINITE_COMMAND = 'nonfinite_command'
 EFFORT_LIMIT = 'effort_limit'
 STALE_COMMAND = 'stale_command'
@@ -42,11 +44,6 @@ GATE_FAULTS = (NONFINITE_COMMAND, EFFORT_LIMIT, STALE_COMMAND, NONFINITE_JOINT_S
 DISABLED = 'disabled'   # a command while not enabled: refused, not a fault
 
 DEFAULT_MAX_COMMAND_AGE = 0.05  # s: the supervisor's stale_timeout, until an enable says
-
-
-def _wrap(a: float) -> float:
-    w = math.remainder(a, 2.0 * math.pi)
-    return math.pi if w == -math.pi else w
 
 
 @dataclass(frozen=True)
@@ -110,7 +107,7 @@ class TorqueGate:
             self.fault, self.fault_arm_id = '', -1
         if why is not None:
             self.grant, self.lease_until, self.reason = None, -math.inf, why
-            self._drop()
+            self.clear_command()
             return
         self.grant, self.lease_until, self.reason = e, t + e.lease, ''
 
@@ -124,7 +121,7 @@ class TorqueGate:
             return self._latch(NONFINITE_JOINT_STATES, f'position {list(position)}')
         g = self.grant
         if g is not None and g.balance:
-            err = _wrap(position[0] - g.q1_setpoint)
+            err = wrap(position[0] - g.q1_setpoint)
             if abs(err) > g.max_balance_error:
                 return self._latch(OUT_OF_BOUNDS, f'|q1 - q1_setpoint| = {abs(err):.3f} rad > '
                                    f'{g.max_balance_error:g}')
@@ -139,7 +136,7 @@ class TorqueGate:
         force is zeroed either way. Every value is checked."""
         if not self.open_at(t):
             self.refused[DISABLED] += 1
-            self._drop()
+            self.clear_command()
             return DISABLED
         values = (effort,) + tuple(effort_next)
         bad = [v for v in values if not math.isfinite(v)]
@@ -176,7 +173,7 @@ class TorqueGate:
         if self.require_enable and self.grant is not None and t >= self.lease_until:
             self.lapses += 1
             self.grant, self.reason = None, 'enable lapsed (no renewal within its lease)'
-            self._drop()
+            self.clear_command()
         is_open = self.open_at(t)
         fresh = self.cmd_time is not None and t - self.cmd_time <= self.command_timeout + 1e-9
         applying = is_open and fresh
@@ -208,13 +205,15 @@ class TorqueGate:
         """Zero, count, and latch (the first fault only; without require_enable nothing
         could clear a latch, so the refusal is per command there)."""
         self.refused[reason] += 1
-        self._drop()
+        self.clear_command()
         if not self.fault and self.require_enable:
             self.fault = f'{reason}: {detail}'
             self.fault_arm_id = self.grant.arm_id if self.grant is not None else -1
         return reason
 
-    def _drop(self) -> None:
+    def clear_command(self) -> None:
+        """Zero the command in force and its plan (a refusal, a disable, a reset of the
+        plant)."""
         self.effort_in_force = (0.0,)
         self.period = 0.0
         self.cmd_time = None

@@ -275,7 +275,7 @@ class SimNode(Node):
             return resp
         self.x = tuple(x)
         self.events = deque(e for e in self.events if e[1] != self._take_command)
-        self.gate._drop()
+        self.gate.clear_command()
         self.nan_active = False
         self.nan_fired = True  # inject_nan_at fires once; reset clears it
         resp.success, resp.message = True, f'state reset at t = {self.t:.3f} s'
