@@ -8,12 +8,13 @@ the sample stamps, and at once when the gate latches a fault. The math is the ga
 from __future__ import annotations
 
 import math
-from typing import Callable, Optional, Sequence
+from typing import Callable, Sequence
 
 from pendubot_model.torque_gate import GATE_FAULTS, DISABLED, Enable, TorqueGate
 from pendubot_msgs.msg import PlantStatus, TorqueEnable
 
 from . import qos
+from .decimate import StampDecimator
 
 
 def enable_from_msg(m: TorqueEnable) -> Enable:
@@ -28,8 +29,7 @@ class PlantIO:
     def __init__(self, node, gate: TorqueGate, status_rate: float,
                  on_enable: Callable[[Enable], None]):
         self.node, self.gate = node, gate
-        self.period = 1.0 / status_rate if status_rate > 0 else 0.0
-        self._due = -math.inf
+        self._decimate = StampDecimator(1.0 / status_rate if status_rate > 0 else 0.0)
         self._on_enable = on_enable
         self._effort_max = 0.0
         self._last = None               # (stamp_msg, position, effort)
@@ -56,9 +56,7 @@ class PlantIO:
         if math.isfinite(effort):
             self._effort_max = max(self._effort_max, abs(effort))
         self._last = (stamp_msg, position, effort)
-        if self.gate.fault != self._fault or self.period <= 0 or stamp >= self._due - 1e-6 \
-                or stamp < self._due - 2.0 * self.period:  # stamps went back
-            self._due = stamp + self.period
+        if self._decimate.due(stamp, now=self.gate.fault != self._fault):
             self.publish(t)
 
     def after_command(self, t: float) -> None:

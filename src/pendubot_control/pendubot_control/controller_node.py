@@ -33,6 +33,7 @@ points, past the supervisor's 50 ms staleness bound.)
 from __future__ import annotations
 
 from pendubot_common import qos, run_node
+from pendubot_common.decimate import StampDecimator
 import math
 import sys
 import time
@@ -111,7 +112,7 @@ class ControllerNode(Node):
         self._names: Optional[List[str]] = None
         self._steps = 0
         self._last_step_wall: Optional[float] = None
-        self._state_due = -math.inf     # stamp at which the next controller/state is due
+        self._state_every = StampDecimator()  # controller/state at state_rate on the stamps
         self._state_key = None          # (mode, setpoint) of the last one published
         self.pub_cmd = self.create_publisher(EffortCommand, "effort_command", qos.COMMAND)
         self.pub_state = self.create_publisher(ControllerState, "controller/state", qos.COMMAND)
@@ -258,12 +259,9 @@ class ControllerNode(Node):
         mode or setpoint (the supervisor's bounds check follows them)."""
         key = (r.mode, tuple(r.x_setpoint))
         rate = self.ctl.config.state_rate
-        if key != self._state_key or rate <= 0 or t >= self._state_due - 1e-6 \
-                or t < self._state_due - 2.0 / rate:  # stamps went back (reset)
-            self._state_key = key
-            self._state_due = t + (1.0 / rate if rate > 0 else 0.0)
-            return True
-        return False
+        self._state_every.period = 1.0 / rate if rate > 0 else 0.0
+        changed, self._state_key = key != self._state_key, key
+        return self._state_every.due(t, now=changed)
 
     def _publish_state(self, r, stamp, effort, period, latency, t0) -> None:
         m = ControllerState()
