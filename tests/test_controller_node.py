@@ -190,13 +190,28 @@ def test_commands_and_parameters(graph):
     assert proc.poll() is None
 
 
+def _held_sample_sender(pub, sec0, per_second):
+    """send(k): the held state just off the top, stamped sec0 + k / per_second s."""
+    from builtin_interfaces.msg import Time
+    from sensor_msgs.msg import JointState
+
+    step_ns = 1_000_000_000 // per_second
+
+    def send(k):
+        m = JointState()
+        m.header.stamp = Time(sec=sec0 + k // per_second, nanosec=(k % per_second) * step_ns)
+        m.name = ["shoulder", "elbow"]
+        m.position = [math.pi + 0.01, -0.01]
+        pub.publish(m)
+    return send
+
+
 def test_trigger_sample_decimates_on_stamps_and_timer_repeats(graph):
     """trigger sample (default): a command per due sample, decided on the samples' stamps
     (rate 20 Hz, samples stamped every 10 ms: every 5th answers), none once samples stop;
     fill_in (set live, samples slower than rate: rate 200 Hz): one command per sample, with
     the step planned for the rest of its period; fill_in false again: nothing planned;
     trigger timer (set live): the timer keeps answering the last sample."""
-    from builtin_interfaces.msg import Time
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
 
@@ -210,12 +225,7 @@ def test_trigger_sample_decimates_on_stamps_and_timer_repeats(graph):
     r = set_params([Parameter("rate", Parameter.Type.DOUBLE, 20.0)])
     assert r[0].successful, r[0].reason
 
-    def send(k):
-        m = JointState()
-        m.header.stamp = Time(sec=2000 + k // 100, nanosec=(k % 100) * 10_000_000)
-        m.name = ["shoulder", "elbow"]
-        m.position = [math.pi + 0.01, -0.01]
-        pub.publish(m)
+    send = _held_sample_sender(pub, 2000, 100)
 
     def stamp_of(k):
         return (2000 + k // 100, (k % 100) * 10_000_000)
@@ -293,7 +303,6 @@ def test_state_comes_at_state_rate_and_at_once_on_a_mode_change(graph):
     """controller/state at state_rate (default 25 Hz) on the step stamps, whatever the step
     rate (500 Hz here), and at once, from the first step in the new mode, on a mode change;
     state_rate 0: one per step."""
-    from builtin_interfaces.msg import Time
     from rclpy.parameter import Parameter
     from sensor_msgs.msg import JointState
 
@@ -307,12 +316,7 @@ def test_state_comes_at_state_rate_and_at_once_on_a_mode_change(graph):
     pub = node.create_publisher(JointState, "joint_states", 50)
     _, set_params = _param_setter(node, ex)
 
-    def send(k):
-        m = JointState()
-        m.header.stamp = Time(sec=3000 + k // 500, nanosec=(k % 500) * 2_000_000)
-        m.name = ["shoulder", "elbow"]
-        m.position = [math.pi + 0.01, -0.01]
-        pub.publish(m)
+    send = _held_sample_sender(pub, 3000, 500)
 
     def sec(m):
         return m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
