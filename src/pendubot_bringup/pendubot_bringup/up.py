@@ -5,9 +5,8 @@
 
 Starts ``sim``, ``supervisor`` and ``controller`` (the same executables and ``--ros-args``
 ``ros2 run`` would use; parameters from config/<node>.yaml plus ``-p plant:=NAME`` etc.),
-optionally the bag recorder, and watches the summaries ``plant/status``, ``controller/state``
-and ``supervisor/status`` from a node of its own (not every joint sample: a few tens of
-messages a second). At the end (duration, Ctrl-C, or a dead child) it stops the children (SIGINT,
+optionally the bag recorder, and watches ``supervisor/status`` (the rig's summary: 20 a
+second, not every joint sample) from a node of its own. At the end (duration, Ctrl-C, or a dead child) it stops the children (SIGINT,
 then SIGTERM/SIGKILL after a grace period) and prints a one-line JSON summary as its LAST
 line of stdout. Children's output goes to stderr (or DIR/logs with --record).
 """
@@ -150,8 +149,6 @@ class Monitor:
         if keep_efforts:  # every sample, best effort: no reliable reader the sim must serve
             self.node.create_subscription(JointState, 'joint_states', self._js, be)
         self.node.create_subscription(SupervisorStatus, 'supervisor/status', self._ss, rel)
-        self._be = be
-        self.seen = set()  # topics that have delivered at least one message
         self.executor = make_executor()
         self.executor.add_node(self.node)
 
@@ -183,7 +180,7 @@ class Monitor:
                     and n.count_subscribers('supervisor/enable') >= 1) or dead()
         return self.spin_for(timeout, until=ready) and not dead()
 
-    def wait_forwarding(self, timeout: float, dead=lambda: False,
+    def wait_enabled(self, timeout: float, dead=lambda: False,
                         faults_before: Optional[int] = None) -> bool:
         """Until the supervisor reports itself armed with no active condition and the plant
         enabled (it may still be discovering the controller's topics after the monitor has
@@ -197,7 +194,7 @@ class Monitor:
         def fresh():
             return self.statuses_seen > first
 
-        def forwarding():
+        def enabled():
             s = self.status
             return fresh() and s.armed and s.torque_enabled and not s.fault \
                 and not list(s.active_conditions)
@@ -207,8 +204,8 @@ class Monitor:
             return faults_before is not None and s is not None and s.fault \
                 and s.faults_total > faults_before
 
-        return self.spin_for(timeout, until=lambda: forwarding() or new_fault() or dead()) \
-            and forwarding() and not dead()
+        return self.spin_for(timeout, until=lambda: enabled() or new_fault() or dead()) \
+            and enabled() and not dead()
 
     def arm(self, timeout: float, dead=lambda: False, log=lambda msg: None,
             attempts: int = ARM_ATTEMPTS) -> None:
@@ -223,7 +220,7 @@ class Monitor:
             armed = self.call(SetBool, 'supervisor/arm', SetBool.Request(data=True))
             if not armed.success:
                 raise RuntimeError(f'supervisor/arm refused: {armed.message}')
-            if self.wait_forwarding(timeout, dead=dead, faults_before=faults_before):
+            if self.wait_enabled(timeout, dead=dead, faults_before=faults_before):
                 return
             st = self.status
             if dead() or st is None or not st.fault or not st.fault_reason.startswith('stale_') \

@@ -124,16 +124,11 @@ class SupervisorNode(Node):
                                      float(self._p('setpoint_step')), float(self._p('setpoint_step_period')))
         if bool(self._p('arm_on_start')):
             self.safety.arm()
-        self.effort_applied = 0.0
+        self.plant_status = None        # the newest plant/status
         self.effort_applied_max = 0.0   # since the previous supervisor/status
-        self.position = [math.nan, math.nan]
-        self.sample_stamp = math.nan
-        self.plant_samples = 0
         self.mode = (0, '', math.nan)   # mode_id, mode, stamp it was entered
-        self.commands_refused = 0
         self.enables_sent = 0
         self.arm_id = 1 if self.safety.armed else 0
-        self.enabled = None             # what the newest supervisor/enable said
         self._enable_key_sent = None    # (enabled, balance, q1_setpoint) of the newest one
         self.x_setpoint = [math.nan] * 4
         self.setpoint_result = ''
@@ -186,7 +181,12 @@ class SupervisorNode(Node):
     def _should_enable(self, now: float) -> bool:
         return self.safety.may_forward() and self.safety.fresh(now)
 
-    def _disable_reason(self, now: float) -> str:
+    @property
+    def enabled(self) -> bool:
+        """What the newest supervisor/enable said."""
+        return bool(self._enable_key_sent and self._enable_key_sent[0])
+
+    def _disable_reason(self) -> str:
         s = self.safety
         if s.fault:
             return f'fault: {s.fault_reason}'
@@ -201,9 +201,8 @@ class SupervisorNode(Node):
         bounded = s.balance and s.q1_setpoint is not None
         return (self._should_enable(now), bounded, s.q1_setpoint if bounded else None)
 
-    def _publish_enable(self) -> None:
-        now = self._now()
-        key = self._enable_key(now)
+    def _publish_enable(self, key=None) -> None:
+        key = key or self._enable_key(self._now())
         en, bounded, q1_sp = key
         c = self.safety.config
         m = TorqueEnable()
@@ -216,15 +215,16 @@ class SupervisorNode(Node):
         m.balance = bounded
         m.q1_setpoint = float(q1_sp) if bounded else math.nan
         m.max_balance_error = float(c.max_balance_error)
-        m.reason = '' if en else self._disable_reason(now)
+        m.reason = '' if en else self._disable_reason()
         self.enables_sent += 1
         m.sequence = self.enables_sent
         self.pub_enable.publish(m)
-        self.enabled, self._enable_key_sent = en, key
+        self._enable_key_sent = key
 
     def _enable_changed(self) -> None:
-        if self._enable_key(self._now()) != self._enable_key_sent:
-            self._publish_enable()
+        key = self._enable_key(self._now())
+        if key != self._enable_key_sent:
+            self._publish_enable(key)
 
     def _latched(self) -> None:
         self.get_logger().error(f'FAULT: {self.safety.fault_reason} -> zero torque until re-armed')
@@ -234,12 +234,8 @@ class SupervisorNode(Node):
     # -- inputs -------------------------------------------------------------------------
     def _on_plant(self, msg: PlantStatus) -> None:
         now = self._now()
-        self.effort_applied = float(msg.effort_applied)
+        self.plant_status = msg
         self.effort_applied_max = max(self.effort_applied_max, float(msg.effort_applied_max))
-        self.position = [float(v) for v in msg.position]
-        self.sample_stamp = _sec(msg.header.stamp)
-        self.plant_samples = msg.samples
-        self.commands_refused = msg.commands_refused
         s = self.safety
         latched = s.joint_state(now, _sec(msg.header.stamp), msg.position, (),
                                 [msg.effort_applied])
@@ -359,12 +355,16 @@ class SupervisorNode(Node):
         self._conditions = s.active_conditions(now)
         m.active_conditions = self._conditions
         m.joint_state_age, m.controller_state_age = s.ages(now)
-        m.effort_applied = self.effort_applied
+        p = self.plant_status
+        if p is not None:
+            m.effort_applied = float(p.effort_applied)
+            m.position = [float(v) for v in p.position]
+            m.sample_stamp = _sec(p.header.stamp)
+            m.samples = p.samples
+        else:
+            m.position, m.sample_stamp = [math.nan, math.nan], math.nan
         m.effort_applied_max = self.effort_applied_max
         self.effort_applied_max = 0.0
-        m.position = self.position
-        m.sample_stamp = self.sample_stamp
-        m.samples = self.plant_samples
         m.mode_id, m.mode, m.mode_since = self.mode
         m.setpoint_index = self.cycler.index
         m.x_setpoint = [float(v) for v in self.x_setpoint]
@@ -378,17 +378,19 @@ class SupervisorNode(Node):
         if s.fault:
             st.level, st.message = DiagnosticStatus.ERROR, f'fault: {s.fault_reason}'
         elif not self.enabled:
-            st.level, st.message = DiagnosticStatus.WARN, self._disable_reason(now)
+            st.level, st.message = DiagnosticStatus.WARN, self._disable_reason()
         else:
             st.level, st.message = DiagnosticStatus.OK, 'armed, torque enabled'
         js, cs = s.ages(now)
+        p = self.plant_status
         kv = {
             'armed': str(s.armed), 'fault': str(s.fault), 'fault_reason': s.fault_reason,
             'active_conditions': ','.join(getattr(self, '_conditions', [])),
             'joint_state_age': f'{js:.4f}', 'controller_state_age': f'{cs:.4f}',
-            'effort_applied': f'{self.effort_applied:.4f}',
+            'effort_applied': f'{p.effort_applied if p else 0.0:.4f}',
             'effort_limit': f'{s.config.effort_limit:.4f}', 'torque_enabled': str(self.enabled),
-            'plant_samples': str(self.plant_samples), 'commands_refused': str(self.commands_refused),
+            'plant_samples': str(p.samples if p else 0),
+            'commands_refused': str(p.commands_refused if p else 0),
             'enables_sent': str(self.enables_sent), 'arm_id': str(self.arm_id),
             'faults_total': str(s.faults_total),
             'setpoint_index': str(self.cycler.index),
