@@ -66,6 +66,7 @@ class GraphProbe:
         self.enable_pub = self.node.create_publisher(TorqueEnable, 'supervisor/enable', qos.ENABLE)
         self.fake = None        # effort of the fake controller (None = silent)
         self.fake_state = True  # the fake controller also publishes controller/state
+        self.fake_lag = 0.0     # s: its commands answer a sample this much older than the newest
         self._enable = None     # TorqueEnable fields of the heartbeat (None = silent)
         self._enables_sent = 0
         self.node.create_timer(0.005, self._fake_tick)
@@ -100,7 +101,7 @@ class GraphProbe:
             return
         m = self.EffortCommand()
         if self.js:
-            s = self.js[-1][0]
+            s = self.js[-1][0] - self.fake_lag
             m.header.stamp.sec, m.header.stamp.nanosec = int(s), int((s % 1) * 1e9)
         m.effort = float(self.fake)
         self.eff_pub.publish(m)

@@ -92,6 +92,27 @@ def test_a_command_without_the_supervisors_enable_moves_nothing(graph, tnode):
     assert t0 - t_quiet <= 0.1 + p.sample_period + 0.005, t0 - t_quiet
 
 
+def test_a_late_command_is_refused_and_counted_and_the_next_on_time_one_acts(graph, tnode):
+    # late answers (what a burst of samples gives for all but the newest) zero the torque
+    # and are counted in plant/status, but latch nothing: no re-arming is needed
+    start(graph, 'sim', {'plant': 'block1996_energy'})
+    wait_samples(tnode, graph)
+    tnode.enable(effort_limit=5.0)
+    tnode.fake_state, tnode.fake = False, 0.5
+    assert tnode.spin(10.0, until=lambda: tnode.js[-1][4][0] == pytest.approx(0.5))
+    tnode.fake_lag = 0.1                       # older than max_command_age (0.05 s)
+    t = time.time()
+    assert tnode.spin(10.0, until=lambda: sum(1 for _, r, *_ in tnode.js if r > t) >= 40
+                      and tnode.plant_status and tnode.plant_status[-1].commands_late > 10)
+    later = [e[0] for _, r, _, _, e in tnode.js if r > t + 0.05]
+    assert later and all(u == 0.0 for u in later), later
+    st = tnode.plant_status[-1]
+    assert st.fault == '' and st.torque_enabled and st.commands_refused == 0, st
+    tnode.fake_lag = 0.0
+    assert tnode.spin(10.0, until=lambda: tnode.js[-1][4][0] == pytest.approx(0.5))
+    assert tnode.plant_status[-1].fault == ''
+
+
 def test_sim_reset_and_nan_service(graph, tnode):
     from pendubot_msgs.srv import ResetState
     start(graph, 'sim')

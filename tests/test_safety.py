@@ -45,8 +45,8 @@ def test_no_enable_before_inputs_or_when_disarmed():
 @pytest.mark.parametrize('fault', [
     'nonfinite_command: nan',
     'effort_limit: |5.01| N*m > 5',
-    'stale_command: unstamped',
-    'stale_command: answers a sample 0.060 s old',
+    'bad_command_stamp: unstamped',
+    'bad_command_stamp: stamped 0.060 s ahead',
     'nonfinite_joint_states: position [nan, 0.0]',
     'out_of_bounds: |q1 - q1_setpoint| = 1.500 rad > 1',
 ])
@@ -67,8 +67,8 @@ def test_plant_fault_latches_its_reason_with_detail_while_armed(fault):
 
 def test_plant_fault_without_detail_latches_the_bare_reason():
     s = healthy()
-    assert s.plant_fault(0.001, S.STALE_COMMAND)
-    assert s.fault_reason == S.STALE_COMMAND
+    assert s.plant_fault(0.001, S.BAD_COMMAND_STAMP)
+    assert s.fault_reason == S.BAD_COMMAND_STAMP
 
 
 def test_plant_fault_does_not_latch_while_disarmed():

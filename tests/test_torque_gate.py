@@ -73,12 +73,11 @@ def test_a_disable_zeroes_at_once_and_drops_the_command_in_force():
     (math.inf, T0, G.NONFINITE_COMMAND, 'inf'),
     (5.01, T0, G.EFFORT_LIMIT, '|5.01| N*m > 5'),
     (-6.0, T0, G.EFFORT_LIMIT, '|-6| N*m > 5'),
-    (1.0, None, G.STALE_COMMAND, 'unstamped'),
-    (1.0, 0.0, G.STALE_COMMAND, 'unstamped'),
-    (1.0, -1.0, G.STALE_COMMAND, 'unstamped'),
-    (1.0, math.nan, G.STALE_COMMAND, 'unstamped'),
-    (1.0, T0 - 0.051, G.STALE_COMMAND, 's old'),    # answers a sample older than max_command_age
-    (1.0, T0 + 0.051, G.STALE_COMMAND, 's ahead'),  # stamped ahead of the plant's newest sample
+    (1.0, None, G.BAD_COMMAND_STAMP, 'unstamped'),
+    (1.0, 0.0, G.BAD_COMMAND_STAMP, 'unstamped'),
+    (1.0, -1.0, G.BAD_COMMAND_STAMP, 'unstamped'),
+    (1.0, math.nan, G.BAD_COMMAND_STAMP, 'unstamped'),
+    (1.0, T0 + 0.051, G.BAD_COMMAND_STAMP, 's ahead'),  # answers a sample not yet taken
 ])
 def test_a_bad_command_zeroes_at_once_and_latches_until_a_later_arming(effort, stamp, reason, says):
     g = open_gate()
@@ -91,6 +90,23 @@ def test_a_bad_command_zeroes_at_once_and_latches_until_a_later_arming(effort, s
     assert g.command(0.005, 1.0, T0) == G.DISABLED and g.effort(0.006) == 0.0
     g.enable(0.007, grant(arm_id=2))
     assert not g.fault and g.command(0.008, 1.0, T0) is None and g.effort(0.009) == 1.0
+
+
+def test_a_late_command_is_refused_and_counted_without_a_latch():
+    # a burst: the plant has taken samples up to T0 + 0.2 before the controller's answers
+    # to the earlier ones arrive; those answers are late, the answer to the newest is good
+    g = open_gate()
+    assert g.command(0.001, 1.0, T0) is None and g.effort(0.002) == 1.0
+    g.sample(0.003, T0 + 0.2, [0.0, 0.0])
+    for k in range(5):
+        assert g.command(0.004 + 1e-4 * k, 2.0, T0 + 0.01 * k) == G.STALE_COMMAND
+        assert g.effort(0.004 + 1e-4 * k) == 0.0   # the late answer zeroes what was in force
+    assert not g.fault and g.open_at(0.005)
+    assert g.refused[G.STALE_COMMAND] == 5
+    assert g.command(0.006, 3.0, T0 + 0.2) is None and g.effort(0.006) == 3.0
+    # younger than max_command_age is on time
+    g.sample(0.007, T0 + 0.24, [0.0, 0.0])
+    assert g.command(0.007, 1.5, T0 + 0.2) is None
 
 
 @pytest.mark.parametrize('ahead', [0.005, 0.04])

@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Callable, Sequence
 
-from pendubot_model.torque_gate import GATE_FAULTS, DISABLED, Enable, TorqueGate
+from pendubot_model.torque_gate import GATE_FAULTS, STALE_COMMAND, Enable, TorqueGate
 from pendubot_msgs.msg import PlantStatus, TorqueEnable
 
 from . import qos
@@ -81,7 +81,8 @@ class PlantIO:
         m.fault = g.fault
         m.arm_id = max(0, g.fault_arm_id if g.fault else (g.grant.arm_id if g.grant else 0))
         m.samples = self.samples
-        m.commands_refused = sum(v for k, v in g.refused.items() if k != DISABLED)
+        m.commands_refused = sum(g.refused[k] for k in GATE_FAULTS)
+        m.commands_late = g.refused[STALE_COMMAND]
         self._fault = g.fault
         self.pub.publish(m)
 

@@ -108,6 +108,17 @@ def set_fifo(priority: int, pid: int = 0) -> Optional[str]:
     return None
 
 
+def freeze_startup_objects() -> None:
+    """Collect once, then move every object alive now (modules, the node, the model) to
+    the garbage collector's permanent generation: a later full collection, which holds the
+    GIL and so pauses every thread of the process, then traverses only what the loop has
+    allocated since, not the tens of thousands of start-up objects. Call when start-up is
+    done, before the loop runs."""
+    import gc
+    gc.collect()
+    gc.freeze()
+
+
 def apply_to_node(node) -> bool:
     """Declare ``thread_priority`` on the node (integer 0-99, read-only; a value from the
     params file or ``-p`` is picked up) and apply it to this process; log the outcome.

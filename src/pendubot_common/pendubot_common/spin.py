@@ -96,8 +96,9 @@ def run_node(factory: Callable, args=None, name: str = None, executor: str = Non
         except (ValueError, FileNotFoundError, KeyError) as exc:
             print(f'{name or "node"}: {exc}', file=sys.stderr)
             return 2
-        from .realtime import apply_to_node, to_normal
+        from .realtime import apply_to_node, freeze_startup_objects, to_normal
         realtime = apply_to_node(node)  # thread_priority: SCHED_FIFO when set and permitted
+        freeze_startup_objects()
         ex = make_executor(executor)
         ex.add_node(node)
         never = rclpy.task.Future()

@@ -20,7 +20,7 @@ It latches a fault (no enable until re-armed) when
 - ``nonfinite_joint_states``  NaN/inf (or no) position, NaN/inf velocity, effort or stamp
 - ``clock_backwards``         the caller's clock went backwards (ages on it mean nothing)
 - any fault the plant reports (``plant_fault``): the gate's ``nonfinite_command``,
-  ``effort_limit``, ``stale_command``, ``nonfinite_joint_states``, ``out_of_bounds``
+  ``effort_limit``, ``bad_command_stamp``, ``nonfinite_joint_states``, ``out_of_bounds``
 
 Before the first joint sample / controller/state (``waiting_joint_states``,
 ``waiting_controller_state``) and while disarmed (``not_armed``) the enable is withheld but no
@@ -40,7 +40,7 @@ from typing import List, Optional, Sequence, Tuple
 from pendubot_model import wrap
 # the faults the plant's torque gate latches itself (and reports): one name each
 from pendubot_model.torque_gate import (EFFORT_LIMIT, NONFINITE_COMMAND,
-                                        NONFINITE_JOINT_STATES, OUT_OF_BOUNDS, STALE_COMMAND)
+                                        NONFINITE_JOINT_STATES, OUT_OF_BOUNDS, BAD_COMMAND_STAMP)
 
 MODE_BALANCE = 2  # pendubot_msgs/ControllerState.MODE_BALANCE
 
@@ -54,7 +54,7 @@ NOT_ARMED = 'not_armed'
 FAULT_LATCHED = 'fault_latched'
 
 FAULTS = (OUT_OF_BOUNDS, STALE_JOINT_STATES, STALE_CONTROLLER_STATE, NONFINITE_JOINT_STATES,
-          NONFINITE_COMMAND, EFFORT_LIMIT, STALE_COMMAND, CLOCK_BACKWARDS)
+          NONFINITE_COMMAND, EFFORT_LIMIT, BAD_COMMAND_STAMP, CLOCK_BACKWARDS)
 
 
 def _finite_in(lo: float, hi: float, lo_closed: bool = False, hi_closed: bool = False):

@@ -391,6 +391,7 @@ class SupervisorNode(Node):
             'effort_limit': f'{s.config.effort_limit:.4f}', 'torque_enabled': str(self.enabled),
             'plant_samples': str(p.samples if p else 0),
             'commands_refused': str(p.commands_refused if p else 0),
+            'commands_late': str(p.commands_late if p else 0),
             'enables_sent': str(self.enables_sent), 'arm_id': str(self.arm_id),
             'faults_total': str(s.faults_total),
             'setpoint_index': str(self.cycler.index),

@@ -17,11 +17,19 @@ reports the fault (``plant/status``) and the supervisor latches it too:
 
 - ``nonfinite_command``       a non-finite effort
 - ``effort_limit``            |effort| above the enable's effort_limit (N*m)
-- ``stale_command``           unstamped, or answering a sample older than the plant's newest
-                              by more than max_command_age (or stamped that far ahead of it)
+- ``bad_command_stamp``       unstamped, or stamped more than max_command_age after the
+                              plant's newest sample (a command cannot answer a sample not
+                              yet taken: a clock or wiring error)
 - ``nonfinite_joint_states``  a sample with a non-finite position
 - ``out_of_bounds``           while the enable says balance: |wrap(q1 - q1_setpoint)| above
                               max_balance_error
+
+A command answering a sample older than the plant's newest by more than max_command_age
+(``stale_command``) is refused and counted, and zeroes the command in force, but latches
+nothing: a late answer is what a burst of samples (a USB transfer, a plant catching up after
+a stall) produces for every sample but the newest, and the controller's answer to the
+newest is good. A controller that stays late applies zero (every command refused, then the
+command timeout), and in balance the bounds check latches as the arm leaves them.
 
 Times are seconds on the caller's receive clock (the sim's sim time, the driver's monotonic
 clock); stamps are seconds on the plant's sample-stamp clock. Efforts are N*m.
@@ -36,12 +44,14 @@ from .equilibria import wrap
 
 NONFINITE_COMMAND = 'nonfinite_command'
 EFFORT_LIMIT = 'effort_limit'
-STALE_COMMAND = 'stale_command'
+BAD_COMMAND_STAMP = 'bad_command_stamp'
 NONFINITE_JOINT_STATES = 'nonfinite_joint_states'
 OUT_OF_BOUNDS = 'out_of_bounds'
-GATE_FAULTS = (NONFINITE_COMMAND, EFFORT_LIMIT, STALE_COMMAND, NONFINITE_JOINT_STATES,
+GATE_FAULTS = (NONFINITE_COMMAND, EFFORT_LIMIT, BAD_COMMAND_STAMP, NONFINITE_JOINT_STATES,
                OUT_OF_BOUNDS)
-DISABLED = 'disabled'   # a command while not enabled: refused, not a fault
+# refused, not faults
+STALE_COMMAND = 'stale_command'   # answers a sample older than max_command_age
+DISABLED = 'disabled'             # a command while not enabled
 
 DEFAULT_MAX_COMMAND_AGE = 0.05  # s: the supervisor's stale_timeout, until an enable says
 
@@ -89,7 +99,7 @@ class TorqueGate:
     cmd_time: Optional[float] = None     # receive time of the command in force
     sample_stamp: Optional[float] = None  # the plant's newest sample
     refused: Dict[str, int] = field(default_factory=lambda: {
-        r: 0 for r in GATE_FAULTS + (DISABLED,)})
+        r: 0 for r in GATE_FAULTS + (STALE_COMMAND, DISABLED)})
     timeouts: int = 0
     lapses: int = 0                      # enables that ran out with no renewal
     _was_applying: bool = False
@@ -132,8 +142,9 @@ class TorqueGate:
         """A command received at t answering the sample stamped ``stamp``: ``effort`` from
         t on, then each of ``effort_next`` ``period`` s after the one before (the inputs the
         controller planned for the rest of the sample period). Returns None if accepted,
-        else the refusal: DISABLED while closed, or the fault it latched; the command in
-        force is zeroed either way. Every value is checked."""
+        else the refusal: DISABLED while closed, STALE_COMMAND for a late answer, or the
+        fault it latched; the command in force is zeroed in each case. Every value is
+        checked."""
         if not self.open_at(t):
             self.refused[DISABLED] += 1
             self.clear_command()
@@ -149,12 +160,15 @@ class TorqueGate:
             return self._latch(EFFORT_LIMIT, f'|{peak:.4g}| N*m > {limit:.4g}')
         if stamp is None or not math.isfinite(stamp) or (stamp <= 0 and stamp != self.sample_stamp):
             # (a stamp of 0 is "unset" in ROS, but also the first sample of sim time)
-            return self._latch(STALE_COMMAND, 'unstamped')
+            return self._latch(BAD_COMMAND_STAMP, 'unstamped')
         if self.sample_stamp is not None:
-            if self.sample_stamp - stamp > age:
-                return self._latch(STALE_COMMAND, f'answers a sample {self.sample_stamp - stamp:.3f} s old')
             if stamp - self.sample_stamp > age:
-                return self._latch(STALE_COMMAND, f'stamped {stamp - self.sample_stamp:.3f} s ahead')
+                return self._latch(BAD_COMMAND_STAMP,
+                                   f'stamped {stamp - self.sample_stamp:.3f} s ahead')
+            if self.sample_stamp - stamp > age:
+                self.refused[STALE_COMMAND] += 1
+                self.clear_command()
+                return STALE_COMMAND
         self.effort_in_force = values
         self.period = float(period) if effort_next else 0.0
         self.cmd_time = t

@@ -343,6 +343,8 @@ def main(args=None) -> int:
     cpr = a.cpr or plant.counts_per_rev
     dev = Device(plant, kt, ka, cpr, a.joint_sign, a.initial_state)
     rng = random.Random(a.seed)
+    from pendubot_common.realtime import freeze_startup_objects
+    freeze_startup_objects()
     corrupt = Corrupter(a.corrupt, rng)
     port = Port(a.link)
     port.open()
