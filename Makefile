@@ -5,7 +5,7 @@ PY      := .venv/bin/python
 PENDUBOT := .venv/bin/pendubot
 PYTEST_ARGS ?=
 
-.PHONY: setup demo test test-fast firmware bench clean
+.PHONY: setup demo test test-fast lint firmware bench clean
 
 setup:
 	@bash tools/setup.sh
@@ -15,6 +15,13 @@ demo: setup
 
 test: setup
 	$(PY) -m pytest tests $(PYTEST_ARGS)
+
+# the tests that start no process (no ROS graph, no pty device, no compiler)
+test-fast: setup
+	$(PY) -m pytest tests -m "not process" $(PYTEST_ARGS)
+
+lint: setup
+	.venv/bin/ruff check src tests tools
 
 firmware:
 	$(MAKE) -C firmware host-test avr

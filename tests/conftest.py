@@ -9,6 +9,22 @@ import random
 
 import pytest
 
+PROCESS_MARK = 'process'
+
+
+def pytest_configure(config):
+    config.addinivalue_line(
+        'markers', f'{PROCESS_MARK}: starts processes (nodes, a ROS graph, a pty device, a '
+        'compiler); `make test-fast` runs the others')
+
+
+def pytest_collection_modifyitems(config, items):
+    """A test that takes ``ros_env`` starts a ROS graph: it is a process test, as is one
+    whose module or function says so with ``pytest.mark.process``."""
+    for item in items:
+        if 'ros_env' in item.fixturenames:
+            item.add_marker(PROCESS_MARK)
+
 
 @pytest.fixture
 def ros_env(monkeypatch):

@@ -18,6 +18,9 @@
   <exec_depend>rcl_interfaces</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <!-- python-control (design.py); Debian/Ubuntu python3-control, or pip install control -->
+  <exec_depend>python3-control</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 
