@@ -24,7 +24,7 @@ def test_lumped_and_friction_perturbations():
     assert f.fv == pytest.approx((2 * v1, 2 * v2)) and f.fc == pytest.approx((2 * c1, 2 * c2))
     # 'x1' is Block's assumed friction carried by the gravity torques: the shoulder's Coulomb
     # friction is the same 1.9 % of the torque that holds the arm out on every rig (scaled
-    # by u_max it was 39 % on quanser_mck, whose actuator is 39 x its gravity torque)
+    # by u_max it would be 39 % on quanser_mck, whose actuator is 39 x its gravity torque)
     share = []
     for rig in ("block1996_energy", "kourtikakis2014", "quanser_mck"):
         pl = load_plant(rig)
@@ -159,7 +159,7 @@ def test_settled_waits_while_the_error_grows():
 
 
 def test_part5_targets_count_every_seed_rig_point_and_name_the_misses():
-    # issue 6 part 5 as the bench prints it: a point is met only at success fraction 1, the
+    # the target groups as the bench prints them: a point is met only at success fraction 1, the
     # physical rig and other criteria do not count, and a group with no point run is left out
     results = []
     for rig in rb.SEED_RIGS + rb.PHYSICAL_RIGS:

@@ -355,7 +355,7 @@ def test_top_swingup_timing_sweep(rig, trigger):
         r = sim.run(p, c, x0=(o1, o2, 0.0, 0.0), T=6.0, phase=phase, meas_delay=md,
                     input_delay=idl, jitter=0.001, drop=0.01, seed=k)
         # velocities within the robustness bench's 1 rad/s: the balance's quantisation
-        # chatter alone reaches 0.42-0.52 rad/s in dq2 on these rigs (0.5 was on it)
+        # chatter alone reaches 0.42-0.52 rad/s in dq2 on these rigs (a 0.5 bound would time it)
         ts = sim.settled_time(r, c.setpoint[0], tol_dq=1.0)
         ok.append(ts is not None and ts < 5.0 and r["mode"][-1] == "balance")
     assert all(ok), ok
@@ -393,9 +393,9 @@ def test_applied_input_keeps_the_estimate_when_commands_are_held_back(rig):
 
 
 def test_catch_rollout_refuses_an_edge_state_that_falls():
-    """quanser_mck was caught in the graph at e ~ (0.02, 0.85, -0.23, -7.3), inside the lqr
-    region at catch_level 3, and fell every time; balance from there falls in the pure sim
-    too. The rollout check (SwitchLogic.holds) refuses it and accepts a state near upright."""
+    """An edge state of the lqr region, e ~ (0.02, 0.85, -0.23, -7.3) on quanser_mck (seen
+    caught in the graph), falls from there, in the graph and in the pure sim. The rollout
+    check (SwitchLogic.holds) refuses it and accepts a state near upright."""
     from pendubot_control.balance import error, law
 
     p = load_plant("quanser_mck")

@@ -34,8 +34,8 @@ def test_graph_adapts_to_a_rig_that_is_not_its_parameter_file(ros_env, tmp_path)
     # the sim runs kourtikakis2014 with theta3 25 % low, the controller the parameter file:
     # the nominal balance cannot hold it (pure: tests/test_model_adaptation.py); the
     # controller re-identifies theta during the swing-up and balances. Samples at 500 Hz:
-    # the rig's 1250 Hz graph is CPU-bound on 2 cores (pure: the nominal design fails at
-    # 500 Hz too, 0 of 4 runs; adapted 4 of 4)
+    # the rig's 1250 Hz graph is CPU-bound on 2 cores (pure: at 500 Hz too the nominal design
+    # fails and the adapted one balances)
     import re
     from pendubot_model import config_dir
     text = (config_dir() / 'plants' / 'kourtikakis2014.yaml').read_text()

@@ -1,6 +1,6 @@
 """Identification (Block 1996 ch. 4) from pure-sim excitation runs of known plants.
 
-Recovered-parameter tolerances (issue 5): 2 % without friction and without quantisation;
+Recovered-parameter tolerances: 2 % without friction and without quantisation;
 5 % on theta and 20 % on the friction coefficients with friction AND 4096-count encoder
 quantisation. The runs are made by identification.simulate_excitation (what a bag of the sim
 graph in excitation mode holds: samples at 5 ms, ZOH input, RK4 at 1 ms).

@@ -1,5 +1,5 @@
-"""A run recorded from the real node graph identifies the plant it came from (issue 5's
-"must show"): `pendubot up` in the excitation mode with a bag, then `pendubot identify`."""
+"""A run recorded from the real node graph identifies the plant it came from:
+`pendubot up` in the excitation mode with a bag, then `pendubot identify`."""
 import json
 import subprocess
 import sys

@@ -71,7 +71,7 @@ def test_energy_fit_leaves_out_the_windows_of_a_whirl_the_filter_cannot_follow(m
     at 0.4 s on the parameter file's model fails and link 2 whirls at ~110 rad/s, where the
     cubic Savitzky-Golay filter misses the positions by up to 0.13 rad. The windows ending
     there bias the fit of the first 2 s (theta1 -9 %, theta3 -5 %); without them it is
-    within 1 %. (With catch_level 3 the same run's fit was theta1 +33 % against 1 %.)"""
+    within 1 %."""
     records = []
     fit = ModelAdapter.fit
 
@@ -95,9 +95,9 @@ def test_energy_fit_leaves_out_the_windows_of_a_whirl_the_filter_cannot_follow(m
 
 
 def test_after_an_adopted_fit_the_next_is_due_one_period_on():
-    """Fits that change nothing back off (1, 2, 4 periods); the fit at 4 s was scheduled for
-    8 s, and once it is adopted the next comes at 5 s (kourtikakis2014 theta3 +25 %: the
-    4 s fit a rough one, the good one too late at 8 s)."""
+    """Fits that change nothing back off (1, 2, 4 periods), so after the fit at 4 s the next
+    is due at 8 s; once that fit is adopted the next comes at 5 s instead, so a rough fit is
+    soon replaced (kourtikakis2014 theta3 +25 %: a good fit at 8 s comes too late)."""
     ad = ModelAdapter(load_plant("block1996_energy"), after=1.0, period=1.0)
     n = [0]
 
@@ -223,9 +223,9 @@ def test_a_nominal_rig_with_the_graphs_transport_jitter_adopts_nothing(jitter):
 def test_a_significant_fit_that_predicts_the_motion_worse_is_not_adopted():
     # the record (stamp, q, effort) of a fit the controller node made in a ROS graph run
     # (sim, controller, supervisor as processes) on the NOMINAL block1996_energy rig, dumped
-    # from the node: with the jackknife alone its theta4 +5 % at a 1 % standard error was a
-    # significant change beyond model_adapt_threshold (and theta2 / theta5 came out -18 /
-    # -14 %), so the controller adopted it; the parameter file predicts the motion better
+    # from the node: by the jackknife alone its theta4 +5 % at a 1 % standard error is a
+    # significant change beyond model_adapt_threshold (with theta2 / theta5 at -18 / -14 %);
+    # the parameter file predicts the motion better
     d = np.load(Path(__file__).parent / "data" / "graph_fit_record.npz")
     p = load_plant("block1996_energy")
     ad = ModelAdapter(p)
@@ -316,11 +316,9 @@ def _wins(rig, criterion, level, runs, **cfg):
 @pytest.mark.parametrize("rig,criterion,level,runs,at_least,at_most", [
     ("kourtikakis2014", "theta1", -0.25, 4, 3, 1),   # all / none: the balance fails at the top
     ("kourtikakis2014", "theta3", -0.25, 4, 3, 1),   # all / none
-    # an inertia matrix 3 % from singular: ~60 % / none (with the whirl kept in the fit:
-    # 4 of 6 runs)
+    # an inertia matrix 3 % from singular: ~60 % / none
     ("kourtikakis2014", "theta3", 0.25, 10, 3, 1),
-    # all / ~40 % (theta3 +25 %, here until the held stall boost, is now won without the
-    # adaptation too)
+    # all / ~40 %
     ("quanser_mck", "theta3", -0.25, 10, 8, 7),
 ])
 def test_robustness_points_the_adaptation_wins(rig, criterion, level, runs, at_least, at_most):

@@ -158,8 +158,7 @@ def test_adaptation_finds_the_energy_a_mismatched_model_misses():
     # theta5 +25 %: the model's upright energy is below the plant's, so at E = the target
     # link 2's apexes stop short of upright; those apexes raise the target (by 0.21 of
     # 10.4 J in 2 s) and the arm is caught at 2.4 s, never without. (theta5 -25 %, link 2
-    # passing too fast, was the case here at energy_kp 60, with which block's rig swings up
-    # in 1.3 s instead of 0.5 s; the rig's 80 catches it without the adaptation.)
+    # passing too fast, the rig's energy_kp 80 catches without the adaptation.)
     assert _run("block1996_energy", "theta5", 0.25)
     assert not _run("block1996_energy", "theta5", 0.25, energy_adapt=0.0)
 
@@ -168,9 +167,9 @@ def test_adaptation_finds_the_energy_a_mismatched_model_misses():
                                      (3, (0.0019, 0.025))])
 def test_held_at_the_top_the_pump_regulates_link_2s_energy(seed, x0):
     # Block's rig with theta2 25 % low, the controller designed on that very plant: with the
-    # pump on the total energy link 2 passed upright at ~5 rad/s, pass after pass (E at its
-    # target, link 1's wobble and the coupling term in it), and these starts never caught
-    # in 10 s (2 of 8 did); on link 2's own energy they are caught
+    # pump on the total energy link 2 passes upright at ~5 rad/s, pass after pass (E at its
+    # target, link 1's wobble and the coupling term in it), and these starts are not caught
+    # in 10 s; on link 2's own energy they are
     from pendubot_bringup.bench import perturb
     from pendubot_control import sim
     from pendubot_control.parameters import ControllerConfig
