@@ -333,7 +333,7 @@ def test_link2_pump_repumps_with_link1_held():
 
 
 # timer phase (fraction of the slower of controller / sample period), meas_delay,
-# input_delay, start offsets (q1, q2): 8 of the 36-case sweep of docs/controller.md
+# input_delay, start offsets (q1, q2): 8 cases of the kind `pendubot bench timing` draws
 TIMING_CASES = [(0.512, 0.001, 0.001, 0.019, -0.014), (0.949, 0.002, 0.001, 0.006, -0.003),
                 (0.828, 0.003, 0.001, 0.008, 0.002), (0.028, 0.001, 0.002, 0.015, 0.002),
                 (0.33, 0.002, 0.002, 0.016, -0.008), (0.453, 0.003, 0.002, 0.003, -0.004),
@@ -345,7 +345,8 @@ TIMING_CASES = [(0.512, 0.001, 0.001, 0.019, -0.014), (0.949, 0.002, 0.001, 0.00
 def test_top_swingup_timing_sweep(rig, trigger):
     """The graph's run-to-run difference is timing (timer phase vs the sample stream,
     1-3 ms transport each way, scheduling jitter, lost samples) plus the start: settled
-    within 5 s in every case (docs/controller.md has the 432-run Monte Carlo this samples)."""
+    within 5 s in every case (`pendubot bench timing` is the Monte Carlo this samples,
+    docs/benchmarks.md)."""
     p = load_plant(rig)
     ok = []
     for k, (ph, md, idl, o1, o2) in enumerate(TIMING_CASES):
