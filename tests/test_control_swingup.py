@@ -333,7 +333,7 @@ def test_link2_pump_repumps_with_link1_held():
 
 
 # timer phase (fraction of the slower of controller / sample period), meas_delay,
-# input_delay, start offsets (q1, q2): 8 of the 36-case sweep of docs/controller.md
+# input_delay, start offsets (q1, q2): 8 cases of the kind `pendubot bench timing` draws
 TIMING_CASES = [(0.512, 0.001, 0.001, 0.019, -0.014), (0.949, 0.002, 0.001, 0.006, -0.003),
                 (0.828, 0.003, 0.001, 0.008, 0.002), (0.028, 0.001, 0.002, 0.015, 0.002),
                 (0.33, 0.002, 0.002, 0.016, -0.008), (0.453, 0.003, 0.002, 0.003, -0.004),
@@ -345,7 +345,8 @@ TIMING_CASES = [(0.512, 0.001, 0.001, 0.019, -0.014), (0.949, 0.002, 0.001, 0.00
 def test_top_swingup_timing_sweep(rig, trigger):
     """The graph's run-to-run difference is timing (timer phase vs the sample stream,
     1-3 ms transport each way, scheduling jitter, lost samples) plus the start: settled
-    within 5 s in every case (docs/controller.md has the 432-run Monte Carlo this samples)."""
+    within 5 s in every case (`pendubot bench timing` is the Monte Carlo this samples,
+    docs/benchmarks.md)."""
     p = load_plant(rig)
     ok = []
     for k, (ph, md, idl, o1, o2) in enumerate(TIMING_CASES):
@@ -355,7 +356,7 @@ def test_top_swingup_timing_sweep(rig, trigger):
         r = sim.run(p, c, x0=(o1, o2, 0.0, 0.0), T=6.0, phase=phase, meas_delay=md,
                     input_delay=idl, jitter=0.001, drop=0.01, seed=k)
         # velocities within the robustness bench's 1 rad/s: the balance's quantisation
-        # chatter alone reaches 0.42-0.52 rad/s in dq2 on these rigs (0.5 was on it)
+        # chatter alone reaches 0.42-0.52 rad/s in dq2 on these rigs (a 0.5 bound would time it)
         ts = sim.settled_time(r, c.setpoint[0], tol_dq=1.0)
         ok.append(ts is not None and ts < 5.0 and r["mode"][-1] == "balance")
     assert all(ok), ok
@@ -393,9 +394,9 @@ def test_applied_input_keeps_the_estimate_when_commands_are_held_back(rig):
 
 
 def test_catch_rollout_refuses_an_edge_state_that_falls():
-    """quanser_mck was caught in the graph at e ~ (0.02, 0.85, -0.23, -7.3), inside the lqr
-    region at catch_level 3, and fell every time; balance from there falls in the pure sim
-    too. The rollout check (SwitchLogic.holds) refuses it and accepts a state near upright."""
+    """An edge state of the lqr region, e ~ (0.02, 0.85, -0.23, -7.3) on quanser_mck (seen
+    caught in the graph), falls from there, in the graph and in the pure sim. The rollout
+    check (SwitchLogic.holds) refuses it and accepts a state near upright."""
     from pendubot_control.balance import error, law
 
     p = load_plant("quanser_mck")
