@@ -88,7 +88,9 @@ def start_virtual(env, link, *extra):
 
 
 def start_driver(env, link, **params):
-    base = dict(port=link, plant='block1996_energy')
+    # the priority config/driver.yaml gives it (normal scheduling where not permitted): at
+    # normal priority a loaded machine makes it miss the device's 50 ms command watchdog
+    base = dict(port=link, plant='block1996_energy', thread_priority=70)
     base.update(params)
     args = []
     for k, v in base.items():

@@ -28,16 +28,25 @@ def test_driver_graph_balances(ros_env, tmp_path):
     except FileNotFoundError as exc:
         pytest.skip(str(exc))
     from pendubot_bringup.up import Monitor
+    from pendubot_msgs.srv import SetMode
 
     g = Graph(env=graph_env(base=ros_env), log_dir=tmp_path / 'logs')
     mon = None
     try:
+        # operated as `pendubot up` operates a rig: the controller starts idle, the
+        # supervisor is armed once the graph is connected (arming again if a process
+        # stalled by the start-up load latched a stale_* fault), then the trial begins
         start_device_graph(g, 'virtual', 'block1996_energy', 'top',
-                           vdev_link=str(tmp_path / 'vdev'))
+                           vdev_link=str(tmp_path / 'vdev'),
+                           controller_params={'start_mode': 'idle'},
+                           supervisor_params={'arm_on_start': False})
         mon = Monitor(name='driver_graph_test')
-        assert mon.spin_for(30.0, until=lambda: mon.stats.samples > 0 or g.dead()), \
-            _logs(g)
-        assert not g.dead(), _logs(g)
+        assert mon.wait_connected(60.0, 1, dead=g.dead), _logs(g)
+        said = []
+        mon.arm(20.0, dead=g.dead, log=said.append)
+        mon.restart_stats()
+        answer = mon.call(SetMode, 'controller/set_mode', SetMode.Request(mode='swingup'))
+        assert answer.success, answer.message
         balanced_for = 0.0
         t_end = time.time() + 40.0
         last = time.time()
@@ -53,7 +62,7 @@ def test_driver_graph_balances(ros_env, tmp_path):
             if balanced_for >= 5.0:
                 break
         s = mon.stats.summary('block1996_energy', 'top')
-        assert balanced_for >= 5.0, f'not balanced at the top for 5 s: {s}\n{_logs(g)}'
+        assert balanced_for >= 5.0, f'not balanced at the top for 5 s: {s} {said}\n{_logs(g)}'
         assert s['swingup_s'] is not None and s['mode'] == 'balance', s
     finally:
         if mon is not None:
