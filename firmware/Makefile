@@ -1,6 +1,8 @@
 # Pendubot I/O firmware (ATmega2560 / Arduino Mega 2560, 16 MHz) and its host tests.
 #
-#   make host-test   gcc: build test/test_protocol.c + src/protocol.c, run on test/vectors.txt
+#   make host-test   gcc: build test/test_protocol.c + src/protocol.c, run on test/vectors.txt;
+#                    build test/test_device.c + src/device.c (the logic, hardware faked), run it
+#   make host-test-san  the same with AddressSanitizer and UBSan
 #   make avr         avr-gcc -mmcu=atmega2560 -Os -> build/pendubot.elf/.hex, print avr-size
 #   make cycles      worst-case cycle count of the sample ISR from avr-objdump (tools/isr_cycles.py)
 #   make flash       avrdude over the Arduino bootloader (PORT=/dev/ttyACM0)
@@ -24,10 +26,10 @@ AVR_CFLAGS := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -std=gnu99 -Wall -Wextra -Werror
 AVR_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections
 PORT    ?= /dev/ttyACM0
 
-AVR_SRC := src/main.c src/protocol.c src/hctl2032.c src/mcp4725.c src/uart.c
+AVR_SRC := src/main.c src/device.c src/protocol.c src/hctl2032.c src/mcp4725.c src/uart.c
 AVR_HDR := $(wildcard src/*.h)
 
-.PHONY: all host-test avr cycles flash clean
+.PHONY: all host-test host-test-san avr cycles flash clean
 all: host-test avr
 
 $(BUILD):
@@ -36,8 +38,16 @@ $(BUILD):
 $(BUILD)/test_protocol: test/test_protocol.c src/protocol.c src/protocol.h | $(BUILD)
 	$(CC) $(HOST_CFLAGS) -Isrc -o $@ test/test_protocol.c src/protocol.c
 
-host-test: $(BUILD)/test_protocol
-	./$(BUILD)/test_protocol test/vectors.txt
+$(BUILD)/test_device: test/test_device.c src/device.c src/protocol.c $(wildcard src/*.h) | $(BUILD)
+	$(CC) $(HOST_CFLAGS) -Isrc -o $@ test/test_device.c src/device.c src/protocol.c
+
+host-test: $(BUILD)/test_protocol $(BUILD)/test_device
+	$(BUILD)/test_protocol test/vectors.txt
+	$(BUILD)/test_device
+
+host-test-san:
+	$(MAKE) host-test BUILD=$(BUILD)/san \
+	  HOST_CFLAGS="$(HOST_CFLAGS) -fsanitize=address,undefined -fno-sanitize-recover=all"
 
 $(BUILD)/pendubot.elf: $(AVR_SRC) $(AVR_HDR) | $(BUILD)
 	$(AVR_CC) $(AVR_CFLAGS) $(AVR_LDFLAGS) -o $@ $(AVR_SRC)

@@ -1,10 +1,11 @@
 #include "mcp4725.h"
 
 #include <avr/interrupt.h>
+#include <util/atomic.h>
 #include <util/twi.h>
 
 volatile uint8_t mcp4725_busy;
-volatile uint8_t mcp4725_errors;
+volatile uint8_t mcp4725_failed;
 volatile uint8_t mcp4725_tx[2];
 static volatile uint8_t idx;
 
@@ -41,7 +42,18 @@ uint8_t mcp4725_write_blocking(uint16_t code)
     ok = 1;
 out:
     TWCR = (1u << TWINT) | (1u << TWSTO) | (1u << TWEN);
+    mcp4725_failed = !ok;
     return ok;
+}
+
+void mcp4725_abort(void)
+{
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+        TWCR = 0;               /* TWEN off ends any transfer and releases SDA/SCL */
+        TWCR = (1u << TWEN);
+        mcp4725_busy = 0;
+        mcp4725_failed = 1;
+    }
 }
 
 ISR(TWI_vect)
@@ -62,7 +74,7 @@ ISR(TWI_vect)
         }
         break;  /* done */
     default:    /* NACK, arbitration lost, bus error */
-        if (mcp4725_errors != 0xFF) mcp4725_errors++;
+        mcp4725_failed = 1;
         break;
     }
     TWCR = (1u << TWINT) | (1u << TWSTO) | (1u << TWEN);  /* STOP, interrupt off */

@@ -61,6 +61,7 @@ extern "C" {
 #define PROTO_FLAG_SATURATED        0x08u
 #define PROTO_FLAG_WDT_RESET        0x10u
 #define PROTO_FLAG_RX_ERROR         0x20u
+#define PROTO_FLAG_DAC_FAULT        0x40u
 
 /* NAK codes */
 #define PROTO_NAK_UNKNOWN_TYPE 1u
@@ -68,6 +69,7 @@ extern "C" {
 #define PROTO_NAK_BAD_VALUE    3u
 #define PROTO_NAK_NOT_ALLOWED  4u
 #define PROTO_NAK_SUPPLY_LOW   5u
+#define PROTO_NAK_DAC_FAULT    6u
 
 /* configuration limits */
 #define PROTO_RATE_MIN_HZ      50u
