@@ -1,6 +1,8 @@
 """The Arduino firmware cross-compiles for the ATmega2560 and fits, and its sample ISR's
 worst-case cycle count fits the 0.8 ms period (seed 001's 1.25 kHz). CI installs gcc-avr
-(tools/ci-deps.sh); where the toolchain is missing these tests say so and skip."""
+(tools/ci-deps.sh); where the toolchain is missing these tests say so and skip. The host
+tests (codec vectors, the device logic with the hardware faked) run clean under ASan and
+UBSan."""
 import re
 import shutil
 import subprocess
@@ -9,7 +11,7 @@ from pathlib import Path
 import pytest
 
 FIRMWARE = Path(__file__).resolve().parents[1] / 'firmware'
-pytestmark = pytest.mark.skipif(shutil.which('avr-gcc') is None, reason='avr-gcc not installed')
+needs_avr = pytest.mark.skipif(shutil.which('avr-gcc') is None, reason='avr-gcc not installed')
 
 
 def make(tmp_path, target):
@@ -20,6 +22,7 @@ def make(tmp_path, target):
     return out.stdout
 
 
+@needs_avr
 def test_firmware_cross_compiles_and_fits(tmp_path):
     text = make(tmp_path, 'avr')
     m = re.search(r'flash (\d+) B .* RAM (\d+) B', text)
@@ -29,8 +32,15 @@ def test_firmware_cross_compiles_and_fits(tmp_path):
     assert (tmp_path / 'pendubot.hex').stat().st_size > 0
 
 
+@needs_avr
 def test_sample_isr_fits_the_period(tmp_path):
     text = make(tmp_path, 'cycles')
     cycles = [int(c) for c in re.findall(r'(\d+)\s*cycles', text)]
     assert cycles, text
     assert max(cycles) < 0.8e-3 * 16e6 / 4  # under a quarter of the 800 us period at 16 MHz
+
+
+@pytest.mark.skipif(shutil.which('gcc') is None, reason='gcc not installed')
+def test_host_tests_under_sanitisers(tmp_path):
+    text = make(tmp_path, 'host-test-san')
+    assert text.count(' 0 failures') == 2, text

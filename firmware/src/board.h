@@ -78,9 +78,9 @@
 /* RX idle time after which a partial frame is given up (in sample ticks) */
 #define RX_IDLE_FLUSH_TICKS  3u
 
-/* Received bytes parsed per main-loop pass, at most (docs/serial-protocol.md, "Firmware":
- * 32 bytes are 320 us of line time at 1 Mbit/s) */
-#define RX_BYTES_PER_PASS    32u
+/* Received bytes parsed per main-loop pass, at most: ~120 us of parsing garbage, a quarter
+ * of the shortest sample period (docs/serial-protocol.md, "Firmware") */
+#define RX_BYTES_PER_PASS    8u
 
 /* Consecutive ticks whose DAC write failed (not acknowledged, or still on the bus a period
  * later) that latch the DAC fault and drop the amplifier enable */

@@ -292,8 +292,9 @@ void dev_loop_pass(void)
         heartbeat = 0;
         hw_wdt_reset();
     }
-    /* bounded: a flood of input must not keep the loop from sending samples */
-    for (k = 0; k < RX_BYTES_PER_PASS && (c = uart_getc()) >= 0; k++) {
+    /* bounded, and cut short by a waiting snapshot: a flood of input must not keep the
+     * loop from sending samples and petting the watchdog */
+    for (k = 0; k < RX_BYTES_PER_PASS && !snap_ready && (c = uart_getc()) >= 0; k++) {
         last_rx_tick = tick;
         proto_parser_push(&parser, (uint8_t)c);
         poll_frames();

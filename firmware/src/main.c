@@ -46,7 +46,7 @@ uint8_t hw_dac_status(void)
     return mcp4725_failed ? HW_DAC_FAILED : HW_DAC_DONE;
 }
 
-void hw_dac_start(uint16_t code) { mcp4725_start(code); }
+void hw_dac_start(uint16_t code) { (void)mcp4725_start(code); }  /* not busy: see hw.h */
 void hw_dac_abort(void) { mcp4725_abort(); }
 
 void hw_amp_enable(uint8_t on)

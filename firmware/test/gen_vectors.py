@@ -64,6 +64,8 @@ def messages(rng):
     yield P.Ack(P.T_CONFIGURE, 255), 11
     yield P.Nak(P.T_CONFIGURE, 3, P.NAK_BAD_VALUE), 12
     yield P.Nak(0x81, 200, P.NAK_UNKNOWN_TYPE), 13
+    yield P.Nak(P.T_ENABLE, 14, P.NAK_DAC_FAULT), 14
+    yield P.Sample(100, -100, 8000, P.FLAG_SUPPLY_OK | P.FLAG_DAC_FAULT, 9, 0), 15
 
 
 def stream_cases(rng):

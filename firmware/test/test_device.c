@@ -107,10 +107,6 @@ uint8_t uart_write(const uint8_t *data, uint8_t n)
     return 1;
 }
 
-uint8_t uart_rx_available(void) { return 0; }
-uint8_t uart_tx_free(void) { return 255; }
-void uart_init(void) {}
-
 /* ------------------------------------ helpers -------------------------------------- */
 static uint8_t host_seq;
 static int32_t enc_count;
@@ -310,7 +306,10 @@ static uint8_t candidate_byte(void)
     return pat[flood_state++ % 3];
 }
 
-static void flood(uint8_t (*src)(void), const char *what)
+/* The line full of src() bytes for n_ticks periods, the sample interrupt every
+ * line_bytes_per_tick bytes read: 100 is 1 Mbit/s at 1 kHz; fewer stands for bytes that
+ * take longer to parse than a period's worth of them takes to arrive. */
+static void flood(uint8_t (*src)(void), int line_bytes_per_tick, const char *what)
 {
     int k, gaps = 0, samples = 0, sample_ticks_missed = 0;
     long passes_run = 0, max_per_pass = 0;
@@ -319,8 +318,7 @@ static void flood(uint8_t (*src)(void), const char *what)
     reset(1);
     flood_byte = src;
     flood_state = 12345;
-    /* 1 Mbit/s = 100 bytes per 1 ms period: the line full of garbage for n_ticks periods */
-    bytes_per_tick = 100;
+    bytes_per_tick = line_bytes_per_tick;
     flood_left = (long)n_ticks * bytes_per_tick;
     while (flood_left > 0 && passes_run < 100000) {
         long before = rx_read;
@@ -345,8 +343,12 @@ static void flood(uint8_t (*src)(void), const char *what)
     CHECK(sample_ticks_missed == 0, "%s: %d ticks ran within one pass", what, sample_ticks_missed);
 }
 
-static void test_random_flood_keeps_sampling(void) { flood(random_byte, "random bytes"); }
-static void test_candidate_flood_keeps_sampling(void) { flood(candidate_byte, "sync candidates"); }
+static void test_random_flood_keeps_sampling(void) { flood(random_byte, 100, "random bytes"); }
+static void test_candidate_flood_keeps_sampling(void)
+{
+    flood(candidate_byte, 100, "sync candidates");
+    flood(candidate_byte, 3, "sync candidates, slow parse");
+}
 
 static void test_commands_get_through_a_flood(void)
 {
