@@ -249,6 +249,7 @@ FLAG_NAMES = (
     (P.FLAG_ENABLED, "enabled"), (P.FLAG_SUPPLY_OK, "supply_ok"),
     (P.FLAG_WATCHDOG_TRIPPED, "watchdog_tripped"), (P.FLAG_SATURATED, "saturated"),
     (P.FLAG_WDT_RESET, "wdt_reset"), (P.FLAG_RX_ERROR, "rx_error"),
+    (P.FLAG_DAC_FAULT, "dac_fault"),
 )
 
 

@@ -59,6 +59,7 @@ FLAG_WATCHDOG_TRIPPED = 0x04  # command watchdog fired (latched until next ENABL
 FLAG_SATURATED = 0x08         # last COMMAND was clamped to the DAC range
 FLAG_WDT_RESET = 0x10         # last MCU reset was by the AVR hardware watchdog (sticky)
 FLAG_RX_ERROR = 0x20          # device dropped >= 1 bad host frame since the previous SAMPLE
+FLAG_DAC_FAULT = 0x40         # DAC writes failed: amplifier disabled (latched until next ENABLE)
 
 # NAK codes
 NAK_UNKNOWN_TYPE = 1   # type not handled by the device (e.g. a device->host type)
@@ -66,6 +67,7 @@ NAK_BAD_LENGTH = 2     # reserved: length errors are normally caught by the fram
 NAK_BAD_VALUE = 3      # CONFIGURE value out of range
 NAK_NOT_ALLOWED = 4    # CONFIGURE while enabled
 NAK_SUPPLY_LOW = 5     # ENABLE refused: 12 V supply low
+NAK_DAC_FAULT = 6      # ENABLE refused: the DAC's last write failed
 
 # Output scaling (see docs/serial-protocol.md, "Analog output")
 VOUT_LIMIT_MV = 10000         # +-10 V amplifier command
@@ -187,7 +189,7 @@ class Sample(Message):
     t_us: int = 0        # device timestamp, microseconds, wraps at 2**32
     flags: int = 0       # FLAG_*
     cmd_seq: int = 0     # SEQ of the last COMMAND applied
-    out_mv: int = 0      # output actually applied (after clamp/watchdog/disable), mV
+    out_mv: int = 0      # output actually applied (after clamp/watchdog/disable/DAC fault), mV
 
     @property
     def enabled(self) -> bool:
@@ -204,6 +206,10 @@ class Sample(Message):
     @property
     def saturated(self) -> bool:
         return bool(self.flags & FLAG_SATURATED)
+
+    @property
+    def dac_fault(self) -> bool:
+        return bool(self.flags & FLAG_DAC_FAULT)
 
 
 @dataclass(frozen=True)

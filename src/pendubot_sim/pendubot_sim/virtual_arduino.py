@@ -8,7 +8,9 @@ docs/serial-protocol.md exactly as the firmware does: PING/PONG, CONFIGURE only 
 disabled (NAK NOT_ALLOWED / BAD_VALUE), ENABLE (NAK SUPPLY_LOW when the supply sags) and
 DISABLE with ACK, COMMAND applied only while enabled, the command watchdog (no COMMAND for
 watchdog_ms while enabled -> 0 V, enable dropped, WATCHDOG_TRIPPED latched until the next
-ENABLE), the supply monitor (3-sample debounce), RX_ERROR / rx_errors, one SEQ counter for
+ENABLE), the supply monitor (3-sample debounce), the DAC health monitor (3 failed writes in a
+row -> enable dropped, DAC_FAULT latched until the next ENABLE, ENABLE refused with NAK
+DAC_FAULT while the last write failed), RX_ERROR / rx_errors, one SEQ counter for
 everything it sends (samples it could not send still consume a SEQ), idle flush of the
 receiver after 3 sample periods.
 
@@ -26,6 +28,8 @@ Test hooks:
                        the current pose, t_us from 0, defaults, disabled)
   SIGUSR2              toggle supply sag (12 V below the trip threshold)
   --sag-at T --sag-for D   supply sag from T s after start for D s
+  --dac-fail-at T --dac-fail-for D   the DAC acknowledges no write from T s after start
+                       for D s (it keeps the last output it took)
   --unplug-at T        unplug once at T s after start
 """
 from __future__ import annotations
@@ -47,6 +51,8 @@ from pendubot_driver import protocol as P
 SUPPLY_DEBOUNCE = 3
 RX_IDLE_FLUSH_TICKS = 3
 MAX_CATCHUP_S = 0.02
+
+DAC_FAULT_TICKS = 3
 
 
 class Corrupter:
@@ -96,6 +102,7 @@ class Device:
         self.enc_sign = (int(sign[0]), int(sign[1]))
         self.x = tuple(float(v) for v in x0)
         self.supply_sag = False
+        self.dac_fail = False  # injected: the DAC acknowledges no write
         self.power_up()
 
     # -- "MCU reset": everything but the physics ---------------------------------------
@@ -117,6 +124,12 @@ class Device:
         self.last_rx_tick = 0
         self.tick_n = 0
         self.out_mv = 0
+        # the DAC health monitor; the start-up write of 0 V is the first write
+        self.dac_last_ok = not self.dac_fail
+        self.dac_fault = self.dac_fail
+        self.dac_fail_run = DAC_FAULT_TICKS if self.dac_fail else 0
+        self.dac_held = (P.DAC_ZERO_CODE, 0)      # (code, mV) the DAC acknowledged last
+        self.dac_inflight = (P.DAC_ZERO_CODE, 0)  # the write of the last tick
         self.counts_zero = (self._raw_counts(0), self._raw_counts(1))
         self.commands = 0
         self._set_rate()
@@ -177,9 +190,12 @@ class Device:
         if t == P.T_ENABLE:
             if not self.supply_ok:
                 return [self._send(P.Nak(t, seq, P.NAK_SUPPLY_LOW))]
+            if self.dac_fail_run:
+                return [self._send(P.Nak(t, seq, P.NAK_DAC_FAULT))]
             self.cmd_code, self.cmd_mv = P.DAC_ZERO_CODE, 0
             self.saturated = False
             self.wd_tripped = False
+            self.dac_fault = False
             self.ticks_since_cmd = 0
             self.enabled = True
             return [self._send(P.Ack(t, seq))]
@@ -204,8 +220,8 @@ class Device:
 
     # -- sample timer -------------------------------------------------------------------
     def tick(self) -> bytes:
-        """One timer interrupt: latch counts, supply monitor, watchdog, output, physics
-        for one period (ZOH); returns the SAMPLE frame (its SEQ is consumed)."""
+        """One timer interrupt: latch counts, supply monitor, DAC health, watchdog, output,
+        physics for one period (ZOH); returns the SAMPLE frame (its SEQ is consumed)."""
         c1, c2 = self.counts()
         low = self.supply_sag
         if self.supply_ok:
@@ -216,9 +232,16 @@ class Device:
             self.supply_count = self.supply_count + 1 if not low else 0
             if self.supply_count >= SUPPLY_DEBOUNCE:
                 self.supply_ok, self.supply_count = True, 0
+        if self.dac_last_ok:
+            self.dac_held = self.dac_inflight
+            self.dac_fail_run = 0
+        else:
+            self.dac_fail_run = min(self.dac_fail_run + 1, DAC_FAULT_TICKS)
+        if self.dac_fail_run >= DAC_FAULT_TICKS:
+            self.dac_fault = True
         en = self.enabled
         if en:
-            if not self.supply_ok:
+            if not self.supply_ok or self.dac_fault:
                 en = False
             else:
                 self.ticks_since_cmd += 1
@@ -228,11 +251,19 @@ class Device:
             if not en:
                 self.enabled = False
         code = self.cmd_code if en else P.DAC_ZERO_CODE
-        self.out_mv = self.cmd_mv if en else 0
+        mv = self.cmd_mv if en else 0
+        # the firmware learns this write's outcome next tick: it reports it as applied
+        # if the DAC took the last one, else what the DAC holds
+        self.out_mv = mv if self.dac_last_ok or not en else self.dac_held[1]
+        self.dac_inflight = (code, mv)
+        self.dac_last_ok = not self.dac_fail
+        if not self.dac_last_ok:
+            code = self.dac_held[0] if en else P.DAC_ZERO_CODE
         self.t_us = (self.t_us + self.period_us) & 0xFFFFFFFF
         flags = ((P.FLAG_ENABLED if en else 0) | (P.FLAG_SUPPLY_OK if self.supply_ok else 0)
                  | (P.FLAG_WATCHDOG_TRIPPED if self.wd_tripped else 0)
-                 | (P.FLAG_SATURATED if self.saturated else 0))
+                 | (P.FLAG_SATURATED if self.saturated else 0)
+                 | (P.FLAG_DAC_FAULT if self.dac_fault else 0))
         e = self.rx_errors()
         if e != self.rx_errors_reported:
             flags |= P.FLAG_RX_ERROR
@@ -314,6 +345,9 @@ def parse_args(argv):
                     help="reappear as after a power cycle (counts restart at 0)")
     ap.add_argument("--sag-at", type=float, default=-1.0)
     ap.add_argument("--sag-for", type=float, default=1.0)
+    ap.add_argument("--dac-fail-at", type=float, default=-1.0,
+                    help="s after start from which the DAC acknowledges no write")
+    ap.add_argument("--dac-fail-for", type=float, default=1.0)
     ap.add_argument("--exit-after", type=float, default=-1.0, help="exit after this many s")
     ap.add_argument("--priority", type=int, default=80,
                     help="SCHED_FIFO priority where permitted (it stands for the hardware, "
@@ -403,7 +437,8 @@ def main(args=None) -> int:
         d = dev
         st = {"t": round(now - t_start, 4), "connected": port.is_open, "enabled": d.enabled,
               "out_mv": d.out_mv, "wd_tripped": d.wd_tripped, "supply_ok": d.supply_ok,
-              "saturated": d.saturated, "rate": d.cfg.sample_rate_hz,
+              "saturated": d.saturated, "dac_fault": d.dac_fault,
+              "rate": d.cfg.sample_rate_hz,
               "watchdog_ms": d.cfg.watchdog_ms, "counts": list(d.counts()),
               "x": [round(v, 5) for v in d.x], "tx_seq": d.tx_seq.value,
               "cmd_seq": d.cmd_seq, "commands": d.commands, "rx_errors": d.rx_errors(),
@@ -422,6 +457,8 @@ def main(args=None) -> int:
                 say(f"SAG {int(dev.supply_sag)}")
             if a.sag_at >= 0:
                 dev.supply_sag = a.sag_at <= el < a.sag_at + a.sag_for
+            if a.dac_fail_at >= 0:
+                dev.dac_fail = a.dac_fail_at <= el < a.dac_fail_at + a.dac_fail_for
             if (a.unplug_at >= 0 and not unplugged_once and el >= a.unplug_at):
                 unplugged_once = True
                 flags["unplug"] = True
