@@ -55,11 +55,24 @@ def test_active_answers_every_sample_with_the_gates_effort():
     assert s.health.c.samples - n0 == pytest.approx(250, abs=1)
     assert dev.commands - c0 == s.health.c.commands_sent - k0 == s.health.c.samples - n0
     assert s.latency.window.take()['n'] > 200
+    rig.run(0.5)                        # ping_period 1 s: one PING/PONG round trip
+    assert s.ping_rtt.take()['n'] == 1
     # deactivate: zero, DISABLE acknowledged
     s.deactivate()
     assert not dev.enabled and dev.cmd_mv == 0 and not s.active
     rig.run(0.01)
     assert dev.out_mv == 0 and dev.commands == s.health.c.commands_sent + 1   # + the zero
+
+
+def test_activate_fails_safe_while_the_supply_is_low():
+    rig = Rig()
+    rig.configure()
+    rig.world.device.supply_sag = True
+    rig.run(0.02)
+    assert not rig.session.activate() and not rig.session.active
+    assert rig.owner.logged('activate: ENABLE failed: NAK code 5 (supply low)', 'error')
+    assert rig.session.health.c.naks == 1 and not rig.world.device.enabled
+    assert rig.session.activate_refusal() is None   # it may be tried again
 
 
 def test_reconnect_after_the_device_disappears_keeps_the_zero():
