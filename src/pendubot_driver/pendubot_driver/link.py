@@ -1,9 +1,9 @@
-"""Pure helpers of the driver node (no rclpy, no serial): encoder zeroing and scaling,
+"""Pure helpers of the driver session, session.py (no rclpy, no serial): encoder zeroing and scaling,
 torque <-> command scaling, the device-enable rule of the command path, rest detection,
 device-session continuity, latency and link statistics.  Everything here is unit-tested
 in tests/test_driver_link.py.
 
-See docs/driver.md for how the node uses them.
+See docs/driver.md for how the session uses them.
 """
 from __future__ import annotations
 
