@@ -208,8 +208,12 @@ def _stall(rig):
     rig.world.advance(0.1)
 
 
+def _dac_fault(rig):
+    rig.world.device.dac_fail = True    # the DAC acknowledges no write any more
+
+
 @pytest.mark.parametrize('fault', [_lapse, _over_limit, _silent_controller, _unplug, _reset,
-                                   _supply_sag, _stall], ids=lambda f: f.__name__[1:])
+                                   _supply_sag, _stall, _dac_fault], ids=lambda f: f.__name__[1:])
 def test_every_fault_leads_to_zero_torque(fault):
     rig = Rig()
     rig.applying(EFFORT)
@@ -236,3 +240,18 @@ def test_the_session_is_deterministic():
         return (rig.owner.logs, [(js.now, js.position) for js in rig.owner.samples],
                 rig.owner.answers, s.health.c, s.dec.errors, rig.world.device.x)
     assert scenario() == scenario()
+
+
+def test_a_dac_fault_is_counted_reported_and_refuses_the_reenable():
+    rig = Rig()
+    rig.applying(EFFORT)
+    rig.world.device.dac_fail = True
+    rig.run(0.5)
+    s = rig.session
+    assert s.health.c.dac_fault_events == 1
+    assert rig.owner.logged('device DAC fault: writes not acknowledged, amplifier disabled',
+                            'error')
+    assert rig.world.device.out_mv == 0 and not rig.world.device.enabled
+    # the session's re-enable is refused while the DAC fails (NAK DAC_FAULT)
+    assert s.health.c.naks >= 1
+    assert rig.owner.logged('ENABLE refused: DAC fault', 'warn')

@@ -392,6 +392,8 @@ class DriverNode(LifecycleNode):
             fault = self.gate.fault
         if h.state != L.UP and lstate in ('inactive', 'active'):
             st.level, st.message = DiagnosticStatus.ERROR, f'link {h.state}: {h.reason}'
+        elif flags & P.FLAG_DAC_FAULT:
+            st.level, st.message = DiagnosticStatus.ERROR, 'device DAC fault: amplifier disabled'
         elif zs == L.ZERO_LOST:
             st.level, st.message = DiagnosticStatus.ERROR, 'encoder zero lost (device reset): rezero'
         elif lstate == 'active' and not (flags & P.FLAG_ENABLED):
@@ -436,6 +438,7 @@ class DriverNode(LifecycleNode):
             'supply_ok': str(bool(flags & P.FLAG_SUPPLY_OK)),
             'watchdog_tripped': str(bool(flags & P.FLAG_WATCHDOG_TRIPPED)),
             'saturated': str(bool(flags & P.FLAG_SATURATED)),
+            'dac_fault': str(bool(flags & P.FLAG_DAC_FAULT)),
             'wdt_reset': str(bool(flags & P.FLAG_WDT_RESET)),
             'device_rx_errors': str(ses.pong.rx_errors) if ses.pong else '',
             'rx_error_samples': str(c.rx_error_samples),
@@ -450,6 +453,7 @@ class DriverNode(LifecycleNode):
             **gate,
             'watchdog_trips': str(c.watchdog_trips),
             'supply_low_events': str(c.supply_low_events),
+            'dac_fault_events': str(c.dac_fault_events),
             'disconnects': str(c.disconnects),
             'reconnects': str(c.reconnects),
             'handshake_failures': str(c.handshake_failures),

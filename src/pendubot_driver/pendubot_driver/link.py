@@ -269,6 +269,7 @@ class LinkCounters:
     device_resets: int = 0
     watchdog_trips: int = 0
     supply_low_events: int = 0
+    dac_fault_events: int = 0
     rx_error_samples: int = 0
     naks: int = 0
     saturated_samples: int = 0

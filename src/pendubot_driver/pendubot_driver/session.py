@@ -258,7 +258,7 @@ class Session:
         if res is None or res[0] != 'ack':
             self.active = False
             why = 'no ACK' if res is None else f'NAK code {res[1]}' + (
-                ' (supply low)' if res[1] == P.NAK_SUPPLY_LOW else '')
+                {P.NAK_SUPPLY_LOW: ' (supply low)', P.NAK_DAC_FAULT: ' (DAC fault)'}.get(res[1], ''))
             self._log('error', f'activate: ENABLE failed: {why}')
             self.safe_output()
             return False
@@ -525,6 +525,9 @@ class Session:
                 if m.code == P.NAK_SUPPLY_LOW:
                     self._log('warn', 'ENABLE refused: supply low', throttle=2.0,
                               key='supply low')
+                elif m.code == P.NAK_DAC_FAULT:
+                    self._log('warn', 'ENABLE refused: DAC fault', throttle=2.0,
+                              key='dac fault')
             if ty == P.T_ENABLE and t == P.T_ACK:
                 self.device_gate.open(now)
             slot = self.pending
@@ -550,6 +553,9 @@ class Session:
         if (self.last_flags & P.FLAG_SUPPLY_OK) and not (flags & P.FLAG_SUPPLY_OK):
             h.c.supply_low_events += 1
             self._log('error', 'device reports 12 V supply low: output disabled')
+        if new & P.FLAG_DAC_FAULT:
+            h.c.dac_fault_events += 1
+            self._log('error', 'device DAC fault: writes not acknowledged, amplifier disabled')
         if flags & P.FLAG_RX_ERROR:
             h.c.rx_error_samples += 1
         if flags & P.FLAG_SATURATED:
