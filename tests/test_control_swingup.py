@@ -1,13 +1,13 @@
 """Regression tests of the control quality: pure closed-loop simulations with the ROS
-graph's timing (sim.run: RK4 at <= 1 ms, quantised samples at the plant's sample period,
+graph's timing (closed_loop.run: RK4 at <= 1 ms, quantised samples at the plant's sample period,
 the controller stepping as the node does (pendubot_control.trigger), 1.5 ms transport each
 way, ZOH, positions only, delay-compensated estimate)."""
 import math
 
 import pytest
 
-from pendubot_model import load_plant
-from pendubot_control import sim
+from pendubot_model import load_plant, quantise
+from pendubot_control import closed_loop
 from pendubot_control.parameters import ControllerConfig
 from pendubot_control.state_machine import PendubotController
 
@@ -16,7 +16,7 @@ def _swing(rig, rate=500.0, target="top", T=5.0, plant_true=None, **extra):
     p = load_plant(rig)
     extra.update({"rate": rate, "target": target})
     c = PendubotController(p, ControllerConfig.for_plant(rig, extra))
-    r = sim.run(p, c, T=T, plant_true=plant_true)
+    r = closed_loop.run(p, c, T=T, plant_true=plant_true)
     return p, c, r
 
 
@@ -28,7 +28,7 @@ RIGS = ("block1996_energy", "kourtikakis2014", "quanser_mck")
 def test_top_swingup_graph_timing(rig, rate):
     """Every rig with its overlay (as pendubot up passes it), every tested rate."""
     p, c, r = _swing(rig, rate=rate)
-    ts = sim.settled_time(r, c.setpoint[0])
+    ts = closed_loop.settled_time(r, c.setpoint[0])
     assert ts is not None and ts < 5.0
     assert r["mode"][-1] == "balance"
     assert max(abs(u) for u in r["u"]) <= p.u_max
@@ -37,7 +37,7 @@ def test_top_swingup_graph_timing(rig, rate):
 @pytest.mark.parametrize("rate", [200.0, 500.0, 1250.0])
 def test_block_mid_graph_timing(rate):
     p, c, r = _swing("block1996_energy", rate=rate, target="mid")
-    ts = sim.settled_time(r, c.setpoint[0])
+    ts = closed_loop.settled_time(r, c.setpoint[0])
     assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"
 
 
@@ -47,8 +47,8 @@ def test_top_with_20ms_measurement_delay(rig):
     the estimate is predicted over it with the model and the applied-input history."""
     p2 = load_plant(rig)
     c2 = PendubotController(p2, ControllerConfig.for_plant(rig, {"measurement_delay": 0.02}))
-    r = sim.run(p2, c2, T=6.0, extra_delay=0.02)
-    ts = sim.settled_time(r, c2.setpoint[0], tol_q=0.1)
+    r = closed_loop.run(p2, c2, T=6.0, extra_delay=0.02)
+    ts = closed_loop.settled_time(r, c2.setpoint[0], tol_q=0.1)
     assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"
 
 
@@ -59,8 +59,8 @@ def test_20ms_delay_uncompensated_fails(rig):
     p = load_plant(rig)
     c = PendubotController(p, ControllerConfig.for_plant(rig, {
         "measurement_delay": 0.02, "delay_compensation": False}))
-    r = sim.run(p, c, T=6.0, extra_delay=0.02)
-    assert sim.settled_time(r, c.setpoint[0], tol_q=0.1) is None
+    r = closed_loop.run(p, c, T=6.0, extra_delay=0.02)
+    assert closed_loop.settled_time(r, c.setpoint[0], tol_q=0.1) is None
 
 
 @pytest.mark.parametrize("index", [3, 4])
@@ -70,8 +70,8 @@ def test_block_top_with_25pc_mismatch(index):
     th = list(p.theta)
     th[index] *= 0.75
     c = PendubotController(p, ControllerConfig.for_plant("block1996_energy"))
-    r = sim.run(p, c, T=6.0, plant_true=p.replace(theta=tuple(th)))
-    ts = sim.settled_time(r, c.setpoint[0], tol_q=0.1)
+    r = closed_loop.run(p, c, T=6.0, plant_true=p.replace(theta=tuple(th)))
+    ts = closed_loop.settled_time(r, c.setpoint[0], tol_q=0.1)
     assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"
 
 
@@ -141,7 +141,7 @@ def test_energy_setpoint_cached():
 def test_block_mid_with_default_method():
     """Default config (energy method): toward mid it uses the thesis trajectory + energy."""
     p, c, r = _swing("block1996_energy", target="mid")
-    ts = sim.settled_time(r, c.setpoint[0])
+    ts = closed_loop.settled_time(r, c.setpoint[0])
     assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"
 
 
@@ -156,8 +156,8 @@ def test_block_mid_a_missed_shot_is_pumped_up_again(x0):
     for pump in (50.0, 0.0):
         c = PendubotController(p, ControllerConfig.for_plant(
             "block1996_energy", {"rate": 500.0, "target": "mid", "energy_mid_pump": pump}))
-        r = sim.run(p, c, x0=(x0[0], x0[1], 0.0, 0.0), T=8.0, seed=1)
-        out[pump] = (sim.settled_time(r, c.setpoint[0]), r["mode"][-1])
+        r = closed_loop.run(p, c, x0=(x0[0], x0[1], 0.0, 0.0), T=8.0, seed=1)
+        out[pump] = (closed_loop.settled_time(r, c.setpoint[0]), r["mode"][-1])
     assert out[50.0][0] is not None and out[50.0][0] < 6.0 and out[50.0][1] == "balance", out
     assert out[0.0][0] is None and out[0.0][1] == "swingup", out
 
@@ -198,11 +198,11 @@ def test_setpoints_off_upright_in_small_steps():
             done[0] = i
             ctl.set_setpoint(steps[i - 1], "up")
 
-    r = sim.run(p, c, x0=(math.pi, 0.0, 0.0, 0.0), T=1.5 * (len(steps) + 1), events=ev)
+    r = closed_loop.run(p, c, x0=(math.pi, 0.0, 0.0, 0.0), T=1.5 * (len(steps) + 1), events=ev)
     assert r["mode"][-1] == "balance"
     x_sp = c.setpoint[0]
     assert abs(x_sp[0] - (math.pi - 0.15)) < 1e-12
-    assert sim.settled_time(r, x_sp) is not None
+    assert closed_loop.settled_time(r, x_sp) is not None
 
 
 def test_uncontrollable_setpoint_refused_state_unchanged():
@@ -239,8 +239,8 @@ def test_estimators_track_velocity():
     for est in (FiniteDifference3(p), KalmanVelocity(p, use_model=False)):
         for k in range(200):
             t = k * 0.002
-            est.update(t, (sim.quantise(2.0 * t, 4096), 0.0))
-        _, dq = est.update(0.4, (sim.quantise(0.8, 4096), 0.0))
+            est.update(t, (quantise(2.0 * t, 4096), 0.0))
+        _, dq = est.update(0.4, (quantise(0.8, 4096), 0.0))
         assert abs(dq[0] - 2.0) < 0.3
 
 
@@ -261,7 +261,7 @@ def test_measured_velocities_with_a_known_noise_are_fused_not_passed_through():
         for k in range(1000):
             t = k * 0.002
             dq = (2.0 + rng.gauss(0.0, 0.2), rng.gauss(0.0, 0.2))
-            _, dqe = est.update(t, (sim.quantise(2.0 * t, 4096), 0.0), 0.0, dq)
+            _, dqe = est.update(t, (quantise(2.0 * t, 4096), 0.0), 0.0, dq)
             if k > 100:
                 err.append(dqe[0] - 2.0)
         return (sum(e * e for e in err) / len(err)) ** 0.5
@@ -287,9 +287,9 @@ def test_block_mid_swingup_and_balance():
     p = load_plant("block1996_energy")
     c = PendubotController(p, {"rate": 500.0, "target": "mid", "swingup_method": "pfl",
                                "pfl_energy_ke": 10.0, "catch_window": "kourtikakis"})
-    r = sim.run(p, c, T=5.0)
+    r = closed_loop.run(p, c, T=5.0)
     assert c.setpoint[0][:2] == [0.0, math.pi]
-    ts = sim.settled_time(r, c.setpoint[0])
+    ts = closed_loop.settled_time(r, c.setpoint[0])
     assert ts is not None and ts < 5.0
 
 
@@ -309,7 +309,7 @@ def test_block_balance_chatter_reduced():
         c = PendubotController(p, ControllerConfig.for_plant(
             "block1996_energy", {"rate": 200.0, "start_mode": "balance",
                                  "kalman_accel_noise": an}))
-        r = sim.run(p, c, x0=(math.pi + 0.02, -0.02, 0.0, 0.0), T=3.0)
+        r = closed_loop.run(p, c, x0=(math.pi + 0.02, -0.02, 0.0, 0.0), T=3.0)
         assert r["mode"][-1] == "balance"
         out[an] = _late_du_std(r)
     assert out[10.0] < 0.5 * out[50.0], out
@@ -324,11 +324,11 @@ def test_link2_pump_repumps_with_link1_held():
     stalled = PendubotController(p, ControllerConfig.for_plant("block1996_energy", {
         "energy_ke": 30.0, "energy_pump": 0.0, "energy_margin": 0.0,
         "catch_window": "kourtikakis", "energy_kp": 60.0}))
-    r0 = sim.run(p, stalled, x0=(0.02, 0.0, 0.0, 0.0), T=5.0)
+    r0 = closed_loop.run(p, stalled, x0=(0.02, 0.0, 0.0, 0.0), T=5.0)
     assert r0["mode"][-1] == "swingup"
     c = PendubotController(p, ControllerConfig.for_plant("block1996_energy"))
-    r = sim.run(p, c, x0=(0.02, 0.0, 0.0, 0.0), T=5.0)
-    ts = sim.settled_time(r, c.setpoint[0])
+    r = closed_loop.run(p, c, x0=(0.02, 0.0, 0.0, 0.0), T=5.0)
+    ts = closed_loop.settled_time(r, c.setpoint[0])
     assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"
 
 
@@ -352,11 +352,11 @@ def test_top_swingup_timing_sweep(rig, trigger):
         c = PendubotController(p, ControllerConfig.for_plant(rig, {"rate": 500.0,
                                                                    "trigger": trigger}))
         phase = ph * max(1.0 / c.config.rate, p.sample_period)
-        r = sim.run(p, c, x0=(o1, o2, 0.0, 0.0), T=6.0, phase=phase, meas_delay=md,
+        r = closed_loop.run(p, c, x0=(o1, o2, 0.0, 0.0), T=6.0, phase=phase, meas_delay=md,
                     input_delay=idl, jitter=0.001, drop=0.01, seed=k)
         # velocities within the robustness bench's 1 rad/s: the balance's quantisation
         # chatter alone reaches 0.42-0.52 rad/s in dq2 on these rigs (0.5 was on it)
-        ts = sim.settled_time(r, c.setpoint[0], tol_dq=1.0)
+        ts = closed_loop.settled_time(r, c.setpoint[0], tol_dq=1.0)
         ok.append(ts is not None and ts < 5.0 and r["mode"][-1] == "balance")
     assert all(ok), ok
 
@@ -411,7 +411,7 @@ def test_catch_rollout_refuses_an_edge_state_that_falls():
     assert sw.can_catch(e, law(u_eq, K, e))  # the region test alone admits it
     args = (x_sp, u_eq, K, p.u_max, 1.0 / c.config.rate, c.config.catch_rollout)
     assert not sw.holds(c._integ, edge, *args)
-    r = sim.run(p, c, x0=edge, T=0.5)
+    r = closed_loop.run(p, c, x0=edge, T=0.5)
     assert r["mode"][-1] == "idle"  # balance set explicitly: falling out of the basin -> idle
     near = (math.pi + 0.02, -0.03, 0.1, -0.2)
     assert sw.holds(c._integ, near, *args)

@@ -1,10 +1,10 @@
 """When the controller steps (pendubot_control.trigger), and the pure closed loop's model of
-it (sim.run): decimation on stamps, fill-in between slow samples, the timer mode."""
+it (closed_loop.run): decimation on stamps, fill-in between slow samples, the timer mode."""
 import math
 
 import pytest
 
-from pendubot_control import sim
+from pendubot_control import closed_loop
 from pendubot_control.parameters import ControllerConfig
 from pendubot_control.state_machine import PendubotController
 from pendubot_control.trigger import StepTrigger
@@ -65,11 +65,11 @@ def test_timer_mode_never_steps_on_samples():
 
 @pytest.mark.parametrize("trigger", ["sample", "timer"])
 def test_closed_loop_step_times_follow_the_trigger(trigger):
-    """sim.run steps where the node would: at sample arrivals (+ fill-in) or on the timer."""
+    """closed_loop.run steps where the node would: at sample arrivals (+ fill-in) or on the timer."""
     p = load_plant("kourtikakis2014")  # 1250 Hz samples
     c = PendubotController(p, ControllerConfig.for_plant(p.name, {
         "rate": 500.0, "trigger": trigger, "start_mode": "balance"}))
-    r = sim.run(p, c, x0=(math.pi, 0.0, 0.0, 0.0), T=1.0, meas_delay=0.0011, input_delay=0.001)
+    r = closed_loop.run(p, c, x0=(math.pi, 0.0, 0.0, 0.0), T=1.0, meas_delay=0.0011, input_delay=0.001)
     t = r["t"]
     assert 490 <= len(t) <= 501
     # sample-triggered steps happen exactly at arrivals (k * 0.8 ms + 1.1 ms); timer ticks at
@@ -84,7 +84,7 @@ def test_dropped_samples_and_jitter_are_reproducible_by_seed():
     runs = []
     for seed in (1, 1, 2):
         c = PendubotController(p, {"rate": 500.0, "start_mode": "balance"})
-        runs.append(sim.run(p, c, x0=(math.pi + 0.05, 0.0, 0.0, 0.0), T=0.5, jitter=0.001,
+        runs.append(closed_loop.run(p, c, x0=(math.pi + 0.05, 0.0, 0.0, 0.0), T=0.5, jitter=0.001,
                             drop=0.2, seed=seed))
     assert list(runs[0]["t"]) == list(runs[1]["t"])
     assert list(runs[0]["t"]) != list(runs[2]["t"])

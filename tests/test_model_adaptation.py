@@ -13,7 +13,7 @@ import pytest
 
 from pendubot_bringup.bench import perturb
 from pendubot_bringup.bench import robustness as rb
-from pendubot_control import adaptation, sim
+from pendubot_control import adaptation, closed_loop
 from pendubot_control.adaptation import SIGNIFICANCE, ModelAdapter, energy_fit
 from pendubot_control.parameters import ControllerConfig
 from pendubot_control.state_machine import PendubotController
@@ -54,7 +54,7 @@ def test_energy_fit_recovers_the_true_theta_from_one_second_of_swing_up(rig, ind
     p, true = _mismatched(rig, index, frac)
     ctl = _controller(rig, model_adapt=False)
     rec = _Recorder(ctl)
-    sim.run(p, rec, x0=(0.01, 0.0, 0.0, 0.0), T=1.0, plant_true=true, seed=3)
+    closed_loop.run(p, rec, x0=(0.01, 0.0, 0.0, 0.0), T=1.0, plant_true=true, seed=3)
     a = np.array(rec.rows)
     th, stats, _ = energy_fit(a[:, 0], a[:, 1:3], a[:, 3], p.gravity)
     err = np.abs(th / np.array(true.theta) - 1.0)
@@ -133,7 +133,7 @@ def test_adapter_refuses_what_it_cannot_use():
     big = p.replace(theta=tuple(v * (2.2 if i < 3 else 1.0) for i, v in enumerate(p.theta)))
     ctl = _controller("block1996_energy", model_adapt=False)
     rec = _Recorder(ctl)
-    sim.run(p, rec, T=1.0, plant_true=big, seed=1)
+    closed_loop.run(p, rec, T=1.0, plant_true=big, seed=1)
     a = np.array(rec.rows)
     assert ad.fit((a[:, 0], a[:, 1:3], a[:, 3]), p.theta) is None
     assert "outside" in ad.last_reason
@@ -143,18 +143,18 @@ def test_adopts_the_fit_balances_and_reset_restores_the_parameter_file():
     p, true = _mismatched("kourtikakis2014", 2, -0.25)
     ctl = _controller("kourtikakis2014")
     nominal_K = list(ctl._cur[2])
-    res = sim.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=6.0, plant_true=true, seed=3)
+    res = closed_loop.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=6.0, plant_true=true, seed=3)
     assert ctl.adaptations >= 1 and ctl.model is not ctl.plant
     err = np.abs(np.array(ctl.model.theta) / np.array(true.theta) - 1.0)
     assert err.max() < 0.05
     assert ctl._cur[2] != nominal_K                   # the balance gain was redesigned
-    assert res["mode"][-1] == "balance" and sim.settled_time(res, ctl.setpoint[0], 0.05, 0.5)
+    assert res["mode"][-1] == "balance" and closed_loop.settled_time(res, ctl.setpoint[0], 0.05, 0.5)
     ctl.reset()
     assert ctl.model is ctl.plant and ctl.adaptations == 0
     assert ctl._cur[2] == pytest.approx(nominal_K)
     # without the adaptation the same run never balances
     off = _controller("kourtikakis2014", model_adapt=False)
-    res = sim.run(p, off, x0=(0.01, 0.0, 0.0, 0.0), T=6.0, plant_true=true, seed=3)
+    res = closed_loop.run(p, off, x0=(0.01, 0.0, 0.0, 0.0), T=6.0, plant_true=true, seed=3)
     assert "balance" not in res["mode"][-500:]
 
 
@@ -164,7 +164,7 @@ def test_adoption_mid_swing_keeps_the_pfl_trajectory_going():
     p, true = _mismatched("block1996_energy", 2, 0.25)
     ctl = _controller("block1996_energy", target="mid")
     starts = set()
-    sim.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=2.0, plant_true=true, seed=3,
+    closed_loop.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=2.0, plant_true=true, seed=3,
             events=lambda t, c: starts.add(c._b.pfl.t0))
     assert ctl.adaptations >= 1
     starts.discard(None)
@@ -174,7 +174,7 @@ def test_adoption_mid_swing_keeps_the_pfl_trajectory_going():
 def test_switching_it_off_live_goes_back_to_the_parameter_file():
     p, true = _mismatched("kourtikakis2014", 2, -0.25)
     ctl = _controller("kourtikakis2014")
-    sim.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=1.5, plant_true=true, seed=3)
+    closed_loop.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=1.5, plant_true=true, seed=3)
     assert ctl.model is not ctl.plant
     ctl.update({"model_adapt": False})
     assert ctl.model is ctl.plant and ctl.adapted_fit is None
@@ -195,7 +195,7 @@ def test_a_rig_that_is_its_parameter_file_keeps_the_nominal_design(rig, cfg, fit
     runs = []
     for adapt in (True, False):
         ctl = _controller(rig, model_adapt=adapt, **cfg)
-        runs.append((sim.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=4.0, seed=5), ctl))
+        runs.append((closed_loop.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=4.0, seed=5), ctl))
     (on, c_on), (off, _) = runs
     assert c_on.adapter.fits >= fits and c_on.adaptations == 0
     assert np.array_equal(on["u"], off["u"])          # bit for bit the same run
@@ -213,7 +213,7 @@ def test_a_nominal_rig_with_the_graphs_transport_jitter_adopts_nothing(jitter):
     fits = 0
     for seed in range(6):
         ctl = _controller(rig, **SLOW_BLOCK)
-        sim.run(p, ctl, x0=(0.01 * (seed % 3 - 1), 0.0, 0.0, 0.0), T=2.5, seed=seed,
+        closed_loop.run(p, ctl, x0=(0.01 * (seed % 3 - 1), 0.0, 0.0, 0.0), T=2.5, seed=seed,
                 jitter=jitter)
         fits += ctl.adapter.fits
         assert ctl.adaptations == 0, (seed, np.array(ctl.model.theta) / np.array(p.theta))
@@ -245,7 +245,7 @@ def test_the_fit_of_a_mismatched_rig_predicts_the_motion_better(rig, index, frac
     p, true = _mismatched(rig, index, frac)
     ctl = _controller(rig, model_adapt=False)
     rec = _Recorder(ctl)
-    sim.run(p, rec, x0=(0.01, 0.0, 0.0, 0.0), T=1.0, plant_true=true, seed=3)
+    closed_loop.run(p, rec, x0=(0.01, 0.0, 0.0, 0.0), T=1.0, plant_true=true, seed=3)
     a = np.array(rec.rows)
     ad = ModelAdapter(p)
     fit = ad.fit((a[:, 0], a[:, 1:3], a[:, 3]), p.theta)
@@ -290,13 +290,13 @@ def test_offloaded_fit_runs_after_the_step_and_is_adopted_by_a_later_one():
     p, true = _mismatched("kourtikakis2014", 2, -0.25)
     ctl = _controller("kourtikakis2014")
     d = _Deferred(ctl)
-    res = sim.run(p, d, x0=(0.01, 0.0, 0.0, 0.0), T=6.0, plant_true=true, seed=3)
+    res = closed_loop.run(p, d, x0=(0.01, 0.0, 0.0, 0.0), T=6.0, plant_true=true, seed=3)
     assert d.ran >= 1 and ctl.adaptations >= 1
     assert res["mode"][-1] == "balance"
     # a fit that raises changes nothing and is counted as refused
     ctl = _controller("kourtikakis2014")
     d = _Deferred(ctl, fail=True)
-    sim.run(p, d, x0=(0.01, 0.0, 0.0, 0.0), T=2.5, plant_true=true, seed=3)
+    closed_loop.run(p, d, x0=(0.01, 0.0, 0.0, 0.0), T=2.5, plant_true=true, seed=3)
     assert d.ran >= 1 and ctl.adaptations == 0 and ctl.model is ctl.plant
     assert ctl.adapter.rejected >= 1 and "boom" in ctl.adapter.last_reason
 
@@ -336,5 +336,5 @@ def test_the_adaptation_schedule_follows_its_parameters_from_the_first_fit():
     ctl.update({"model_adapt_period": 3.0, "model_adapt_bound": 0.25})
     assert (ctl.adapter.period, ctl.adapter.bound) == (3.0, 0.25)
     p = load_plant("block1996_energy")
-    sim.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=2.4, seed=1)
+    closed_loop.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=2.4, seed=1)
     assert ctl.adapter.fits == 0       # nothing before 2.5 s of swing-up

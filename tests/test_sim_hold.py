@@ -21,15 +21,16 @@ def test_command_acts_from_the_first_step_after_its_arrival(ros_env):
         h, every = node.h, node.pub_every
         assert every > 1  # samples are published between integration steps
         inputs, samples = [], []   # the input each step is integrated with; published samples
-        integ = node.integ
+        plant_sim = node.plant_sim
+        integ = plant_sim.integ
 
         class Recording:
             def step(self, x, u, dt):
                 inputs.append(u)
                 return integ.step(x, u, dt)
-        node.integ = Recording()
+        plant_sim.integ = Recording()
         publish = node.js_pub.publish
-        node.js_pub.publish = lambda m: (samples.append((node.n, m.effort[0])), publish(m))[1]
+        node.js_pub.publish = lambda m: (samples.append((plant_sim.n, m.effort[0])), publish(m))[1]
 
         # the sim is 10.2 steps behind wall time (a late tick): the enable and the command
         # arrive at sim time ~10.2 h while the steps from 0 are still to be integrated
@@ -46,7 +47,7 @@ def test_command_acts_from_the_first_step_after_its_arrival(ros_env):
         # one tick integrates the catch-up burst: 16 steps, from 0 to 16 h
         node.t0_mono = time.monotonic() - 16.5 * h
         node._tick()
-        assert node.n == 16, node.n
+        assert plant_sim.n == 16, plant_sim.n
         assert node.gate.fault == '', node.gate.fault
         u = 1.0 / node.plant.input_gain
         first = next((i for i, v in enumerate(inputs) if v != 0.0), None)

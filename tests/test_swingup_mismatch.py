@@ -172,15 +172,15 @@ def test_held_at_the_top_the_pump_regulates_link_2s_energy(seed, x0):
     # target, link 1's wobble and the coupling term in it), and these starts never caught
     # in 10 s (2 of 8 did); on link 2's own energy they are caught
     from pendubot_bringup.bench import perturb
-    from pendubot_control import sim
+    from pendubot_control import closed_loop
     from pendubot_control.parameters import ControllerConfig
     from pendubot_control.state_machine import PendubotController
 
     rig = "block1996_energy"
     true = perturb.perturb_lumped(load_plant(rig), 1, -0.25).replace(name=rig)
     c = PendubotController(true, ControllerConfig.for_plant(rig, {"rate": 500.0}))
-    r = sim.run(true, c, x0=(x0[0], x0[1], 0.0, 0.0), T=6.0, seed=seed)
-    ts = sim.settled_time(r, c.setpoint[0])
+    r = closed_loop.run(true, c, x0=(x0[0], x0[1], 0.0, 0.0), T=6.0, seed=seed)
+    ts = closed_loop.settled_time(r, c.setpoint[0])
     assert ts is not None and ts < 5.0 and r["mode"][-1] == "balance"
 
 

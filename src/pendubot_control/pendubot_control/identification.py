@@ -62,7 +62,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from pendubot_model import Integrator, Plant
+from pendubot_model import Integrator, Plant, quantise
 
 THETA_NAMES = ("theta1", "theta2", "theta3", "theta4", "theta5")
 FRICTION_NAMES = ("fv1", "fv2", "fc1", "fc2")
@@ -616,12 +616,6 @@ def identify(t, q, u, *, method: str = "energy", friction: bool = False,
 # ---------------------------------------------------------------------------------------
 # pure-sim excitation runs (tests, offline checks)
 # ---------------------------------------------------------------------------------------
-def quantise(q: np.ndarray, counts_per_rev) -> np.ndarray:
-    """Positions as incremental encoders report them (same rule as the sim node)."""
-    step = TWO_PI / np.asarray(counts_per_rev, dtype=float)
-    return np.round(np.asarray(q) / step) * step
-
-
 def simulate_excitation(plant: Plant, signal: Callable[[float], float], duration: float, *,
                         x0=(0.0, 0.0, 0.0, 0.0), h: float = 1e-3,
                         sample_period: Optional[float] = None, quantised: bool = True,
@@ -649,7 +643,7 @@ def simulate_excitation(plant: Plant, signal: Callable[[float], float], duration
         U[k] = uk
         for _ in range(sub):
             x = integ.step(x, uk, h)
-    q = quantise(X[:, :2], plant.counts_per_rev) if quantised else X[:, :2].copy()
+    q = quantise(X[:, :2], np.asarray(plant.counts_per_rev, float)) if quantised else X[:, :2].copy()
     return {"t": t_start + Ts * np.arange(n), "q": q, "x": X, "u": U,
             "effort": U * plant.input_gain}
 

@@ -516,8 +516,11 @@ def counts_to_rad(counts: int, counts_per_rev: int, sign: int = 1,
 
 def rad_to_counts(angle_rad: float, counts_per_rev: int, sign: int = 1,
                   offset_rad: float = 0.0) -> int:
-    """Inverse of counts_to_rad, rounded to the nearest count (emulator side)."""
-    return int(round(sign * (angle_rad - offset_rad) * counts_per_rev / TWO_PI))
+    """Inverse of counts_to_rad, to the nearest count (emulator side; the rule of
+    pendubot_model.encoder)."""
+    # imported here: the codec imports alone (firmware/test/gen_vectors.py)
+    from pendubot_model.encoder import encoder_count
+    return encoder_count(sign * (angle_rad - offset_rad), counts_per_rev)
 
 
 def wrap_count_delta(new: int, old: int) -> int:

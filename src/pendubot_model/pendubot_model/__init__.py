@@ -1,4 +1,5 @@
-"""pendubot_model: plant parameters, dynamics, energy, equilibria, linearisation, RK4.
+"""pendubot_model: plant parameters, dynamics, energy, equilibria, linearisation, RK4, the
+encoders and the simulated plant's stepper.
 
 Pure Python (numpy); no ROS imports. Convention: docs/conventions.md.
 """
@@ -10,6 +11,8 @@ from .linearize import (controllability_margin, controllability_matrix, is_contr
                         linearize)
 from .integrate import Integrator, rk4_step, saturate, simulate
 from .torque_gate import TorqueGate
+from .encoder import encoder_count, quantise
+from .plant_stepper import HeldCommand, PlantStepper, Sample
 
 __all__ = [
     "Plant", "config_dir", "list_plants", "load_plant", "plant_from_dict",
@@ -18,4 +21,5 @@ __all__ = [
     "equilibrium", "is_equilibrium", "named_equilibrium", "wrap",
     "controllability_margin", "controllability_matrix", "is_controllable", "linearize",
     "Integrator", "rk4_step", "saturate", "simulate", "TorqueGate",
+    "encoder_count", "quantise", "HeldCommand", "PlantStepper", "Sample",
 ]

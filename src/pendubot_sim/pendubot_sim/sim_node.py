@@ -5,8 +5,10 @@ rate with encoder-quantised positions, the applied shoulder torque (N*m, after s
 ``effort[0]``, header.stamp = the sample's time. Applies ``effort_command`` (N*m) through the
 plant-side gate (pendubot_model.TorqueGate: only while the supervisor's leased enable holds,
 zero when no command has arrived for ``command_timeout``), converted to the plant's native
-unit and saturated at u_max. All the math is pendubot_model's (Integrator = RK4, zero-order
-hold); this node is the shell: timing, topics, services, diagnostics. See docs/sim.md.
+unit and saturated at u_max. The plant and its timing rules are pendubot_model's
+``PlantStepper`` (RK4, zero-order hold, causal pickup, gate, saturation, encoders), the same
+the pure closed loop drives; this node is the shell: clock, topics, services, parameters,
+diagnostics. See docs/sim.md.
 
 Timing: one timer at the publish rate on the steady clock. Each tick integrates the steps the
 wall clock demands since the start (catch-up without drift), applying every command and
@@ -22,7 +24,6 @@ from pendubot_common.params import (ParamSpec, ParamTable, current_values, decla
                                      make_on_set)
 import math
 import time
-from collections import deque
 
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
@@ -35,10 +36,10 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
-from pendubot_model import Integrator, TorqueGate, load_plant, saturate
+from pendubot_model import TorqueGate, load_plant
+from pendubot_model.plant_stepper import PlantStepper
 
 JOINT_NAMES = ['shoulder', 'elbow']
-TWO_PI = 2.0 * math.pi
 
 MAX_RATE = 20000.0   # Hz: step and publish rates above this are a typo, not a plant
 
@@ -93,12 +94,6 @@ PARAMETERS = ParamTable('sim', (
 ), check=_rtf_needs_clock)
 
 
-def quantise(q: float, counts_per_rev: int) -> float:
-    """Angle as an incremental encoder with counts_per_rev (after x4) reports it."""
-    step = TWO_PI / counts_per_rev
-    return round(q / step) * step
-
-
 def stamp_from_seconds(t: float) -> Time:
     ns = int(round(t * 1e9))
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
@@ -116,7 +111,6 @@ class SimNode(Node):
         values = declare_all(self, PARAMETERS)  # ValueError(reason): exit 2
         gp = values.__getitem__
         self.plant = load_plant(gp('plant'))
-        self.integ = Integrator(self.plant)
         publish_rate = float(gp('publish_rate')) or 1.0 / self.plant.sample_period
         step_rate = float(gp('step_rate')) or auto_step_rate(publish_rate)
         self.rtf = float(gp('real_time_factor'))
@@ -141,21 +135,13 @@ class SimNode(Node):
         if self.get_parameter('use_sim_time').value:
             self.get_logger().warn('use_sim_time is ignored by the sim: it is the clock')
 
-        # state
-        self.x = tuple(x0)
-        self.n = 0                      # steps integrated
-        self.t = 0.0                    # time of self.x, s since start (the stamp time base)
         self.gate = TorqueGate(self.command_timeout, bool(gp('require_enable')))
-        self.events = deque()           # (arrival sim time, fn, args): applied in step order
-        self.u_applied = 0.0            # native, saturated: the input from self.t on
         self.last_stamp = None          # stamp of the newest published sample, s
-        self.nan_active = False
         self.nan_fired = False
         # statistics
         self.late_steps = 0             # steps integrated later than one tick after due
         self.dropped_steps = 0          # steps skipped because the lag exceeded max_catchup
         self.commands_received = 0
-        self.samples_published = 0
         self._win = (time.monotonic(), 0, 0.0, 0, 0)   # wall, n, t, samples, dropped
 
         self.js_pub = self.create_publisher(JointState, 'joint_states', 10)
@@ -168,10 +154,13 @@ class SimNode(Node):
         self.add_on_set_parameters_callback(make_on_set(
             PARAMETERS, apply=self._apply_parameters, current=current_values(self, PARAMETERS)))
 
-        # time base: stamps are epoch + self.t; epoch = ROS time now, or 0 with /clock
+        # time base: stamps are epoch + plant time; epoch = ROS time now, or 0 with /clock
         self._loop_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self.t0_mono = time.monotonic()
         self.epoch = 0.0 if self.publish_clock else self.get_clock().now().nanoseconds * 1e-9
+        self.plant_sim = PlantStepper(self.plant, self.h, self.gate, sample_every=self.pub_every,
+                                      x0=x0, epoch=self.epoch)
+        self.plant_sim.on_command = self.io.after_command
         self._begin_step()
         self.create_timer(self.h * self.pub_every / self.rtf, self._tick, clock=self._loop_clock)
         self.create_timer(float(gp("diagnostics_period")), self._publish_diagnostics, clock=self._loop_clock)
@@ -183,11 +172,12 @@ class SimNode(Node):
 
     # -- loop ---------------------------------------------------------------------------
     def _sim_now(self) -> float:
-        """Now on the sim's time axis (what self.t is measured on)."""
+        """Now on the sim's time axis (what the plant's t is measured on)."""
         return (time.monotonic() - self.t0_mono) * self.rtf
 
     def _tick(self):
-        due = int(self._sim_now() / self.h + 1e-6) - self.n
+        s = self.plant_sim
+        due = s.steps_due(self._sim_now())
         if due <= 0:
             return
         if due > self.max_catchup_steps:
@@ -198,92 +188,60 @@ class SimNode(Node):
                 self.t0_mono += drop * self.h / self.rtf
             else:
                 # stamps stay wall time: the physics pauses for `drop` steps (gap in samples)
-                self.n += drop
-                self.t = self.n * self.h
+                s.skip(drop)
                 self._begin_step()
             due = self.max_catchup_steps
         self.late_steps += max(0, due - self.pub_every)
         for _ in range(due):
-            self.x = self.integ.step(self.x, self.u_applied, self.h)
-            self.n += 1
-            self.t = self.n * self.h
+            s.integrate()
             self._begin_step()
 
     def _begin_step(self):
-        """At self.t: take the commands and enables that arrived by now (causal zero-order
-        hold: one acts from the first step that starts at or after its arrival, never on
-        steps integrated late in a catch-up), fix the input of the step, publish the sample
-        when one is due."""
-        ev = self.events
-        while ev and ev[0][0] <= self.t + 1e-9:
-            _, fn, args = ev.popleft()
-            fn(*args)
-        if not self.nan_fired and 0.0 <= self.inject_nan_at <= self.t:
-            self.nan_fired = self.nan_active = True
-            self.get_logger().warn(f'fault injection: NaN positions from t = {self.t:.3f} s')
-        msg = None
-        if self.n % self.pub_every == 0:
-            msg = self._sample_msg()
-            self.io.check(self.t, self.last_stamp, msg.position)
-        u = self.gate.effort(self.t)
-        self.u_applied = saturate(self.plant, u / self.plant.input_gain)
-        if msg is not None:
-            effort = self.u_applied * self.plant.input_gain
-            msg.effort = [effort, 0.0]
-            self.js_pub.publish(msg)
-            self.samples_published += 1
-            self.io.published(self.t, msg.header.stamp, self.last_stamp, msg.position, effort)
-
-    def _sample_msg(self) -> JointState:
-        stamp = stamp_from_seconds(self.epoch + self.t)
-        self.last_stamp = self.epoch + self.t
+        """The plant begins its step at its t; publish the sample when one is due."""
+        s = self.plant_sim
+        if not self.nan_fired and 0.0 <= self.inject_nan_at <= s.t:
+            self.nan_fired = s.nan_positions = True
+            self.get_logger().warn(f'fault injection: NaN positions from t = {s.t:.3f} s')
+        smp = s.begin_step(s.sample_due)
+        if smp is None:
+            return
+        stamp = stamp_from_seconds(self.epoch + smp.t)
+        self.last_stamp = self.epoch + smp.t
         if self.clock_pub is not None:
             self.clock_pub.publish(ClockMsg(clock=stamp))
         msg = JointState()
         msg.header.stamp = stamp
         msg.name = JOINT_NAMES
-        q1, q2, dq1, dq2 = self.x
-        if self.nan_active:
-            msg.position = [math.nan, math.nan]
-        else:
-            cpr = self.plant.counts_per_rev
-            msg.position = [quantise(q1, cpr[0]), quantise(q2, cpr[1])]
-        msg.velocity = [dq1, dq2] if self.publish_velocity else []
-        return msg
+        msg.position = list(smp.position)
+        msg.velocity = list(smp.velocity) if self.publish_velocity else []
+        msg.effort = [smp.effort, 0.0]
+        self.js_pub.publish(msg)
+        self.io.published(smp.t, stamp, self.last_stamp, msg.position, smp.effort)
 
     # -- inputs -------------------------------------------------------------------------
     def _on_command(self, msg: EffortCommand):
         self.commands_received += 1
         st = msg.header.stamp
-        stamp = st.sec + 1e-9 * st.nanosec
-        now = self._sim_now()
-        self.events.append((now, self._take_command, (
-            now, float(msg.effort), stamp, tuple(msg.effort_next), float(msg.period))))
-
-    def _take_command(self, arrival, effort, stamp, effort_next, period):
-        self.gate.command(arrival, effort, stamp, effort_next, period)
-        self.io.after_command(arrival)
+        self.plant_sim.command(self._sim_now(), float(msg.effort), st.sec + 1e-9 * st.nanosec,
+                               tuple(msg.effort_next), float(msg.period))
 
     def _on_enable(self, enable):
-        now = self._sim_now()
-        self.events.append((now, self.gate.enable, (now, enable)))
+        self.plant_sim.enable(self._sim_now(), enable)
 
     def _on_reset(self, req, resp):
         x = [float(v) for v in req.x]
         if not all(math.isfinite(v) for v in x):
             resp.success, resp.message = False, 'x must be finite'
             return resp
-        self.x = tuple(x)
-        self.events = deque(e for e in self.events if e[1] != self._take_command)
-        self.gate.clear_command()
-        self.nan_active = False
+        self.plant_sim.reset(x)
+        self.plant_sim.nan_positions = False
         self.nan_fired = True  # inject_nan_at fires once; reset clears it
-        resp.success, resp.message = True, f'state reset at t = {self.t:.3f} s'
+        resp.success, resp.message = True, f'state reset at t = {self.plant_sim.t:.3f} s'
         self.get_logger().info(f'reset to {x}')
         return resp
 
     def _on_inject_nan(self, req, resp):
-        self.nan_active = bool(req.data)
+        self.plant_sim.nan_positions = bool(req.data)
         self.nan_fired = True
         resp.success = True
         resp.message = 'positions NaN from the next sample' if req.data else 'NaN injection cleared'
@@ -304,17 +262,18 @@ class SimNode(Node):
     # -- diagnostics --------------------------------------------------------------------
     def _publish_diagnostics(self):
         now = time.monotonic()
+        s = self.plant_sim
         w0, n0, t0, s0, d0 = self._win
-        self._win = (now, self.n, self.t, self.samples_published, self.dropped_steps)
+        self._win = (now, s.n, s.t, self.io.samples, self.dropped_steps)
         dt = max(now - w0, 1e-9)
-        integrated = (self.n - n0) - (self.dropped_steps - d0) * (0 if self.publish_clock else 1)
+        integrated = (s.n - n0) - (self.dropped_steps - d0) * (0 if self.publish_clock else 1)
         rate = integrated / dt
-        rtf = (self.t - t0) / dt
-        pub_rate = (self.samples_published - s0) / dt
+        rtf = (s.t - t0) / dt
+        pub_rate = (self.io.samples - s0) / dt
         nominal = self.step_rate * self.rtf
         st = DiagnosticStatus(name='sim', hardware_id=self.plant.name)
-        finite = all(math.isfinite(v) for v in self.x)
-        if not finite or self.nan_active:
+        finite = all(math.isfinite(v) for v in s.x)
+        if not finite or s.nan_positions:
             st.level, st.message = DiagnosticStatus.ERROR, (
                 'state not finite' if not finite else 'NaN positions injected')
         elif self.dropped_steps > d0 or rate < 0.9 * nominal:
@@ -323,7 +282,7 @@ class SimNode(Node):
             st.level, st.message = DiagnosticStatus.OK, 'running'
         kv = {
             'plant': self.plant.name,
-            'sim_time': f'{self.t:.4f}',
+            'sim_time': f'{s.t:.4f}',
             'step_rate_nominal': f'{nominal:.1f}',
             'step_rate_achieved': f'{rate:.1f}',
             'real_time_factor_achieved': f'{rtf:.4f}',
@@ -332,9 +291,9 @@ class SimNode(Node):
             'dropped_steps': str(self.dropped_steps),
             'commands_received': str(self.commands_received),
             'enables_received': str(self.io.enables_received),
-            **self.gate.report(self.t),
-            'u_applied_nm': f'{self.u_applied * self.plant.input_gain:.4f}',
-            'x': '[' + ', '.join(f'{v:.4f}' for v in self.x) + ']',
+            **self.gate.report(s.t),
+            'u_applied_nm': f'{s.u_applied * s.input_gain:.4f}',
+            'x': '[' + ', '.join(f'{v:.4f}' for v in s.x) + ']',
         }
         st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
         arr = DiagnosticArray(status=[st])

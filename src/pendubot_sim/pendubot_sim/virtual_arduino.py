@@ -43,6 +43,7 @@ import tty
 from typing import List, Optional
 
 from pendubot_driver import protocol as P
+from pendubot_model.encoder import encoder_count
 
 SUPPLY_DEBOUNCE = 3
 RX_IDLE_FLUSH_TICKS = 3
@@ -130,8 +131,7 @@ class Device:
         self.h = self.period / self.substeps
 
     def _raw_counts(self, j: int) -> int:
-        step = P.TWO_PI / self.enc_cpr[j]
-        return int(math.floor(self.enc_sign[j] * self.x[j] / step + 0.5))
+        return encoder_count(self.enc_sign[j] * self.x[j], self.enc_cpr[j])
 
     def counts(self):
         c1 = (self._raw_counts(0) - self.counts_zero[0])

@@ -231,7 +231,7 @@ def run(plant, ctl, pert: Perturbation, x0=(0.0, 0.0, 0.0, 0.0), T: float = 10.0
     delays). ``settle_stop``: end the run once it has ``Settled`` at the controller's
     setpoint. Returns sim.run's dict (t, x, u, mode at each control step, x_end, diverged,
     stopped, T)."""
-    from pendubot_control import sim
+    from pendubot_control import closed_loop as sim
 
     loop = {"graph": sim.run, "synchronous": sim.synchronous}[timing]
     stop = Settled(ctl.setpoint[0], pert) if settle_stop else None

@@ -24,7 +24,7 @@ def one(rig: str, rate: float, seed: int, x0: float = 0.02, jitter: float = 0.00
         trigger: str = "sample", config: Optional[Dict] = None, T: float = 7.0) -> Dict:
     import numpy as np
 
-    from pendubot_control import sim
+    from pendubot_control import closed_loop as sim
     from pendubot_control.parameters import ControllerConfig
     from pendubot_control.state_machine import PendubotController
     from pendubot_model import load_plant

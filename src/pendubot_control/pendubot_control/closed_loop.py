@@ -1,48 +1,45 @@
 """Closed-loop pure simulation of a PendubotController (no ROS), modelling the ROS graph
-(sim -> joint_states -> controller -> effort_command -> sim):
+(sim -> joint_states -> controller -> effort_command -> sim). The plant is
+``pendubot_model.PlantStepper``, the sim node's own:
 
-* the plant is integrated by RK4 at step h <= h_max (the sim node's step; a divisor of the
-  sample period), with the applied input held over each step;
-* a measurement (with the input applied at that instant, as the sim node's effort) is taken
-  every ``sample_period`` (default ``plant.sample_period``: what the
-  sim node publishes, 200 Hz for block1996/quanser, 1250 Hz for kourtikakis), encoder
-  quantised, stamped with its sample time, and reaches the controller ``meas_delay`` s later;
+* integrated by RK4 at step h <= h_max (the sim node's step; a divisor of the sample
+  period), with the applied input held over each step;
+* a measurement (with the input applied up to that instant) is taken every
+  ``sample_period`` (default ``plant.sample_period``: what the sim node publishes, 200 Hz
+  for block1996/quanser, 1250 Hz for kourtikakis), encoder quantised, stamped with its
+  sample time, and reaches the controller ``meas_delay`` s later;
 * the controller steps when ``pendubot_control.trigger.StepTrigger`` says so, as the node
   does: on sample arrival (``trigger: sample``, decimated to the rate; with ``fill_in`` the
   steps planned between samples slower than the rate travel with the sample's command and
   act at their offsets after its arrival) or on a free-running timer (ticks
   k / rate + ``phase``, on the LATEST sample that has arrived), with ``t_now`` = the step time;
-* its input reaches the plant ``input_delay`` s later and acts from the plant's next step
-  (zero-order hold until the next command), saturated at the rig's u_max (the driver's clamp;
-  this is also the ``u_applied`` the next samples carry, as the sim node's effort);
+* its input reaches the plant ``input_delay`` s later and acts from the plant's first step
+  that starts at or after its arrival (zero-order hold until the next command), saturated
+  at the rig's u_max (the driver's clamp; this is also the ``u_applied`` the next samples
+  carry). The plant has no torque gate here (``HeldCommand``: no enable, no command
+  timeout): the controller is its only input;
 * an optional ``actuator`` stands for what happens after the clamp and is hidden from the
   controller: ``actuator.command(u, t)`` once per command as it is picked up (gain error,
   noise), ``actuator.torque(u, t, h)`` on every plant step (lag, disturbance pulses; NOT
   saturated again).
 
 ``synchronous(...)`` is the idealised loop (sampled at the controller rate, no delays).
-Used by the regression tests and docs/controller.md.
+Used by the regression tests, the benchmarks and docs/controller.md.
 """
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
 from typing import Callable, Optional, Sequence
 
 import numpy as np
 
-from pendubot_model import Integrator
+from pendubot_model.plant_stepper import HeldCommand, PlantStepper
 
 from .trigger import StepTrigger
 
 # transport delays of the ROS graph used by default (docs/benchmarks.md: 1-3 ms)
 MEAS_DELAY = 0.0015
 INPUT_DELAY = 0.0015
-
-
-def quantise(q: float, cpr: int) -> float:
-    d = 2.0 * math.pi / cpr
-    return math.floor(q / d + 0.5) * d
 
 
 def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
@@ -76,18 +73,15 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
     Tsm = float(sample_period if sample_period is not None else plant.sample_period)
     n_pub = max(1, math.ceil(Tsm / h_max - 1e-9))
     h = Tsm / n_pub
-    true = plant_true or plant
-    umax = true.u_max
-    # the command is clamped here, so that the actuator's torque (pulses) is not clamped again
-    step = Integrator(true.replace(u_max=math.inf)).step
-    cpr = plant.counts_per_rev
-    x = tuple(float(v) for v in x0)
+    # the commands are native (input_gain 1); the encoders are the controller's plant's
+    plant_sim = PlantStepper(plant_true or plant, h, HeldCommand(), sample_every=n_pub, x0=x0,
+                             quantised=quantised, counts_per_rev=plant.counts_per_rev,
+                             input_gain=1.0)
     ts, X, XH, U, modes = [], [], [], [], []
-    s_arr, s_val = [], []      # sample arrival times and (stamp, q, dq)
-    c_arr, c_val = [], []      # command arrival times and u
-    u_applied = 0.0            # the clamped command in force (the samples' effort)
-    u_motor = 0.0              # what the actuator makes of it
-    ci = si = 0                # next command to apply, next sample to deliver
+    s_arr, s_val = [], []      # sample arrival times and (stamp, q, dq, u_applied)
+    last_arr = None            # when the newest command acts (arrival order is kept)
+    u_motor = 0.0              # what the actuator makes of the command in force
+    si = 0                     # next sample to deliver
     latest = None
     trig_key = (ctl.config.rate, ctl.config.trigger, ctl.config.fill_in)
     trig = StepTrigger(*trig_key)
@@ -98,33 +92,31 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
         """A step at te; its command acts at arr (default: te + transport); the steps
         planned with a sample (trigger.fill_offsets) come in the sample's message, at their
         offsets after its arrival."""
+        nonlocal last_arr
         stamp, q, dq, ua = latest
         r = ctl.step(stamp, q, dq if measured_velocity else None, t_now=te, u_applied=ua)
         ts.append(te)
-        X.append(x)
+        X.append(plant_sim.x)
         U.append(r.u)
         XH.append(r.x_hat)
         modes.append(r.mode)
-        # the plant picks a command up at its first step at or after its arrival
         if arr is None:
             arr = te + input_delay + late()
-        c_arr.append(max(arr, c_arr[-1] if c_arr else arr))
-        c_val.append(r.u)
-        return stop is not None and stop(te, x, r.mode)
+        last_arr = plant_sim.command(arr, r.u)
+        return stop is not None and stop(te, plant_sim.x, r.mode)
 
     n_end = int(math.floor(T / h + 1e-9))
     stopped = None
-    for n in range(n_end + 1):
-        tn = n * h
-        if n % n_pub == 0 and not (drop > 0 and rnd.random() < drop):
-            q = ((quantise(x[0], cpr[0]), quantise(x[1], cpr[1])) if quantised
-                 else (x[0], x[1]))
+    for _ in range(n_end + 1):
+        tn = plant_sim.t
+        if plant_sim.sample_due and not (drop > 0 and rnd.random() < drop):
+            # taken before this step's pickups: it carries the input applied up to it
+            q, dq = plant_sim.measure()
             arr = tn + meas_delay + extra_delay + late()
             s_arr.append(max(arr, s_arr[-1] if s_arr else arr))
-            dq = (x[2], x[3])
             if velocity_noise > 0:
                 dq = (dq[0] + rnd.gauss(0.0, velocity_noise), dq[1] + rnd.gauss(0.0, velocity_noise))
-            s_val.append((tn + extra_delay, q, dq, u_applied))
+            s_val.append((tn + extra_delay, q, dq, plant_sim.u_applied))
         # controller events up to now, in time order: sample arrivals and timer ticks
         while True:
             t_s = s_arr[si] if si < len(s_arr) else math.inf
@@ -143,7 +135,7 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
                 if trig.sample(latest[0]):
                     if control_step(te):
                         stopped = te
-                    arr0 = c_arr[-1]
+                    arr0 = last_arr
                     for off in trig.fill_offsets():
                         if stopped is None and control_step(te + off, arr0 + off):
                             stopped = te + off
@@ -157,17 +149,14 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
         if stopped is not None:
             diverged = False
             break
-        picked = False
-        while ci < len(c_arr) and c_arr[ci] <= tn + 1e-12:
-            u_applied = min(max(c_val[ci], -umax), umax)
-            ci += 1
-            picked = True
+        plant_sim.begin_step(False)
         if actuator is None:
-            x = step(x, u_applied, h)
+            plant_sim.integrate()
         else:
-            if picked:
-                u_motor = actuator.command(u_applied, tn)
-            x = step(x, actuator.torque(u_motor, tn, h), h)
+            if plant_sim.picked:
+                u_motor = actuator.command(plant_sim.u_applied, tn)
+            plant_sim.integrate(actuator.torque(u_motor, tn, h))
+        x = plant_sim.x
         if not (abs(x[0]) < 1e6 and abs(x[1]) < 1e6 and abs(x[2]) < 1e6 and abs(x[3]) < 1e6):
             diverged = True  # (NaN compares false)
             break
@@ -175,7 +164,7 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
         diverged = False
     return {"t": np.array(ts), "x": np.array(X).reshape(-1, 4),
             "x_hat": np.array(XH).reshape(-1, 4), "u": np.array(U), "mode": modes,
-            "x_end": x, "diverged": diverged, "stopped": stopped, "T": T}
+            "x_end": plant_sim.x, "diverged": diverged, "stopped": stopped, "T": T}
 
 
 def synchronous(plant, ctl, **kw):
