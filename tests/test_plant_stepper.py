@@ -3,7 +3,6 @@ catch-up, command timeout, saturation, the samples and their applied input, and 
 encoder quantiser (pendubot_model.encoder) with its tie rule."""
 import math
 
-import numpy as np
 import pytest
 
 from pendubot_model import Integrator, TorqueGate, load_plant
@@ -178,12 +177,9 @@ def test_the_quantiser_rounds_half_counts_up():
         assert q / step == m                      # an exact tie (or not) to the last bit
         assert encoder_count(q, cpr) == want, m
         assert quantise(q, cpr) == want * step
-    # the same rule on arrays (per-joint counts_per_rev broadcast)
-    qs = np.array([[0.5 * step, -1.5 * TWO_PI / 8000], [math.pi, -math.pi / 2]])
-    cprs = np.array([4096.0, 8000.0])
-    want = [[encoder_count(float(a), int(c)) for a, c in zip(row, cprs)] for row in qs]
-    assert encoder_count(qs, cprs).tolist() == want
-    assert want[0] == [1, -1] and want[1] == [2048, -2000]
+    # the start poses are whole counts
+    assert [encoder_count(q, c) for q, c in ((math.pi, 4096), (-math.pi / 2, 8000),
+                                             (math.pi, 4000))] == [2048, -2000, 2000]
 
 
 def test_counts_are_the_one_rule_everywhere():

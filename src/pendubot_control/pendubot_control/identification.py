@@ -62,7 +62,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
-from pendubot_model import Integrator, Plant, quantise
+from pendubot_model import HeldCommand, Integrator, Plant, PlantStepper
 
 THETA_NAMES = ("theta1", "theta2", "theta3", "theta4", "theta5")
 FRICTION_NAMES = ("fv1", "fv2", "fc1", "fc2")
@@ -624,27 +624,30 @@ def simulate_excitation(plant: Plant, signal: Callable[[float], float], duration
 
     The input signal(t) (native unit) is sampled every sample_period (default the plant's),
     saturated and held (ZOH) while the plant is integrated at step h; each sample is taken
-    at the start of its period, like the sim node publishes it (positions encoder-quantised
-    when ``quantised``, effort = the held input in N*m). Returns a dict with t (N,), q (N, 2),
-    x (N, 4) true state, u (N,) native, effort (N,) N*m."""
-    from pendubot_model import saturate
+    at the start of its period, like the sim node publishes it (the sim node's plant,
+    ``PlantStepper``: positions encoder-quantised when ``quantised``, effort = the held input
+    in N*m). Returns a dict with t (N,), q (N, 2), x (N, 4) true state, u (N,) native,
+    effort (N,) N*m."""
     Ts = plant.sample_period if sample_period is None else sample_period
     sub = int(round(Ts / h))
     if sub < 1 or abs(sub * h - Ts) > 1e-9:
         raise ValueError("sample_period must be a multiple of h")
     n = int(round(duration / Ts))
-    integ = Integrator(plant)
+    plant_sim = PlantStepper(plant, h, HeldCommand(), sample_every=sub, x0=x0,
+                             quantised=quantised, input_gain=1.0)
     X = np.empty((n, 4))
+    Q = np.empty((n, 2))
     U = np.empty(n)
-    x = tuple(float(v) for v in x0)
     for k in range(n):
-        X[k] = x
-        uk = saturate(plant, float(signal(t_start + k * Ts)))
-        U[k] = uk
-        for _ in range(sub):
-            x = integ.step(x, uk, h)
-    q = quantise(X[:, :2], np.asarray(plant.counts_per_rev, float)) if quantised else X[:, :2].copy()
-    return {"t": t_start + Ts * np.arange(n), "q": q, "x": X, "u": U,
+        plant_sim.command(plant_sim.t, float(signal(t_start + k * Ts)))
+        X[k] = plant_sim.x
+        Q[k] = plant_sim.begin_step(True).position
+        U[k] = plant_sim.u_applied
+        plant_sim.integrate()
+        for _ in range(sub - 1):
+            plant_sim.begin_step(False)
+            plant_sim.integrate()
+    return {"t": t_start + Ts * np.arange(n), "q": Q, "x": X, "u": U,
             "effort": U * plant.input_gain}
 
 

@@ -1,5 +1,5 @@
-"""When the controller steps (pure; the controller node and ``sim.run`` both use it, so the
-pure closed loop has the graph's step timing).
+"""When the controller steps (pure; the controller node and ``closed_loop.run`` both use it,
+so the pure closed loop has the graph's step timing).
 
 ``trigger = 'sample'`` (default): the step runs when a new joint sample arrives, so the
 command answers the sample it was computed from without waiting for a timer (latency =

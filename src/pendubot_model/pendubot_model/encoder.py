@@ -1,6 +1,6 @@
 """Incremental encoders: the one quantiser for every place that makes counts from an angle
-(the simulated plant's samples, the virtual Arduino, the excitation runs of identification,
-the protocol's emulator-side conversion).
+(the simulated plant's samples, hence the sim node, the pure closed loop and the excitation
+runs of identification; the virtual Arduino; the protocol's emulator-side conversion).
 
 A count is the nearest whole number of encoder steps, step = 2*pi / counts_per_rev (counts
 after x4 decoding); an angle exactly half-way between two counts goes to the upper one:
@@ -16,18 +16,14 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 TWO_PI = 2.0 * math.pi
 
 
-def encoder_count(q, counts_per_rev):
-    """The count at angle q (rad): floor(q / step + 1/2). A float q gives an int; an array
-    (or an array of counts_per_rev, broadcast) gives a float array of whole counts."""
-    c = q / (TWO_PI / counts_per_rev) + 0.5
-    return math.floor(c) if isinstance(c, float) else np.floor(c)
+def encoder_count(q: float, counts_per_rev: int) -> int:
+    """The count at angle q (rad): floor(q / step + 1/2)."""
+    return math.floor(q / (TWO_PI / counts_per_rev) + 0.5)
 
 
-def quantise(q, counts_per_rev):
+def quantise(q: float, counts_per_rev: int) -> float:
     """The angle the encoder reports at q (rad): encoder_count(q) steps."""
     return encoder_count(q, counts_per_rev) * (TWO_PI / counts_per_rev)
