@@ -121,7 +121,7 @@ def test_samples_are_encoder_quantised_and_the_gate_checks_them(plant):
     cpr = plant.counts_per_rev
     assert smp.position == (quantise(0.3, cpr[0]), quantise(-1.2, cpr[1]))
     assert smp.position != (0.3, -1.2) and smp.velocity == (0.5, -0.25)
-    assert s.gate.sample_stamp == s.epoch + s.t
+    assert s.gate.sample_stamp == smp.stamp == s.epoch + s.t
     exact = PlantStepper(plant, H, HeldCommand(), x0=(0.3, -1.2, 0.0, 0.0), quantised=False)
     assert exact.measure()[0] == (0.3, -1.2)
     # a sensor fault: NaN positions, which the open gate latches

@@ -31,7 +31,8 @@ COMMAND, ENABLE = 'command', 'enable'
 
 
 class Sample(NamedTuple):
-    t: float                          # s, plant clock (its stamp is epoch + t)
+    t: float                          # s, plant clock
+    stamp: float                      # s, epoch + t: what the plant stamps it with
     position: Tuple[float, float]     # rad, as the encoders report it (NaN: sensor fault)
     velocity: Tuple[float, float]     # rad/s, true
     effort: float                     # N*m, the input applied from t on, after saturation
@@ -152,14 +153,14 @@ class PlantStepper:
             self.picked += 1
             if self.on_command is not None:
                 self.on_command(arrival)
-        smp = None
         if sample:
             pos, vel = self.measure()
-            gate.sample(self.t, self.epoch + self.t, pos)
+            stamp = self.epoch + self.t
+            gate.sample(self.t, stamp, pos)
         self.u_applied = saturate(self.plant, gate.effort(self.t) / self.input_gain)
-        if sample:
-            smp = Sample(self.t, pos, vel, self.u_applied * self.input_gain)
-        return smp
+        if not sample:
+            return None
+        return Sample(self.t, stamp, pos, vel, self.u_applied * self.input_gain)
 
     def integrate(self, torque: Optional[float] = None) -> None:
         """Integrate the step begun: x(t + h) with u_applied held (``torque``, native, in

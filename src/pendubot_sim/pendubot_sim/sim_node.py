@@ -136,7 +136,6 @@ class SimNode(Node):
             self.get_logger().warn('use_sim_time is ignored by the sim: it is the clock')
 
         self.gate = TorqueGate(self.command_timeout, bool(gp('require_enable')))
-        self.last_stamp = None          # stamp of the newest published sample, s
         self.nan_fired = False
         # statistics
         self.late_steps = 0             # steps integrated later than one tick after due
@@ -205,8 +204,7 @@ class SimNode(Node):
         smp = s.begin_step(s.sample_due)
         if smp is None:
             return
-        stamp = stamp_from_seconds(self.epoch + smp.t)
-        self.last_stamp = self.epoch + smp.t
+        stamp = stamp_from_seconds(smp.stamp)
         if self.clock_pub is not None:
             self.clock_pub.publish(ClockMsg(clock=stamp))
         msg = JointState()
@@ -216,7 +214,7 @@ class SimNode(Node):
         msg.velocity = list(smp.velocity) if self.publish_velocity else []
         msg.effort = [smp.effort, 0.0]
         self.js_pub.publish(msg)
-        self.io.published(smp.t, stamp, self.last_stamp, msg.position, smp.effort)
+        self.io.published(smp.t, stamp, smp.stamp, msg.position, smp.effort)
 
     # -- inputs -------------------------------------------------------------------------
     def _on_command(self, msg: EffortCommand):

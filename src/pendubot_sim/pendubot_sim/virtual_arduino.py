@@ -13,9 +13,10 @@ everything it sends (samples it could not send still consume a SEQ), idle flush 
 receiver after 3 sample periods.
 
 Physics: pendubot_model's RK4 at >= 1 kHz (an integer number of steps per sample period),
-zero-order hold of the output, encoder quantisation at the plant's counts_per_rev (after
-x4), the 12-bit DAC (mv_to_dac -> code -> volts), torque = v * ka * kt N*m, converted to
-the plant's native unit with plant.input_gain.  Starts hanging down at rest.
+zero-order hold of the output, encoder counts (pendubot_model.encoder) at the plant's
+counts_per_rev (after x4), the 12-bit DAC (mv_to_dac -> code -> volts), torque =
+v * ka * kt N*m, converted to the plant's native unit with plant.input_gain.  Starts hanging
+down at rest.
 
 Test hooks:
   --corrupt P          flip a random bit pattern in each output byte with probability P
