@@ -10,7 +10,7 @@ When a step runs: pendubot_control.trigger.StepTrigger (``trigger`` sample: in t
 joint_states callback, decimated to ``rate``; with ``fill_in``, when samples are slower than
 ``rate``, the steps of the rest of the sample period are planned with it and sent in the
 same message (``effort_next``), for the plant to apply at their offsets; timer: a
-free-running timer at ``rate``), the same rule ``pendubot_control.sim.run`` models.
+free-running timer at ``rate``), the same rule ``pendubot_control.closed_loop.run`` models.
 
 Topics (docs/interfaces.md; QoS pendubot_common.qos):
   sub joint_states (sensor_msgs/JointState; joints 'shoulder', 'elbow' found by name) SENSOR

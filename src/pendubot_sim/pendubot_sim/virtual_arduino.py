@@ -15,9 +15,10 @@ everything it sends (samples it could not send still consume a SEQ), idle flush 
 receiver after 3 sample periods.
 
 Physics: pendubot_model's RK4 at >= 1 kHz (an integer number of steps per sample period),
-zero-order hold of the output, encoder quantisation at the plant's counts_per_rev (after
-x4), the 12-bit DAC (mv_to_dac -> code -> volts), torque = v * ka * kt N*m, converted to
-the plant's native unit with plant.input_gain.  Starts hanging down at rest.
+zero-order hold of the output, encoder counts (pendubot_model.encoder) at the plant's
+counts_per_rev (after x4), the 12-bit DAC (mv_to_dac -> code -> volts), torque =
+v * ka * kt N*m, converted to the plant's native unit with plant.input_gain.  Starts hanging
+down at rest.
 
 Test hooks:
   --corrupt P          flip a random bit pattern in each output byte with probability P
@@ -47,6 +48,7 @@ import tty
 from typing import List, Optional
 
 from pendubot_driver import protocol as P
+from pendubot_model.encoder import encoder_count
 
 SUPPLY_DEBOUNCE = 3
 RX_IDLE_FLUSH_TICKS = 3
@@ -143,8 +145,7 @@ class Device:
         self.h = self.period / self.substeps
 
     def _raw_counts(self, j: int) -> int:
-        step = P.TWO_PI / self.enc_cpr[j]
-        return int(math.floor(self.enc_sign[j] * self.x[j] / step + 0.5))
+        return encoder_count(self.enc_sign[j] * self.x[j], self.enc_cpr[j])
 
     def counts(self):
         c1 = (self._raw_counts(0) - self.counts_zero[0])
