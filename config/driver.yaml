@@ -26,4 +26,5 @@ driver:
     reenable_after_trip: true
     ping_period: 1.0
     diagnostics_period: 1.0
+    publish_robot_description: true
     thread_priority: 70           # SCHED_FIFO where permitted (docs/parameters.md); 0 = normal

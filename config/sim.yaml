@@ -14,4 +14,5 @@ sim:
     inject_nan_at: -1.0           # s of sim time; < 0 = no fault injection
     status_rate: 25.0             # Hz, plant/status
     diagnostics_period: 1.0       # s
+    publish_robot_description: true   # the URDF on robot_description (docs/description.md)
     thread_priority: 80           # SCHED_FIFO where permitted (docs/parameters.md); 0 = normal

@@ -20,6 +20,7 @@ COMMANDS = {
     'plot': ('pendubot_bringup.plot', 'plot a run from a bag'),
     'identify': ('pendubot_bringup.identify_cli', 'fit theta1..theta5 (and friction) from a bag'),
     'bench': ('pendubot_bringup.bench', 'benchmarks: loop, sim, cpu, quality, robustness, timing'),
+    'urdf': ('pendubot_bringup.urdf_cli', 'a plant\'s URDF, for RViz, robot_state_publisher, Foxglove'),
 }
 
 

@@ -5,6 +5,8 @@
 - ``COMMAND``: effort_command, controller/state, supervisor/status. Reliable, depth 10.
 - ``ENABLE``: supervisor/enable. Reliable and transient-local, depth 1: a plant that starts
   (or reconnects) after the supervisor gets the newest enable at once.
+- ``DESCRIPTION``: robot_description, as robot_state_publisher publishes it: the same latched
+  profile, so a viewer that joins later gets the URDF.
 """
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -15,3 +17,4 @@ COMMAND = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 ENABLE = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                     reliability=ReliabilityPolicy.RELIABLE,
                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DESCRIPTION = ENABLE

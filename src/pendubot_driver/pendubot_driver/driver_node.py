@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from pendubot_common import qos, run_node
 from pendubot_common.plant_io import PlantIO
+from pendubot_common.description import PARAMETER as DESCRIPTION, publish_robot_description
 from pendubot_common.params import (ParamSpec, ParamTable, current_values, declare_all,
                                      make_on_set)
 import random
@@ -127,6 +128,7 @@ PARAMETERS = ParamTable('driver', (
               range=(0.0, 60.0), at_configure=True),
     ParamSpec('diagnostics_period', 1.0, 'double', '/diagnostics period, s',
               range=(0.0, 60.0), lo_open=True, read_only=True),
+    DESCRIPTION,
 ))
 
 
@@ -177,6 +179,7 @@ class DriverNode(LifecycleNode):
         self.create_subscription(EffortCommand, 'effort_command', self._on_command, qos.COMMAND)
         self.io = PlantIO(self, self.gate, float(values['status_rate']), self._on_enable)
         self.create_service(Trigger, 'driver/rezero', self._on_rezero)
+        publish_robot_description(self, str(values['plant']))
         self.create_timer(float(self.get_parameter('diagnostics_period').value),
                           self._publish_diagnostics)
         self.create_timer(0.05, self._housekeeping)

@@ -16,11 +16,32 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Optional, Sequence, Tuple
+from typing import Any, Mapping, NamedTuple, Optional, Sequence, Tuple
 
 INCH = 0.0254  # m
 _INPUT_UNITS = ("V", "N*m")
 _CONVENTIONS = ("down_vertical", "horizontal")
+
+
+class Physical(NamedTuple):
+    """Link parameters, SI: masses, lengths, centre-of-mass distances from each link's joint,
+    inertias about each link's centre of mass (the symbols of Block eq. 3.5)."""
+
+    m1: float
+    l1: float
+    lc1: float
+    I1: float
+    m2: float
+    l2: float
+    lc2: float
+    I2: float
+
+    def theta_nm(self) -> Tuple[float, float, float, float, float]:
+        """Block eq. (3.5): th1 = m1 lc1^2 + m2 l1^2 + I1, th2 = m2 lc2^2 + I2,
+        th3 = m2 l1 lc2, th4 = m1 lc1 + m2 l1, th5 = m2 lc2 (N*m input units)."""
+        m1, l1, lc1, I1, m2, _, lc2, I2 = self
+        return (m1 * lc1 ** 2 + m2 * l1 ** 2 + I1, m2 * lc2 ** 2 + I2, m2 * l1 * lc2,
+                m1 * lc1 + m2 * l1, m2 * lc2)
 
 
 @dataclass(frozen=True)
@@ -33,6 +54,9 @@ class Plant:
     u_max: input saturation in the native unit; input_gain: N*m per native input unit.
     counts_per_rev: encoder counts per revolution AFTER x4 quadrature (shoulder, elbow).
     assumed: names of fields whose values are assumptions, not taken from the source.
+    physical: the link parameters theta was computed from (from_physical), None for a plant
+    given by its lumped parameters only; a replace() of theta, input_gain or link_lengths
+    drops it, so that it never disagrees with theta.
     """
 
     name: str
@@ -50,6 +74,7 @@ class Plant:
     source: str = ""
     convention: str = "project: q1 from downward vertical, CCW, q2 relative"
     assumed: Tuple[str, ...] = field(default_factory=tuple)
+    physical: Optional[Physical] = None
 
     def __post_init__(self) -> None:
         def setf(name, value):
@@ -86,6 +111,13 @@ class Plant:
             raise ValueError("sample_period: must be positive")
         if not self.friction_eps > 0:
             raise ValueError("friction_eps: must be positive")
+        if self.physical is not None:
+            ph = Physical(*(float(v) for v in self.physical))
+            setf("physical", ph)
+            th = tuple(t / self.input_gain for t in ph.theta_nm())
+            if not (all(math.isclose(a, b, rel_tol=1e-9) for a, b in zip(th, self.theta))
+                    and self.link_lengths == (ph.l1, ph.l2)):
+                raise ValueError("physical: does not give this plant's theta and link_lengths")
 
     # -- constructors -------------------------------------------------------------------
     @classmethod
@@ -93,21 +125,20 @@ class Plant:
                       m2: float, l2: float, lc2: float, I2: float, *,
                       name: str = "physical", input_gain: float = 1.0,
                       **kwargs: Any) -> "Plant":
-        """Plant from link parameters (SI; I1, I2 about each link's centre of mass).
-
-        Block eq. (3.5): th1 = m1 lc1^2 + m2 l1^2 + I1, th2 = m2 lc2^2 + I2,
-        th3 = m2 l1 lc2, th4 = m1 lc1 + m2 l1, th5 = m2 lc2 (all in N*m units). For a plant
-        whose native input is not N*m the thetas are divided by input_gain (N*m per unit),
-        which is how the thesis's V*s^2 values arise.
+        """Plant from link parameters (SI; I1, I2 about each link's centre of mass): theta
+        is Physical.theta_nm (Block eq. 3.5), divided by input_gain (N*m per unit) for a plant
+        whose native input is not N*m, which is how the thesis's V*s^2 values arise.
         """
-        th = (m1 * lc1 ** 2 + m2 * l1 ** 2 + I1, m2 * lc2 ** 2 + I2, m2 * l1 * lc2,
-              m1 * lc1 + m2 * l1, m2 * lc2)
-        th = tuple(t / input_gain for t in th)
-        kwargs.setdefault("link_lengths", (l1, l2))
-        return cls(name=name, theta=th, input_gain=input_gain, **kwargs)
+        ph = Physical(m1, l1, lc1, I1, m2, l2, lc2, I2)
+        th = tuple(t / input_gain for t in ph.theta_nm())
+        return cls(name=name, theta=th, input_gain=input_gain, link_lengths=(l1, l2),
+                   physical=ph, **kwargs)
 
     def replace(self, **changes: Any) -> "Plant":
-        """A copy with some fields changed (dataclasses.replace)."""
+        """A copy with some fields changed (dataclasses.replace); changing theta,
+        input_gain or link_lengths makes it a lumped-only plant (physical None)."""
+        if {"theta", "input_gain", "link_lengths"} & changes.keys():
+            changes.setdefault("physical", None)
         return dataclasses.replace(self, **changes)
 
     # -- derived quantities -------------------------------------------------------------

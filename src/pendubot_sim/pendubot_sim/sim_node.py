@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from pendubot_common import qos, run_node
 from pendubot_common.plant_io import PlantIO
+from pendubot_common.description import PARAMETER as DESCRIPTION, publish_robot_description
 from pendubot_common.params import (ParamSpec, ParamTable, current_values, declare_all,
                                      make_on_set)
 import math
@@ -90,6 +91,7 @@ PARAMETERS = ParamTable('sim', (
               'latches a fault)', range=(0.0, MAX_RATE), lo_open=True, read_only=True),
     ParamSpec('diagnostics_period', 1.0, 'double', '/diagnostics period, s (wall)',
               range=(0.0, 60.0), lo_open=True, read_only=True),
+    DESCRIPTION,
 ), check=_rtf_needs_clock)
 
 
@@ -163,6 +165,7 @@ class SimNode(Node):
         self.clock_pub = self.create_publisher(ClockMsg, '/clock', 10) if self.publish_clock else None
         self.create_subscription(EffortCommand, 'effort_command', self._on_command, qos.COMMAND)
         self.io = PlantIO(self, self.gate, float(gp('status_rate')), self._on_enable)
+        publish_robot_description(self, self.plant)
         self.create_service(ResetState, 'sim/reset', self._on_reset)
         self.create_service(SetBool, 'sim/inject_nan', self._on_inject_nan)
         self.add_on_set_parameters_callback(make_on_set(
