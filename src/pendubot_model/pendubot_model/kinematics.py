@@ -9,6 +9,8 @@ import numpy as np
 
 from .params import Plant
 
+JOINT_NAMES = ("shoulder", "elbow")  # q1, q2: the names in joint_states and the URDF
+
 
 def link_ends(p: Plant, q) -> np.ndarray:
     """Elbow and tip positions [[x1, y1], [x2, y2]] (m) at q = (q1, q2):

@@ -15,10 +15,9 @@ import textwrap
 import xml.etree.ElementTree as ET
 from typing import List, Tuple
 
+from .kinematics import JOINT_NAMES
 from .params import Physical, Plant
 
-JOINTS = ("shoulder", "elbow")
-LINKS = ("base_link", "link1", "link2", "tip")
 BAR = (0.01, 0.03)       # m, a link bar's thickness (along the axis) and width
 LINK2_OFFSET = 0.015     # m, link 2's bar sits this far in front of link 1's (+x)
 MOTOR = (0.035, 0.1)     # m, radius and length of the shoulder motor drawn behind the arm
@@ -130,8 +129,8 @@ def urdf(p: Plant) -> str:
                      f"inertia {inertia:.4g} kg*m^2")
     _sub(robot, "link", name="tip")
 
-    chain = (("shoulder", "base_link", "link1", 0.0, 0),
-             ("elbow", "link1", "link2", -l1, 1),
+    chain = ((JOINT_NAMES[0], "base_link", "link1", 0.0, 0),
+             (JOINT_NAMES[1], "link1", "link2", -l1, 1),
              ("tip_joint", "link2", "tip", -l2, None))
     for name, parent, child, z, i in chain:
         joint = _sub(robot, "joint", name=name, type="fixed" if i is None else "continuous")
