@@ -110,7 +110,7 @@ def _good():
     (lambda d: d.update(frobnicate=1), "frobnicate"),
     (lambda d: d.update(convention="upside"), "convention"),
     (lambda d: d.update(u_max=-1), "u_max"),
-    (lambda d: d.pop("sample_period"), "sample_period"),
+    (lambda d: d.update(sample_period=0), "sample_period"),
     (lambda d: d.update(assumed=["nonsense"]), "assumed"),
     (lambda d: d["lumped"].update(theta3=0.01), "theta"),  # th1*th2 <= th3^2: D not pos. def.
     (lambda d: d.update(friction={"fv": [0.1, -1]}), "fv"),

@@ -16,8 +16,4 @@ setup(
     maintainer_email='pendubot@example.org',
     description='Pendubot plant model: parameter sets and their conversions, dynamics D C g and friction, energy, equilibria, linearisation, RK4 integrator. Pure Python, no ROS.',
     license='Apache-2.0',
-    entry_points={
-        'console_scripts': [
-        ],
-    },
 )

@@ -22,6 +22,19 @@ INCH = 0.0254  # m
 _INPUT_UNITS = ("V", "N*m")
 _CONVENTIONS = ("down_vertical", "horizontal")
 
+# The plant-file schema, the keys each level takes (docs/library.md, "Plant files").
+PLANT_KEYS = ("name", "source", "convention", "conversion", "notes", "assumed", "input_unit",
+              "input_gain", "u_max", "lumped", "physical", "friction", "counts_per_rev",
+              "sample_period", "link_lengths")
+LUMPED_KEYS = ("theta1", "theta2", "theta3", "theta4", "theta5", "gravity", "length_unit",
+               "includes_gravity")
+PHYSICAL_KEYS = ("m1", "l1", "lc1", "I1", "I1_joint", "m2", "l2", "lc2", "I2", "I2_joint",
+                 "gravity", "motor_inertia", "gear_ratio")
+FRICTION_KEYS = ("fv", "fc", "eps")
+# what an omitted counts_per_rev / sample_period stands for (recorded in Plant.assumed)
+DEFAULT_COUNTS_PER_REV = (4096, 4096)
+DEFAULT_SAMPLE_PERIOD = 0.005
+
 
 @dataclass(frozen=True)
 class Plant:
@@ -44,8 +57,8 @@ class Plant:
     u_max: float = math.inf
     input_unit: str = "N*m"
     input_gain: float = 1.0
-    counts_per_rev: Tuple[int, int] = (4096, 4096)
-    sample_period: float = 0.005
+    counts_per_rev: Tuple[int, int] = DEFAULT_COUNTS_PER_REV
+    sample_period: float = DEFAULT_SAMPLE_PERIOD
     link_lengths: Tuple[float, float] = (0.2, 0.2)
     source: str = ""
     convention: str = "project: q1 from downward vertical, CCW, q2 relative"
@@ -63,12 +76,16 @@ class Plant:
         setf("assumed", tuple(self.assumed))
         if len(self.theta) != 5:
             raise ValueError(f"theta: need 5 values, got {len(self.theta)}")
+        if not all(math.isfinite(v) for v in self.theta):
+            raise ValueError(f"theta: must be finite, got {self.theta}")
         th1, th2, th3 = self.theta[:3]
         if not (th1 > 0 and th2 > 0):
             raise ValueError("theta: theta1 and theta2 must be positive")
         if th1 * th2 <= th3 * th3:
             # det D = th1 th2 - th3^2 cos^2 q2 > 0 for all q2 iff th1 th2 > th3^2
-            raise ValueError("theta: inertia matrix not positive definite (need th1*th2 > th3^2)")
+            raise ValueError(
+                f"theta: theta1*theta2 = {th1 * th2:.6g} <= theta3^2 = {th3 * th3:.6g}: the "
+                "inertia matrix D(q) is not positive definite, no real arm has these values")
         for name in ("fv", "fc", "counts_per_rev", "link_lengths"):
             if len(getattr(self, name)) != 2:
                 raise ValueError(f"{name}: need 2 values")
@@ -92,16 +109,21 @@ class Plant:
     def from_physical(cls, m1: float, l1: float, lc1: float, I1: float,
                       m2: float, l2: float, lc2: float, I2: float, *,
                       name: str = "physical", input_gain: float = 1.0,
+                      motor_inertia: float = 0.0, gear_ratio: float = 1.0,
                       **kwargs: Any) -> "Plant":
-        """Plant from link parameters (SI; I1, I2 about each link's centre of mass).
+        """Plant from link parameters (SI; I1, I2 about each link's CENTRE OF MASS).
 
         Block eq. (3.5): th1 = m1 lc1^2 + m2 l1^2 + I1, th2 = m2 lc2^2 + I2,
-        th3 = m2 l1 lc2, th4 = m1 lc1 + m2 l1, th5 = m2 lc2 (all in N*m units). For a plant
-        whose native input is not N*m the thetas are divided by input_gain (N*m per unit),
-        which is how the thesis's V*s^2 values arise.
+        th3 = m2 l1 lc2, th4 = m1 lc1 + m2 l1, th5 = m2 lc2 (all in N*m units), plus the
+        rotor inertia reflected through the gear, motor_inertia * gear_ratio^2, in th1 (the
+        rotor turns with q1 only, so it adds to d11 alone). For a plant whose native input
+        is not N*m the thetas are divided by input_gain (N*m per unit), which is how the
+        thesis's V*s^2 values arise. ValueError names a value no real arm has.
         """
-        th = (m1 * lc1 ** 2 + m2 * l1 ** 2 + I1, m2 * lc2 ** 2 + I2, m2 * l1 * lc2,
-              m1 * lc1 + m2 * l1, m2 * lc2)
+        check_physical(m1=m1, l1=l1, lc1=lc1, I1=I1, m2=m2, l2=l2, lc2=lc2, I2=I2,
+                       motor_inertia=motor_inertia, gear_ratio=gear_ratio)
+        th = (m1 * lc1 ** 2 + m2 * l1 ** 2 + I1 + motor_inertia * gear_ratio ** 2,
+              m2 * lc2 ** 2 + I2, m2 * l1 * lc2, m1 * lc1 + m2 * l1, m2 * lc2)
         th = tuple(t / input_gain for t in th)
         kwargs.setdefault("link_lengths", (l1, l2))
         return cls(name=name, theta=th, input_gain=input_gain, **kwargs)
@@ -121,15 +143,30 @@ class Plant:
         return any(self.fv) or any(self.fc)
 
 
+def check_physical(**values: float) -> None:
+    """Refuse link parameters no real arm has (ValueError naming the key): negative masses,
+    lengths or inertias, a massless link 2, a gear ratio that is not positive."""
+    for k, v in values.items():
+        if not math.isfinite(v):
+            raise ValueError(f"physical.{k}: must be finite, got {v!r}")
+    for k in ("m1", "I1", "I2", "motor_inertia"):
+        if values[k] < 0:
+            raise ValueError(f"physical.{k}: must be >= 0, got {values[k]!r}")
+    for k in ("m2", "l1", "l2", "gear_ratio"):
+        if not values[k] > 0:
+            raise ValueError(f"physical.{k}: must be > 0, got {values[k]!r}")
+
+
 # ---------------------------------------------------------------------------------------
 # config directory and YAML loading
 # ---------------------------------------------------------------------------------------
 def config_dir() -> Path:
-    """The project's config directory (contains ``plants/``).
+    """The project's config directory (contains ``plants/`` and ``controller/``).
 
     Order: $PENDUBOT_CONFIG_DIR; the installed share dir of pendubot_bringup (only when
-    ament_index_python is importable and AMENT_PREFIX_PATH is set); else walk up from this
-    file to the first directory holding ``config/plants``.
+    ament_index_python is importable and AMENT_PREFIX_PATH is set); the first directory
+    holding ``config/plants`` walking up from this file (the source tree, and a colcon
+    install inside it); else the copy a pip install ships (``pendubot_model/data``).
     """
     env = os.environ.get("PENDUBOT_CONFIG_DIR")
     if env:
@@ -146,6 +183,9 @@ def config_dir() -> Path:
     for parent in here.parents:
         if (parent / "config" / "plants").is_dir():
             return parent / "config"
+    shipped = here.parent / "data"
+    if (shipped / "plants").is_dir():
+        return shipped
     raise FileNotFoundError("no config/plants directory found; set PENDUBOT_CONFIG_DIR")
 
 
@@ -202,8 +242,31 @@ def _floats(data: Mapping, key: str, n: Optional[int] = None, required: bool = T
     return out
 
 
+def _check_keys(data: Mapping, allowed: Sequence[str], where: str = "") -> None:
+    unknown = sorted(str(k) for k in set(data) - set(allowed))
+    if unknown:
+        raise ValueError(f"{where}{unknown[0]}: unknown key (allowed: {', '.join(allowed)})")
+
+
+def _joint_to_com(ph: Mapping, i: int) -> float:
+    """I_i about link i's centre of mass from ``Ii`` (that already) or ``Ii_joint`` (about
+    the joint axis, parallel-axis theorem: I = J - m lc^2)."""
+    com, joint = f"I{i}", f"I{i}_joint"
+    if (com in ph) == (joint in ph):
+        raise ValueError(f"physical.{com}/{joint}: give exactly one of them ({com} about the "
+                         f"link's centre of mass, {joint} about the joint axis)")
+    if com in ph:
+        return _floats(ph, com)
+    J, m, lc = _floats(ph, joint), _floats(ph, f"m{i}"), _floats(ph, f"lc{i}")
+    if J < m * lc * lc:
+        raise ValueError(f"physical.{joint}: {J:.6g} < m{i}*lc{i}^2 = {m * lc * lc:.6g}; an "
+                         f"inertia about the joint is at least that (if {J:.6g} is about "
+                         f"the centre of mass, write it as {com})")
+    return J - m * lc * lc
+
+
 def plant_from_dict(data: Any, default_name: str = "plant") -> Plant:
-    """Build a Plant from a parsed YAML mapping (see config/plants/*.yaml for the schema).
+    """Build a Plant from a parsed YAML mapping (schema: docs/library.md, "Plant files").
 
     ``convention: horizontal`` (q1 from the horizontal) or ``down_vertical`` only changes
     how the angle-valued entries are read; the lumped/physical parameters are the same
@@ -213,12 +276,7 @@ def plant_from_dict(data: Any, default_name: str = "plant") -> Plant:
     """
     if not isinstance(data, Mapping):
         raise ValueError("top level: expected a mapping")
-    known = {"name", "source", "convention", "input_unit", "input_gain", "u_max", "lumped",
-             "physical", "friction", "counts_per_rev", "sample_period", "link_lengths",
-             "assumed", "notes", "conversion"}
-    unknown = set(data) - known
-    if unknown:
-        raise ValueError(f"{sorted(unknown)[0]}: unknown field")
+    _check_keys(data, PLANT_KEYS)
     conv = data.get("convention", "down_vertical")
     if conv not in _CONVENTIONS:
         raise ValueError(f"convention: must be one of {_CONVENTIONS}, got {conv!r}")
@@ -234,12 +292,11 @@ def plant_from_dict(data: Any, default_name: str = "plant") -> Plant:
         convention=f"given as {conv}; converted to project convention at load",
         input_unit=unit, input_gain=input_gain,
         u_max=_floats(data, "u_max"),
-        sample_period=_floats(data, "sample_period"),
+        sample_period=_floats(data, "sample_period", required=False,
+                              default=DEFAULT_SAMPLE_PERIOD),
     )
-    cpr = data.get("counts_per_rev")
-    if cpr is None:
-        raise ValueError("counts_per_rev: missing")
-    kw["counts_per_rev"] = _floats(data, "counts_per_rev", 2)
+    kw["counts_per_rev"] = _floats(data, "counts_per_rev", 2, required=False,
+                                   default=DEFAULT_COUNTS_PER_REV)
     if any(c <= 0 or c != int(c) for c in kw["counts_per_rev"]):
         raise ValueError("counts_per_rev: must be positive integers")
     assumed = data.get("assumed", []) or []
@@ -249,10 +306,12 @@ def plant_from_dict(data: Any, default_name: str = "plant") -> Plant:
     bad = [a for a in assumed if a not in fields and a not in ("lumped", "physical", "gravity")]
     if bad:
         raise ValueError(f"assumed: unknown field name {bad[0]!r}")
-    kw["assumed"] = tuple(assumed)
+    omitted = [k for k in ("counts_per_rev", "sample_period") if k not in data and k not in assumed]
+    kw["assumed"] = tuple(assumed) + tuple(omitted)
     fr = data.get("friction") or {}
     if not isinstance(fr, Mapping):
         raise ValueError("friction: expected a mapping with fv, fc")
+    _check_keys(fr, FRICTION_KEYS, "friction.")
     kw["fv"] = _floats(fr, "fv", 2, required=False, default=(0.0, 0.0))
     kw["fc"] = _floats(fr, "fc", 2, required=False, default=(0.0, 0.0))
     if "eps" in fr:
@@ -265,6 +324,7 @@ def plant_from_dict(data: Any, default_name: str = "plant") -> Plant:
         lp = data["lumped"]
         if not isinstance(lp, Mapping):
             raise ValueError("lumped: expected a mapping theta1..theta5, gravity")
+        _check_keys(lp, LUMPED_KEYS, "lumped.")
         th = [_floats(lp, f"theta{i}") for i in range(1, 6)]
         grav = _floats(lp, "gravity")
         lu = lp.get("length_unit", "m")
@@ -282,8 +342,15 @@ def plant_from_dict(data: Any, default_name: str = "plant") -> Plant:
     ph = data["physical"]
     if not isinstance(ph, Mapping):
         raise ValueError("physical: expected a mapping m1, l1, lc1, I1, m2, l2, lc2, I2")
-    vals = {k: _floats(ph, k) for k in ("m1", "l1", "lc1", "I1", "m2", "l2", "lc2", "I2")}
+    _check_keys(ph, PHYSICAL_KEYS, "physical.")
+    vals = {k: _floats(ph, k) for k in ("m1", "l1", "lc1", "m2", "l2", "lc2")}
+    vals["I1"], vals["I2"] = _joint_to_com(ph, 1), _joint_to_com(ph, 2)
     grav = _floats(ph, "gravity", required=False, default=9.81)
+    if "gear_ratio" in ph and "motor_inertia" not in ph:
+        raise ValueError("physical.gear_ratio: given without motor_inertia (it only reflects "
+                         "the rotor's inertia to the shoulder)")
+    motor = {"motor_inertia": _floats(ph, "motor_inertia", required=False, default=0.0),
+             "gear_ratio": _floats(ph, "gear_ratio", required=False, default=1.0)}
     if "link_lengths" in data:
         raise ValueError("link_lengths: implied by physical.l1/l2, do not repeat")
-    return Plant.from_physical(**vals, gravity=grav, **kw)
+    return Plant.from_physical(**vals, gravity=grav, **motor, **kw)
