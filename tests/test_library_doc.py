@@ -11,6 +11,7 @@ import venv
 from pathlib import Path
 
 import pytest
+import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 BALANCED = "balanced: True"
@@ -62,11 +63,17 @@ def test_example_in_a_fresh_venv_without_ros(tmp_path):
     assert pip.returncode == 0, pip.stderr[-4000:]
     probe = subprocess.run(
         [str(py), "-c", "import importlib.util as u, pendubot_model as m;"
-         "print(u.find_spec('rclpy') is None, m.config_dir())"],
+         "from pendubot_control.parameters import ControllerConfig as C;"
+         "print(u.find_spec('rclpy') is None, m.config_dir(),"
+         " C.for_plant('block1996_energy').energy_margin)"],
         cwd=tmp_path, env=_clean_env(), capture_output=True, text=True, timeout=60)
-    no_ros, cfg = probe.stdout.split()
+    assert probe.returncode == 0, probe.stderr
+    no_ros, cfg, margin = probe.stdout.split()
     assert no_ros == "True"
     assert Path(cfg) == _shipped_data(env_dir), "plant files not found in the installed package"
+    overlay = yaml.safe_load((ROOT / "config" / "controller" / "block1996_energy.yaml").read_text())
+    assert float(margin) == overlay["controller"]["ros__parameters"]["energy_margin"], \
+        "the rig's controller overlay was not found"
     assert BALANCED in _run_example(py, tmp_path)
 
 

@@ -143,3 +143,18 @@ def test_every_schema_key_is_documented():
             names.update(re.findall(r"`([^`]+)`", line.split("|")[1]))
     for key in PLANT_KEYS + LUMPED_KEYS + PHYSICAL_KEYS + FRICTION_KEYS:
         assert key in names, f"{key} is not in docs/library.md's plant-file tables"
+
+
+def test_library_example_plant_file_loads(tmp_path):
+    from pendubot_control.state_machine import PendubotController
+    from pendubot_model import load_plant
+
+    text = LIBRARY_MD.read_text()
+    block = re.search(r"^```yaml\n(.*?)^```", text, re.S | re.M).group(1)
+    path = tmp_path / "my_arm.yaml"
+    path.write_text(block)
+    plant = load_plant(str(path))
+    assert plant.assumed == ("counts_per_rev", "sample_period")
+    assert plant.theta[0] > 0.004 + 0.15 * 0.2 ** 2 + 2e-6 * 36 - 1e-9  # J1 + m2 l1^2 + J N^2
+    ctl = PendubotController(plant, {"input_delay": 0.0})
+    assert ctl.mode == "swingup"
