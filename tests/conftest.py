@@ -26,11 +26,6 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(PROCESS_MARK)
 
 
-def pytest_configure(config):
-    config.addinivalue_line(
-        'markers', 'slow: builds an environment of its own (minutes; e.g. a fresh venv and a pip install)')
-
-
 @pytest.fixture
 def ros_env(monkeypatch):
     """Environment for one isolated ROS graph: a unique ROS_DOMAIN_ID on localhost.

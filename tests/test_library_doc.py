@@ -1,12 +1,11 @@
 """docs/library.md's worked example: its first python block drives the controller from a
-plain simulation loop through a swing-up and prints whether the arm balances. Run here
-(the test environment) and, ``slow``, in a fresh venv with no ROS after
+plain simulation loop through a swing-up and prints whether the arm balances. Run in this
+process (the test environment) and, as a ``process`` test, in a fresh venv with no ROS after
 ``pip install ./src/pendubot_model ./src/pendubot_control``."""
 import os
 import re
 import shutil
 import subprocess
-import sys
 import venv
 from pathlib import Path
 
@@ -42,11 +41,12 @@ def _run_example(python, cwd: Path) -> str:
     return out.stdout
 
 
-def test_example_balances(tmp_path):
-    assert BALANCED in _run_example(sys.executable, tmp_path)
+def test_example_balances(capsys):
+    exec(compile(first_python_block(), "docs/library.md", "exec"), {"__name__": "__main__"})
+    assert BALANCED in capsys.readouterr().out
 
 
-@pytest.mark.slow
+@pytest.mark.process
 def test_example_in_a_fresh_venv_without_ros(tmp_path):
     # copies with the symlinked plant data resolved, so that pip builds outside the tree
     src = tmp_path / "src"

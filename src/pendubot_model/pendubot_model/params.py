@@ -236,7 +236,8 @@ def _floats(data: Mapping, key: str, n: Optional[int] = None, required: bool = T
             val = [val] * n
         out = tuple(float(v) for v in val)
     except (TypeError, ValueError):
-        raise ValueError(f"{key}: expected {'a number' if n is None else f'{n} numbers'}, got {val!r}")
+        what = "a number" if n is None else f"{n} numbers"
+        raise ValueError(f"{key}: expected {what}, got {val!r}") from None
     if len(out) != n:
         raise ValueError(f"{key}: expected {n} numbers, got {len(out)}")
     return out
