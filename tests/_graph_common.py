@@ -167,7 +167,7 @@ def start(graph, name, params=None):
 
 def run_up(args, env, timeout):
     """Run `pendubot up ARGS` as a process; returns (summary dict, stderr text)."""
-    cmd = [sys.executable, '-m', 'pendubot_bringup.cli', 'up', '--headless'] + list(args)
+    cmd = [sys.executable, '-m', 'pendubot_tools.cli', 'up', '--headless'] + list(args)
     p = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
     lines = [ln for ln in p.stdout.splitlines() if ln.strip()]
     assert lines, f'no output; stderr:\n{p.stderr[-4000:]}'

@@ -1,11 +1,7 @@
-"""Bag record / play against a real ROS graph, every node in its own process.
-
-Each test gets its own ROS_DOMAIN_ID (random in 100..200) and
-ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, passed to the subprocesses."""
+"""Bag record / play against a real ROS graph, every node in its own process, each test
+in a graph of its own (the ``ros_env`` fixture)."""
 
 import json
-import os
-import random
 import signal
 import subprocess
 import sys
@@ -16,34 +12,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-SRC = Path(__file__).resolve().parents[1] / 'src' / 'pendubot_bringup'
-try:
-    import pendubot_bringup  # noqa: F401
-    _EXTRA_PYTHONPATH = None
-except ImportError:
-    sys.path.insert(0, str(SRC))
-    _EXTRA_PYTHONPATH = str(SRC)
-
-from pendubot_bringup.bag import read_messages  # noqa: E402
-from pendubot_bringup.bag.reader import BagReader  # noqa: E402
-from _bag_common import fixtures_dir  # noqa: E402
-
-
-@pytest.fixture
-def ros_env(monkeypatch):
-    domain = str(random.randint(100, 200))
-    env = dict(os.environ)
-    env['ROS_DOMAIN_ID'] = domain
-    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
-    env['PYTHONUNBUFFERED'] = '1'
-    if not env.get('AMENT_PREFIX_PATH'):
-        env['AMENT_PREFIX_PATH'] = sys.prefix
-    if _EXTRA_PYTHONPATH:
-        env['PYTHONPATH'] = os.pathsep.join(
-            [_EXTRA_PYTHONPATH] + ([env['PYTHONPATH']] if env.get('PYTHONPATH') else []))
-    for key in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE', 'AMENT_PREFIX_PATH'):
-        monkeypatch.setenv(key, env[key])
-    return env
+from pendubot_bag import read_messages
+from pendubot_bag.reader import BagReader
+from _bag_common import fixtures_dir
 
 
 class Proc:
@@ -99,8 +70,9 @@ class Proc:
             self.p.wait(timeout=10)
 
 
-MOD = ['-m', 'pendubot_bringup.bag.cli']
-NODES = ['-m', 'pendubot_bringup.bag.testnodes']
+MOD = ['-m', 'pendubot_bag.cli']
+PUB = ['-m', 'pendubot_tools.bench.bag_publisher']
+ECHO = [str(Path(__file__).resolve().parent / 'nodes' / 'bag_echo.py')]
 
 
 def _record(bag, env, extra=()):
@@ -139,8 +111,8 @@ def test_record_sigint_and_read_back(tmp_path, ros_env):
     rec = _record(bag, ros_env)
     # the publisher waits until the recorder has matched (DDS discovery of a new
     # participant can take seconds here), then publishes a numbered sequence
-    pub = Proc(NODES + ['pub', '--rate', '200', '--duration', '2', '--kinds', 'js,str',
-                        '--wait-subscribers', '1'], ros_env)
+    pub = Proc(PUB + ['--rate', '200', '--duration', '2', '--kinds', 'js,str',
+                      '--wait-subscribers', '1'], ros_env)
     try:
         assert pub.finish(timeout=60) == 0
         sent = [j['sent'] for j in pub.json_lines() if 'sent' in j][0]
@@ -177,11 +149,11 @@ def test_record_sigint_and_read_back(tmp_path, ros_env):
 
 
 def test_sigkill_recording_is_readable(tmp_path, ros_env):
-    from pendubot_bringup.bag import reindex
+    from pendubot_bag import reindex
     bag = tmp_path / 'killed'
     rec = _record(bag, ros_env, ['--max-chunk-age', '0.2', '--chunk-size', '4096'])
-    pub = Proc(NODES + ['pub', '--rate', '200', '--duration', '30', '--kinds', 'js,str',
-                        '--wait-subscribers', '1'], ros_env)
+    pub = Proc(PUB + ['--rate', '200', '--duration', '30', '--kinds', 'js,str',
+                      '--wait-subscribers', '1'], ros_env)
     try:
         rec.wait_for('subscribed to /joint_states')
         rec.wait_for('subscribed to /chatter')
@@ -209,8 +181,8 @@ def test_sigkill_recording_is_readable(tmp_path, ros_env):
 
 
 def _echo(env, topic, type_name, count, timeout=60, best_effort=False):
-    args = NODES + ['echo', '--topic', topic, '--type', type_name, '--count', str(count),
-                    '--timeout', str(timeout)]
+    args = ECHO + ['--topic', topic, '--type', type_name, '--count', str(count),
+                   '--timeout', str(timeout)]
     if best_effort:
         args.append('--best-effort')
     p = Proc(args, env)
@@ -273,8 +245,8 @@ def test_record_then_play_round_trip(tmp_path, ros_env):
     """Our own bag played back into a subscriber (QoS from offered_qos_profiles)."""
     bag = tmp_path / 'own'
     rec = _record(bag, ros_env)
-    pub = Proc(NODES + ['pub', '--rate', '50', '--duration', '1', '--kinds', 'js,str',
-                        '--wait-subscribers', '1'], ros_env)
+    pub = Proc(PUB + ['--rate', '50', '--duration', '1', '--kinds', 'js,str',
+                      '--wait-subscribers', '1'], ros_env)
     try:
         assert pub.finish(timeout=60) == 0
         time.sleep(0.5)

@@ -10,18 +10,18 @@ import pytest
 import yaml
 
 try:
-    import pendubot_bringup  # noqa: F401
+    import pendubot_bag  # noqa: F401
 except ImportError:
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'src' / 'pendubot_bringup'))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'src' / 'pendubot_bag'))
 
 if not os.environ.get('AMENT_PREFIX_PATH'):
     os.environ['AMENT_PREFIX_PATH'] = sys.prefix
 
-from pendubot_bringup.bag import BagWriter, read_messages, read_raw, reindex  # noqa: E402
-from pendubot_bringup.bag import qos as bag_qos  # noqa: E402
-from pendubot_bringup.bag import schema as bag_schema  # noqa: E402
-from pendubot_bringup.bag.info import bag_info, format_info  # noqa: E402
-from pendubot_bringup.bag.reader import BagReader  # noqa: E402
+from pendubot_bag import BagWriter, read_messages, read_raw, reindex  # noqa: E402
+from pendubot_bag import qos as bag_qos  # noqa: E402
+from pendubot_bag import schema as bag_schema  # noqa: E402
+from pendubot_bag.info import bag_info, format_info  # noqa: E402
+from pendubot_bag.reader import BagReader  # noqa: E402
 from _bag_common import fixtures_dir  # noqa: E402
 
 
@@ -188,7 +188,7 @@ def test_fixture_messages():
 
 def test_cli_info_and_reindex_copy(tmp_path, capsys):
     import shutil
-    from pendubot_bringup.bag.cli import main
+    from pendubot_bag.cli import main
     fx = fixtures_dir()
     assert main(['info', str(fx / 'talker')]) == 0
     out = capsys.readouterr().out

@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from pendubot_bringup.bench import cpu, procs
+from pendubot_tools.bench import cpu, procs
 
 
 def _spawn(script: str) -> subprocess.Popen:

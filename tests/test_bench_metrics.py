@@ -1,10 +1,10 @@
-"""Bench metric functions on hand-computed trajectories (pendubot_bringup.bench.metrics)."""
+"""Bench metric functions on hand-computed trajectories (pendubot_tools.bench.metrics)."""
 import math
 
 import numpy as np
 import pytest
 
-from pendubot_bringup.bench import metrics as m
+from pendubot_tools.bench import metrics as m
 
 T = np.array([0.0, 0.1, 0.2, 0.3, 0.4])
 SP = [math.pi, 0.0, 0.0, 0.0]

@@ -8,7 +8,7 @@ import pytest
 
 pytest.importorskip('rclpy')
 
-from pendubot_bringup.bench import quality  # noqa: E402
+from pendubot_tools.bench import quality  # noqa: E402
 
 # Block's rig: 200 Hz joint_states (the 1250 Hz kourtikakis2014 graph is CPU-bound on 2 cores,
 # and its swing-up after a missed first pass can take seconds); its swing-up is caught at

@@ -8,8 +8,8 @@ import random
 
 import pytest
 
-from pendubot_bringup.bench import perturb
-from pendubot_bringup.bench import robustness as rb
+from pendubot_tools.bench import perturb
+from pendubot_tools.bench import robustness as rb
 from pendubot_control.state_machine import PendubotController
 from pendubot_model import load_plant
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 HERE = Path(__file__).parent
-PENDUBOT = [sys.executable, '-m', 'pendubot_bringup.cli']
+PENDUBOT = [sys.executable, '-m', 'pendubot_tools.cli']
 
 
 def pendubot(env, *args, timeout=30):

@@ -143,7 +143,7 @@ def test_default_balance_weights_damp_link_1_under_mid():
     # there in the robustness bench); the default weight on dq1 moves it past -4
     import numpy as np
 
-    from pendubot_bringup.bench import perturb
+    from pendubot_tools.bench import perturb
     from pendubot_control.design import zoh
     from pendubot_control.parameters import ControllerConfig
     from pendubot_control.state_machine import PendubotController

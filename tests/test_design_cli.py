@@ -1,4 +1,4 @@
-"""`pendubot design` CLI (pendubot_bringup.design_cli)."""
+"""`pendubot design` CLI (pendubot_tools.design_cli)."""
 import os
 import sys
 
@@ -9,7 +9,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from pendubot_bringup.design_cli import main
+from pendubot_tools.design_cli import main
 from pendubot_control.design import thesis_to_project
 
 KEYS = {"plant", "state_order", "q_eq", "u_eq", "A", "B", "K", "input_unit"}
@@ -80,13 +80,13 @@ def test_python_dash_m(tmp_path):
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(
-        [os.path.join(root, "src", d) for d in ("pendubot_model", "pendubot_control", "pendubot_bringup")]
+        [os.path.join(root, "src", d) for d in ("pendubot_model", "pendubot_control", "pendubot_bringup", "pendubot_tools")]
         + [env.get("PYTHONPATH", "")])
-    r = subprocess.run([sys.executable, "-m", "pendubot_bringup.design_cli", "--plant", "quanser_mck",
+    r = subprocess.run([sys.executable, "-m", "pendubot_tools.design_cli", "--plant", "quanser_mck",
                         "--at", "top", "--method", "lqr", "--json"], capture_output=True, text=True,
                        env=env, timeout=60)
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout.strip().splitlines()[-1])["plant"] == "quanser_mck"
-    r = subprocess.run([sys.executable, "-m", "pendubot_bringup.design_cli", "--plant", "x"],
+    r = subprocess.run([sys.executable, "-m", "pendubot_tools.design_cli", "--plant", "x"],
                        capture_output=True, text=True, env=env, timeout=60)
     assert r.returncode == 2 and "error" in r.stderr

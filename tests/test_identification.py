@@ -155,7 +155,7 @@ def test_yaml_without_reference_plant(tmp_path):
 
 
 def test_identify_cli_simulate_and_bag(tmp_path, capsys):
-    from pendubot_bringup import identify_cli
+    from pendubot_tools import identify_cli
     bag = tmp_path / "run_bag"
     out = tmp_path / "sim.yaml"
     rep = tmp_path / "report"

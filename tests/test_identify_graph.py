@@ -9,7 +9,7 @@ import pytest
 
 from pendubot_model import load_plant
 
-PENDUBOT = [sys.executable, '-m', 'pendubot_bringup.cli']
+PENDUBOT = [sys.executable, '-m', 'pendubot_tools.cli']
 
 
 def test_identify_from_a_recorded_graph_run(ros_env, tmp_path):

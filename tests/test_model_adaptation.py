@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pendubot_bringup.bench import perturb
-from pendubot_bringup.bench import robustness as rb
+from pendubot_tools.bench import perturb
+from pendubot_tools.bench import robustness as rb
 from pendubot_control import adaptation, sim
 from pendubot_control.adaptation import SIGNIFICANCE, ModelAdapter, energy_fit
 from pendubot_control.parameters import ControllerConfig

@@ -8,8 +8,8 @@ if not os.environ.get("AMENT_PREFIX_PATH"):
 import numpy as np
 import pytest
 
-from pendubot_bringup import plot
-from pendubot_bringup.rundata import read_run, write_run_bag
+from pendubot_tools import plot
+from pendubot_tools.rundata import read_run, write_run_bag
 from pendubot_control import excitation as ex
 from pendubot_control import identification as idn
 from pendubot_model import load_plant

@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from pendubot_bringup.bench import robustness as rb
+from pendubot_tools.bench import robustness as rb
 from pendubot_control.swingup import EnergySwingup
 from pendubot_model import energy_top, load_plant
 
@@ -171,7 +171,7 @@ def test_held_at_the_top_the_pump_regulates_link_2s_energy(seed, x0):
     # pump on the total energy link 2 passed upright at ~5 rad/s, pass after pass (E at its
     # target, link 1's wobble and the coupling term in it), and these starts never caught
     # in 10 s (2 of 8 did); on link 2's own energy they are caught
-    from pendubot_bringup.bench import perturb
+    from pendubot_tools.bench import perturb
     from pendubot_control import sim
     from pendubot_control.parameters import ControllerConfig
     from pendubot_control.state_machine import PendubotController

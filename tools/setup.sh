@@ -70,7 +70,7 @@ build() {
         --cmake-args -DPython3_EXECUTABLE="$venv/bin/python" -DBUILD_TESTING=OFF \
         >build/colcon.out 2>&1 || { cat build/colcon.out >&2; exit 1; }
     # The project's command line, in the venv's bin so that `.venv/bin/pendubot` works.
-    ln -sf "../lib/pendubot_bringup/pendubot" "$venv/bin/pendubot"
+    ln -sf "../lib/pendubot_tools/pendubot" "$venv/bin/pendubot"
 }
 
 make_venv

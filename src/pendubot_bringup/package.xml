@@ -3,7 +3,7 @@
 <package format="3">
   <name>pendubot_bringup</name>
   <version>0.1.0</version>
-  <description>Pendubot bring-up: launch descriptions, configuration, bag record/replay, plots, identification, benchmarks and the pendubot command.</description>
+  <description>Pendubot bring-up: launch descriptions, configuration, and the graph launcher (pendubot up) that starts the nodes as separate processes.</description>
   <maintainer email="pendubot@example.org">pendubot maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -11,12 +11,15 @@
   <exec_depend>pendubot_control</exec_depend>
   <exec_depend>pendubot_sim</exec_depend>
   <exec_depend>pendubot_driver</exec_depend>
+  <exec_depend>pendubot_bag</exec_depend>
   <exec_depend>pendubot_msgs</exec_depend>
   <exec_depend>pendubot_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
-  <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
 
   <test_depend>python3-pytest</test_depend>

@@ -20,13 +20,7 @@ setup(
     zip_safe=True,
     maintainer='pendubot maintainers',
     maintainer_email='pendubot@example.org',
-    description='Pendubot bring-up: launch descriptions, configuration, bag record/replay, plots, identification, benchmarks and the pendubot command.',
+    description='Pendubot bring-up: launch descriptions, configuration, and the graph launcher (pendubot up) that starts the nodes as separate processes.',
     license='Apache-2.0',
-    entry_points={
-        'console_scripts': [
-            'pendubot = pendubot_bringup.cli:main',
-            'bag_recorder = pendubot_bringup.bag.recorder:main',
-            'bag_player = pendubot_bringup.bag.player:main',
-        ],
-    },
+    entry_points={'console_scripts': []},
 )

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 import os
+import random
 import signal
 import subprocess
 import sys
@@ -109,6 +110,17 @@ def ros_env(domain_id: Optional[int] = None, localhost: bool = True,
     env['AMENT_PREFIX_PATH'] = os.pathsep.join(prefixes)
     env['PYTHONUNBUFFERED'] = '1'
     return env
+
+
+def random_domain_id() -> int:
+    """A ROS_DOMAIN_ID in 100..230 (clear of the default 0 and of each other's, by pid and
+    time), so that concurrent graphs on one machine do not discover each other."""
+    return random.Random(os.getpid() ^ time.time_ns()).randint(100, 230)
+
+
+def isolated_env(base: Optional[Mapping] = None) -> Dict[str, str]:
+    """``ros_env`` for a graph of its own: a random ROS_DOMAIN_ID, localhost discovery."""
+    return ros_env(domain_id=random_domain_id(), base=base)
 
 
 # -- processes -------------------------------------------------------------------------

@@ -348,7 +348,7 @@ def run(args, log=None) -> dict:
             try:
                 from pendubot_bringup.graph import node_command  # noqa: F401
                 from pendubot_bringup.paths import find_executable
-                exe = find_executable('pendubot_bringup', 'bag_recorder')
+                exe = find_executable('pendubot_bag', 'bag_recorder')
                 bag = os.path.join(args.record, 'bag')
                 os.makedirs(args.record, exist_ok=True)
                 graph.start('bag_recorder', [str(exe), '-a', '-o', bag])

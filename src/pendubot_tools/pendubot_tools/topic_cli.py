@@ -3,8 +3,8 @@ import argparse
 import sys
 import time
 
-from pendubot_bringup.rosnode import cli_node
-from pendubot_bringup.rosutil import format_plain, import_type, to_plain
+from pendubot_tools.rosnode import cli_node
+from pendubot_tools.rosutil import format_plain, import_type, to_plain
 
 
 def _topic_type(node, topic, timeout):

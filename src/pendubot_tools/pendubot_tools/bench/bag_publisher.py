@@ -1,7 +1,9 @@
-"""Small helper processes for the bag tests and the benchmark.
+"""Load for the recording benchmark and the bag tests: publish a numbered sequence.
 
-``python -m pendubot_bringup.bag.testnodes pub ...``  publish a known sequence
-``python -m pendubot_bringup.bag.testnodes echo ...`` print what arrives (JSON lines)
+``python -m pendubot_tools.bench.bag_publisher --rate 1000 --kinds js,str,cmd`` publishes
+JointState (``header.frame_id`` = the sequence number), String (``msg N``) and
+Float64MultiArray (``[N, 0.25]``) at ``--rate`` for ``--duration`` s, then prints
+``{"sent": N}``; with ``--wait-subscribers`` it first waits for that many matches per topic.
 """
 
 import argparse
@@ -83,46 +85,8 @@ def pub(args):
     return 0
 
 
-def echo(args):
-    rclpy = _init()
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-    from .schema import message_class
-    cls = message_class(args.type)
-    node = rclpy.create_node('bag_test_echo', enable_rosout=False,
-                             start_parameter_services=False)
-    got = []
-    stop = []
-    signal.signal(signal.SIGINT, lambda *_: stop.append(1))
-    signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
-    reliability = (ReliabilityPolicy.BEST_EFFORT if args.best_effort
-                   else ReliabilityPolicy.RELIABLE)
-
-    def cb(msg):
-        if args.type.endswith('/Clock'):
-            value = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
-        elif hasattr(msg, 'data'):
-            value = msg.data
-        else:
-            value = str(msg)
-        got.append(value)
-        print(json.dumps({'topic': args.topic, 'value': value, 't': time.time()}), flush=True)
-
-    node.create_subscription(cls, args.topic, cb, QoSProfile(depth=1000,
-                                                             reliability=reliability))
-    print(json.dumps({'ready': True}), flush=True)
-    deadline = time.monotonic() + args.timeout
-    while not stop and time.monotonic() < deadline and (args.count <= 0 or len(got) < args.count):
-        rclpy.spin_once(node, timeout_sec=0.05)
-    print(json.dumps({'received': len(got)}), flush=True)
-    node.destroy_node()
-    rclpy.try_shutdown()
-    return 0
-
-
 def main(argv=None):
-    parser = argparse.ArgumentParser()
-    sub = parser.add_subparsers(dest='cmd', required=True)
-    p = sub.add_parser('pub')
+    p = argparse.ArgumentParser(prog='bag_publisher')
     p.add_argument('--rate', type=float, default=200.0)
     p.add_argument('--duration', type=float, default=2.0)
     p.add_argument('--kinds', default='js,str')
@@ -130,14 +94,7 @@ def main(argv=None):
     p.add_argument('--wait-subscribers', type=int, default=0)
     p.add_argument('--wait-timeout', type=float, default=20.0)
     p.add_argument('--linger', type=float, default=0.5)
-    p = sub.add_parser('echo')
-    p.add_argument('--topic', required=True)
-    p.add_argument('--type', required=True)
-    p.add_argument('--count', type=int, default=0)
-    p.add_argument('--timeout', type=float, default=30.0)
-    p.add_argument('--best-effort', action='store_true')
-    args = parser.parse_args(argv)
-    return pub(args) if args.cmd == 'pub' else echo(args)
+    return pub(p.parse_args(argv))
 
 
 if __name__ == '__main__':

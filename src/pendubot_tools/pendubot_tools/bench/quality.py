@@ -60,13 +60,13 @@ def ros(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None,
     # pendubot up does: a controller/state discovered late would cut the swing-up off the
     # record (the ROS row once began in balance: settle 0 s, sum u^2 dt 0.24)
     start_mode = str(cfg.pop("start_mode", "swingup"))
-    rec_cmd = procs.python_module("pendubot_bringup.bench.ros_probe", "record", "--seconds",
+    rec_cmd = procs.python_module("pendubot_tools.bench.ros_probe", "record", "--seconds",
                                   str(T + 1.0), "--out", out_json, "--ready", ready,
                                   "--start-mode", start_mode)
     rec = subprocess.Popen(rec_cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                            text=True, start_new_session=True)
     sim = procs.start(procs.python_module(
-        "pendubot_bringup.bench.ros_probe", "node", "pendubot_sim.sim_node:SimNode",
+        "pendubot_tools.bench.ros_probe", "node", "pendubot_sim.sim_node:SimNode",
         "--ros-args", "-p", f"plant:={rig}", "-p", "command_timeout:=0.05",
         "-p", "require_enable:=false"), env, os.path.join(log_dir, f"sim_{rig}_{target}.log"))
     ctl = None
@@ -82,7 +82,7 @@ def ros(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None,
             args += ["--params-file", str(ov)]
         for k, v in {**cfg, "start_mode": "idle", "state_rate": 0.0}.items():
             args += ["-p", f"{k}:={v}"]
-        ctl = procs.start(procs.python_module("pendubot_bringup.bench.ros_probe", "node",
+        ctl = procs.start(procs.python_module("pendubot_tools.bench.ros_probe", "node",
                                               "pendubot_control.controller_node:ControllerNode",
                                               *args), env,
                           os.path.join(log_dir, f"controller_{rig}_{target}.log"))

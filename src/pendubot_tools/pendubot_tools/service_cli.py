@@ -11,8 +11,8 @@ import time
 
 import yaml
 
-from pendubot_bringup.rosnode import cli_node
-from pendubot_bringup.rosutil import fill, format_plain, import_type, to_plain
+from pendubot_tools.rosnode import cli_node
+from pendubot_tools.rosutil import fill, format_plain, import_type, to_plain
 
 
 def main(argv=None) -> int:

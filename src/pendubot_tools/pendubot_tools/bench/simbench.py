@@ -67,13 +67,13 @@ def node(plant_name: str = "block1996_energy", seconds: float = 5.0, step_rate: 
     log = os.path.join(tempfile.gettempdir(), f"bench_sim_{os.getpid()}.log")
     # the installed sim spins EventsExecutor.spin(), which runs no timers with these rclpy
     # wheels: run the same node class with the spin workaround (ros_probe node)
-    sim = procs.start(procs.python_module("pendubot_bringup.bench.ros_probe", "node",
+    sim = procs.start(procs.python_module("pendubot_tools.bench.ros_probe", "node",
                                           "pendubot_sim.sim_node:SimNode", "--ros-args",
                                           "-p", f"plant:={plant_name}",
                                           "-p", f"step_rate:={step_rate}"), env, log)
     try:
         import subprocess
-        r = subprocess.run(procs.python_module("pendubot_bringup.bench.ros_probe", "simwatch",
+        r = subprocess.run(procs.python_module("pendubot_tools.bench.ros_probe", "simwatch",
                                                "--seconds", str(seconds), "--pid", str(sim.pid)),
                            env=env, capture_output=True, text=True, timeout=seconds + 60)
         line = [l for l in r.stdout.splitlines() if l.startswith("{")]

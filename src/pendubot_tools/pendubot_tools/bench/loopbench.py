@@ -64,7 +64,7 @@ def bench_rate(rate: float, seconds: float, log_dir: str, priority: int = 0) -> 
     # bare pair, event and timer
     for mode in ("event", "timer"):
         env = procs.isolated_env()
-        echo = procs.start(procs.python_module("pendubot_bringup.bench.ros_probe", "echo",
+        echo = procs.start(procs.python_module("pendubot_tools.bench.ros_probe", "echo",
                                                "--mode", mode, "--rate", str(rate),
                                                "--reply-topic", "bench/echo"), env,
                            os.path.join(log_dir, f"echo_{mode}_{rate:g}.log"))
@@ -86,7 +86,7 @@ def bench_rate(rate: float, seconds: float, log_dir: str, priority: int = 0) -> 
                 "-p", "start_mode:=balance", "-p", "estimator:=kalman", "-p", "state_rate:=100.0",
                 "-p", f"thread_priority:={int(priority)}"]
     for key, cmd in (("real_installed", [exe] + ros_args if exe else None),
-                     ("real", procs.python_module("pendubot_bringup.bench.ros_probe", "node",
+                     ("real", procs.python_module("pendubot_tools.bench.ros_probe", "node",
                                                   "pendubot_control.controller_node:ControllerNode",
                                                   *ros_args))):
         if cmd is None:

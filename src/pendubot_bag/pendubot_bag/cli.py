@@ -1,7 +1,7 @@
 """``pendubot bag {record,play,info,reindex}``.
 
 The project's ``pendubot`` dispatcher calls ``main(argv)`` with everything after
-``bag``; ``python -m pendubot_bringup.bag.cli ...`` works too.
+``bag``; ``python -m pendubot_bag.cli ...`` works too.
 """
 
 import argparse

@@ -9,17 +9,17 @@ import importlib
 import sys
 
 COMMANDS = {
-    'design': ('pendubot_bringup.design_cli', 'compute balance gains at an equilibrium'),
+    'design': ('pendubot_tools.design_cli', 'compute balance gains at an equilibrium'),
     'up': ('pendubot_bringup.up', 'start the node graph (sim or rig) as separate processes'),
-    'demo': ('pendubot_bringup.demo', 'the main job: swing up, balance, cycle setpoints, bag + plot'),
-    'run': ('pendubot_bringup.run', 'run one node executable, like `ros2 run PKG EXE`'),
-    'param': ('pendubot_bringup.param_cli', 'get/set/list parameters over the parameter services'),
-    'topic': ('pendubot_bringup.topic_cli', 'list / echo / hz of topics'),
-    'service': ('pendubot_bringup.service_cli', 'call the pendubot services (arm, mode, setpoint, reset)'),
-    'bag': ('pendubot_bringup.bag.cli', 'record / play / info / reindex rosbag2-layout MCAP bags'),
-    'plot': ('pendubot_bringup.plot', 'plot a run from a bag'),
-    'identify': ('pendubot_bringup.identify_cli', 'fit theta1..theta5 (and friction) from a bag'),
-    'bench': ('pendubot_bringup.bench', 'benchmarks: loop, sim, cpu, quality, robustness, timing'),
+    'demo': ('pendubot_tools.demo', 'the main job: swing up, balance, cycle setpoints, bag + plot'),
+    'run': ('pendubot_tools.run', 'run one node executable, like `ros2 run PKG EXE`'),
+    'param': ('pendubot_tools.param_cli', 'get/set/list parameters over the parameter services'),
+    'topic': ('pendubot_tools.topic_cli', 'list / echo / hz of topics'),
+    'service': ('pendubot_tools.service_cli', 'call the pendubot services (arm, mode, setpoint, reset)'),
+    'bag': ('pendubot_bag.cli', 'record / play / info / reindex rosbag2-layout MCAP bags'),
+    'plot': ('pendubot_tools.plot', 'plot a run from a bag'),
+    'identify': ('pendubot_tools.identify_cli', 'fit theta1..theta5 (and friction) from a bag'),
+    'bench': ('pendubot_tools.bench', 'benchmarks: loop, sim, cpu, quality, robustness, timing'),
 }
 
 

@@ -13,7 +13,8 @@ import os
 import sys
 import time
 
-from pendubot_bringup import plot, up
+from pendubot_bringup import up
+from pendubot_tools import plot
 
 SETPOINTS = (math.pi - 0.25, math.pi + 0.25, math.pi - 0.15)
 

@@ -13,7 +13,7 @@ from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rclpy.parameter import parameter_value_to_python
 
-from pendubot_bringup.rosnode import cli_node
+from pendubot_tools.rosnode import cli_node
 
 TYPE_NAMES = {
     ParameterType.PARAMETER_NOT_SET: 'not set', ParameterType.PARAMETER_BOOL: 'bool',

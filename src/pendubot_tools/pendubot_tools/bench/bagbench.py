@@ -2,14 +2,13 @@
 String at a given rate; ``pendubot bag record`` runs in a second process; prints
 sent / received / written / dropped counts and the CPU time of both processes.
 
-    python -m pendubot_bringup.bag.bench --duration 60 --rate 1000
-    python -m pendubot_bringup.bag.bench --duration 600        # the 10-minute run
+    python -m pendubot_tools.bench.bagbench --duration 60 --rate 1000
+    python -m pendubot_tools.bench.bagbench --duration 600        # the 10-minute run
 """
 
 import argparse
 import json
 import os
-import random
 import shutil
 import signal
 import subprocess
@@ -18,6 +17,8 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+
+from pendubot_bringup.graph import isolated_env
 
 
 def _pump(stream, lines, echo):
@@ -46,7 +47,7 @@ def _wait4(p):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog='pendubot_bringup.bag.bench')
+    ap = argparse.ArgumentParser(prog='pendubot_tools.bench.bagbench')
     ap.add_argument('--duration', type=float, default=60.0, help='seconds of publishing')
     ap.add_argument('--rate', type=float, default=1000.0, help='Hz per topic')
     ap.add_argument('--output', help='bag folder (default: a temporary one, deleted)')
@@ -55,11 +56,7 @@ def main(argv=None):
     ap.add_argument('--executor', choices=['events', 'single'], default='events')
     args = ap.parse_args(argv)
 
-    env = dict(os.environ)
-    env.setdefault('ROS_DOMAIN_ID', str(random.randint(100, 200)))
-    env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env.setdefault('AMENT_PREFIX_PATH', sys.prefix)
-    env['PYTHONUNBUFFERED'] = '1'
+    env = isolated_env()
     pkg_root = str(Path(__file__).resolve().parents[2])
     env['PYTHONPATH'] = os.pathsep.join([pkg_root] + ([env['PYTHONPATH']]
                                                       if env.get('PYTHONPATH') else []))
@@ -71,7 +68,7 @@ def main(argv=None):
         bag = tmp / 'bench'
     report_file = bag.parent / (bag.name + '_report.json')
 
-    rec_cmd = ['-m', 'pendubot_bringup.bag.cli', 'record', '-o', str(bag), '/joint_states',
+    rec_cmd = ['-m', 'pendubot_bag.cli', 'record', '-o', str(bag), '/joint_states',
                '/command', '/chatter', '--report', str(report_file),
                '--executor', args.executor]
     if args.compression:
@@ -81,7 +78,7 @@ def main(argv=None):
     while not any('recording to' in l for l in rec_err) and time.monotonic() < t_wait:
         time.sleep(0.05)
     pub, pub_out, pub_err, pub_threads = _start(
-        ['-m', 'pendubot_bringup.bag.testnodes', 'pub', '--rate', str(args.rate),
+        ['-m', 'pendubot_tools.bench.bag_publisher', '--rate', str(args.rate),
          '--duration', str(args.duration), '--kinds', 'js,str,cmd',
          '--wait-subscribers', '1', '--wait-timeout', '60'], env)
     t_start = time.monotonic()

@@ -164,7 +164,7 @@ def pendubot_command() -> List[str]:
     module)."""
     here = os.path.join(os.path.dirname(sys.executable), "pendubot")
     exe = here if os.access(here, os.X_OK) else shutil.which("pendubot")
-    return [exe] if exe else procs.python_module("pendubot_bringup.cli")
+    return [exe] if exe else procs.python_module("pendubot_tools.cli")
 
 
 def _read(path: str) -> str:
@@ -242,7 +242,7 @@ def run_pair(rate: float, window: float, log: str) -> Dict:
     """The stimulus and the event echo for one ``window``: CPU of both (the stimulus measures
     itself and the echo over the same window)."""
     env = procs.isolated_env()
-    echo = procs.start(procs.python_module("pendubot_bringup.bench.ros_probe", "echo",
+    echo = procs.start(procs.python_module("pendubot_tools.bench.ros_probe", "echo",
                                            "--mode", "event", "--reply-topic", "bench/echo"),
                        env, log)
     try:

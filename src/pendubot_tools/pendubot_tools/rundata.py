@@ -18,7 +18,7 @@
 Topics are matched with or without the leading '/' (``joint_states`` or ``/joint_states``).
 
 Bag access goes through ``_messages(bag, topics)``: the project's reader
-(pendubot_bringup.bag.read_messages) when importable, else mcap + mcap_ros2 directly.
+(pendubot_bag.read_messages) when importable, else mcap + mcap_ros2 directly.
 """
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ def _messages(bag, topics: Iterable[str]) -> Iterator[Tuple[str, int, object]]:
     """Yield (normalised topic, log_time_ns, msg) for the wanted topics (names normalised)."""
     wanted = {_norm(t) for t in topics}
     try:
-        from pendubot_bringup.bag import read_messages
+        from pendubot_bag import read_messages
     except ImportError:  # pragma: no cover - the adapter for a checkout without the bag package
         read_messages = None
     if read_messages is not None:
@@ -190,7 +190,7 @@ def write_run_bag(path, t, q, effort, *, dq=None, state: Optional[Dict] = None,
             msgs.append(("/controller/state", "pendubot_msgs/msg/ControllerState",
                          at(state["t"][k], 100_000), s))
     msgs.sort(key=lambda m: m[2])
-    from pendubot_bringup.bag import BagWriter
+    from pendubot_bag import BagWriter
     w = BagWriter(path)
     try:
         for topic, typ, _, _ in msgs:

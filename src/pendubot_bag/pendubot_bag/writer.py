@@ -28,7 +28,7 @@ from . import qos as qos_mod
 from . import schema as schema_mod
 
 METADATA_VERSION = 9
-LIBRARY = 'pendubot_bringup.bag'
+LIBRARY = 'pendubot_bag'
 INT64_MAX = 9223372036854775807
 
 

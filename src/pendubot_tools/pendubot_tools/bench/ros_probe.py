@@ -1,4 +1,4 @@
-"""Helper processes of the graph benchmarks (run as ``python -m pendubot_bringup.bench.ros_probe``).
+"""Helper processes of the graph benchmarks (run as ``python -m pendubot_tools.bench.ros_probe``).
 
   stimulus  publish joint_states at --rate with header.stamp = publish time (a held state),
             collect replies on --reply-topic (EffortCommand, stamp = the sample answered):

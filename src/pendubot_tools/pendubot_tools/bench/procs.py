@@ -4,25 +4,14 @@ from __future__ import annotations
 
 import json
 import os
-import random
 import signal
 import subprocess
 import sys
-import time
 from typing import Dict, List, Optional
 
+from pendubot_bringup.graph import isolated_env  # noqa: F401  (the benches' procs.isolated_env)
+
 CLK_TCK = os.sysconf("SC_CLK_TCK")
-
-
-def isolated_env(domain: Optional[int] = None) -> Dict[str, str]:
-    """os.environ with a unique ROS_DOMAIN_ID (100..230) and localhost-only discovery."""
-    env = dict(os.environ)
-    if domain is None:
-        domain = random.Random(os.getpid() ^ time.time_ns()).randint(100, 230)
-    env["ROS_DOMAIN_ID"] = str(domain)
-    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    env.setdefault("PYTHONUNBUFFERED", "1")
-    return env
 
 
 def cpu_seconds(pid: int) -> float:
@@ -75,7 +64,7 @@ def stimulus(env: Dict[str, str], rate: float, seconds: float, reply_topic: str,
              pids: List[int], extra=()) -> Dict:
     """Run ``ros_probe stimulus`` (joint_states at ``rate`` for a ``seconds`` window, replies on
     ``reply_topic``, CPU of ``pids`` and of itself); its JSON result, or {"error": ...}."""
-    cmd = python_module("pendubot_bringup.bench.ros_probe", "stimulus",
+    cmd = python_module("pendubot_tools.bench.ros_probe", "stimulus",
                         "--rate", str(rate), "--seconds", str(seconds),
                         "--reply-topic", reply_topic, "--pids", ",".join(map(str, pids)),
                         *extra)
