@@ -199,3 +199,36 @@ def test_cli_info_and_reindex_copy(tmp_path, capsys):
         f.chmod(0o644)
     assert main(['reindex', str(copy)]) == 0
     assert [m[4].data for m in read_messages(copy, ['/topic'])][-1] == 'Hello, world! 9'
+
+
+def test_library_needs_no_other_project_package(tmp_path):
+    """pendubot_bag writes, reads, summarises and reindexes a bag, and builds its command
+    line, with every other pendubot_* package unimportable."""
+    import subprocess
+    code = '''
+import sys
+class NoProject:
+    def find_spec(self, name, path=None, target=None):
+        top = name.split('.')[0]
+        if top.startswith('pendubot_') and top != 'pendubot_bag':
+            raise ImportError(f'pendubot_bag imported {name}')
+sys.meta_path.insert(0, NoProject())
+from rclpy.serialization import serialize_message
+from std_msgs.msg import String
+from pendubot_bag import BagWriter, read_messages, reindex
+from pendubot_bag.cli import build_parser
+from pendubot_bag.info import bag_info
+bag = sys.argv[1]
+with BagWriter(bag) as w:
+    w.add_topic('/s', 'std_msgs/msg/String')
+    for i in range(5):
+        w.write('/s', serialize_message(String(data=f'x{i}')), 10**9 + i)
+assert reindex(bag) == 5
+assert [m[4].data for m in read_messages(bag)] == [f'x{i}' for i in range(5)]
+assert bag_info(bag)['message_count'] == 5
+build_parser()
+print('ok')
+'''
+    r = subprocess.run([sys.executable, '-c', code, str(tmp_path / 'alone')],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == 'ok', r.stderr
