@@ -103,7 +103,7 @@ def main(argv=None):
         report = json.loads(report_file.read_text())
     except (OSError, ValueError):
         report = {}
-    from .reader import BagReader
+    from pendubot_bag.reader import BagReader
     stats = BagReader(bag).stats() if bag.exists() else {}
     size = sum(f.stat().st_size for f in bag.glob('*.mcap')) if bag.exists() else 0
     result = {
