@@ -10,18 +10,18 @@ import pytest
 import yaml
 
 try:
-    import pendubot_bringup  # noqa: F401
+    import pendubot_bag  # noqa: F401
 except ImportError:
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'src' / 'pendubot_bringup'))
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'src' / 'pendubot_bag'))
 
 if not os.environ.get('AMENT_PREFIX_PATH'):
     os.environ['AMENT_PREFIX_PATH'] = sys.prefix
 
-from pendubot_bringup.bag import BagWriter, read_messages, read_raw, reindex  # noqa: E402
-from pendubot_bringup.bag import qos as bag_qos  # noqa: E402
-from pendubot_bringup.bag import schema as bag_schema  # noqa: E402
-from pendubot_bringup.bag.info import bag_info, format_info  # noqa: E402
-from pendubot_bringup.bag.reader import BagReader  # noqa: E402
+from pendubot_bag import BagWriter, read_messages, read_raw, reindex  # noqa: E402
+from pendubot_bag import qos as bag_qos  # noqa: E402
+from pendubot_bag import schema as bag_schema  # noqa: E402
+from pendubot_bag.info import bag_info, format_info  # noqa: E402
+from pendubot_bag.reader import BagReader  # noqa: E402
 from _bag_common import fixtures_dir  # noqa: E402
 
 
@@ -188,7 +188,7 @@ def test_fixture_messages():
 
 def test_cli_info_and_reindex_copy(tmp_path, capsys):
     import shutil
-    from pendubot_bringup.bag.cli import main
+    from pendubot_bag.cli import main
     fx = fixtures_dir()
     assert main(['info', str(fx / 'talker')]) == 0
     out = capsys.readouterr().out
@@ -199,3 +199,36 @@ def test_cli_info_and_reindex_copy(tmp_path, capsys):
         f.chmod(0o644)
     assert main(['reindex', str(copy)]) == 0
     assert [m[4].data for m in read_messages(copy, ['/topic'])][-1] == 'Hello, world! 9'
+
+
+def test_library_needs_no_other_project_package(tmp_path):
+    """pendubot_bag writes, reads, summarises and reindexes a bag, and builds its command
+    line, with every other pendubot_* package unimportable."""
+    import subprocess
+    code = '''
+import sys
+class NoProject:
+    def find_spec(self, name, path=None, target=None):
+        top = name.split('.')[0]
+        if top.startswith('pendubot_') and top != 'pendubot_bag':
+            raise ImportError(f'pendubot_bag imported {name}')
+sys.meta_path.insert(0, NoProject())
+from rclpy.serialization import serialize_message
+from std_msgs.msg import String
+from pendubot_bag import BagWriter, read_messages, reindex
+from pendubot_bag.cli import build_parser
+from pendubot_bag.info import bag_info
+bag = sys.argv[1]
+with BagWriter(bag) as w:
+    w.add_topic('/s', 'std_msgs/msg/String')
+    for i in range(5):
+        w.write('/s', serialize_message(String(data=f'x{i}')), 10**9 + i)
+assert reindex(bag) == 5
+assert [m[4].data for m in read_messages(bag)] == [f'x{i}' for i in range(5)]
+assert bag_info(bag)['message_count'] == 5
+build_parser()
+print('ok')
+'''
+    r = subprocess.run([sys.executable, '-c', code, str(tmp_path / 'alone')],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == 'ok', r.stderr

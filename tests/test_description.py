@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yourdfpy
 
-from pendubot_bringup import urdf_cli
+from pendubot_tools import urdf_cli
 from pendubot_model import Plant, list_plants, load_plant
 from pendubot_model.kinematics import link_ends
 from pendubot_model.urdf import urdf

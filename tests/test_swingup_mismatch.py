@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from pendubot_bringup.bench import robustness as rb
+from pendubot_tools.bench import robustness as rb
 from pendubot_control.swingup import EnergySwingup
 from pendubot_model import energy_top, load_plant
 
@@ -170,7 +170,7 @@ def test_held_at_the_top_the_pump_regulates_link_2s_energy(seed, x0):
     # pump on the total energy link 2 passes upright at ~5 rad/s, pass after pass (E at its
     # target, link 1's wobble and the coupling term in it), and these starts are not caught
     # in 10 s; on link 2's own energy they are
-    from pendubot_bringup.bench import perturb
+    from pendubot_tools.bench import perturb
     from pendubot_control import closed_loop
     from pendubot_control.parameters import ControllerConfig
     from pendubot_control.state_machine import PendubotController
