@@ -18,7 +18,7 @@ test: setup
 
 # the tests that start no process (no ROS graph, no pty device, no compiler)
 test-fast: setup
-	$(PY) -m pytest tests -m "not process" $(PYTEST_ARGS)
+	$(PY) -m pytest tests -m "not process" -n 2 $(PYTEST_ARGS)
 
 lint: setup
 	.venv/bin/ruff check src tests tools

@@ -201,6 +201,7 @@ def test_cli_info_and_reindex_copy(tmp_path, capsys):
     assert [m[4].data for m in read_messages(copy, ['/topic'])][-1] == 'Hello, world! 9'
 
 
+@pytest.mark.process
 def test_library_needs_no_other_project_package(tmp_path):
     """pendubot_bag writes, reads, summarises and reindexes a bag, and builds its command
     line, with every other pendubot_* package unimportable."""

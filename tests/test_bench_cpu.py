@@ -10,6 +10,8 @@ import pytest
 
 from pendubot_tools.bench import cpu, procs
 
+pytestmark = pytest.mark.process  # compiles / starts processes
+
 
 def _spawn(script: str) -> subprocess.Popen:
     return subprocess.Popen(["sh", "-c", script], stdin=subprocess.DEVNULL)

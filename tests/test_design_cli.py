@@ -73,6 +73,7 @@ def test_errors_exit_2(capsys, argv, reason):
     assert "{" not in out
 
 
+@pytest.mark.process
 def test_python_dash_m(tmp_path):
     import os
     import sys

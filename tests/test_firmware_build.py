@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.process  # compiles / starts processes
+
 FIRMWARE = Path(__file__).resolve().parents[1] / 'firmware'
 needs_avr = pytest.mark.skipif(shutil.which('avr-gcc') is None, reason='avr-gcc not installed')
 

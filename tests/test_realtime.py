@@ -29,6 +29,7 @@ def _permitted(priority: int) -> bool:
     return os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= priority
 
 
+@pytest.mark.process
 def test_set_fifo_applies_to_every_thread_or_says_why():
     # a child with a few threads
     child = subprocess.Popen([sys.executable, "-c",
@@ -129,6 +130,7 @@ def test_a_realtime_node_drops_to_normal_scheduling_before_teardown(tmp_path, ro
     assert lines == {"running": str(os.SCHED_FIFO), "exit": str(os.SCHED_OTHER)}, r.stdout + r.stderr
 
 
+@pytest.mark.process
 def test_exit_deadline_ends_a_process_whose_teardown_hangs():
     # the last step of every node process and bag tool (node destruction) runs under it:
     # a teardown that spins for good (seen: a bag player in destroy_when_not_in_use) exits

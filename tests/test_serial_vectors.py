@@ -71,6 +71,7 @@ def test_stream_vectors():
                 d.skipped_bytes] == [int(c) for c in counts]
 
 
+@pytest.mark.process
 def test_firmware_host_test():
     """Builds firmware/test/test_protocol.c against protocol.c with the host gcc and runs
     it on the same vectors: the C and the Python codec agree byte for byte."""
