@@ -6,11 +6,9 @@ import subprocess
 import sys
 import time
 
-import pytest
-
 import rclpy  # noqa: E402
 
-from pendubot_bringup.graph import Graph, config_files, ros_env  # noqa: E402
+from pendubot_bringup.graph import Graph, config_files  # noqa: E402,F401 - Graph re-exported
 from pendubot_common import make_executor, spin_for  # noqa: E402
 
 

@@ -9,7 +9,6 @@ import threading
 import time
 from pathlib import Path
 
-import pytest
 import yaml
 
 from pendubot_bag import read_messages

@@ -1,7 +1,6 @@
 """The `pendubot param/topic/service/run` tools against a real node in another process."""
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest

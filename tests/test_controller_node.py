@@ -3,10 +3,8 @@ their stamps; controller/state comes at state_rate on the step stamps and at onc
 of mode or setpoint; parameters set through AsyncParameterClient (what `ros2 param set` does)
 are validated."""
 import math
-import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 

@@ -75,8 +75,6 @@ def test_errors_exit_2(capsys, argv, reason):
 
 @pytest.mark.process
 def test_python_dash_m(tmp_path):
-    import os
-    import sys
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ)

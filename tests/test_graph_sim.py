@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from _graph_common import Graph, GraphProbe, after, ros_env, start, wait_zero
+from _graph_common import Graph, GraphProbe, after, start, wait_zero
 
 from pendubot_model import load_plant
 from std_srvs.srv import SetBool

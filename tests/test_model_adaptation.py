@@ -3,8 +3,6 @@ machine's model_adapt): the fit itself, adoption only when the rig is not its pa
 file, what adoption changes, and the robustness points it wins (closed loop with the graph's
 timing, deterministic seeds)."""
 import math
-import zlib
-import random
 from concurrent.futures import Future
 from pathlib import Path
 

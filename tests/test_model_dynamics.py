@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pendubot_model import (C, D, Integrator, energy_top, equilibrium, f, f_scalar, g,
+from pendubot_model import (C, D, energy_top, equilibrium, f, f_scalar, g,
                             is_equilibrium, kinetic, load_plant, named_equilibrium, potential,
                             rk4_step, scalar_params, simulate, total)
 

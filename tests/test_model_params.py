@@ -1,6 +1,5 @@
 """Plant parameters and config/plants/*.yaml loading."""
 
-import math
 
 import numpy as np
 import pytest

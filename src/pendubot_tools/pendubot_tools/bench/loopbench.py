@@ -23,7 +23,6 @@ from __future__ import annotations
 import math
 import os
 import tempfile
-import time
 from typing import Dict, List
 
 import numpy as np

@@ -15,7 +15,6 @@ Both use the state ESTIMATE x_hat (the only velocity the graph has) and u in N*m
 from __future__ import annotations
 
 import json
-import math
 import os
 import subprocess
 import tempfile

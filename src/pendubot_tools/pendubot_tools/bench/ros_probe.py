@@ -155,7 +155,6 @@ def stimulus(a) -> dict:
 
 def echo(a) -> None:
     import rclpy
-    from rclpy.clock import Clock, ClockType
     from rclpy.executors import ExternalShutdownException
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
@@ -207,7 +206,6 @@ def echo(a) -> None:
 
 
 def simwatch(a) -> dict:
-    import os
     import rclpy
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
