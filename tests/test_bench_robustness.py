@@ -10,7 +10,7 @@ import pytest
 
 from pendubot_bringup.bench import perturb
 from pendubot_bringup.bench import robustness as rb
-from pendubot_control.state_machine import PendubotController
+from pendubot_control import PendubotController
 from pendubot_model import load_plant
 
 

@@ -9,7 +9,7 @@ import pytest
 from pendubot_model import load_plant
 from pendubot_control import sim
 from pendubot_control.parameters import ControllerConfig
-from pendubot_control.state_machine import PendubotController
+from pendubot_control import PendubotController
 
 
 def _swing(rig, rate=500.0, target="top", T=5.0, plant_true=None, **extra):

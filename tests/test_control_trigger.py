@@ -6,7 +6,7 @@ import pytest
 
 from pendubot_control import sim
 from pendubot_control.parameters import ControllerConfig
-from pendubot_control.state_machine import PendubotController
+from pendubot_control import PendubotController
 from pendubot_control.trigger import StepTrigger
 from pendubot_model import load_plant
 

@@ -146,7 +146,7 @@ def test_default_balance_weights_damp_link_1_under_mid():
     from pendubot_bringup.bench import perturb
     from pendubot_control.design import zoh
     from pendubot_control.parameters import ControllerConfig
-    from pendubot_control.state_machine import PendubotController
+    from pendubot_control import PendubotController
     from pendubot_model import linearize, load_plant
 
     rig = "block1996_energy"

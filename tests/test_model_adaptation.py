@@ -16,7 +16,7 @@ from pendubot_bringup.bench import robustness as rb
 from pendubot_control import adaptation, sim
 from pendubot_control.adaptation import SIGNIFICANCE, ModelAdapter, energy_fit
 from pendubot_control.parameters import ControllerConfig
-from pendubot_control.state_machine import PendubotController
+from pendubot_control import PendubotController
 from pendubot_model import load_plant
 
 

@@ -174,7 +174,7 @@ def test_held_at_the_top_the_pump_regulates_link_2s_energy(seed, x0):
     from pendubot_bringup.bench import perturb
     from pendubot_control import sim
     from pendubot_control.parameters import ControllerConfig
-    from pendubot_control.state_machine import PendubotController
+    from pendubot_control import PendubotController
 
     rig = "block1996_energy"
     true = perturb.perturb_lumped(load_plant(rig), 1, -0.25).replace(name=rig)

@@ -164,7 +164,7 @@ def write_run_bag(path, t, q, effort, *, dq=None, state: Optional[Dict] = None,
     def at(tk: float, offset_ns: int = 0) -> int:   # integer ns: no float64 rounding
         return e_ns + int(round(float(tk) * 1e9)) + offset_ns
 
-    modes = {"idle": 0, "swingup": 1, "balance": 2, "suboptimal": 3, "excitation": 4, "fault": 5}
+    from pendubot_control.modes import MODE_IDS as modes
     msgs = []
     for k in range(len(t)):
         m = JointState()

@@ -22,10 +22,11 @@ import time
 from typing import List, Optional
 
 from pendubot_common import make_executor, spin_for
+from pendubot_control.modes import MODE_IDS
 from pendubot_bringup.hardware import add_device_args, cleanup_link, start_device_graph
 from pendubot_bringup.graph import Graph, config_file, ros_env, start_sim_graph
 
-MODE_BALANCE = 2
+MODE_BALANCE = MODE_IDS['balance']
 BALANCED_TOL = 0.2   # rad, "within 0.2 rad of the setpoint"
 ARM_ATTEMPTS = 3     # arm calls before the trial (stale faults of start-up load)
 HOLD_S = 1.0         # s in balance within BALANCED_TOL for a setpoint to count as held

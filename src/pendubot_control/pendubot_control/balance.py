@@ -14,22 +14,16 @@ Seed 001 (Kourtikakis) already uses [th1, th2, dth1, dth2] = ours and u = u_eq -
 """
 from __future__ import annotations
 
-import math
-from typing import Optional, Sequence
+from typing import Sequence
 
-import numpy as np
+from pendubot_model import wrap
 
-from .design import design, thesis_to_project
+from .design import thesis_to_project
 
 
 def thesis_gain_to_project(K) -> list:
     """Block's [q1, dq1, q2, dq2] gain row -> project [q1, q2, dq1, dq2] (same signs)."""
     return [float(v) for v in thesis_to_project(K)]
-
-
-def wrap(a: float) -> float:
-    w = math.remainder(a, 2.0 * math.pi)
-    return math.pi if w == -math.pi else w
 
 
 def error(x: Sequence[float], x_eq: Sequence[float]) -> list:
@@ -40,21 +34,3 @@ def error(x: Sequence[float], x_eq: Sequence[float]) -> list:
 def law(u_eq: float, K: Sequence[float], e: Sequence[float]) -> float:
     """The state-feedback law u = u_eq - K e (e = error(x, x_eq)); the one copy of it."""
     return u_eq - (K[0] * e[0] + K[1] * e[1] + K[2] * e[2] + K[3] * e[3])
-
-
-class BalanceController:
-    """u = u_eq - K (x - x_eq). ``K`` as a 4-list in project order."""
-
-    def __init__(self, K: Sequence[float], x_eq: Sequence[float], u_eq: float):
-        self.K = [float(k) for k in K]
-        self.x_eq = [float(v) for v in x_eq]
-        self.u_eq = float(u_eq)
-
-    @classmethod
-    def designed(cls, plant, x_eq, u_eq, method="lqrd", Ts=None, Q=None, R=None, poles=None):
-        d = design(plant, x_eq, u_eq, method=method, Ts=Ts, Q=Q, R=R, poles=poles)
-        K = d.K_discrete if d.K_discrete is not None else d.K
-        return cls(K, x_eq, u_eq)
-
-    def __call__(self, x: Sequence[float]) -> float:
-        return law(self.u_eq, self.K, error(x, self.x_eq))

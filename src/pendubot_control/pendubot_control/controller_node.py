@@ -1,10 +1,10 @@
-"""The controller node: a thin ROS shell around pendubot_control.state_machine.
+"""The controller node: a thin ROS shell around pendubot_control.controller.
 
-Parameters: declared from pendubot_control.parameters.PARAMETERS (descriptors with ranges,
-choices in additional_constraints, read_only for ``plant``); every set goes through an
-on-set callback that calls the pure ``PendubotController.validate``/``update`` (all changes
-of one request validated first, applied atomically; refusals come back with the reason and
-the old values stay). ``rate`` and ``trigger`` may change live: the timer is re-created.
+Parameters: the table pendubot_control.parameters.PARAMETERS, declared and checked with
+pendubot_common.params like every node's; every set goes through the on-set callback, which
+calls the pure ``PendubotController.update`` (all changes of one request validated first,
+applied atomically; refusals come back with the reason and the old values stay). ``rate``
+and ``trigger`` may change live: the timer is re-created.
 
 When a step runs: pendubot_control.trigger.StepTrigger (``trigger`` sample: in the
 joint_states callback, decimated to ``rate``; with ``fill_in``, when samples are slower than
@@ -26,78 +26,41 @@ Nothing is published before the first joint sample. Executor and shutdown: pendu
 (model_adapt; 5-15 ms of numpy/scipy each, a few times per swing-up) run right AFTER a step
 has published its command, the fit after one step and the design on it after a later one,
 and a later step adopts the result: no step's command waits for them, and no gap between
-two steps holds more than one of them. (A worker thread was
-tried: under the GIL and on 2 cores it delayed the loop by up to 56 ms at unpredictable
-points, past the supervisor's 50 ms staleness bound.)
+two steps holds more than one of them (a worker thread would, under the GIL, delay the
+loop at unpredictable points).
 """
 from __future__ import annotations
 
-from pendubot_common import qos, run_node
-from pendubot_common.decimate import StampDecimator
 import math
 import sys
 import time
 from concurrent.futures import Future
 from typing import Any, Dict, List, Optional
 
-from rcl_interfaces.msg import (FloatingPointRange, ParameterDescriptor, ParameterType,
-                                SetParametersResult)
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
 
+from pendubot_common import qos, run_node
+from pendubot_common.decimate import StampDecimator
+from pendubot_common.params import current_values, declare_all, make_on_set
 from pendubot_msgs.msg import ControllerState, EffortCommand
 from pendubot_msgs.srv import SetMode, SetSetpoint
 
-from .parameters import PARAMETERS, SPECS
-from .state_machine import MODE_IDS, PendubotController
+from . import parameters
+from .controller import PendubotController
+from .modes import MODE_IDS
 from .trigger import StepTrigger
-
-_PTYPE = {"double": ParameterType.PARAMETER_DOUBLE, "integer": ParameterType.PARAMETER_INTEGER,
-          "string": ParameterType.PARAMETER_STRING, "bool": ParameterType.PARAMETER_BOOL,
-          "double_array": ParameterType.PARAMETER_DOUBLE_ARRAY}
 
 # deferred work (model adaptation) runs after a step only if that step's sample is younger
 DEFER_MAX_AGE = 0.01  # s
 
 
-def descriptor(spec) -> ParameterDescriptor:
-    d = ParameterDescriptor(name=spec.name, type=_PTYPE[spec.type],
-                            description=spec.description, read_only=spec.read_only)
-    if spec.type == "double":
-        # doubles accept integer overrides (-p rate:=500); the on-set callback checks types
-        d.dynamic_typing = True
-        if spec.range is not None and not spec.nan_ok:
-            d.floating_point_range = [FloatingPointRange(
-                from_value=float(spec.range[0]), to_value=float(spec.range[1]),
-                step=float(spec.range[2]))]
-    cons = []
-    if spec.choices:
-        cons.append("one of: " + ", ".join(spec.choices))
-    if spec.length:
-        cons.append("length " + " or ".join(str(n) for n in spec.length))
-    if spec.type == "double_array" and spec.range is not None:
-        cons.append(f"elements in [{spec.range[0]}, {spec.range[1]}]")
-    if spec.nan_ok:
-        cons.append(f"nan or in [{spec.range[0]}, {spec.range[1]}]")
-    d.additional_constraints = "; ".join(cons)
-    return d
-
-
-def _pyval(v: Any) -> Any:
-    if hasattr(v, "tolist"):
-        return v.tolist()
-    if isinstance(v, (tuple, list)) or type(v).__name__ == "array":
-        return list(v)
-    return v
-
-
 class ControllerNode(Node):
     def __init__(self, **kwargs):
         super().__init__("controller", **kwargs)
-        for spec in PARAMETERS:
-            self.declare_parameter(spec.name, spec.default, descriptor(spec))
-        values = {s.name: _pyval(self.get_parameter(s.name).value) for s in PARAMETERS}
+        table = parameters.PARAMETERS
+        values = declare_all(self, table)  # ValueError -> exit with the reason
         from pendubot_model import load_plant
 
         self.plant = load_plant(values["plant"])
@@ -106,7 +69,8 @@ class ControllerNode(Node):
         self.ctl.offload = self._defer
         self._adaptations = 0
         self._fits = 0
-        self.add_on_set_parameters_callback(self._on_set)
+        self.add_on_set_parameters_callback(
+            make_on_set(table, apply=self._apply, current=current_values(self, table)))
         self._sample = None  # (t_stamp_s, stamp_msg, q, dq, recv_latency, u_applied)
         self._idx: Optional[tuple] = None
         self._names: Optional[List[str]] = None
@@ -127,22 +91,12 @@ class ControllerNode(Node):
             f"setpoint {[round(v, 4) for v in x_sp]}, u_eq {u_eq:.4f} {self.plant.input_unit}")
 
     # -- parameters -----------------------------------------------------------------------
-    def _on_set(self, params: List[Parameter]) -> SetParametersResult:
-        changes: Dict[str, Any] = {}
-        for p in params:
-            if p.name not in SPECS:
-                continue  # use_sim_time etc.
-            changes[p.name] = _pyval(p.value)
-        if not changes:
-            return SetParametersResult(successful=True)
+    def _apply(self, changes: Dict[str, Any]) -> None:
+        """Put checked changes into effect (ValueError(reason) refuses them all)."""
         old = self._trigger_key()
-        try:
-            self.ctl.update(changes)
-        except ValueError as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
+        self.ctl.update(changes)
         if self._trigger_key() != old:
             self._make_timer()
-        return SetParametersResult(successful=True)
 
     def _trigger_key(self):
         cfg = self.ctl.config

@@ -30,11 +30,7 @@ import math
 from bisect import bisect_left, bisect_right
 from typing import Optional, Sequence, Tuple
 
-from pendubot_model import Integrator  # bound once at import (RK4 on f_scalar)
-
-
-def _wrap(a: float) -> float:
-    return math.remainder(a, 2.0 * math.pi)
+from pendubot_model import Integrator, wrap  # bound once at import (RK4 on f_scalar)
 
 
 class InputHistory:
@@ -145,8 +141,8 @@ class FiniteDifference3:
             self._t = t
             return (self._q[0], self._q[1]), (0.0, 0.0)
         dt = t - self._t
-        q1 = self._q[0] + _wrap(q[0] - self._q[0])
-        q2 = self._q[1] + _wrap(q[1] - self._q[1])
+        q1 = self._q[0] + wrap(q[0] - self._q[0])
+        q2 = self._q[1] + wrap(q[1] - self._q[1])
         if dt > 0:
             self._hist.append(((q1 - self._q[0]) / dt, (q2 - self._q[1]) / dt))
             if len(self._hist) > 3:
@@ -218,7 +214,7 @@ class KalmanVelocity:
                 Ppp = Ppp + 2 * dt * Ppv + dt * dt * Pvv + s2 * dt ** 4 / 4
                 Ppv = Ppv + dt * Pvv + s2 * dt ** 3 / 2
                 Pvv = Pvv + s2 * dt * dt
-                y = _wrap(q[j] - p)  # position innovation, wrapped
+                y = wrap(q[j] - p)  # position innovation, wrapped
                 if dq is not None and dq_var > 0.0:
                     # z = [q_j, dq_j]: S = P + R, K = P S^-1, P <- (I - K) P
                     r = self._r[j]

@@ -42,7 +42,9 @@ from pendubot_model import wrap
 from pendubot_model.torque_gate import (EFFORT_LIMIT, NONFINITE_COMMAND,
                                         NONFINITE_JOINT_STATES, OUT_OF_BOUNDS, BAD_COMMAND_STAMP)
 
-MODE_BALANCE = 2  # pendubot_msgs/ControllerState.MODE_BALANCE
+from .modes import MODE_IDS
+
+MODE_BALANCE = MODE_IDS['balance']
 
 
 STALE_JOINT_STATES = 'stale_joint_states'

@@ -8,21 +8,15 @@ is within ``margin`` rad of +-pi/2 are refused with a ValueError carrying the re
 Gains are recomputed by design() per setpoint (about a millisecond) and cached on a grid of
 ``grid`` rad: the gain at an arbitrary q1 is the linear interpolation of the two neighbouring
 grid designs, so a slewing setpoint costs no design in the loop after the first pass.
-Thesis practice: step 5 degrees every 2 s; about 40 degrees from top/mid was its limit.
 """
 from __future__ import annotations
 
 import math
 from typing import Dict, Optional, Sequence, Tuple
 
-from pendubot_model import equilibrium
+from pendubot_model import equilibrium, wrap
 
 from .design import design
-
-
-def wrap(a: float) -> float:
-    w = math.remainder(a, 2.0 * math.pi)
-    return math.pi if w == -math.pi else w
 
 
 def check_setpoint(plant, q1: float, branch: str, margin: float):
@@ -89,11 +83,14 @@ class GainScheduler:
         a, b = self._grid_gain(i, branch), self._grid_gain(i + 1, branch)
         return [(1 - w) * ka + w * kb for ka, kb in zip(a, b)]
 
+    def gain_at(self, q1: float, branch: str) -> list:
+        """The gain designed exactly at q1; ValueError(reason) if the design fails."""
+        try:
+            return self.exact(q1, branch)
+        except ValueError as exc:
+            raise ValueError(f"setpoint q1 = {q1:.4f} ({branch}): design failed: {exc}") from exc
+
     def setpoint(self, q1: float, branch: str):
         """(x_eq, u_eq, K) after the margin check; ValueError(reason) if refused."""
         x_eq, u_eq = check_setpoint(self.plant, q1, branch, self.margin)
-        try:
-            K = self.exact(q1, branch)
-        except ValueError as exc:
-            raise ValueError(f"setpoint q1 = {q1:.4f} ({branch}): design failed: {exc}") from exc
-        return x_eq, u_eq, K
+        return x_eq, u_eq, self.gain_at(q1, branch)

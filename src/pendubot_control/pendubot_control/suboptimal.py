@@ -29,7 +29,7 @@ from typing import Sequence
 import numpy as np
 import scipy.linalg
 
-from pendubot_model import linearize
+from pendubot_model import linearize, total_scalar
 
 from .balance import error
 
@@ -45,20 +45,12 @@ class SubOptimal:
         self.P = scipy.linalg.solve_continuous_are(A, B, Qm, Rm)
         self.r = float(R)
         self.kE = float(kE)
-        th = plant.theta
-        self._th = th
-        self._g = plant.gravity
+        self._th = plant.theta
         self.K_lqr = (np.linalg.solve(Rm, B.T @ self.P)).ravel()
         self.E_sp = self.energy(self.x_eq)
 
     def energy(self, x) -> float:
-        th1, th2, th3, th4, th5 = self._th
-        q1, q2, w1, w2 = x
-        c2 = math.cos(q2)
-        d11 = th1 + th2 + 2 * th3 * c2
-        d12 = th2 + th3 * c2
-        K = 0.5 * (d11 * w1 * w1 + 2 * d12 * w1 * w2 + th2 * w2 * w2)
-        return K + self._g * (th4 * (1 - math.cos(q1)) + th5 * (1 - math.cos(q1 + q2)))
+        return total_scalar(self.plant, x)
 
     def gains(self, x) -> list:
         th1, th2, th3 = self._th[:3]

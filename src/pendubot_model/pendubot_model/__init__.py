@@ -4,7 +4,7 @@ Pure Python (numpy); no ROS imports. Convention: docs/conventions.md.
 """
 from .params import Plant, config_dir, list_plants, load_plant, plant_from_dict
 from .dynamics import C, D, f, f_scalar, forward_dynamics, friction, g, scalar_params
-from .energy import energy_top, kinetic, potential, total
+from .energy import energy_top, kinetic, potential, total, total_scalar
 from .equilibria import equilibrium, is_equilibrium, named_equilibrium, wrap
 from .linearize import (controllability_margin, controllability_matrix, is_controllable,
                         linearize)
@@ -14,7 +14,7 @@ from .torque_gate import TorqueGate
 __all__ = [
     "Plant", "config_dir", "list_plants", "load_plant", "plant_from_dict",
     "C", "D", "f", "f_scalar", "forward_dynamics", "friction", "g", "scalar_params",
-    "energy_top", "kinetic", "potential", "total",
+    "energy_top", "kinetic", "potential", "total", "total_scalar",
     "equilibrium", "is_equilibrium", "named_equilibrium", "wrap",
     "controllability_margin", "controllability_matrix", "is_controllable", "linearize",
     "Integrator", "rk4_step", "saturate", "simulate", "TorqueGate",

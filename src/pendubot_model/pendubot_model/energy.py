@@ -35,6 +35,18 @@ def total(p: Plant, x) -> float:
     return kinetic(p, x) + potential(p, x)
 
 
+def total_scalar(p: Plant, x) -> float:
+    """E = K + V as ``total``, on plain floats (no numpy; the controller's every step):
+    d11 = th1 + th2 + 2 th3 cos q2, d12 = th2 + th3 cos q2, d22 = th2 (Block 3.6)."""
+    th1, th2, th3, th4, th5 = p.theta
+    q1, q2, w1, w2 = x
+    c2 = math.cos(q2)
+    d11 = th1 + th2 + 2 * th3 * c2
+    d12 = th2 + th3 * c2
+    return (0.5 * (d11 * w1 * w1 + 2 * d12 * w1 * w2 + th2 * w2 * w2)
+            + p.gravity * (th4 * (1 - math.cos(q1)) + th5 * (1 - math.cos(q1 + q2))))
+
+
 def energy_top(p: Plant) -> float:
     """E at the upright (top) equilibrium: 2 g0 (th4 + th5)."""
     return 2.0 * p.gravity * (p.theta[3] + p.theta[4])

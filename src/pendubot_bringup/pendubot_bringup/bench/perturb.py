@@ -74,11 +74,11 @@ def torque_scale(plant) -> float:
     """Native input per unit of "Block's rig" input for the disturbances (input noise,
     pulses, the shoulder's friction): the ratio of the rigs' gravity torques g (theta4 +
     theta5), the torque it takes to hold the arm out (both in native units: the input gains
-    cancel), against Block's 5.1724 V (``state_machine.THESIS_GRAVITY_TORQUE_SUM``, the
+    cancel), against Block's 5.1724 V (``laws.balance.THESIS_GRAVITY_TORQUE_SUM``, the
     reference the balance R scaling uses too). Block's rig (block1996_*): 1 (its figures as
     defined). Not u_max: quanser_mck's actuator is 39 x its gravity torque (Block's 1.9 x),
     so a fraction of u_max was a 20 x harder disturbance there than on Block's rig."""
-    from pendubot_control.state_machine import THESIS_GRAVITY_TORQUE_SUM
+    from pendubot_control.laws.balance import THESIS_GRAVITY_TORQUE_SUM
 
     return plant.gravity * (plant.theta[3] + plant.theta[4]) / THESIS_GRAVITY_TORQUE_SUM
 

@@ -30,7 +30,7 @@ from . import metrics, procs
 def pure(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None) -> Dict:
     from pendubot_control import sim
     from pendubot_control.parameters import ControllerConfig
-    from pendubot_control.state_machine import PendubotController
+    from pendubot_control import PendubotController
     from pendubot_model import load_plant
 
     p = load_plant(rig)

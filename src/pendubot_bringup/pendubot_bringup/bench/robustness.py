@@ -101,7 +101,7 @@ _CACHE: Dict = {}
 
 
 def _controller(rig: str, cfg: Dict):
-    from pendubot_control.state_machine import PendubotController
+    from pendubot_control import PendubotController
     from pendubot_model import load_plant
 
     key = (rig, tuple(sorted((k, repr(v)) for k, v in cfg.items())))

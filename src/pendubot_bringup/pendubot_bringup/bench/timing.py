@@ -26,7 +26,7 @@ def one(rig: str, rate: float, seed: int, x0: float = 0.02, jitter: float = 0.00
 
     from pendubot_control import sim
     from pendubot_control.parameters import ControllerConfig
-    from pendubot_control.state_machine import PendubotController
+    from pendubot_control import PendubotController
     from pendubot_model import load_plant
 
     rnd = random.Random(seed)

@@ -1,0 +1,419 @@
+"""The controller: switching between the modes' laws, dispatch and saturation (pure; no ROS).
+
+    ctl = PendubotController(load_plant("block1996_energy"), {"rate": 500.0})
+    r = ctl.step(t, (q1, q2))          # -> StepResult; r.u in the plant's native unit
+
+Modes (``modes.MODES``):
+  idle        u = 0
+  swingup     the swing-up law named by swingup_method (``laws.SWINGUP``) toward the
+              setpoint; when the catch test passes the mode becomes 'balance' (auto); if
+              the arm then leaves the basin it returns to 'swingup'
+  balance     u = u_eq - K (x - x_sp) (+ dither); set explicitly it only holds: leaving the
+              basin goes to idle
+  suboptimal  the non-switching sub-optimal law, swing-up and balance in one
+  excitation  identification input: step / sine / chirp
+Every input is saturated at plant.u_max (native unit). The laws and what they share are
+built by ``laws.build_parts`` (a live change rebuilds the parts of the changed parameter
+groups); the state estimate comes from the ``Observer``.
+
+Model adaptation (``model_adapt``; pendubot_control.adaptation): while it swings up, the
+controller fits theta1..theta5 to the swing (energy method) and, when the fit differs from
+the model in use, rebuilds everything model-based on it (``model``: the plant in use;
+``plant``: the parameter file's, restored by reset). ``offload``: None = fit and rebuild
+inside ``step`` (the pure simulation), or a callable ``offload(fn, *args) -> Future`` (the
+node runs each after a step has published): the fit and then the design on it, two jobs
+never inside a step.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
+
+from pendubot_model import Integrator, energy_top, total_scalar
+
+from . import laws, parameters
+from .adaptation import ModelAdapter
+from .balance import error, law
+from .laws.base import StepContext
+from .modes import MODES
+from .observer import Observer
+from .parameters import ControllerConfig
+from .scheduling import check_setpoint
+
+# after the catch check refused, s before it runs again
+ROLLOUT_RETRY = 0.02
+
+
+@dataclass
+class StepResult:
+    u: float                 # applied (saturated), native unit
+    u_unsat: float
+    saturated: bool
+    mode: str
+    x_hat: Tuple[float, float, float, float]
+    x_setpoint: Tuple[float, float, float, float]
+    u_eq: float
+    energy: float
+    energy_setpoint: float
+    phase: str = ""          # swingup sub-phase: swing | settle | kick ('' otherwise)
+    energy_target: float = math.nan  # the energy the swing-up law drives to
+
+
+class _Built:
+    """A configuration on a model with every part built on it (built fully before it
+    replaces the old one; ``old``'s parts whose groups did not change are taken over)."""
+
+    def __init__(self, model, cfg: ControllerConfig, old: Optional["_Built"] = None):
+        self.model = model
+        self.cfg = cfg
+        self.parts: Dict[str, Any] = laws.build_parts(
+            laws.specs(), parameters.PARAMETERS.groups(), model, cfg,
+            None if old is None else (old.model, old.cfg, old.parts))
+        sp = self.parts["setpoint"]
+        self.sp_q1, self.sp_branch, self.kind = sp.q1, sp.branch, sp.kind
+        self.x_sp, self.u_eq = sp.x, sp.u_eq
+        self.sched = self.parts["design"].sched
+        self.K = self.parts["design"].K
+        self.switch = self.parts["catch"]
+        self.Ts = 1.0 / cfg.rate
+
+
+class PendubotController:
+    """See module docstring. ``config``: a ControllerConfig or a flat dict of parameters
+    (keys exactly the node's parameter names; missing keys take their defaults)."""
+
+    def __init__(self, plant, config: Optional[Mapping[str, Any] | ControllerConfig] = None):
+        if isinstance(plant, str):
+            from pendubot_model import load_plant
+
+            plant = load_plant(plant)
+        if isinstance(config, ControllerConfig):
+            config = config.as_dict()
+        config = dict(config or {})
+        if config.get("plant", plant.name) != plant.name:
+            raise ValueError(f"plant: config names {config['plant']!r}, plant is {plant.name!r}")
+        config["plant"] = plant.name
+        cfg = ControllerConfig(config)
+        self.plant = plant               # the parameter file's
+        self.offload = None              # see the module docstring (model adaptation)
+        self.adapter = ModelAdapter(plant)
+        self.adaptations = 0             # models adopted since reset
+        self.adapted_fit = None          # adaptation.Fit of the model in use (None: nominal)
+        self._adapt_job = None
+        self._entries = 0                # mode entries (StepContext.entry)
+        nb = _Built(plant, cfg)
+        self.observer = Observer(plant, cfg, plant,
+                                 parameters.PARAMETERS.groups().get("estimator", ()))
+        self._install(plant, nb)
+        self._configure_adapter()
+        self.reset()
+
+    def _configure_adapter(self) -> None:
+        c = self._b.cfg
+        self.adapter.configure(c.model_adapt_after, c.model_adapt_period, c.model_adapt_bound)
+
+    def _install(self, model, nb: _Built) -> None:
+        """Make ``model`` (built as ``nb``) the model in use: design, prediction, energy."""
+        self.model = model
+        self.E_top = energy_top(model)
+        self._integ = Integrator(model.replace(u_max=math.inf))  # the catch check's model
+        self._b = nb
+        self.observer.set_model(model)
+
+    # -- properties -----------------------------------------------------------------------
+    @property
+    def config(self) -> ControllerConfig:
+        return self._b.cfg
+
+    @property
+    def parts(self) -> Mapping[str, Any]:
+        """The built laws and shared parts by name (laws.specs())."""
+        return dict(self._b.parts)
+
+    @property
+    def mode(self) -> str:
+        return self._mode
+
+    @property
+    def applied_corrections(self) -> int:
+        """Samples whose reported applied input corrected the input history."""
+        return self.observer.applied_corrections
+
+    @property
+    def setpoint_gain(self) -> list:
+        """The balance gain K in use (of the current, possibly slewing, setpoint)."""
+        return list(self._cur[2])
+
+    @property
+    def setpoint(self) -> Tuple[list, float]:
+        """(x_setpoint commanded, u_eq)."""
+        return list(self._b.x_sp), self._b.u_eq
+
+    # -- commands -------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the estimator and the laws' state and any adapted model; enter
+        start_mode."""
+        self._adapt_job = None  # a fit still running is dropped when it ends
+        self.adapter.reset()
+        self.adaptations = 0
+        self.adapted_fit = None
+        if self.model is not self.plant:
+            self._install(self.plant, _Built(self.plant, self._b.cfg, self._b))
+        for part in self._b.parts.values():
+            if isinstance(part, laws.Law):
+                part.reset()
+        self.observer.reset()
+        self._rollout_retry = -math.inf
+        self._t_last = None
+        self._cur_q1 = self._b.sp_q1  # slewing setpoint
+        self._set_cur(self._b.x_sp, self._b.u_eq, self._b.K)
+        self._enter(self._b.cfg.start_mode)
+
+    def _enter(self, mode: str, auto: bool = False) -> None:
+        if mode not in ("swingup", "balance"):
+            self.adapter.reset()  # the record must be continuous swing-up / balance
+        self._mode = mode
+        self._t_mode = None  # set on the next step
+        self._entries += 1
+        self._phase = ""
+        self._auto = auto
+
+    def set_mode(self, name: str) -> None:
+        """Change mode; ValueError for an unknown name."""
+        if name not in MODES:
+            raise ValueError(f"mode: must be one of {', '.join(MODES)}; got {name!r}")
+        self._enter(name)
+
+    def set_setpoint(self, q1: float, branch: str = "up") -> Tuple[list, float]:
+        """Move the balance setpoint along the equilibria; ValueError(reason) if refused.
+        Returns (x_setpoint, u_eq)."""
+        self.update({"setpoint_q1": float(q1), "setpoint_branch": branch})
+        return self.setpoint
+
+    def validate(self, changes: Mapping[str, Any]) -> None:
+        """Raise ValueError(reason) if ``update(changes)`` would be refused."""
+        self._prepare(changes)
+
+    def _prepare(self, changes: Mapping[str, Any]) -> _Built:
+        specs = parameters.SPECS
+        for k in changes:
+            if k not in specs:
+                raise ValueError(f"unknown parameter {k!r}")
+            if specs[k].read_only and changes[k] != self._b.cfg[k]:
+                raise ValueError(f"{k}: read-only (fixed at start-up)")
+        cfg = self._b.cfg.replaced(changes)
+        # switching the adaptation off goes back to the parameter file's plant
+        model = self.model if cfg.model_adapt else self.plant
+        return _Built(model, cfg, self._b)
+
+    def update(self, changes: Mapping[str, Any]) -> None:
+        """Validate ALL changes and apply them atomically, or raise ValueError(reason)
+        leaving everything unchanged."""
+        nb = self._prepare(changes)
+        old = self._b
+        self.observer.configure(nb.cfg, nb.model)
+        if nb.model is not self.model:
+            self._install(nb.model, nb)
+            self.adapted_fit = None
+        self._b = nb
+        self._adapt_job = None  # built on the old configuration
+        self._configure_adapter()
+        if nb.sp_q1 != old.sp_q1 or nb.sp_branch != old.sp_branch or nb.sched is not old.sched:
+            if nb.cfg.setpoint_slew <= 0 or nb.sp_branch != old.sp_branch:
+                self._cur_q1 = nb.sp_q1
+                self._set_cur(nb.x_sp, nb.u_eq, nb.K)
+
+    # -- the loop -------------------------------------------------------------------------
+    def _slew(self, dt: float) -> None:
+        b = self._b
+        if self._cur_q1 == b.sp_q1:
+            return
+        step = b.cfg.setpoint_slew * dt
+        d = b.sp_q1 - self._cur_q1
+        if abs(d) <= step:
+            self._cur_q1 = b.sp_q1
+            self._set_cur(b.x_sp, b.u_eq, b.K)
+            return
+        self._cur_q1 += math.copysign(step, d)
+        x, ue = check_setpoint(self.model, self._cur_q1, b.sp_branch, 0.0)
+        self._set_cur(x, ue, b.sched.gain(self._cur_q1, b.sp_branch))
+
+    def _set_cur(self, x_sp, u_eq, K) -> None:
+        """The setpoint in use (x, u_eq, K) with its energy, computed once per setpoint."""
+        x_sp = list(x_sp)
+        self._cur = (x_sp, u_eq, list(K), total_scalar(self.model, x_sp))
+
+    def step(self, t: float, q: Sequence[float], dq: Optional[Sequence[float]] = None,
+             t_now: Optional[float] = None, u_applied: Optional[float] = None) -> StepResult:
+        """One control step with the joint sample (t = its stamp, q[, dq]); returns the input
+        to hold until the next step. ``t_now``: the time of this step on the stamps' clock
+        (default t). A sample already seen (same stamp: no new joint_states since the last
+        step) is not filtered again; the estimate is predicted with the model over the real
+        elapsed time instead.
+
+        ``u_applied``: the input the plant reports applying at the sample (joint_states
+        effort / input_gain; None = unknown); see ``Observer``: the model-based estimate
+        follows what the arm really got, not what was asked. Delay compensation
+        (``delay_compensation``): the estimate at the sample time (t - measurement_delay)
+        is predicted to t_now + input_delay, when this step's input acts."""
+        if t_now is None:
+            t_now = t
+        obs = self.observer
+        ts, new = obs.sample(t, q, dq, u_applied)
+        if new and self._b.cfg.model_adapt and self._mode in ("swingup", "balance"):
+            self._adapt_sample(ts, q, obs.applied(ts, u_applied))
+        b = self._b
+        cfg = b.cfg
+        t_act = t_now + cfg.input_delay
+        x = obs.estimate(ts, t_act)
+        dt = 0.0 if self._t_last is None else max(0.0, t_now - self._t_last)
+        self._t_last = t_now
+        self._slew(dt)
+        x_sp, u_eq, K, E_sp = self._cur
+        E = total_scalar(self.model, x)
+        t = t_now
+        if self._t_mode is None:
+            self._t_mode = t
+        ctx = StepContext(self._t_mode, self._entries, x_sp, u_eq, K, error(x, x_sp), E, E_sp,
+                          self.E_top)
+        u = self._dispatch(t, x, ctx, b)
+        m = self.plant.u_max
+        us = m if u > m else (-m if u < -m else u)
+        if not math.isfinite(us):
+            us = 0.0
+        obs.push(t_act, us)
+        E_target = b.parts[cfg.swingup_method].energy_target(ctx)
+        return StepResult(u=us, u_unsat=u, saturated=us != u, mode=self._mode, x_hat=x,
+                          x_setpoint=tuple(x_sp), u_eq=u_eq, energy=E, energy_setpoint=E_sp,
+                          phase=self._phase if self._mode == "swingup" else "",
+                          energy_target=E_target)
+
+    def _switch(self, mode: str, t: float, ctx: StepContext, auto: bool = False) -> None:
+        """Enter ``mode`` within a step (its law runs in this step)."""
+        self._enter(mode, auto)
+        self._t_mode = ctx.t_mode = t
+        ctx.entry = self._entries
+
+    def _dispatch(self, t: float, x, ctx: StepContext, b: _Built) -> float:
+        """The switching between the modes and the call of the mode's law."""
+        mode = self._mode
+        e = ctx.e
+        u = 0.0
+        if mode == "swingup":
+            if self._phase != "settle" and b.switch.can_catch(e, law(ctx.u_eq, ctx.K, e)) \
+                    and self._rollout_ok(t, x, ctx, b):
+                self._switch("balance", t, ctx, auto=True)
+                mode = "balance"
+            else:
+                u = self._swingup(t, x, ctx, b)
+        if mode == "balance":
+            if not b.switch.has_fallen(e):
+                return b.parts["balance"](t, x, ctx)
+            if self._auto:
+                self._switch("swingup", t, ctx)
+                return self._swingup(t, x, ctx, b)
+            self._enter("idle")
+            return 0.0
+        if mode in laws.MODE_LAWS:
+            u = b.parts[mode](t, x, ctx)
+        return u
+
+    def _swingup(self, t: float, x, ctx: StepContext, b: _Built) -> float:
+        swing = b.parts[b.cfg.swingup_method]
+        u = swing(t, x, ctx)
+        self._phase = swing.phase
+        return u
+
+    def _rollout_ok(self, t: float, x, ctx: StepContext, b: _Built) -> bool:
+        """The catch check (catch_rollout), at most once per ROLLOUT_RETRY s after a refusal:
+        a pass through the catch region would otherwise run the ~1 ms simulation on every
+        step, and at real-time priority that starves the rest of the graph."""
+        horizon = b.cfg.catch_rollout
+        if horizon <= 0.0:
+            return True
+        if t < self._rollout_retry:
+            return False
+        if b.switch.holds(self._integ, x, ctx.x_sp, ctx.u_eq, ctx.K, self.model.u_max, b.Ts,
+                          horizon):
+            return True
+        self._rollout_retry = t + ROLLOUT_RETRY
+        return False
+
+    # -- model adaptation -------------------------------------------------------------------
+    def _adapt_sample(self, ts: float, q, u: float) -> None:
+        """Record the sample (u: the input in force at ts) for the adaptation; start a due
+        fit, adopt a finished one."""
+        ad = self.adapter
+        ad.push(ts, q[0], q[1], u)
+        job = self._adapt_job
+        if job is not None:
+            if not job.done():
+                return
+            self._adapt_job = None
+            try:
+                result = job.result()
+            except Exception as exc:  # noqa: BLE001 - a failed fit changes nothing
+                ad.rejected += 1
+                ad.last_reason = f"fit failed: {type(exc).__name__}: {exc}"
+                return
+            if len(result) == 2:  # a fit: the design on it is the second job
+                self._after_fit(*result, lambda *a: self.offload(self._adapt_build, *a))
+            else:
+                self._adopt(*result)
+        elif self._mode == "swingup" and ad.due(ts):
+            args = (ad.snapshot(), self._b)
+            if self.offload is None:
+                self._after_fit(*self._adapt_fit(*args),
+                                lambda *a: self._adopt(*self._adapt_build(*a)))
+            else:
+                # two jobs (fit, then the design): the node runs each after a step, so that
+                # no gap between steps holds the two together
+                self._adapt_job = self.offload(self._adapt_fit, *args)
+
+    def _after_fit(self, fit, old: _Built, build) -> None:
+        """A finished fit: ``build(fit, old)`` (the design on it, now or as the second job;
+        it returns the job or None) if it is wanted, else the outcome 'nothing adopted'."""
+        if self._wanted(fit, old):
+            self._adapt_job = build(fit, old)
+        else:
+            self._adopt(fit, old, None)
+
+    def _adapt_fit(self, record, old: _Built):
+        """The fit (reads ``old``, changes nothing of the controller's but the adapter's
+        counters)."""
+        return self.adapter.fit(record, old.model.theta), old
+
+    def _wanted(self, fit, old: _Built) -> bool:
+        return (fit is not None and fit.change > old.cfg.model_adapt_threshold
+                and old is self._b)
+
+    def _adapt_build(self, fit, old: _Built):
+        """The design on an adopted fit (reads ``old``, changes nothing of the controller's;
+        the swing in progress goes on in the laws built on it)."""
+        model = self.plant.replace(theta=fit.theta, name=f"{self.plant.name}[adapted]")
+        try:
+            nb = _Built(model, old.cfg, old)
+        except ValueError as exc:
+            self.adapter.last_reason = f"design on the fit failed: {exc}"
+            self.adapter.rejected += 1
+            return fit, old, None
+        return fit, old, nb
+
+    def _adopt(self, fit, old: _Built, nb: Optional[_Built]) -> None:
+        adopted = nb is not None and old is self._b  # (else the configuration changed)
+        self.adapter.outcome(adopted)
+        if not adopted:
+            return
+        for name, part in nb.parts.items():
+            prev = old.parts.get(name)
+            if prev is not part and isinstance(part, laws.Law):
+                part.carry(prev)
+        self._install(nb.model, nb)
+        self.adaptations += 1
+        self.adapted_fit = fit
+        if self._cur_q1 == nb.sp_q1:
+            self._set_cur(nb.x_sp, nb.u_eq, nb.K)
+        else:
+            x, ue = check_setpoint(self.model, self._cur_q1, nb.sp_branch, 0.0)
+            self._set_cur(x, ue, nb.sched.gain(self._cur_q1, nb.sp_branch))

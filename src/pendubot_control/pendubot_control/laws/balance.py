@@ -1,0 +1,120 @@
+"""The balance setpoint, its gain design and the balance law (Block 6.2-6.3, ch. 7).
+
+    u = u_eq - K (x - x_sp) + a sin(w t)                       (balance.law, + dither)
+
+Parts: ``setpoint`` (the commanded equilibrium, refused near q2 = +-pi/2), ``design`` (the
+gain scheduler of balance_method and the gain at the setpoint) and the law ``balance``,
+which uses the setpoint in use (a slewing setpoint moves it) from the step context.
+"""
+from __future__ import annotations
+
+import math
+
+from pendubot_model.paramspec import ParamSpec
+
+from ..balance import law, thesis_gain_to_project
+from ..design import METHODS as DESIGN_METHODS
+from ..scheduling import GainScheduler, check_setpoint
+from ..switching import dither
+from .base import Law, LawSpec
+
+# gravity torque g0 (theta4 + theta5) of Block's energy-method parameters, V: the reference
+# that scales the thesis's balance R = 1 to another rig (balance_R = nan)
+THESIS_GRAVITY_TORQUE_SUM = (0.0107 + 0.0027) * 386.0
+
+
+def _dither(*a, **k) -> ParamSpec:
+    return ParamSpec(*a, group="dither", **k)
+
+
+def _P(*a, **k) -> ParamSpec:
+    return ParamSpec(*a, group="balance", **k)
+
+
+PARAMS = (
+    _dither("dither_amplitude", 0.0, "double",
+       "dither added in balance, plant unit (thesis 0.25 V; 0 = off)", range=(0.0, 1e3, 0.0)),
+    _dither("dither_frequency", 40.0, "double", "dither angular frequency, rad/s (thesis 40)",
+       range=(0.0, 1e4, 0.0)),
+    _P("balance_method", "lqrd", "string",
+       "gain design: lqrd (thesis, continuous cost sampled), dlqr, lqr, place, acker",
+       choices=DESIGN_METHODS),
+    _P("balance_Q", [1.0, 1.0, 0.5, 0.0], "double_array",
+       "LQR state weights, project order [q1, q2, dq1, dq2]: the thesis's diag(1,0,1,0) "
+       "reordered ([1, 1, 0, 0]) plus 0.5 on dq1, which damps link 1's swing under mid "
+       "(docs/controller.md 'Balance weights')",
+       length=(4,), range=(0.0, 1e6, 0.0)),
+    _P("balance_R", float("nan"), "double",
+       "LQR input weight; nan = automatic: the thesis's R = 1 (V^-2, Block's rig) scaled by "
+       "(5.1724 V / (g0 (theta4 + theta5)))^2, i.e. the same weight relative to each rig's "
+       "gravity torque (1.0 on block1996_*)", range=(1e-9, 1e9, 0.0), nan_ok=True),
+    _P("balance_poles_real", [-7.5, -7.5, -8.5, -8.0], "double_array",
+       "place/acker: real parts of the 4 continuous poles (seed 001)", length=(4,),
+       range=(-1e4, -1e-6, 0.0)),
+    _P("balance_poles_imag", [2.0, -2.0, 0.0, 0.0], "double_array",
+       "place/acker: imaginary parts (complex poles in conjugate pairs)", length=(4,),
+       range=(-1e4, 1e4, 0.0)),
+    _P("balance_K", [0.0, 0.0, 0.0, 0.0], "double_array",
+       "explicit gain, used as given at every setpoint; all zeros = design it "
+       "(balance_method)", length=(4,)),
+    _P("balance_K_convention", "project", "string",
+       "order of balance_K: project [q1, q2, dq1, dq2] or thesis [q1, dq1, q2, dq2] "
+       "(Block; same signs, u = u_eq - K dx)", choices=("project", "thesis")),
+)
+
+
+def auto_balance_R(plant, R: float) -> float:
+    """balance_R, with nan = the thesis's R = 1 scaled by (5.1724 / (g0 (th4 + th5)))^2."""
+    if not math.isnan(R):
+        return R
+    th = plant.theta
+    return (THESIS_GRAVITY_TORQUE_SUM / (plant.gravity * (th[3] + th[4]))) ** 2
+
+
+class Setpoint:
+    """The commanded equilibrium: shoulder angle ``q1`` on ``branch``, ``kind`` top | mid
+    (the nearer of the two), state ``x`` and holding input ``u_eq``."""
+
+    def __init__(self, model, p):
+        if math.isnan(p.setpoint_q1):
+            self.q1, self.branch = (math.pi if p.target == "top" else 0.0), "up"
+        else:
+            self.q1, self.branch = p.setpoint_q1, p.setpoint_branch
+        # raises ValueError (uncontrollable, beyond u_max) -> the change is refused
+        self.x, self.u_eq = check_setpoint(model, self.q1, self.branch, p.setpoint_margin)
+        self.kind = "top" if abs(math.remainder(self.q1 - math.pi, 2 * math.pi)) < \
+            abs(math.remainder(self.q1, 2 * math.pi)) else "mid"
+
+
+class Design:
+    """The gain scheduler of balance_method and ``K``, the gain at the setpoint."""
+
+    def __init__(self, ctx):
+        p, model, sp = ctx.params, ctx.model, ctx.parts["setpoint"]
+        if ctx.old is not None and not ctx.own_changed:
+            self.sched = ctx.old.sched  # only the setpoint moved: keep the cached grid gains
+        else:
+            K_exp = None
+            if any(p.balance_K):
+                K_exp = (thesis_gain_to_project(p.balance_K)
+                         if p.balance_K_convention == "thesis" else list(p.balance_K))
+            poles = [complex(a, b) for a, b in zip(p.balance_poles_real, p.balance_poles_imag)]
+            self.sched = GainScheduler(model, method=p.balance_method, Ts=1.0 / p.rate,
+                                       Q=p.balance_Q, R=auto_balance_R(model, p.balance_R),
+                                       poles=poles, K_explicit=K_exp)
+        self.K = self.sched.gain_at(sp.q1, sp.branch)
+
+
+class Balance(Law):
+    """u = u_eq - K e (+ dither a sin(w t), thesis ch. 7) about the setpoint in use."""
+
+    def __init__(self, p):
+        self.amplitude, self.frequency = p.dither_amplitude, p.dither_frequency
+
+    def __call__(self, t, x_hat, ctx) -> float:
+        return law(ctx.u_eq, ctx.K, ctx.e) + dither(t, self.amplitude, self.frequency)
+
+
+SETPOINT = LawSpec("setpoint", ("setpoint",), lambda ctx: Setpoint(ctx.model, ctx.params))
+DESIGN = LawSpec("design", ("balance", "rate"), Design, needs=("setpoint",))
+LAW = LawSpec("balance", ("dither",), lambda ctx: Balance(ctx.params), params=PARAMS)

@@ -1,0 +1,40 @@
+"""The non-switching sub-optimal law (Ordaz-Oliver et al. 2011, eq. 13;
+``suboptimal.SubOptimal``), mode ``suboptimal``: swing-up and balance in one."""
+from __future__ import annotations
+
+from pendubot_model.paramspec import ParamSpec
+
+from ..suboptimal import SubOptimal
+from .base import Law, LawSpec
+
+
+def _P(*a, **k) -> ParamSpec:
+    return ParamSpec(*a, group="suboptimal", **k)
+
+
+PARAMS = (
+    _P("suboptimal_Q", [8.0, 11.5, 5.0, 5.0], "double_array",
+       "sub-optimal law Riccati weights, project order (seed 003 simulation values)",
+       length=(4,), range=(0.0, 1e6, 0.0)),
+    _P("suboptimal_R", 2.5, "double", "sub-optimal law input weight r11", range=(1e-9, 1e9, 0.0)),
+    _P("suboptimal_kE", 49.8, "double", "sub-optimal law energy gain kE", range=(0.0, 1e6, 0.0)),
+)
+
+
+class SubOptimalLaw(Law):
+    """u = u_eq - (kE E~ / r11) dq1 - k(x) (x - x_eq) about the commanded setpoint."""
+
+    def __init__(self, ctx):
+        p, sp = ctx.params, ctx.parts["setpoint"]
+        try:
+            self.sub = SubOptimal(ctx.model, sp.x, sp.u_eq, p.suboptimal_Q, p.suboptimal_R,
+                                  p.suboptimal_kE)
+        except Exception as exc:  # noqa: BLE001 - any Riccati failure refuses the change
+            raise ValueError(f"suboptimal_Q/R: Riccati solution failed: {exc}") from exc
+
+    def __call__(self, t, x, ctx) -> float:
+        return self.sub(x, ctx.E)
+
+
+LAW = LawSpec("suboptimal", ("suboptimal",), SubOptimalLaw, needs=("setpoint",),
+              params=PARAMS)

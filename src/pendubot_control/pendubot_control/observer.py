@@ -1,0 +1,125 @@
+"""The controller's observer (pure; no ROS): the state estimate an input is computed from.
+
+Three jobs, in this order on each step:
+  reconciliation  a sample's reported applied input (joint_states effort) that matches none
+                  of the commands that may have been acting then (the supervisor held zero,
+                  a device limit clipped it) corrects the input history since the previous
+                  sample, and the prediction holds it until a sample agrees again;
+  estimation      the velocity estimator (``estimator`` group: fd3 | kalman | measured) on
+                  each new sample, at its time t - measurement_delay;
+  prediction      delay compensation (``prediction`` group): the estimate at the sample time
+                  predicted with the model in use and the input history to the time the
+                  step's input acts (t_now + input_delay).
+"""
+from __future__ import annotations
+
+import math
+from typing import Optional, Sequence, Tuple
+
+from pendubot_model import Integrator
+
+from .estimator import InputHistory, make_estimator, predict
+from .laws.base import same_value
+
+# a reported input within this fraction of u_max of a command in [sample - APPLIED_WINDOW,
+# sample + input_delay] agrees with the commands
+APPLIED_TOLERANCE = 0.02
+APPLIED_WINDOW = 0.005
+
+
+class Observer:
+    """``sample`` each step's joint sample, ``estimate`` the state when the input acts,
+    ``push`` the input sent. ``estimator_params``: the names of the estimator group."""
+
+    def __init__(self, plant, cfg, model, estimator_params: Sequence[str]):
+        self.plant = plant               # the parameter file's (u_max of the tolerance)
+        self.hist = InputHistory()       # inputs as applied (corrected by u_applied)
+        self.cmd_hist = InputHistory()   # inputs as commanded
+        self._est_params = tuple(estimator_params)
+        self.cfg = None
+        self.est = None
+        self.configure(cfg, model)
+        self.set_model(model)
+        self.reset()
+
+    def configure(self, cfg, model) -> None:
+        """Take ``cfg``; a new estimator (reset, on ``model``) when its group changed."""
+        old, self.cfg = self.cfg, cfg
+        if old is not None and all(same_value(old[n], cfg[n]) for n in self._est_params):
+            return
+        self.est = make_estimator(cfg.estimator, model, cfg.kalman_accel_noise,
+                                  cfg.kalman_use_model, cfg.velocity_noise)
+        if old is not None:
+            self.est.reset()
+            self.t_sample = None
+
+    def set_model(self, model) -> None:
+        """Predict and estimate with ``model`` from now on (the estimate is kept)."""
+        self._integ = Integrator(model.replace(u_max=math.inf))
+        self.est.set_model(model)
+        self._pred = None
+
+    def reset(self) -> None:
+        self.est.reset()
+        self.hist.reset()
+        self.cmd_hist.reset()
+        self.applied_corrections = 0
+        self._u_held = None  # input the plant reports while commands do not reach it
+        self.t_sample = None  # stamp of the last sample filtered
+        self._x_meas = None   # estimate at that sample's time
+        self._pred = None     # (sample stamp, t, x): the last delay-compensated prediction
+
+    def sample(self, t: float, q, dq, u_applied: Optional[float]) -> Tuple[float, bool]:
+        """(ts, new): the sample's time t - measurement_delay, and whether it is new (an
+        older or repeated stamp is not filtered again)."""
+        cfg = self.cfg
+        ts = t - cfg.measurement_delay
+        if self.t_sample is not None and t <= self.t_sample:
+            return ts, False
+        if u_applied is not None and self.t_sample is not None and math.isfinite(u_applied):
+            tol = APPLIED_TOLERANCE * self.plant.u_max
+            t_prev = self.t_sample - cfg.measurement_delay
+            # against what was COMMANDED (not the corrected history): a command still in
+            # transport stays a match, and a hold that goes on is seen on every sample
+            if self.cmd_hist.agrees(ts - APPLIED_WINDOW, ts + cfg.input_delay, u_applied, tol):
+                self._u_held = None
+            else:
+                self.hist.override(t_prev, ts, u_applied)
+                self._u_held = u_applied  # predict with it until a sample agrees again
+                self.applied_corrections += 1
+        self.t_sample = t
+        qe, dqe = self.est.update(ts, q, self.hist, dq)
+        self._x_meas = (qe[0], qe[1], dqe[0], dqe[1])
+        return ts, True
+
+    def applied(self, ts: float, u_applied: Optional[float]) -> float:
+        """The input in force at ts: the reported one, else the history's."""
+        if u_applied is not None and math.isfinite(u_applied):
+            return u_applied
+        return self.hist.value(ts)
+
+    def estimate(self, ts: float, t_act: float):
+        """The state at t_act (delay compensation on), else at the sample time ts."""
+        x = self._x_meas
+        cfg = self.cfg
+        if not cfg.delay_compensation:
+            return x
+        t1 = min(t_act, ts + cfg.max_prediction)
+        inputs = self.hist if self._u_held is None else self._u_held
+        # re-stepping the same sample (samples slower than the rate): go on from the last
+        # prediction; the inputs before its time have not changed since (a new command
+        # acts from its own t_act, later; corrections come only with a new sample)
+        pc = self._pred
+        t0, x0 = ((pc[1], pc[2]) if pc is not None and pc[0] == self.t_sample
+                  and ts <= pc[1] <= t1 else (ts, x))
+        xp = predict(self._integ, x0, t0, t1, inputs, cfg.prediction_step)
+        if xp is None:
+            self._pred = None
+            return x
+        self._pred = (self.t_sample, t1, xp)
+        return xp
+
+    def push(self, t_act: float, u: float) -> None:
+        """The input sent, acting from t_act."""
+        self.hist.push(t_act, u)
+        self.cmd_hist.push(t_act, u)
