@@ -1,4 +1,4 @@
-"""Parameters of sim, supervisor and driver (pendubot_common.params): declared with
+"""Parameters of controller, sim, supervisor and driver (pendubot_common.params): declared with
 descriptors, validated in the on-set callback; the docs tables and config/*.yaml agree with
 the tables.
 
@@ -22,6 +22,7 @@ from _driver_common import Proc, exe, start_virtual
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLES = {
+    'controller': 'pendubot_control.parameters:PARAMETERS',
     'sim': 'pendubot_sim.sim_node:PARAMETERS',
     'supervisor': 'pendubot_control.supervisor_node:PARAMETERS',
     'driver': 'pendubot_driver.driver_node:PARAMETERS',
@@ -92,7 +93,9 @@ def test_config_yaml_matches_defaults(node):
             continue
         assert name in table, f'{path}: unknown parameter {name}'
         default = table[name].default
-        assert value == default and type(value) is type(default), (
+        same = value == default or (isinstance(default, float) and math.isnan(default)
+                                    and isinstance(value, float) and math.isnan(value))
+        assert same and type(value) is type(default), (
             f'{path}: {name}: {value!r}, default {default!r}')
     missing = [s.name for s in table if s.default is not None and s.name not in params]
     assert not missing, f'{path} lacks {missing}'

@@ -45,16 +45,12 @@ from . import identification
 SIGNIFICANCE = 3.0
 # ... and only if the fit's position error over the record is at most this fraction of the
 # model in use's (``ModelAdapter._predicts_better``), in predictions PREDICTION_SEGMENT s
-# long (at 0.1 s the initial velocities' error, the same for both models, hid a real theta5
-# -25 % on quanser_mck: 0.86 x; at 0.3 s the fits of the seed rigs with one theta 25 % off
-# predict 0.03-0.43 x, the graph's wrong fits on the nominal block rig 1.05-4.2 x)
+# long (shorter ones are dominated by the initial velocities' error, the same for both)
 PREDICTION_GAIN = 0.8
 PREDICTION_SEGMENT = 0.3
 # ``energy_fit`` drops a window whose end the smoothed positions miss by more than this many
-# times the record's median miss (quantisation: ~0.3 counts). The first fits on
-# kourtikakis2014 with theta3 +25 % (catch_level 3) had theta1 +28..+43 % from a failed
-# catch's whirl, and within 1 % without it; 5..10 x gives those same fits, 20 x lets the
-# whirl back in, and below 5 x too few windows are left
+# times the record's median miss (quantisation: ~0.3 counts): a failed catch's whirl
+# biases the fit; much lower leaves too few windows
 TRACK_FACTOR = 10.0
 
 
@@ -134,8 +130,7 @@ class ModelAdapter:
         adopted one the next is due one period on (the new model is worth checking)."""
         self._backoff = 1.0 if adopted else min(8.0, 2.0 * self._backoff)
         if adopted and self._next_fit is not None and self._t:
-            # the next fit was scheduled with the old back-off (kourtikakis2014 theta3 +25 %:
-            # a fit adopted at 4 s, the next due at 8 s)
+            # the next fit was scheduled with the old back-off
             self._next_fit = min(self._next_fit, self._t[-1] + self.period)
 
     def fit(self, record, model_theta: Sequence[float]) -> Optional[Fit]:
@@ -195,8 +190,7 @@ class ModelAdapter:
             self.last_reason = f"prediction check: {exc}"
             return False
         # per prediction, then the geometric mean: a few pieces through the chaotic top
-        # diverge for both models and would decide a plain RMS (kourtikakis2014 theta1
-        # -25 %: 0.9 x overall, 0.16 x in the geometric mean)
+        # diverge for both models and would decide a plain RMS
         ratio = float(np.exp(np.mean(np.log(np.maximum(rms[0], 1e-300)
                                             / np.maximum(rms[1], 1e-300)))))
         stats["prediction_ratio"] = ratio
@@ -228,9 +222,8 @@ def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float =
     run = identification.make_run(t, q, u)
     identification.prepare(run, sg_window)
     DL = identification.energy_regressors(run.q_s, run.dq, gravity)
-    # where the cubic filter does not follow the positions (a whirl: link 2 at 115 rad/s
-    # after a failed catch on kourtikakis2014, the fit 0.15 rad off) its velocities are
-    # biased, and every window ending there is wrong: those windows are dropped
+    # where the cubic filter does not follow the positions (a whirl after a failed catch)
+    # its velocities are biased, and every window ending there is wrong: those are dropped
     miss = np.max(np.abs(run.q - run.q_s), axis=1)
     tracked = miss <= TRACK_FACTOR * max(float(np.median(miss)), 1e-9)
     dq1 = np.diff(run.q[:, 0])

@@ -10,88 +10,43 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
 * ``PFLSwingup`` (method 'pfl'), PD + feedforward on a trajectory q1d(t):
       v = q1d'' + Kd (q1d' - q1') + Kp (q1d - q1)
   - top: a step q1d = pi (thesis pi/2 in its horizontal convention), Kp = 150, Kd = 21.7,
-    optionally preceded by a short open-loop negative kick u = -kick_amplitude for
-    kick_duration s (the thesis's trick when torque is short);
+    optionally preceded by an open-loop negative kick u = -kick_amplitude for kick_duration;
   - mid: q1d = 1.4 sin(5 t) for t < 2 pi / 5, then 0 (thesis -pi/2 + 1.4 sin 5t), Kp = 32,
     Kd = 4.85.
-  Addition (``pfl_energy_ke``, 0 = the thesis law exactly): the energy-regulating term
-  ke (E_sp - E) / E_top * q1' of the energy method below is added to v. The open-loop
-  "shot" of the step trajectory then no longer has to deliver exactly the right energy: the
-  term corrects it, link 1 stays at the setpoint angle and link 2 settles on the orbit that
-  passes slowly through upright, where the catch test (switching.py) takes over. In pure
-  simulation this turned a narrow, plant- and rate-specific tuning of Kp/Kd/kick into a
-  swing-up that works with the thesis gains on all rigs.
-  The final q1d is the setpoint's q1, lifted by a multiple of 2 pi to the copy the arm swings
-  to counter-clockwise from where it is at the start (encoder angles are continuous).
-  Addition toward mid (``pump``, parameter energy_mid_pump, method 'energy' only): once the
-  trajectory is over (and PUMP_AFTER s more), the shot has either put link 2 into the catch
-  window or not, and the energy term above cannot help (link 1 is held still, q1' ~ 0).
-  The driven-pivot pump of the energy method below then acts on link 2's own energy
-      E2 = th2 w2^2 / 2 + g th5 (1 - cos(q1 + q2)),  w2 = q1' + q2',  E2_sp = 2 g th5
-  (link 2 as a pendulum on the elbow; E2_sp: upright):
-      v -= pump (E2_sp - E2) / E2_sp sat(cos q2 w2 / pump_velocity)
-  From the second row of (3.1), th2 w2' = -th3 cos q2 q1'' - th3 sin q2 q1'^2 - g th5
-  sin(q1 + q2), so dE2/dt = -th3 cos q2 q1'' w2 - th3 sin q2 q1'^2 w2, and with link 1
-  nearly still the term moves E2 toward E2_sp. The total energy is no use there: E = E_mid
-  is also reached with both links swinging in anti-phase and link 2 low, and a pump on it
-  settled in exactly that mode (block1996_energy, every run). The stall boost below
-  (``StallBoost``, on E2 / E2_sp averaged over LINK2_AVERAGE s) raises the gain when E2 stays
-  short (kourtikakis2014 theta2 -25 %: 5-7 % short for 8 s at gain 50).
+  ``ke`` (pfl_energy_ke; 0 = the thesis law) adds the energy term ke (E_sp - E) / E_top q1'
+  so that the open-loop shot need not deliver exactly the right energy. The final q1d is
+  the setpoint's q1 lifted by 2 pi n to the copy reached counter-clockwise.
+  ``pump`` (toward mid, method 'energy'): once the trajectory is over, the driven-pivot
+  pump below acts on link 2's own energy E2 = th2 w2^2 / 2 + g th5 (1 - cos(q1 + q2)),
+  w2 = q1' + q2', toward E2_sp = 2 g th5 (upright): v -= pump (E2_sp - E2) / E2_sp
+  sat(cos q2 w2 / pump_velocity). With link 1 nearly still, dE2/dt = -th3 cos q2 q1'' w2
+  (second row of 3.1), so the term moves E2 toward E2_sp; the total energy cannot tell
+  link 2 upright from both links swinging in anti-phase.
 
 * ``EnergySwingup`` (method 'energy'), Spong-style: same inner loop, outer loop
       v = -Kd q1' - Kp (q1 - q1d) + Ke (E_sp - E) / E_sp * q1'
-  With q1'' = v the input adds d11_bar * v * q1' to dE/dt = u q1', so the last term pumps
-  energy while E < E_sp and removes it above, while the PD keeps link 1 near the setpoint
-  angle; the balance catch (switching.py) takes over once the arm passes close to it.
-  That term needs q1' != 0: once the PD holds link 1 still at the setpoint, link 2 swings
-  as a free pendulum below the top and no energy enters (the lucky-first-pass failure).
-  ``pump`` (parameter energy_pump) adds the driven-pivot pump
+  (dE/dt = u q1': the last term pumps below E_sp and removes energy above). It stalls once
+  the PD holds link 1 still, so ``pump`` adds the driven-pivot pump
       v -= pump (E_sp - E) / E_top sat(cos q2 (q1' + q2') / pump_velocity)
-  The elbow's acceleration l1 q1'' acts on link 2 through th3 cos q2, so dE2/dt ~
-  -th3 cos q2 q1'' (q1' + q2'): the term moves the elbow against link 2's swing whenever
-  link 2 moves, pumping below E_sp and braking above, proportionally to the energy error
-  (gentle near the top, so the first pass is not overshot). It re-pumps after a failed
-  catch from wherever the arm is; rigs with it set energy_ke = 0. While link 1 is held at
-  the setpoint (within ADAPT_Q1 rad, slower than ADAPT_DQ1 rad/s) the pump's E is that of
-  the arm with link 1 at rest there, g th4 (1 - cos q1d) + ``link2_energy``: the total E
-  also counts link 1's wobble and the coupling's kinetic term, and the same total can put
-  link 2 through upright too fast to catch (block1996_energy with theta2 -25 %, the model
-  the true plant: e' P e 4 x the catch level at every pass, 2 of 8 runs caught; with the
-  link-2 energy 12 of 12). Far from the setpoint (the first swing) it is the total E, which
-  makes the first pass (block at energy_kp 60: median catch 1.29 s either way, 1.67 s with
-  the link-2 energy throughout).
-  Three guards against a model that is not the plant (parameters energy_brake,
-  energy_adapt, energy_stall_boost; each acts on what the TRUE plant does, not the model):
-  - brake: the pump's driven-pivot argument holds only while link 1 is nearly still; with a
-    mismatched inner loop it can drive link 1 into a spin that gains energy without bound
-    (block1996_energy with theta2 +12.5 %: 28 E_top in 2 s). Above E_sp + brake E_top the
-    input is u = -u_max sat(q1' / w), which removes energy whatever the parameters are
-    (dE/dt = u q1' for the true plant, friction only adds loss), until E is back under
-    E_sp + brake E_top / 2.
-  - adapt: the energy the model computes is not the plant's, so "E = E_sp" can leave link 2
-    short of upright (theta5 +25 %) or passing it too fast to catch. At each apex of link 2
-    with E already at its target and link 1 at the setpoint, the target is raised by the
-    model potential still missing, g th5 (1 - cos d) for an apex d rad short of upright;
-    at each uncaught pass through upright it is lowered by the link-2 kinetic energy above
-    the margin's, th2 (q1' + q2')^2 / 2 - margin E_top (only with E within 2 % of the
-    target). Only with link 1 still (within 0.3 rad of the setpoint, |q1'| < 1 rad/s) and
-    the pump settled (E averaged over 0.3 s within 2 % of the target); each step times
-    ``adapt`` and at most 0.03 E_top, the total within +-0.3 E_top. The learnt offset is
-    kept across catches (it is the rig's, not the pass's) and reset with ``reset()``.
-  - stall boost (energy_stall_boost): friction the model does not have can hold link 1
-    against the small pump input (quanser_mck with Block's friction scaled to it by u_max,
-    a Coulomb friction of 39 % of its gravity torque: link 1 stuck, E at 0.82 E_top for
-    seconds), and with link 1 held upright the pump has little authority over a few per
-    cent of error. Once E, more than 3 % of E_top below its target (or 2 % above it), has
-    come no 1 % closer for 1 s, the pump gain grows by
-    ``stall_boost`` x its value per second (at most 10 x); it falls back at twice that rate
-    once within 1.5 % below (1 % above). While link 1 is held the same test runs on the
-    regulated energy in units of link 2's upright energy 2 g th5, averaged over
-    LINK2_AVERAGE s: on Block's rig with twice the reference friction link 2 stayed 11 %
-    short of upright (0.64 rad at each apex) for 8 s, which is 2.2 % of E_top: inside the
-    total's band, and outside the energy adaptation's 2 % "settled" band.
+  which moves the elbow against link 2's swing. While link 1 is held at the setpoint the
+  pump regulates the energy of the arm with link 1 at rest there, g th4 (1 - cos q1d) +
+  ``link2_energy``: the total also counts link 1's wobble, and the same total can put
+  link 2 through upright too fast to catch.
+  Three guards against a model that is not the plant, each acting on what the true plant
+  does:
+  - brake (energy_brake): above E_sp + brake E_top, u = -u_max sat(q1' / w), which removes
+    energy whatever the parameters (dE/dt = u q1'), until E is under E_sp + brake E_top / 2;
+  - adapt (energy_adapt): "E = E_sp" in the model can leave link 2 short of upright or
+    passing it too fast. At each apex of link 2 short of upright (d rad) the target rises
+    by g th5 (1 - cos d); at each uncaught pass it falls by the link-2 kinetic energy above
+    the margin's; only with link 1 held and the pump settled, in steps of at most
+    ADAPT_STEP E_top, the total within +-ADAPT_LIMIT E_top (kept across catches, cleared
+    by ``reset()``);
+  - stall boost (energy_stall_boost, ``StallBoost``): friction the model lacks can hold
+    link 1 against a small pump input; once the energy error has made no progress for a
+    second the pump gain grows (at most 10 x) and falls back once within the band.
 
-Both saturate at the plant limit in the state machine (u_max, native unit).
+Both saturate at the plant limit in the controller (u_max, native unit).
 """
 from __future__ import annotations
 
@@ -161,9 +116,8 @@ class StallBoost:
     energy error, more than BAND below its target or EXCESS_BAND above it (fractions of
     the pump's energy scale), has come no PROGRESS closer for AFTER s, the factor grows by
     ``rate`` per second up to MAX; it falls back at twice that rate once within CLEAR below
-    (EXCESS_CLEAR above). With link 1 held and link 2 whirling the pump has little
-    authority at a few per cent of error (kourtikakis2014: theta2 -25 % stuck 5 % short of
-    the top, 6 % short of mid; theta2 +12.5 % 3 % over a lowered target; 8 s each).
+    (EXCESS_CLEAR above): with link 1 held the pump has little authority at a few per
+    cent of error.
 
     One factor, several energies it may watch (``taus``: name -> s the energy is averaged
     over, 0: as given): each step passes the one that is pumped now, and each keeps its own
@@ -220,7 +174,7 @@ class PFLSwingup:
     """Collocated PFL with the thesis trajectories (see module docstring)."""
 
     # the mid pump starts this long after the trajectory: a shot that works catches within
-    # it (block1996_energy: 0.6-0.7 s after), and pumping earlier only moves that catch later
+    # it, and pumping earlier only moves that catch later
     PUMP_AFTER = 0.75
 
     def __init__(self, plant, kind: str, kp: float, kd: float, mid_amplitude: float = 1.4,
@@ -292,8 +246,7 @@ class EnergySwingup:
     # one apex or pass moves the target by at most ADAPT_STEP E_top
     PASS_BAND, ADAPT_STEP = 0.02, 0.03
     # each uncaught pass halves the pass speed the next one is aimed at: the margin's pass
-    # is not catchable on every rig and model (kourtikakis2014 at theta1 +12.5 %: link 1 held
-    # upright, link 2 over the top at 5 rad/s every 0.6 s for 10 s, never caught)
+    # is not catchable on every rig and model
     PASS_DECAY = 0.5
     BRAKE_VELOCITY = 2.0  # rad/s of q1' at which the brake reaches u_max
 
@@ -385,8 +338,8 @@ class EnergySwingup:
             Et = (E_sp - E) / self.E_scale
             gain = 1.0
             if self.stall_boost:
-                # the boost of what is pumped: held, link 2's shortfall on ITS scale (on
-                # Block's rig 11 % short of upright is 2 % of E_top, inside the total's band)
+                # the boost of what is pumped: held, link 2's shortfall on ITS scale (a few
+                # per cent of E_top would be inside the total's band)
                 watch, sc = ('held', 2.0 * self.k[4]) if held else ('total', self.E_scale)
                 gain = self.stall.update(t, E / sc, E_sp / sc, watch)
             v -= gain * self.pump * pivot_pump(x, Et, self.pump_velocity)

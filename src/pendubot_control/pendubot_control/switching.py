@@ -14,8 +14,7 @@ Errors e = x - x_sp with wrapped angles, project order [q1, q2, dq1, dq2].
   fixed angle windows that ignore the velocities.
 * catch check (``catch_rollout`` s, ``SwitchLogic.holds``): a catch the test admits is taken
   only if the balance law, simulated on the nominal model from the estimate (sampled,
-  saturated), holds: near the edge of a generous region some states pass the test but fall
-  (quanser_mck at e = (0.03, 0.92, -0.22, -7.8) in the graph).
+  saturated), holds: near the edge of a generous region some states pass the test but fall.
 * fall-back when |e_q1| > fall_q1 or |e_q2| > fall_q2 (seed 001 turns the motor off at
   |theta1 - theta1d| > 1 rad).
 """
