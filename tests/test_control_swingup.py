@@ -99,16 +99,16 @@ def test_restepped_sample_prediction_goes_on_from_the_last_one():
     c = PendubotController(p, {"start_mode": "balance", "input_delay": 0.0015})
     c.step(0.0, (math.pi + 0.05, -0.05))
     c.step(0.005, (math.pi + 0.05, -0.05))
-    x_sample = c._x_meas
+    x_sample = c.observer._x_meas
     for t_now in (0.007, 0.009, 0.011, 0.013):
         r = c.step(0.005, (math.pi + 0.05, -0.05), t_now=t_now)
-        assert c._pred[1] == pytest.approx(t_now + 0.0015)
-    full = predict(c._integ, x_sample, 0.005, 0.013 + 0.0015, c._hist,
+        assert c.observer._pred[1] == pytest.approx(t_now + 0.0015)
+    full = predict(c._integ, x_sample, 0.005, 0.013 + 0.0015, c.observer.hist,
                    c.config.prediction_step)
     assert max(abs(a - b) for a, b in zip(r.x_hat, full)) < 1e-9
     # a new sample starts again from the sample
     c.step(0.010, (math.pi + 0.04, -0.04), t_now=0.0152)
-    assert c._pred[0] == 0.010
+    assert c.observer._pred[0] == 0.010
 
 
 def test_input_history_segments():
@@ -211,7 +211,7 @@ def test_uncontrollable_setpoint_refused_state_unchanged():
     before = c.config.as_dict()
     with pytest.raises(ValueError, match="uncontrollable"):
         c.set_setpoint(math.pi / 2 + 0.1, "up")
-    with pytest.raises(ValueError, match="need 4"):
+    with pytest.raises(ValueError, match="needs 4"):
         c.update({"balance_Q": [1.0, 2.0], "balance_R": 3.0})
     with pytest.raises(ValueError, match="outside"):
         c.update({"rate": 1e6})

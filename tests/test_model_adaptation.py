@@ -165,10 +165,11 @@ def test_adoption_mid_swing_keeps_the_pfl_trajectory_going():
     ctl = _controller("block1996_energy", target="mid")
     starts = set()
     sim.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=2.0, plant_true=true, seed=3,
-            events=lambda t, c: starts.add(c._b.pfl.t0))
+            events=lambda t, c: starts.add(c.parts[c.config.swingup_method].pfl.t0))
     assert ctl.adaptations >= 1
     starts.discard(None)
-    assert starts == {ctl._b.pfl.t0} and ctl._b.pfl.t0 < 0.01
+    t0 = ctl.parts[ctl.config.swingup_method].pfl.t0
+    assert starts == {t0} and t0 < 0.01
 
 
 def test_switching_it_off_live_goes_back_to_the_parameter_file():
@@ -178,7 +179,7 @@ def test_switching_it_off_live_goes_back_to_the_parameter_file():
     assert ctl.model is not ctl.plant
     ctl.update({"model_adapt": False})
     assert ctl.model is ctl.plant and ctl.adapted_fit is None
-    assert ctl.E_top == pytest.approx(ctl._b.energy_sw.E_scale)
+    assert ctl.E_top == pytest.approx(ctl.parts["energy"].sw.E_scale)
 
 
 # Every seed rig is caught before the first fit at 1 s (block1996_energy at 0.5 s,

@@ -242,7 +242,11 @@ class PendubotController:
     def _set_cur(self, x_sp, u_eq, K) -> None:
         """The setpoint in use (x, u_eq, K) with its energy, computed once per setpoint."""
         x_sp = list(x_sp)
-        self._cur = (x_sp, u_eq, list(K), total_scalar(self.model, x_sp))
+        self._cur = (x_sp, u_eq, list(K), self._energy(x_sp))
+
+    def _energy(self, x) -> float:
+        """E of the model in use (zero hanging)."""
+        return total_scalar(self.model, x)
 
     def step(self, t: float, q: Sequence[float], dq: Optional[Sequence[float]] = None,
              t_now: Optional[float] = None, u_applied: Optional[float] = None) -> StepResult:
@@ -271,7 +275,7 @@ class PendubotController:
         self._t_last = t_now
         self._slew(dt)
         x_sp, u_eq, K, E_sp = self._cur
-        E = total_scalar(self.model, x)
+        E = self._energy(x)
         t = t_now
         if self._t_mode is None:
             self._t_mode = t
