@@ -1,10 +1,8 @@
-"""Online re-identification during the swing-up (pendubot_control.adaptation and the state
-machine's model_adapt): the fit itself, adoption only when the rig is not its parameter
+"""Online re-identification during the swing-up (pendubot_control.adaptation and the
+controller's model_adapt): the fit itself, adoption only when the rig is not its parameter
 file, what adoption changes, and the robustness points it wins (closed loop with the graph's
 timing, deterministic seeds)."""
 import math
-import zlib
-import random
 from concurrent.futures import Future
 from pathlib import Path
 

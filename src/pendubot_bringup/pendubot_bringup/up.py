@@ -24,7 +24,7 @@ from typing import List, Optional
 from pendubot_common import make_executor, spin_for
 from pendubot_control.modes import MODE_IDS
 from pendubot_bringup.hardware import add_device_args, cleanup_link, start_device_graph
-from pendubot_bringup.graph import Graph, config_file, ros_env, start_sim_graph
+from pendubot_bringup.graph import Graph, ros_env, start_sim_graph
 
 MODE_BALANCE = MODE_IDS['balance']
 BALANCED_TOL = 0.2   # rad, "within 0.2 rad of the setpoint"

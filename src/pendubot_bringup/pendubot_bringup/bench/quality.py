@@ -15,7 +15,6 @@ Both use the state ESTIMATE x_hat (the only velocity the graph has) and u in N*m
 from __future__ import annotations
 
 import json
-import math
 import os
 import subprocess
 import tempfile
@@ -53,7 +52,6 @@ def ros(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None,
     env = procs.isolated_env()
     cfg = {"rate": 500.0, "target": target, "plant": rig}
     cfg.update(config or {})
-    rate = float(cfg["rate"])
     out_json = os.path.join(log_dir, f"rec_{rig}_{target}.json")
     ready = out_json + ".ready"
     # the controller starts idle and the recorder starts its trial once it has heard it, as

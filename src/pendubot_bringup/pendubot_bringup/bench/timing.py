@@ -11,7 +11,6 @@ leaves the supervisor's 1 rad bound (0.9 rad here, for margin).
 """
 from __future__ import annotations
 
-import math
 import random
 import time
 from concurrent.futures import ProcessPoolExecutor
