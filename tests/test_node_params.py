@@ -438,6 +438,26 @@ def test_driver_params(ros_env, probe, procs):
             os.unlink(link)
 
 
+def test_controller_params(ros_env, probe, procs):
+    """The controller's table goes through the same mechanism: descriptors, and refusals
+    with the reason over the parameter service (the pure controller's checks included)."""
+    ctl = start_node(ros_env, 'pendubot_control', 'controller', procs)
+    assert probe.get('controller', 'rate') == 500.0, ctl.log()
+    assert probe.describe('controller', 'plant').read_only
+    d = probe.describe('controller', 'rate')
+    assert (d.floating_point_range[0].from_value, d.floating_point_range[0].to_value) == (20.0, 2000.0)
+    refused(probe, 'controller', 'rate', 1e6, 'out of range')
+    refused(probe, 'controller', 'balance_Q', [1.0, 2.0], 'needs 4 values')
+    refused(probe, 'controller', 'swingup_method', 'nope', 'one of pfl, energy, lyapunov')
+    refused(probe, 'controller', 'balance_poles_imag', [1.0, 0.0, 0.0, 0.0], 'conjugate pairs')
+    r = probe.set('controller', 'setpoint_q1', math.pi / 2)     # the pure controller's check
+    assert not r.successful and 'uncontrollable' in r.reason, r.reason
+    refused(probe, 'controller', 'plant', 'quanser_mck')
+    accepted(probe, 'controller', 'energy_kp', 61.0)
+    accepted(probe, 'controller', 'energy_kd', 9, expect=9.0)          # integer -> double
+    assert ctl.p.poll() is None, ctl.log()
+
+
 def test_bad_start_value_exits_with_reason(ros_env, procs):
     """A refused -p value stops the node at start with the reason (exit 2, no traceback)."""
     p = subprocess.run([exe('pendubot_sim', 'sim'), '--ros-args', '-p', f'plant:={PLANT}',
