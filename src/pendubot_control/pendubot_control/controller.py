@@ -19,10 +19,9 @@ groups); the state estimate comes from the ``Observer``.
 Model adaptation (``model_adapt``; pendubot_control.adaptation): while it swings up, the
 controller fits theta1..theta5 to the swing (energy method) and, when the fit differs from
 the model in use, rebuilds everything model-based on it (``model``: the plant in use;
-``plant``: the parameter file's, restored by reset). ``offload``: None = fit and rebuild
-inside ``step`` (the pure simulation), or a callable ``offload(fn, *args) -> Future`` (the
-node runs each after a step has published): the fit and then the design on it, two jobs
-never inside a step.
+``plant``: the parameter file's, restored by reset); the jobs are ``adoption.Adoption``'s.
+``offload``: None = fit and rebuild inside ``step`` (the pure simulation), or a callable
+``offload(fn, *args) -> Future`` (the node runs each after a step has published).
 """
 from __future__ import annotations
 
@@ -33,7 +32,7 @@ from typing import Any, Dict, Mapping, Optional, Sequence, Tuple
 from pendubot_model import Integrator, energy_top, total_scalar
 
 from . import laws, parameters
-from .adaptation import ModelAdapter
+from .adoption import Adoption
 from .balance import error, law
 from .laws.base import StepContext
 from .modes import MODES
@@ -96,22 +95,16 @@ class PendubotController:
         config["plant"] = plant.name
         cfg = ControllerConfig(config)
         self.plant = plant               # the parameter file's
-        self.offload = None              # see the module docstring (model adaptation)
-        self.adapter = ModelAdapter(plant)
+        self.adoption = Adoption(plant, _Built, lambda: self._b, self._adopt)
         self.adaptations = 0             # models adopted since reset
         self.adapted_fit = None          # adaptation.Fit of the model in use (None: nominal)
-        self._adapt_job = None
         self._entries = 0                # mode entries (StepContext.entry)
         nb = _Built(plant, cfg)
         self.observer = Observer(plant, cfg, plant,
                                  parameters.PARAMETERS.groups().get("estimator", ()))
         self._install(plant, nb)
-        self._configure_adapter()
+        self.adoption.configure(cfg)
         self.reset()
-
-    def _configure_adapter(self) -> None:
-        c = self._b.cfg
-        self.adapter.configure(c.model_adapt_after, c.model_adapt_period, c.model_adapt_bound)
 
     def _install(self, model, nb: _Built) -> None:
         """Make ``model`` (built as ``nb``) the model in use: design, prediction, energy."""
@@ -130,6 +123,20 @@ class PendubotController:
     def parts(self) -> Mapping[str, Any]:
         """The built laws and shared parts by name (laws.specs())."""
         return dict(self._b.parts)
+
+    @property
+    def adapter(self):
+        """The model adaptation's ``adaptation.ModelAdapter`` (its counters, last reason)."""
+        return self.adoption.adapter
+
+    @property
+    def offload(self):
+        """None, or ``offload(fn, *args) -> Future`` (see the module docstring)."""
+        return self.adoption.offload
+
+    @offload.setter
+    def offload(self, fn) -> None:
+        self.adoption.offload = fn
 
     @property
     def mode(self) -> str:
@@ -154,7 +161,7 @@ class PendubotController:
     def reset(self) -> None:
         """Forget the estimator and the laws' state and any adapted model; enter
         start_mode."""
-        self._adapt_job = None  # a fit still running is dropped when it ends
+        self.adoption.cancel()  # a fit still running is dropped when it ends
         self.adapter.reset()
         self.adaptations = 0
         self.adapted_fit = None
@@ -217,8 +224,8 @@ class PendubotController:
             self._install(nb.model, nb)
             self.adapted_fit = None
         self._b = nb
-        self._adapt_job = None  # built on the old configuration
-        self._configure_adapter()
+        self.adoption.cancel()  # built on the old configuration
+        self.adoption.configure(nb.cfg)
         if nb.sp_q1 != old.sp_q1 or nb.sp_branch != old.sp_branch or nb.sched is not old.sched:
             if nb.cfg.setpoint_slew <= 0 or nb.sp_branch != old.sp_branch:
                 self._cur_q1 = nb.sp_q1
@@ -266,7 +273,7 @@ class PendubotController:
         obs = self.observer
         ts, new = obs.sample(t, q, dq, u_applied)
         if new and self._b.cfg.model_adapt and self._mode in ("swingup", "balance"):
-            self._adapt_sample(ts, q, obs.applied(ts, u_applied))
+            self.adoption.sample(ts, q, obs.applied(ts, u_applied), self._mode == "swingup")
         b = self._b
         cfg = b.cfg
         t_act = t_now + cfg.input_delay
@@ -345,70 +352,8 @@ class PendubotController:
         return False
 
     # -- model adaptation -------------------------------------------------------------------
-    def _adapt_sample(self, ts: float, q, u: float) -> None:
-        """Record the sample (u: the input in force at ts) for the adaptation; start a due
-        fit, adopt a finished one."""
-        ad = self.adapter
-        ad.push(ts, q[0], q[1], u)
-        job = self._adapt_job
-        if job is not None:
-            if not job.done():
-                return
-            self._adapt_job = None
-            try:
-                result = job.result()
-            except Exception as exc:  # noqa: BLE001 - a failed fit changes nothing
-                ad.rejected += 1
-                ad.last_reason = f"fit failed: {type(exc).__name__}: {exc}"
-                return
-            if len(result) == 2:  # a fit: the design on it is the second job
-                self._after_fit(*result, lambda *a: self.offload(self._adapt_build, *a))
-            else:
-                self._adopt(*result)
-        elif self._mode == "swingup" and ad.due(ts):
-            args = (ad.snapshot(), self._b)
-            if self.offload is None:
-                self._after_fit(*self._adapt_fit(*args),
-                                lambda *a: self._adopt(*self._adapt_build(*a)))
-            else:
-                # two jobs (fit, then the design): the node runs each after a step, so that
-                # no gap between steps holds the two together
-                self._adapt_job = self.offload(self._adapt_fit, *args)
-
-    def _after_fit(self, fit, old: _Built, build) -> None:
-        """A finished fit: ``build(fit, old)`` (the design on it, now or as the second job;
-        it returns the job or None) if it is wanted, else the outcome 'nothing adopted'."""
-        if self._wanted(fit, old):
-            self._adapt_job = build(fit, old)
-        else:
-            self._adopt(fit, old, None)
-
-    def _adapt_fit(self, record, old: _Built):
-        """The fit (reads ``old``, changes nothing of the controller's but the adapter's
-        counters)."""
-        return self.adapter.fit(record, old.model.theta), old
-
-    def _wanted(self, fit, old: _Built) -> bool:
-        return (fit is not None and fit.change > old.cfg.model_adapt_threshold
-                and old is self._b)
-
-    def _adapt_build(self, fit, old: _Built):
-        """The design on an adopted fit (reads ``old``, changes nothing of the controller's;
-        the swing in progress goes on in the laws built on it)."""
-        model = self.plant.replace(theta=fit.theta, name=f"{self.plant.name}[adapted]")
-        try:
-            nb = _Built(model, old.cfg, old)
-        except ValueError as exc:
-            self.adapter.last_reason = f"design on the fit failed: {exc}"
-            self.adapter.rejected += 1
-            return fit, old, None
-        return fit, old, nb
-
-    def _adopt(self, fit, old: _Built, nb: Optional[_Built]) -> None:
-        adopted = nb is not None and old is self._b  # (else the configuration changed)
-        self.adapter.outcome(adopted)
-        if not adopted:
-            return
+    def _adopt(self, fit, old: _Built, nb: _Built) -> None:
+        """Install ``nb``, built on an adopted fit; the laws go on with the swing."""
         for name, part in nb.parts.items():
             prev = old.parts.get(name)
             if prev is not part and isinstance(part, laws.Law):
