@@ -3,8 +3,8 @@
 ``MODE_LAWS``: the law of each mode with one (``idle`` is zero; ``swingup`` is the
 ``SWINGUP`` law named by the parameter ``swingup_method``). ``PARTS``: what the laws and
 the switching share (setpoint, gain design, catch region), built first. Each law module
-holds the law, its builder and its parameters (``PARAMS``, one group); adding a law is one
-module plus one line here (docs/architecture.md).
+holds the law, its builder and its parameters (``LawSpec.params``, each with its group);
+adding a law is one module plus one line here (docs/architecture.md).
 """
 from __future__ import annotations
 
