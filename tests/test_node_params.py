@@ -1,4 +1,4 @@
-"""Parameters of sim, supervisor and driver (pendubot_common.params): declared with
+"""Parameters of controller, sim, supervisor and driver (pendubot_common.params): declared with
 descriptors, validated in the on-set callback; the docs tables and config/*.yaml agree with
 the tables.
 
@@ -22,6 +22,7 @@ from _driver_common import Proc, exe, start_virtual
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLES = {
+    'controller': 'pendubot_control.parameters:PARAMETERS',
     'sim': 'pendubot_sim.sim_node:PARAMETERS',
     'supervisor': 'pendubot_control.supervisor_node:PARAMETERS',
     'driver': 'pendubot_driver.driver_node:PARAMETERS',
@@ -92,7 +93,9 @@ def test_config_yaml_matches_defaults(node):
             continue
         assert name in table, f'{path}: unknown parameter {name}'
         default = table[name].default
-        assert value == default and type(value) is type(default), (
+        same = value == default or (isinstance(default, float) and math.isnan(default)
+                                    and isinstance(value, float) and math.isnan(value))
+        assert same and type(value) is type(default), (
             f'{path}: {name}: {value!r}, default {default!r}')
     missing = [s.name for s in table if s.default is not None and s.name not in params]
     assert not missing, f'{path} lacks {missing}'
@@ -433,6 +436,26 @@ def test_driver_params(ros_env, probe, procs):
     finally:
         if os.path.islink(link):
             os.unlink(link)
+
+
+def test_controller_params(ros_env, probe, procs):
+    """The controller's table goes through the same mechanism: descriptors, and refusals
+    with the reason over the parameter service (the pure controller's checks included)."""
+    ctl = start_node(ros_env, 'pendubot_control', 'controller', procs)
+    assert probe.get('controller', 'rate') == 500.0, ctl.log()
+    assert probe.describe('controller', 'plant').read_only
+    d = probe.describe('controller', 'rate')
+    assert (d.floating_point_range[0].from_value, d.floating_point_range[0].to_value) == (20.0, 2000.0)
+    refused(probe, 'controller', 'rate', 1e6, 'out of range')
+    refused(probe, 'controller', 'balance_Q', [1.0, 2.0], 'needs 4 values')
+    refused(probe, 'controller', 'swingup_method', 'nope', 'one of pfl, energy, lyapunov')
+    refused(probe, 'controller', 'balance_poles_imag', [1.0, 0.0, 0.0, 0.0], 'conjugate pairs')
+    r = probe.set('controller', 'setpoint_q1', math.pi / 2)     # the pure controller's check
+    assert not r.successful and 'uncontrollable' in r.reason, r.reason
+    refused(probe, 'controller', 'plant', 'quanser_mck')
+    accepted(probe, 'controller', 'energy_kp', 61.0)
+    accepted(probe, 'controller', 'energy_kd', 9, expect=9.0)          # integer -> double
+    assert ctl.p.poll() is None, ctl.log()
 
 
 def test_bad_start_value_exits_with_reason(ros_env, procs):

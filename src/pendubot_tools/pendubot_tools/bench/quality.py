@@ -29,7 +29,7 @@ from . import metrics, procs
 def pure(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None) -> Dict:
     from pendubot_control import closed_loop as sim
     from pendubot_control.parameters import ControllerConfig
-    from pendubot_control.state_machine import PendubotController
+    from pendubot_control import PendubotController
     from pendubot_model import load_plant
 
     p = load_plant(rig)
@@ -52,7 +52,6 @@ def ros(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None,
     env = procs.isolated_env()
     cfg = {"rate": 500.0, "target": target, "plant": rig}
     cfg.update(config or {})
-    rate = float(cfg["rate"])
     out_json = os.path.join(log_dir, f"rec_{rig}_{target}.json")
     ready = out_json + ".ready"
     # the controller starts idle and the recorder starts its trial once it has heard it, as
