@@ -146,7 +146,7 @@ def test_every_schema_key_is_documented():
 
 
 def test_library_example_plant_file_loads(tmp_path):
-    from pendubot_control.state_machine import PendubotController
+    from pendubot_control import PendubotController
     from pendubot_model import load_plant
 
     text = LIBRARY_MD.read_text()
