@@ -227,7 +227,7 @@ class Probe:
             raise AssertionError(f'service {client.srv_name} not available')
         # wait_for_service only sees the request channel matched; a reply sent before the
         # response channel matches is lost (DDS discovery), so ask again, idempotent calls only
-        for attempt in range(3):
+        for _attempt in range(3):
             fut = client.call_async(req)
             deadline = time.monotonic() + timeout / 3
             while not fut.done() and time.monotonic() < deadline:

@@ -83,7 +83,7 @@ def _record(bag, env, extra=()):
 def _check_recorded(bag, sent):
     by_topic = {'/joint_states': [], '/chatter': []}
     last_log = 0
-    for topic, type_name, log_ns, pub_ns, msg in read_messages(bag):
+    for topic, _type_name, log_ns, pub_ns, msg in read_messages(bag):
         assert log_ns >= last_log
         last_log = log_ns
         by_topic[topic].append((log_ns, pub_ns, msg))
@@ -95,7 +95,7 @@ def _check_recorded(bag, sent):
     assert js_seq == list(range(js_seq[0], sent)), js_seq[:5]
     st_seq = [int(m.data.split()[1]) for _, _, m in st]
     assert st_seq == list(range(st_seq[0], sent))
-    for log_ns, pub_ns, m in js:
+    for _log_ns, pub_ns, m in js:
         seq = int(m.header.frame_id)
         assert list(m.position) == [seq * 0.001, -seq * 0.002]
         assert list(m.name) == ['shoulder', 'elbow']

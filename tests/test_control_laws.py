@@ -60,7 +60,7 @@ def test_builder_reads_only_its_groups():
     p = Params(ControllerConfig(), parameters.PARAMETERS.groups()["energy"], "energy")
     assert p.energy_kp == 60.0
     with pytest.raises(KeyError, match="not in its parameter groups"):
-        p.pfl_top_kp
+        _ = p.pfl_top_kp
 
 
 def test_every_parameter_has_a_group_and_every_part_group_exists():

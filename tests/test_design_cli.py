@@ -79,7 +79,8 @@ def test_python_dash_m(tmp_path):
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(
-        [os.path.join(root, "src", d) for d in ("pendubot_model", "pendubot_control", "pendubot_bringup", "pendubot_tools")]
+        [os.path.join(root, "src", d)
+         for d in ("pendubot_model", "pendubot_control", "pendubot_bringup", "pendubot_tools")]
         + [env.get("PYTHONPATH", "")])
     r = subprocess.run([sys.executable, "-m", "pendubot_tools.design_cli", "--plant", "quanser_mck",
                         "--at", "top", "--method", "lqr", "--json"], capture_output=True, text=True,

@@ -30,7 +30,8 @@ def tnode(ros_env):
 
 def wait_samples(tnode, graph, n=20, timeout=30.0):
     ok = tnode.spin(timeout, until=lambda: len(tnode.js) >= n or graph.dead())
-    assert ok and not graph.dead(), f'no joint_states; logs: {[(c.name, c.log_text()[-2000:]) for c in graph.children.values()]}'
+    logs = [(c.name, c.log_text()[-2000:]) for c in graph.children.values()]
+    assert ok and not graph.dead(), f'no joint_states; logs: {logs}'
 
 
 def test_sim_joint_states(graph, tnode):

@@ -52,8 +52,8 @@ def test_potential_is_gradient_of_g():
     for _ in range(10):
         q = rng.uniform(-4, 4, 2)
         e = 1e-6
-        grad = [(potential(p, [*(q + e * np.eye(2)[i]), 0, 0]) - potential(p, [*(q - e * np.eye(2)[i]), 0, 0])) / (2 * e)
-                for i in range(2)]
+        grad = [(potential(p, [*(q + e * np.eye(2)[i]), 0, 0])
+                 - potential(p, [*(q - e * np.eye(2)[i]), 0, 0])) / (2 * e) for i in range(2)]
         np.testing.assert_allclose(grad, g(p, q), rtol=1e-6, atol=1e-9)
 
 

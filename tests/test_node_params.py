@@ -352,9 +352,9 @@ def test_supervisor_params(ros_env, probe, procs):
             ('max_balance_error', 'max_balance_error', 0.5, math.pi, ['below pi']),
             ('max_balance_error', 'max_balance_error', 0.5, 4.0, ['out of range']),
             ('enable_lease', 'lease', 0.2, 0.05, ['two watchdog periods'])):
-        _, e = enable_after(lambda: accepted(probe, 'supervisor', name, good))
+        _, e = enable_after(lambda: accepted(probe, 'supervisor', name, good))  # noqa: B023 (called here)
         assert getattr(e, field) == pytest.approx(good), (name, e)
-        _, e = enable_after(lambda: refused(probe, 'supervisor', name, bad, *words))
+        _, e = enable_after(lambda: refused(probe, 'supervisor', name, bad, *words))  # noqa: B023
         assert getattr(e, field) == pytest.approx(good), (name, e)
     _, e = enable_after(lambda: accepted(probe, 'supervisor', 'effort_limit', 2, expect=2.0))
     assert e.effort_limit == 2.0                                     # integer -> double

@@ -34,7 +34,8 @@ def test_set_fifo_applies_to_every_thread_or_says_why():
     # a child with a few threads
     child = subprocess.Popen([sys.executable, "-c",
                               "import threading, time\n"
-                              "for _ in range(3): threading.Thread(target=time.sleep, args=(30,), daemon=True).start()\n"
+                              "for _ in range(3):\n"
+                              "    threading.Thread(target=time.sleep, args=(30,), daemon=True).start()\n"
                               "print('ready', flush=True)\n"
                               "time.sleep(30)"], stdout=subprocess.PIPE, text=True)
     try:

@@ -14,7 +14,9 @@ setup(
     zip_safe=True,
     maintainer='pendubot maintainers',
     maintainer_email='pendubot@example.org',
-    description='rosbag2-compatible MCAP bags without rosbag2: writer, reader, reindex, info, and the bag_recorder and bag_player nodes (pendubot bag ...).',
+    description=(
+        'rosbag2-compatible MCAP bags without rosbag2: writer, reader, reindex, info, and the '
+        'bag_recorder and bag_player nodes (pendubot bag ...).'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

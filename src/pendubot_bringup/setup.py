@@ -20,7 +20,9 @@ setup(
     zip_safe=True,
     maintainer='pendubot maintainers',
     maintainer_email='pendubot@example.org',
-    description='Pendubot bring-up: launch descriptions, configuration, and the graph launcher (pendubot up) that starts the nodes as separate processes.',
+    description=(
+        'Pendubot bring-up: launch descriptions, configuration, and the graph launcher (pendubot '
+        'up) that starts the nodes as separate processes.'),
     license='Apache-2.0',
     entry_points={'console_scripts': []},
 )

@@ -14,7 +14,9 @@ setup(
     zip_safe=True,
     maintainer='pendubot maintainers',
     maintainer_email='pendubot@example.org',
-    description='Pendubot controllers (balance, swing-up, sub-optimal law, velocity estimation, mode state machine, identification) and the controller and supervisor nodes.',
+    description=(
+        'Pendubot controllers (balance, swing-up, sub-optimal law, velocity estimation, mode state '
+        'machine, identification) and the controller and supervisor nodes.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -14,7 +14,9 @@ setup(
     zip_safe=True,
     maintainer='pendubot maintainers',
     maintainer_email='pendubot@example.org',
-    description='Pendubot serial protocol (framing, CRC, scaling) and the lifecycle driver node for the Arduino Mega I/O module.',
+    description=(
+        'Pendubot serial protocol (framing, CRC, scaling) and the lifecycle driver node for the '
+        'Arduino Mega I/O module.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

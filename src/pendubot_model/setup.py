@@ -14,6 +14,8 @@ setup(
     zip_safe=True,
     maintainer='pendubot maintainers',
     maintainer_email='pendubot@example.org',
-    description='Pendubot plant model: parameter sets and their conversions, dynamics D C g and friction, energy, equilibria, linearisation, RK4 integrator. Pure Python, no ROS.',
+    description=(
+        'Pendubot plant model: parameter sets and their conversions, dynamics D C g and friction, '
+        'energy, equilibria, linearisation, RK4 integrator. Pure Python, no ROS.'),
     license='Apache-2.0',
 )

@@ -14,7 +14,9 @@ setup(
     zip_safe=True,
     maintainer='pendubot maintainers',
     maintainer_email='pendubot@example.org',
-    description='Pendubot simulator node (the model at a fixed step, publishing what the driver publishes) and a virtual Arduino on a pseudo-terminal.',
+    description=(
+        'Pendubot simulator node (the model at a fixed step, publishing what the driver publishes) '
+        'and a virtual Arduino on a pseudo-terminal.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

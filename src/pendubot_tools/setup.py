@@ -14,7 +14,9 @@ setup(
     zip_safe=True,
     maintainer='pendubot maintainers',
     maintainer_email='pendubot@example.org',
-    description='The pendubot command and its tools: gain design, plots, identification, benchmarks, and ros2cli-like param/topic/service/run.',
+    description=(
+        'The pendubot command and its tools: gain design, plots, identification, benchmarks, and '
+        'ros2cli-like param/topic/service/run.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -390,7 +390,7 @@ def read_arrays(bag, topic):
         for k, v in flat.items():
             cols.setdefault(k, [None] * rows).append(v)
         rows += 1
-        for k, v in cols.items():
+        for v in cols.values():
             if len(v) < rows:
                 v.append(None)
     out = {}

@@ -6,9 +6,9 @@
 Starts ``sim``, ``supervisor`` and ``controller`` (the same executables and ``--ros-args``
 ``ros2 run`` would use; parameters from config/<node>.yaml plus ``-p plant:=NAME`` etc.),
 optionally the bag recorder, and watches ``supervisor/status`` (the rig's summary: 20 a
-second, not every joint sample) from a node of its own. At the end (duration, Ctrl-C, or a dead child) it stops the children (SIGINT,
-then SIGTERM/SIGKILL after a grace period) and prints a one-line JSON summary as its LAST
-line of stdout. Children's output goes to stderr (or DIR/logs with --record).
+second, not every joint sample) from a node of its own. At the end (duration, Ctrl-C, or a
+dead child) it stops the children (SIGINT, then SIGTERM/SIGKILL after a grace period) and
+prints a one-line JSON summary as its LAST line of stdout. Children's output goes to stderr (or DIR/logs with --record).
 """
 from __future__ import annotations
 
@@ -274,7 +274,7 @@ def parse_setpoints(text: Optional[str]) -> List[float]:
     try:
         return [float(v) for v in text.split(',') if v.strip()]
     except ValueError:
-        raise argparse.ArgumentTypeError(f'--setpoints: comma-separated numbers, got {text!r}')
+        raise argparse.ArgumentTypeError(f'--setpoints: comma-separated numbers, got {text!r}') from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -310,7 +310,8 @@ def _extra_params(items):
             node, name = key.split('.', 1)
             out[node][name] = yaml.safe_load(value)
         except (ValueError, KeyError):
-            raise SystemExit(f'pendubot up: bad -p {it!r} (want NODE.NAME=VALUE, NODE in sim/supervisor/controller/driver)')
+            raise SystemExit(f'pendubot up: bad -p {it!r} (want NODE.NAME=VALUE, NODE in '
+                             'sim/supervisor/controller/driver)') from None
     return out
 
 

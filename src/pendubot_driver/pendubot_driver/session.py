@@ -351,7 +351,7 @@ class Session:
         while pong is None and self.clock() < t_end:
             nonce = self.rng.getrandbits(16)
             self._write(P.encode_ping, nonce)
-            pong = self._await(lambda f: f.msg if f.type == P.T_PONG and f.msg.nonce == nonce
+            pong = self._await(lambda f, nonce=nonce: f.msg if f.type == P.T_PONG and f.msg.nonce == nonce
                                else None, 0.1)
         if pong is None:
             raise LinkError(f'no PONG from {c.port} within {budget:g} s (not the pendubot '

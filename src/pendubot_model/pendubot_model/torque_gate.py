@@ -3,8 +3,9 @@
 The sim and the driver both hold a ``TorqueGate`` (docs/interfaces.md, "The safe command
 path"). The controller's ``effort_command`` goes straight to the plant; the supervisor is not
 on that path but decides whether it is open, through a leased ``Enable`` (the
-``supervisor/enable`` topic). The gate applies the newest accepted command (and the inputs the controller planned with it
-for the rest of the sample period, each at its offset) only while
+``supervisor/enable`` topic). The gate applies the newest accepted command (and the inputs
+the controller planned with it for the rest of the sample period, each at its offset) only
+while
 
 - the newest enable says enabled and was received less than its ``lease`` ago (a dead or
   stuck supervisor withdraws the enable by silence);

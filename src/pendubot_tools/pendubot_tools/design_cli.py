@@ -35,7 +35,7 @@ def _floats(text: str, name: str, n: Optional[int]) -> List[float]:
     try:
         vals = [float(v) for v in text.split(",") if v.strip() != ""]
     except ValueError:
-        raise _CliError(f"{name}: expected comma-separated numbers, got {text!r}")
+        raise _CliError(f"{name}: expected comma-separated numbers, got {text!r}") from None
     if n is not None and len(vals) != n:
         raise _CliError(f"{name}: expected {n} numbers, got {len(vals)}")
     if any(not math.isfinite(v) for v in vals):
@@ -48,7 +48,7 @@ def _complexes(text: str) -> List[complex]:
         vals = [complex(v.strip().replace(" ", "").replace("i", "j")) for v in text.split(",") if v.strip()]
     except ValueError:
         raise _CliError(f"--poles: expected comma-separated complex numbers such as "
-                        f"-7.5+2j,-7.5-2j,-8.5,-8, got {text!r}")
+                        f"-7.5+2j,-7.5-2j,-8.5,-8, got {text!r}") from None
     if len(vals) != 4:
         raise _CliError(f"--poles: expected 4 poles, got {len(vals)}")
     return vals
@@ -83,7 +83,7 @@ def run(args):
     try:
         plant = load_plant(args.plant)
     except (FileNotFoundError, ValueError) as exc:
-        raise _CliError(str(exc).strip("'\""))
+        raise _CliError(str(exc).strip("'\"")) from None
     if args.q1 is not None:
         x_eq, u_eq = equilibrium(plant, args.q1, args.branch)
     else:
@@ -98,7 +98,7 @@ def run(args):
     try:
         d = design(plant, x_eq, u_eq, method=args.method, Ts=args.Ts, Q=Q, R=R, poles=poles)
     except ValueError as exc:
-        raise _CliError(str(exc))
+        raise _CliError(str(exc)) from None
     out = {
         "plant": plant.name,
         "state_order": ["q1", "q2", "dq1", "dq2"],

@@ -234,7 +234,7 @@ def plot(summary: Dict, outdir: str) -> List[str]:
     os.makedirs(outdir, exist_ok=True)
     files = []
     frac = summary["fractions"]
-    for crit, (levels, unit) in CRITERIA.items():
+    for crit, (_levels, unit) in CRITERIA.items():
         fig, ax = plt.subplots(figsize=(6, 3.5))
         any_line = False
         for (rig, tgt), crits in sorted(frac.items()):
