@@ -140,3 +140,14 @@ def test_library_imports_without_ros():
             "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'pendubot_common',"
             " 'pendubot_msgs')]; assert not bad, bad")
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
+
+
+def test_measured_velocities_with_an_estimator_that_ignores_them_are_an_error():
+    from pendubot_model import load_plant
+    p = load_plant("block1996_energy")
+    ctl = PendubotController(p, ControllerConfig.for_plant(p.name, {"estimator": "kalman"}))
+    with pytest.raises(ValueError, match="dq: given, but estimator 'kalman'"):
+        ctl.step(0.0, (0.0, 0.0), (0.1, 0.0))
+    ctl.step(0.0, (0.0, 0.0))                       # without dq: fine
+    m = PendubotController(p, ControllerConfig.for_plant(p.name, {"estimator": "measured"}))
+    assert m.step(0.0, (0.0, 0.0), (0.0, 0.0)).mode is not None

@@ -267,7 +267,13 @@ class PendubotController:
         effort / input_gain; None = unknown); see ``Observer``: the model-based estimate
         follows what the arm really got, not what was asked. Delay compensation
         (``delay_compensation``): the estimate at the sample time (t - measurement_delay)
-        is predicted to t_now + input_delay, when this step's input acts."""
+        is predicted to t_now + input_delay, when this step's input acts.
+
+        ``dq`` (measured velocities) is used only by estimator ``measured``; with another
+        estimator passing it is an error (ValueError), not silently ignored."""
+        if dq is not None and self._b.cfg.estimator != "measured":
+            raise ValueError(f"dq: given, but estimator {self._b.cfg.estimator!r} estimates the "
+                             "velocities from q; pass dq=None, or set estimator: measured")
         if t_now is None:
             t_now = t
         obs = self.observer

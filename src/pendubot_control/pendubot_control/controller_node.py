@@ -148,8 +148,8 @@ class ControllerNode(Node):
             q = (float(msg.position[i]), float(msg.position[j]))
         except IndexError:
             return
-        dq = None
-        if len(msg.velocity) > max(i, j):
+        dq = None  # measured velocities feed only estimator measured
+        if self.ctl.config.estimator == "measured" and len(msg.velocity) > max(i, j):
             dq = (float(msg.velocity[i]), float(msg.velocity[j]))
         # the shoulder torque the plant applied (sim/driver publish it): corrects the
         # estimator's input history when the command did not reach the arm

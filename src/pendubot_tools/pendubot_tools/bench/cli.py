@@ -128,7 +128,7 @@ def cmd_robustness(a) -> int:
     text = robustness_table(summary)
     verdicts = robustness.targets(summary)
     for v in verdicts:
-        text += (f"\npart 5, {v['name']} (seed rigs, every run): {v['passed']}/{v['points']} "
+        text += (f"\ntarget, {v['name']} (seed rigs, every run): {v['passed']}/{v['points']} "
                  f"points: {'MET' if v['met'] else 'NOT MET'}"
                  + (f" ({'; '.join(v['fails'])})" if v["fails"] else ""))
     text += (f"\n{res['runs']} runs ({a.timing} timing) on {res['workers']} workers in "

@@ -59,8 +59,8 @@ def swingup_time(t, x, x_sp, tol_q1: float = 0.35, tol_q2: float = 0.45) -> Opti
 
 # rad/s: the velocity band of the settling time. The estimate's chatter in balance from the
 # encoders' quantisation alone reaches 0.42-0.63 rad/s on dq2 in the ROS graph (Block's rig),
-# so a 0.5 rad/s band timed chatter peaks (settle 6-9 s in runs whose arm stood still from
-# 1.3 s); 1 rad/s is the robustness suite's end criterion too
+# so a 0.5 rad/s band would time chatter peaks, not the settling; 1 rad/s is the robustness
+# suite's end criterion too
 SETTLE_DQ = 1.0
 
 

@@ -87,9 +87,8 @@ def reference_friction(plant) -> Tuple[Tuple[float, float], Tuple[float, float]]
     """(fv, fc) of 'level 1' friction: Block's assumed values (block1996_friction.yaml:
     fv = (0.010, 0.0010), fc = (0.100, 0.0050) on a 10 V rig with th5 g = 1.04) scaled to the
     rig: the shoulder by ``torque_scale`` (its gravity torque against Block's), the elbow by
-    th5 g / 1.04 (link 2's). Until 2026-12-16 the shoulder was scaled by u_max / 10, which
-    made quanser_mck's 'x1' a Coulomb friction of 39 % of its gravity torque (Block's: 1.9 %,
-    kourtikakis2014's 3.3 %)."""
+    th5 g / 1.04 (link 2's). Scaling by the gravity torque, not by u_max, keeps 'x1' the
+    same fraction of what the motor must hold on every rig."""
     s1 = torque_scale(plant)
     s2 = plant.theta[4] * plant.gravity / (0.0027 / 0.0254 * 9.8044)
     return (0.010 * s1, 0.0010 * s2), (0.100 * s1, 0.0050 * s2)

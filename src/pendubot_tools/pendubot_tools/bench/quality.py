@@ -56,7 +56,7 @@ def ros(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None,
     ready = out_json + ".ready"
     # the controller starts idle and the recorder starts its trial once it has heard it, as
     # pendubot up does: a controller/state discovered late would cut the swing-up off the
-    # record (the ROS row once began in balance: settle 0 s, sum u^2 dt 0.24)
+    # record
     start_mode = str(cfg.pop("start_mode", "swingup"))
     rec_cmd = procs.python_module("pendubot_tools.bench.ros_probe", "record", "--seconds",
                                   str(T + 1.0), "--out", out_json, "--ready", ready,

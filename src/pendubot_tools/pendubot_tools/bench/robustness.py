@@ -191,7 +191,7 @@ def summarise(results: List[Dict]) -> Dict:
     return {"fractions": frac, "scores": scores, "overall": overall}
 
 
-# issue 6 part 5: on every seed rig, at both targets, every point of these passes every run
+# the robustness targets: on every seed rig, at both targets, every point of these passes every run
 # (name, criteria, levels)
 TARGET_GROUPS = (
     ("every theta +-25 %", perturb.LUMPED_NAMES, (-0.25, 0.25)),

@@ -64,8 +64,8 @@ def node(plant_name: str = "block1996_energy", seconds: float = 5.0, step_rate: 
         return {"error": "sim executable not installed (tools/setup.sh)"}
     env = procs.isolated_env()
     log = os.path.join(tempfile.gettempdir(), f"bench_sim_{os.getpid()}.log")
-    # the installed sim spins EventsExecutor.spin(), which runs no timers with these rclpy
-    # wheels: run the same node class with the spin workaround (ros_probe node)
+    # the same node class in a bench process (ros_probe node), which spins it in slices as
+    # run_node does (EventsExecutor.spin() runs no timers with these rclpy wheels)
     sim = procs.start(procs.python_module("pendubot_tools.bench.ros_probe", "node",
                                           "pendubot_sim.sim_node:SimNode", "--ros-args",
                                           "-p", f"plant:={plant_name}",
