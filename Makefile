@@ -21,7 +21,7 @@ test-fast: setup
 	$(PY) -m pytest tests -m "not process" -n 2 $(PYTEST_ARGS)
 
 lint: setup
-	.venv/bin/ruff check src tests tools
+	.venv/bin/ruff check src tests tools firmware
 
 firmware:
 	$(MAKE) -C firmware host-test avr
