@@ -31,6 +31,12 @@ LUMPED_KEYS = ("theta1", "theta2", "theta3", "theta4", "theta5", "gravity", "len
 PHYSICAL_KEYS = ("m1", "l1", "lc1", "I1", "I1_joint", "m2", "l2", "lc2", "I2", "I2_joint",
                  "gravity", "motor_inertia", "gear_ratio")
 FRICTION_KEYS = ("fv", "fc", "eps")
+# theta1*theta2 - theta3^2 must exceed this fraction of theta1*theta2 (D(q) invertible
+# with room for rounding: a determinant of zero must not pass as 1e-19)
+SINGULAR_MARGIN = 1e-9
+# the largest shoulder torque a plant file may give (N*m): the supervisor's effort_limit
+# range, which defaults to the plant's u_max
+U_MAX_NM_CAP = 1000.0
 # what an omitted counts_per_rev / sample_period stands for (recorded in Plant.assumed)
 DEFAULT_COUNTS_PER_REV = (4096, 4096)
 DEFAULT_SAMPLE_PERIOD = 0.005
@@ -96,7 +102,11 @@ class Plant:
         setf("theta", tuple(float(t) for t in self.theta))
         setf("fv", tuple(float(v) for v in self.fv))
         setf("fc", tuple(float(v) for v in self.fc))
-        setf("counts_per_rev", tuple(int(c) for c in self.counts_per_rev))
+        cpr = tuple(self.counts_per_rev)
+        if not all(isinstance(c, (int, float)) and math.isfinite(c) and c > 0 and c == int(c)
+                   for c in cpr):
+            raise ValueError(f"counts_per_rev: must be positive integers, got {list(cpr)}")
+        setf("counts_per_rev", tuple(int(c) for c in cpr))
         setf("link_lengths", tuple(float(v) for v in self.link_lengths))
         setf("assumed", tuple(self.assumed))
         if len(self.theta) != 5:
@@ -106,28 +116,35 @@ class Plant:
         th1, th2, th3 = self.theta[:3]
         if not (th1 > 0 and th2 > 0):
             raise ValueError("theta: theta1 and theta2 must be positive")
-        if th1 * th2 <= th3 * th3:
-            # det D = th1 th2 - th3^2 cos^2 q2 > 0 for all q2 iff th1 th2 > th3^2
+        if th1 * th2 - th3 * th3 <= SINGULAR_MARGIN * th1 * th2:
+            # det D = th1 th2 - th3^2 cos^2 q2 > 0 for all q2 iff th1 th2 > th3^2; a relative
+            # margin, since a determinant equal to zero can come out positive by rounding
             raise ValueError(
-                f"theta: theta1*theta2 = {th1 * th2:.6g} <= theta3^2 = {th3 * th3:.6g}: the "
-                "inertia matrix D(q) is not positive definite, no real arm has these values")
+                f"theta: theta1*theta2 = {th1 * th2:.6g}, theta3^2 = {th3 * th3:.6g}: their "
+                f"difference {th1 * th2 - th3 * th3:.3g} is not above {SINGULAR_MARGIN:g} x "
+                "theta1*theta2, so the inertia matrix D(q) is singular or not positive "
+                "definite; no real arm has these values")
+        if not (self.theta[3] >= 0 and self.theta[4] >= 0):
+            raise ValueError(f"theta: theta4 and theta5 (gravity terms, mass x length) must be "
+                             f">= 0, got {self.theta[3]}, {self.theta[4]}")
         for name in ("fv", "fc", "counts_per_rev", "link_lengths"):
             if len(getattr(self, name)) != 2:
                 raise ValueError(f"{name}: need 2 values")
-        if any(v < 0 for v in self.fv + self.fc):
-            raise ValueError("fv/fc: friction coefficients must be >= 0")
-        if not self.gravity > 0:
-            raise ValueError("gravity: must be positive")
-        if not self.u_max > 0:
+        if not all(math.isfinite(v) and v >= 0 for v in self.fv + self.fc):
+            raise ValueError("fv/fc: friction coefficients must be finite and >= 0")
+        if not all(math.isfinite(v) and v > 0 for v in self.link_lengths):
+            raise ValueError(f"link_lengths: must be finite and positive, got {self.link_lengths}")
+
+        def positive_finite(name):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name}: must be positive and finite, got {v}")
+        for name in ("gravity", "input_gain", "sample_period", "friction_eps"):
+            positive_finite(name)
+        if not self.u_max > 0:   # inf: no saturation (a simulated plant's own integrator)
             raise ValueError("u_max: must be positive")
         if self.input_unit not in _INPUT_UNITS:
             raise ValueError(f"input_unit: must be one of {_INPUT_UNITS}")
-        if not self.input_gain > 0:
-            raise ValueError("input_gain: must be positive")
-        if not self.sample_period > 0:
-            raise ValueError("sample_period: must be positive")
-        if not self.friction_eps > 0:
-            raise ValueError("friction_eps: must be positive")
         if self.physical is not None:
             ph = Physical(*(float(v) for v in self.physical))
             setf("physical", ph)
@@ -253,26 +270,26 @@ def load_plant(name_or_path: str | os.PathLike) -> Plant:
 
 def _floats(data: Mapping, key: str, n: Optional[int] = None, required: bool = True,
             default: Any = None):
+    """data[key] as one finite float (n None) or a tuple of n (a single number is repeated);
+    ValueError naming the key for a missing, non-numeric (booleans too) or non-finite value."""
     if key not in data:
         if required:
             raise ValueError(f"{key}: missing")
         return default
     val = data[key]
+    items = [val] if n is None else ([val] * n if isinstance(val, (int, float)) else val)
     try:
-        if n is None:
-            out = float(val)
-            if math.isnan(out):
-                raise TypeError
-            return out
-        if isinstance(val, (int, float)):
-            val = [val] * n
-        out = tuple(float(v) for v in val)
+        if isinstance(items, (str, bytes, Mapping)) or any(isinstance(v, bool) for v in items):
+            raise TypeError
+        out = tuple(float(v) for v in items)
     except (TypeError, ValueError):
         what = "a number" if n is None else f"{n} numbers"
         raise ValueError(f"{key}: expected {what}, got {val!r}") from None
-    if len(out) != n:
+    if n is not None and len(out) != n:
         raise ValueError(f"{key}: expected {n} numbers, got {len(out)}")
-    return out
+    if not all(math.isfinite(v) for v in out):
+        raise ValueError(f"{key}: must be finite, got {val!r}")
+    return out[0] if n is None else out
 
 
 def _check_keys(data: Mapping, allowed: Sequence[str], where: str = "") -> None:
@@ -328,6 +345,10 @@ def plant_from_dict(data: Any, default_name: str = "plant") -> Plant:
         sample_period=_floats(data, "sample_period", required=False,
                               default=DEFAULT_SAMPLE_PERIOD),
     )
+    if not kw["u_max"] > 0 or kw["u_max"] * input_gain > U_MAX_NM_CAP:
+        raise ValueError(f"u_max: {kw['u_max']:g} {unit} is {kw['u_max'] * input_gain:g} N*m; it must "
+                         f"be positive and at most {U_MAX_NM_CAP:g} N*m (the supervisor's "
+                         "effort_limit range)")
     kw["counts_per_rev"] = _floats(data, "counts_per_rev", 2, required=False,
                                    default=DEFAULT_COUNTS_PER_REV)
     if any(c <= 0 or c != int(c) for c in kw["counts_per_rev"]):
