@@ -151,3 +151,19 @@ def test_measured_velocities_with_an_estimator_that_ignores_them_are_an_error():
     ctl.step(0.0, (0.0, 0.0))                       # without dq: fine
     m = PendubotController(p, ControllerConfig.for_plant(p.name, {"estimator": "measured"}))
     assert m.step(0.0, (0.0, 0.0), (0.0, 0.0)).mode is not None
+
+
+@pytest.mark.parametrize("key, value, says", [
+    ("balance_Q", "1234", "expected a list"),          # a string is not four weights
+    ("balance_Q", [True, 1, 1, 1], "expected a list of numbers"),
+    ("balance_Q", [1.0, 1.0, 1.0, float("nan")], "balance_Q"),
+    ("rate", True, "expected a number"),               # booleans, bytes, dicts are not numbers
+    ("rate", b"500", "expected a number"),
+    ("rate", {"hz": 500}, "expected a number"),
+    ("energy_kp", "60", "expected a number"),
+    ("fill_in", 1, "expected true or false"),
+])
+def test_the_library_refuses_what_the_ros_types_would(key, value, says):
+    # the node is guarded by ROS parameter types; the library used on its own is guarded here
+    with pytest.raises(ValueError, match=says):
+        ControllerConfig({key: value})
