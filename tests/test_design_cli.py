@@ -65,6 +65,14 @@ def test_no_json_flag(capsys):
     (["--plant", "block1996_energy", "--method", "lqr"], "--q1"),
     (["--plant", "block1996_energy", "--at", "top", "--q1", "1", "--method", "lqr"], "not allowed"),
     (["--plant", "block1996_energy", "--at", "top", "--method", "nope"], "--method"),
+    # what the controller node refuses, and non-finite values (no traceback)
+    (["--plant", "block1996_energy", "--at", "top", "--method", "lqr", "--Q=-1,1,1,1"], "--Q: weights[0]"),
+    (["--plant", "block1996_energy", "--at", "top", "--method", "lqr", "--R=0"], "--R: weights"),
+    (["--plant", "block1996_energy", "--q1", "inf", "--method", "lqr"], "--q1: must be a finite"),
+    (["--plant", "block1996_energy", "--q1", "nan", "--method", "lqr"], "--q1: must be a finite"),
+    (["--plant", "block1996_energy", "--at", "top", "--method", "dlqr", "--Ts", "inf"], "--Ts: must be"),
+    (["--plant", "block1996_energy", "--at", "top", "--method", "place", "--poles=nan,-1,-2,-3"],
+     "--poles: must be finite"),
 ])
 def test_errors_exit_2(capsys, argv, reason):
     code, out, err = _run(capsys, argv + ["--json"])

@@ -13,6 +13,7 @@ Errors print "pendubot design: error: ..." on stderr and exit with code 2.
 from __future__ import annotations
 
 import argparse
+import cmath
 import json
 import math
 import sys
@@ -51,6 +52,8 @@ def _complexes(text: str) -> List[complex]:
                         f"-7.5+2j,-7.5-2j,-8.5,-8, got {text!r}") from None
     if len(vals) != 4:
         raise _CliError(f"--poles: expected 4 poles, got {len(vals)}")
+    if not all(cmath.isfinite(v) for v in vals):
+        raise _CliError(f"--poles: must be finite, got {text!r}")
     return vals
 
 
@@ -84,6 +87,10 @@ def run(args):
         plant = load_plant(args.plant)
     except (FileNotFoundError, ValueError) as exc:
         raise _CliError(str(exc).strip("'\"")) from None
+    if args.q1 is not None and not math.isfinite(args.q1):
+        raise _CliError(f"--q1: must be a finite angle (rad), got {args.q1}")
+    if args.Ts is not None and not (math.isfinite(args.Ts) and args.Ts > 0):
+        raise _CliError(f"--Ts: must be a positive finite sample period (s), got {args.Ts}")
     if args.q1 is not None:
         x_eq, u_eq = equilibrium(plant, args.q1, args.branch)
     else:
@@ -91,6 +98,12 @@ def run(args):
     Q = _floats(args.Q, "--Q", 4) if args.Q else None
     R = _floats(args.R, "--R", 1) if args.R else None
     poles = _complexes(args.poles) if args.poles else None
+    # the weights the controller node would refuse, refused here with its reasons
+    from pendubot_control.parameters import PARAMETERS
+    for flag, key, value in (("--Q", "balance_Q", Q), ("--R", "balance_R", R and R[0])):
+        why = PARAMETERS.validate({key: value}) if value is not None else None
+        if why:
+            raise _CliError(f"{flag}: {why.replace(key, 'weights', 1)}")
     if args.method in ("dlqr", "lqrd", "lqr") and poles is not None:
         raise _CliError(f"--poles: not used by method {args.method}")
     if args.method in ("place", "acker") and (Q is not None or R is not None):
