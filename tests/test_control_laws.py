@@ -96,7 +96,7 @@ def pd_pump():
 
 
 def test_worked_example_runs_through_the_controller(pd_pump):
-    from pendubot_control import sim
+    from pendubot_control import closed_loop as sim
     from pendubot_model import load_plant
 
     assert parameters.SPECS["pd_pump_ke"].default == 20.0

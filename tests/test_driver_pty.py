@@ -137,7 +137,8 @@ def test_device_watchdog_zeroes_output_when_host_stalls(ros_env, link, probe, pr
     os.kill(drv.p.pid, signal.SIGSTOP)
     try:
         t_stop = time.monotonic()
-        assert probe.wait(lambda: va.last_status()['wd_tripped'], 2), va.last_status()
+        assert probe.wait(lambda: va.last_status()['wd_tripped'], 2), (
+            [st for _, st in va.status[-8:]], drv.log())
         s = va.last_status()
         assert s['out_mv'] == 0 and not s['enabled']
         # tripped within a few watchdog periods
