@@ -658,7 +658,8 @@ def plant_yaml_dict(res: FitResult, *, name: Optional[str] = None, source: str =
                     reference: Optional[Plant] = None) -> dict:
     """The config/plants schema (pendubot_model.params) for a fit: lumped theta1..5 per metre
     in the native unit, gravity, friction (when fitted), rig data from ``reference`` (else
-    the fit's plant; link lengths then l1 = theta3/theta5, l2 = 2 lc2 (uniform bar), marked
+    the fit's plant; link lengths then l1 = theta3/theta5, l2 = 2 lc2 (uniform bar), and
+    u_max the largest |u| of the record, the least the actuator is known to give, marked
     assumed)."""
     p = res.plant
     rig = reference if reference is not None else p
@@ -676,7 +677,7 @@ def plant_yaml_dict(res: FitResult, *, name: Optional[str] = None, source: str =
         "convention": "down_vertical",
         "input_unit": rig.input_unit,
         "input_gain": float(rig.input_gain),
-        "u_max": float(rig.u_max),
+        "u_max": float(rig.u_max) if math.isfinite(rig.u_max) else _record_u_max(res),
         "lumped": {"gravity": float(res.gravity),
                    **{n: float(v) for n, v in zip(THETA_NAMES, res.theta)}},
         "counts_per_rev": [int(c) for c in rig.counts_per_rev],
@@ -690,6 +691,15 @@ def plant_yaml_dict(res: FitResult, *, name: Optional[str] = None, source: str =
         d["friction"] = {"fv": [float(v) for v in res.fv], "fc": [float(v) for v in res.fc],
                          "eps": float(res.friction_eps)}
     return d
+
+
+def _record_u_max(res: FitResult) -> float:
+    u = np.abs(np.asarray(res.u if res.u is not None else [], dtype=float))
+    u = u[np.isfinite(u)]
+    if not u.size or not u.max() > 0:
+        raise ValueError("u_max: no reference plant and no input in the record to bound it: "
+                         "pass the rig's plant (--unit-of / reference)")
+    return float(u.max())
 
 
 def write_plant_yaml(res: FitResult, path, **kw) -> dict:
