@@ -6,7 +6,8 @@ EventsExecutor.spin() in rclpy 7.1 (Jazzy wheels) neither runs LifecycleNode tim
 returns on a signal. So the process owns SIGINT/SIGTERM: a signal only sets a flag, the
 executor spins in short slices until it is set, then the node's ``on_exit()`` (if it has
 one: send zero torque, disable the device, ...) runs before the node is destroyed.
-Every node process also gets the read-only parameter ``thread_priority`` (realtime.py).
+Every node process also gets the read-only parameter ``thread_priority`` (realtime.py), and
+discovers only this host unless the user opted in (``discovery_scope``).
 """
 import os
 import signal
@@ -15,6 +16,27 @@ import threading
 from typing import Callable
 
 EXECUTOR_ENV = 'PENDUBOT_EXECUTOR'  # 'events' (default) or 'single'
+DISCOVERY_ENV = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
+_LOCAL_RANGES = ('LOCALHOST', 'OFF')
+
+
+def discovery_scope(environ=os.environ):
+    """Keep a node process on this host unless the user opted in to the network: an unset
+    ROS_AUTOMATIC_DISCOVERY_RANGE (Jazzy's default is the subnet) becomes LOCALHOST, so that
+    nobody on the LAN can publish effort_command to the plant, call supervisor/arm or set a
+    parameter. Must run before rclpy.init. Returns the warning to print when the user chose
+    a wider range (SUBNET, SYSTEM_DEFAULT), else None."""
+    value = environ.get(DISCOVERY_ENV, '')
+    if not value:
+        environ[DISCOVERY_ENV] = 'LOCALHOST'
+        return None
+    if value.upper() in _LOCAL_RANGES:
+        return None
+    return (f'{DISCOVERY_ENV}={value}: this node is reachable from the network. Anyone who '
+            'can reach this host on the ROS domain can publish effort_command, arm the '
+            'supervisor and set parameters such as effort_limit. Use SROS2 enclaves and '
+            'permissions, or an isolated domain, on a shared network (docs/interfaces.md, '
+            '"Network exposure")')
 
 
 def make_executor(kind: str = None):
@@ -85,6 +107,9 @@ def run_node(factory: Callable, args=None, name: str = None, executor: str = Non
     from rclpy.signals import SignalHandlerOptions
 
     stop = threading.Event()
+    exposed = discovery_scope()
+    if exposed:
+        print(f'{name or "node"}: WARNING: {exposed}', file=sys.stderr, flush=True)
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
