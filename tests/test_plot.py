@@ -102,3 +102,16 @@ def test_mode_intervals():
     t = np.array([0.0, 1.0, 2.0, 3.0])
     assert plot.mode_intervals(t, ["idle", "idle", "swingup", "balance"], 4.0) == [
         ("idle", 0.0, 2.0), ("swingup", 2.0, 3.0), ("balance", 3.0, 4.0)]
+
+
+@pytest.mark.parametrize("extra, says", [
+    (["--t0", "1000"], "--t0/--t1: no joint sample in [1000.0, None]"),
+    (["--dpi", "0"], "--dpi: must be a positive integer"),
+    (["-o", "/nonexistent-folder/x.png"], "folder /nonexistent-folder does not exist"),
+])
+def test_plot_cli_bad_input_is_one_line_and_exit_2(bag, tmp_path, capsys, extra, says):
+    path, _, _ = bag
+    argv = [str(path), "-o", str(tmp_path / "x.png")] + extra
+    assert plot.main(argv) == 2
+    err = capsys.readouterr().err
+    assert says in err and "Traceback" not in err and len(err.strip().splitlines()) == 1

@@ -165,16 +165,34 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    import os
+
     from .rundata import crop, read_run
     args = build_parser().parse_args(argv)
+
+    def error(msg: str) -> int:
+        print(f"pendubot plot: error: {msg}", file=sys.stderr)
+        return 2
+    if args.dpi <= 0:
+        return error(f"--dpi: must be a positive integer, got {args.dpi}")
+    folder = os.path.dirname(os.path.abspath(args.output))
+    if not os.path.isdir(folder):
+        return error(f"-o {args.output}: folder {folder} does not exist")
     try:
         run = read_run(args.bag)
     except (ValueError, OSError, RuntimeError) as exc:
-        print(f"pendubot plot: error: {exc}", file=sys.stderr)
-        return 2
+        return error(str(exc))
     if args.t0 is not None or args.t1 is not None:
+        t = run["t"]
         run = crop(run, args.t0, args.t1)
-    plot_run(run, args.output, title=args.title or f"pendubot run: {args.bag}", dpi=args.dpi)
+        if not len(run["t"]):
+            span = f"0 to {float(t[-1]):.3f} s" if len(t) else "no samples"
+            return error(f"--t0/--t1: no joint sample in [{args.t0}, {args.t1}] (the run spans "
+                         f"{span})")
+    try:
+        plot_run(run, args.output, title=args.title or f"pendubot run: {args.bag}", dpi=args.dpi)
+    except (ValueError, OSError) as exc:
+        return error(str(exc))
     print(f"wrote {args.output}")
     return 0
 
