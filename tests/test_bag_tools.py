@@ -233,3 +233,44 @@ print('ok')
     r = subprocess.run([sys.executable, '-c', code, str(tmp_path / 'alone')],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and r.stdout.strip() == 'ok', r.stderr
+
+
+# -- a bag is data: its type names never decide what is imported -------------------------
+
+@pytest.mark.parametrize('type_name', ['this/msg/JointState', 'os/msg/path', '../etc/msg/passwd',
+                                       '.foo/msg/X', 'std_msgs/msg/NoSuchType', 'std_msgs/x/String'])
+def test_a_type_name_that_is_not_an_installed_interface_imports_nothing(type_name):
+    import sys
+    from pendubot_bag import schema
+    schema.message_class.cache_clear()
+    had_this = 'this' in sys.modules
+    with pytest.raises(schema.TypeNotFound):
+        schema.message_class(type_name)
+    assert ('this' in sys.modules) == had_this
+
+
+def test_a_same_named_package_outside_the_install_prefix_is_not_imported(tmp_path, monkeypatch):
+    import sys
+    from pendubot_bag import schema
+    # the ament index of a prefix lists fake_iface/msg/Thing, but the Python package that
+    # import would find lies elsewhere (a folder of that name in the working directory)
+    prefix = tmp_path / 'prefix'
+    index = prefix / 'share' / 'ament_index' / 'resource_index' / 'rosidl_interfaces'
+    index.mkdir(parents=True)
+    (index / 'fake_iface').write_text('msg/Thing.msg\n')
+    cwd = tmp_path / 'cwd' / 'fake_iface'
+    (cwd / 'msg').mkdir(parents=True)
+    marker = tmp_path / 'ran'
+    (cwd / '__init__.py').write_text(f'open({str(marker)!r}, "w").write("x")\n')
+    (cwd / 'msg' / '__init__.py').write_text('Thing = object\n')
+    monkeypatch.setenv('AMENT_PREFIX_PATH', str(prefix))
+    monkeypatch.syspath_prepend(str(tmp_path / 'cwd'))
+    schema.message_class.cache_clear()
+    try:
+        with pytest.raises(schema.TypeNotFound, match='is not the one installed under'):
+            schema.message_class('fake_iface/msg/Thing')
+        assert not marker.exists() and 'fake_iface' not in sys.modules
+        # the real interfaces still resolve
+        assert schema.message_class('std_msgs/msg/String').__name__ == 'String'
+    finally:
+        schema.message_class.cache_clear()

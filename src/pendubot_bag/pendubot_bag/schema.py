@@ -42,14 +42,21 @@ def prefixes():
     return seen
 
 
+_NAME_RE = re.compile(r'^[A-Za-z][A-Za-z0-9_]*$')
+_KINDS = ('msg', 'srv', 'action')
+
+
 def split_type(type_name):
-    """'pkg/msg/Type' or 'pkg/Type' -> (pkg, 'msg', Type)."""
-    parts = type_name.strip().split('/')
-    if len(parts) == 3:
-        return parts[0], parts[1], parts[2]
+    """'pkg/msg/Type' or 'pkg/Type' -> (pkg, 'msg', Type). A bag's type names are data:
+    anything but identifiers and msg/srv/action is refused (ValueError), so a name can never
+    become a path outside an install prefix or an arbitrary module."""
+    parts = str(type_name).strip().split('/')
     if len(parts) == 2:
-        return parts[0], 'msg', parts[1]
-    raise ValueError(f'not a ROS interface type name: {type_name!r}')
+        parts = [parts[0], 'msg', parts[1]]
+    if (len(parts) != 3 or parts[1] not in _KINDS
+            or not all(_NAME_RE.match(p) for p in (parts[0], parts[2]))):
+        raise ValueError(f'not a ROS interface type name: {type_name!r}')
+    return parts[0], parts[1], parts[2]
 
 
 def normalize_type(type_name):
@@ -155,10 +162,44 @@ def type_hash(type_name):
     return ''
 
 
+def installed_interface_prefix(pkg, kind, name):
+    """The install prefix whose ament index lists ``pkg``'s interface ``kind/name`` (the
+    rosidl_interfaces resource every interface package installs), or None."""
+    for prefix in prefixes():
+        index = Path(prefix) / 'share' / 'ament_index' / 'resource_index' / 'rosidl_interfaces' / pkg
+        try:
+            listed = index.read_text(encoding='utf-8').split()
+        except OSError:
+            continue
+        if f'{kind}/{name}.msg' in listed or f'{kind}/{name}.idl' in listed or \
+                f'{kind}/{name}.{kind}' in listed:
+            return Path(prefix)
+    return None
+
+
 @functools.lru_cache(maxsize=None)
 def message_class(type_name):
-    """Import the Python class of 'pkg/msg/Type' (raises TypeNotFound)."""
-    pkg, kind, name = split_type(type_name)
+    """The Python class of 'pkg/msg/Type' (raises TypeNotFound). Only an interface the ament
+    index of an install prefix lists is imported, and only from that prefix: a type name read
+    from a bag never decides which other module is imported (``this/msg/X``, a same-named
+    folder in the working directory)."""
+    try:
+        pkg, kind, name = split_type(type_name)
+    except ValueError as exc:
+        raise TypeNotFound(str(exc)) from None
+    prefix = installed_interface_prefix(pkg, kind, name)
+    if prefix is None:
+        raise TypeNotFound(f'{type_name} is not an installed ROS interface (no ament index '
+                           f'entry for it on AMENT_PREFIX_PATH)')
+    import importlib.util
+    try:
+        spec = importlib.util.find_spec(pkg)
+    except (ImportError, ValueError) as exc:
+        raise TypeNotFound(f'{type_name}: no Python package {pkg}: {exc}') from None
+    origin = Path(spec.origin).resolve() if spec is not None and spec.origin else None
+    if origin is None or not origin.is_relative_to(prefix.resolve()):
+        raise TypeNotFound(f'{type_name}: the Python package {pkg} found ({origin}) is not the '
+                           f'one installed under {prefix}')
     try:
         module = importlib.import_module(f'{pkg}.{kind}')
         return getattr(module, name)
