@@ -274,3 +274,53 @@ def test_a_same_named_package_outside_the_install_prefix_is_not_imported(tmp_pat
         assert schema.message_class('std_msgs/msg/String').__name__ == 'String'
     finally:
         schema.message_class.cache_clear()
+
+
+def _bag_with_metadata_files(tmp_path, rel_paths):
+    """A small bag folder whose metadata.yaml lists ``rel_paths`` as its files."""
+    import yaml
+    from pendubot_bag.writer import BagWriter
+    from std_msgs.msg import String
+    from rclpy.serialization import serialize_message
+    bag = tmp_path / 'bag'
+    w = BagWriter(bag)
+    w.add_topic('/chatter', 'std_msgs/msg/String')
+    for k in range(5):
+        w.write('/chatter', serialize_message(String(data=f'm {k}')), 1_000 + k, 1_000 + k)
+    w.close()
+    meta_path = bag / 'metadata.yaml'
+    meta = yaml.safe_load(meta_path.read_text())
+    meta['rosbag2_bagfile_information']['relative_file_paths'] = rel_paths
+    meta_path.write_text(yaml.safe_dump(meta))
+    return bag
+
+
+@pytest.mark.parametrize('rel', ['../victim/bag_0.mcap', '/etc/passwd', 'sub/../../x.mcap'])
+def test_a_metadata_path_that_leaves_the_bag_is_refused(tmp_path, rel):
+    from pendubot_bag.reader import BagError, BagReader
+    victim = tmp_path / 'victim'
+    victim.mkdir()
+    (victim / 'bag_0.mcap').write_bytes(b'not yours')
+    bag = _bag_with_metadata_files(tmp_path, ['bag_0.mcap', rel])
+    with pytest.raises(BagError, match='points outside the bag folder'):
+        BagReader(bag)
+    assert (victim / 'bag_0.mcap').read_bytes() == b'not yours'
+
+
+def test_a_listed_file_that_is_missing_is_warned_and_shown_by_info(tmp_path):
+    from pendubot_bag.info import bag_info, format_info
+    bag = _bag_with_metadata_files(tmp_path, ['bag_0.mcap', 'bag_1.mcap'])
+    with pytest.warns(RuntimeWarning, match='missing: bag_1.mcap'):
+        info = bag_info(bag)
+    assert info['missing_files'] == ['bag_1.mcap'] and info['message_count'] == 5
+    assert 'Missing:' in format_info(info) and 'bag_1.mcap' in format_info(info)
+
+
+def test_bag_info_on_a_refused_bag_is_one_line_and_exit_2(tmp_path, capsys):
+    from pendubot_bag import cli
+    bag = _bag_with_metadata_files(tmp_path, ['../elsewhere.mcap'])
+    assert cli.main(['info', str(bag)]) == 2
+    err = capsys.readouterr().err
+    assert 'points outside the bag folder' in err and len(err.strip().splitlines()) == 1
+    assert cli.main(['info', str(tmp_path / 'no_such_bag')]) == 2
+    assert 'does not exist' in capsys.readouterr().err

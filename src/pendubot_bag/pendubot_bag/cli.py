@@ -34,19 +34,25 @@ def main(argv=None):
     if args.command == 'play':
         from . import player
         return player.run_from_args(args)
-    if args.command == 'info':
-        from .info import bag_info, format_info
-        info = bag_info(args.bag)
-        if args.json:
-            print(json.dumps(info, default=str, indent=2))
-        else:
-            print(format_info(info))
-        return 0
-    if args.command == 'reindex':
-        from .reader import reindex
-        n = reindex(args.bag, compression=args.compression)
-        print(f'reindexed {args.bag}: {n} messages')
-        return 0
+    from .reader import BagError
+    try:
+        if args.command == 'info':
+            from .info import bag_info, format_info
+            info = bag_info(args.bag)
+            if args.json:
+                print(json.dumps(info, default=str, indent=2))
+            else:
+                print(format_info(info))
+            return 0
+        if args.command == 'reindex':
+            from .reader import reindex
+            n = reindex(args.bag, compression=args.compression)
+            print(f'reindexed {args.bag}: {n} messages')
+            return 0
+    except (BagError, OSError, ValueError, KeyError, TypeError) as exc:
+        # a damaged or hostile bag: one line naming the problem, never a traceback
+        print(f'pendubot bag {args.command}: {args.bag}: {exc}', file=sys.stderr)
+        return 2
     return 2
 
 

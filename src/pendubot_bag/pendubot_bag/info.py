@@ -30,6 +30,7 @@ def bag_info(path):
     return {
         'path': str(Path(path)),
         'files': [str(f.name) for f in reader.files],
+        'missing_files': list(reader.missing_files),
         'size': sum(f.stat().st_size for f in reader.files),
         'storage_id': meta.get('storage_identifier', 'mcap'),
         'ros_distro': meta.get('ros_distro', ''),
@@ -56,6 +57,8 @@ def format_info(info):
     lines.append(label.format('Files:', info['files'][0] if info['files'] else ''))
     for f in info['files'][1:]:
         lines.append(label.format('', f))
+    for f in info.get('missing_files') or []:
+        lines.append(label.format('Missing:', f'{f} (listed in metadata.yaml, not in the folder)'))
     lines.append(label.format('Bag size:', _size(info['size'])))
     lines.append(label.format('Storage id:', info['storage_id']))
     if info['ros_distro']:

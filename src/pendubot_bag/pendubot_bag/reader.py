@@ -164,13 +164,20 @@ class BagReader:
             self.folder = self.path
             self.yaml_metadata = _yaml_metadata_file(self.path)
             files = []
+            self.missing_files = []
             if self.yaml_metadata:
                 for rel in self.yaml_metadata.get('relative_file_paths') or []:
-                    cand = self.path / rel
+                    cand = self._inside(rel)
                     if not cand.is_file():
                         cand = self.path / Path(rel).name   # old bags store bag/bag_0.mcap
                     if cand.is_file() and cand not in files:
                         files.append(cand)
+                    elif not cand.is_file():
+                        self.missing_files.append(str(rel))
+                if self.missing_files:
+                    warnings.warn(f'{self.path}: metadata.yaml lists {len(self.missing_files)} '
+                                  f'file(s) that are missing: {", ".join(self.missing_files)}',
+                                  RuntimeWarning, stacklevel=2)
             if not files:
                 files = sorted(self.path.glob('*.mcap'))
             if not files:
@@ -179,10 +186,22 @@ class BagReader:
         else:
             self.folder = self.path.parent
             self.yaml_metadata = None
+            self.missing_files = []
             self.files = [self.path]
         self._summaries = {f: _has_summary(f) for f in self.files}
         self._topics = None
         self._scan_stats = None
+
+    def _inside(self, rel) -> Path:
+        """A metadata.yaml file entry as a path in the bag folder; BagError for one that
+        would leave it (absolute, ``..``, a symlink out)."""
+        rel_s = str(rel)
+        cand = (self.path / rel_s).resolve()
+        root = self.path.resolve()
+        if Path(rel_s).is_absolute() or not cand.is_relative_to(root):
+            raise BagError(f'{self.path}: metadata.yaml relative_file_paths entry {rel_s!r} '
+                           'points outside the bag folder; refused')
+        return self.path / rel_s
 
     # ---- per-file iteration of raw records -------------------------------
     def _iter_file(self, path, topics=None):

@@ -11,7 +11,6 @@ that type's ``.msg`` text.
 """
 
 import functools
-import importlib
 import json
 import os
 import re
