@@ -324,3 +324,75 @@ def test_bag_info_on_a_refused_bag_is_one_line_and_exit_2(tmp_path, capsys):
     assert 'points outside the bag folder' in err and len(err.strip().splitlines()) == 1
     assert cli.main(['info', str(tmp_path / 'no_such_bag')]) == 2
     assert 'does not exist' in capsys.readouterr().err
+
+
+# -- damage costs the damaged chunk, never the rest and never the original ---------------
+
+def _closed_bag(tmp_path, n=400):
+    from rclpy.serialization import serialize_message
+    bag = tmp_path / 'good'
+    w = BagWriter(bag, chunk_size=2000, max_chunk_age=None)
+    w.add_topic('/js', 'sensor_msgs/msg/JointState')
+    for i in range(n):
+        w.write('/js', serialize_message(_js(i)), 10**9 + i)
+    w.close()
+    return bag, bag / 'good_0.mcap'
+
+
+def _flip_in_a_middle_chunk(mcap):
+    """Flip one bit inside the records of the middle chunk (what its CRC covers)."""
+    import struct
+    data = bytearray(mcap.read_bytes())
+    pos, chunks = 8, []
+    while pos + 9 <= len(data):
+        opcode, length = struct.unpack_from('<BQ', data, pos)
+        if opcode == 0x06:
+            chunks.append((pos, length))
+        if opcode == 0x0F:   # footer
+            break
+        pos += 9 + length
+    start, length = chunks[len(chunks) // 2]
+    data[start + 9 + length - 20] ^= 0x10   # the chunk body ends with its records
+    mcap.write_bytes(bytes(data))
+    return bytes(data)
+
+
+def test_a_flipped_bit_is_a_skipped_chunk_when_reading_never_altered_data(tmp_path):
+    bag, mcap = _closed_bag(tmp_path)
+    _flip_in_a_middle_chunk(mcap)
+    with pytest.warns(RuntimeWarning, match='damaged'):
+        got = list(read_messages(bag))
+    seqs = [int(m[4].header.frame_id) for m in got]
+    # every message returned is the one written; only one chunk's worth is missing
+    assert all(list(m[4].position) == [s * 0.5, -1.0] for m, s in zip(got, seqs))
+    assert len(set(seqs)) == len(seqs) and 300 < len(seqs) < 400
+    missing = sorted(set(range(400)) - set(seqs))
+    assert missing == list(range(missing[0], missing[-1] + 1))   # one contiguous chunk
+
+
+def test_reindex_keeps_every_intact_chunk_and_the_original(tmp_path):
+    bag, mcap = _closed_bag(tmp_path)
+    damaged = _flip_in_a_middle_chunk(mcap)
+    with warnings.catch_warnings():
+        warnings.simplefilter('ignore', RuntimeWarning)
+        expect = sorted(int(m[4].header.frame_id) for m in read_messages(bag))
+    n = reindex(bag)
+    assert n == len(expect) and n.damaged and n.backups == [str(mcap) + '.orig']
+    assert Path(n.backups[0]).read_bytes() == damaged          # the only copy is kept
+    assert BagReader(bag).complete and not list(bag.glob('*.reindex.tmp'))
+    with warnings.catch_warnings():
+        warnings.simplefilter('error', RuntimeWarning)       # the rewritten bag is clean
+        assert sorted(int(m[4].header.frame_id) for m in read_messages(bag)) == expect
+
+
+def test_reindex_of_random_bytes_after_the_magic_leaves_the_file_alone(tmp_path):
+    import random
+    from pendubot_bag.reader import BagError
+    bag = tmp_path / 'junk'
+    bag.mkdir()
+    junk = b'\x89MCAP0\r\n' + random.Random(3).randbytes(20000)
+    (bag / 'junk_0.mcap').write_bytes(junk)
+    with pytest.raises(BagError, match='no intact message'):
+        reindex(bag)
+    assert (bag / 'junk_0.mcap').read_bytes() == junk
+    assert sorted(p.name for p in bag.iterdir()) == ['junk_0.mcap']

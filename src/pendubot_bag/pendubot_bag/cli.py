@@ -47,7 +47,12 @@ def main(argv=None):
         if args.command == 'reindex':
             from .reader import reindex
             n = reindex(args.bag, compression=args.compression)
-            print(f'reindexed {args.bag}: {n} messages')
+            print(f'reindexed {args.bag}: {n} messages kept'
+                  + (f', {len(n.damaged)} damaged record(s) skipped' if n.damaged else ''))
+            for off in n.damaged:
+                print(f'  skipped {off[0]} at byte {off[1]}: {off[2]}')
+            for b in n.backups:
+                print(f'  original kept as {b}')
             return 0
     except (BagError, OSError, ValueError, KeyError, TypeError) as exc:
         # a damaged or hostile bag: one line naming the problem, never a traceback

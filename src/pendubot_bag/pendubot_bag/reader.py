@@ -53,6 +53,7 @@ class ScanResult:
         self.complete = False      # reached the footer
         self.truncated_at = None   # byte offset where scanning stopped early
         self.chunks = 0
+        self.damaged = []          # (byte offset, why) of records skipped as damaged
 
 
 def _read_body(opcode, body):
@@ -76,9 +77,38 @@ def _read_body(opcode, body):
     return None
 
 
+def _parse(opcode, body):
+    """(record, records inside it or None); raises on a damaged record (a chunk's CRC)."""
+    record = _read_body(opcode, body)
+    inner = breakup_chunk(record, validate_crc=True) if isinstance(record, Chunk) else None
+    return record, inner
+
+
+def _next_chunk(fh, start, size):
+    """(offset, record, inner) of the first intact chunk at or after ``start``, or None:
+    where to resume after a record whose own length field is damaged."""
+    fh.seek(start)
+    data = fh.read()
+    i = data.find(bytes([Opcode.CHUNK]))
+    while i >= 0:
+        if i + 9 <= len(data):
+            length = struct.unpack_from('<Q', data, i + 1)[0]
+            if i + 9 + length <= len(data):
+                try:
+                    rec, inner = _parse(Opcode.CHUNK, data[i + 9:i + 9 + length])
+                    return start + i, rec, inner, length
+                except Exception:  # noqa: BLE001 - not a chunk here, look further
+                    pass
+        i = data.find(bytes([Opcode.CHUNK]), i + 1)
+    return None
+
+
 def scan_records(path, result=None):
     """Yield Schema/Channel/Message/Metadata records in file order, tolerating a
-    truncated tail. Fills ``result`` (a ScanResult) as it goes."""
+    truncated tail and damaged records: a record that does not parse (a chunk whose CRC
+    fails) is skipped and listed in ``result.damaged``, and scanning goes on after it
+    (after the next intact chunk when its length field itself is damaged). Fills
+    ``result`` (a ScanResult) as it goes."""
     result = result if result is not None else ScanResult()
     size = os.path.getsize(path)
     with open(path, 'rb') as fh:
@@ -86,24 +116,30 @@ def scan_records(path, result=None):
             raise BagError(f'{path}: not an MCAP file')
         pos = 8
         while True:
+            fh.seek(pos)
             head = fh.read(9)
             if len(head) < 9:
                 result.truncated_at = pos
                 return
             opcode, length = struct.unpack('<BQ', head)
-            if pos + 9 + length > size:
-                result.truncated_at = pos
-                return
-            body = fh.read(length)
-            try:
-                record = _read_body(opcode, body)
-                if isinstance(record, Chunk):
-                    inner = breakup_chunk(record, validate_crc=True)
-                else:
-                    inner = None
-            except Exception:  # corrupt/incomplete record: stop here
-                result.truncated_at = pos
-                return
+            record = inner = None
+            fits = pos + 9 + length <= size
+            if fits:
+                body = fh.read(length)
+                try:
+                    record, inner = _parse(opcode, body)
+                except Exception as exc:  # noqa: BLE001 - a damaged record: skip it
+                    result.damaged.append((pos, f'{type(exc).__name__}: {exc}'))
+                    pos += 9 + length
+                    continue
+            if not fits:
+                # the length runs past the end: a cut tail, or a damaged length field
+                found = _next_chunk(fh, pos + 1, size)
+                if found is None:
+                    result.truncated_at = pos
+                    return
+                result.damaged.append((pos, 'record length damaged'))
+                pos, record, inner, length = found
             pos += 9 + length
             if isinstance(record, Footer):
                 result.complete = True
@@ -207,12 +243,18 @@ class BagReader:
     def _iter_file(self, path, topics=None):
         """Yield (channel, schema, message) for one file."""
         summary = self._summaries.get(path)
+        seen = set()
         if summary is not None:
-            with open(path, 'rb') as fh:
-                reader = make_reader(fh)
-                for sch, ch, msg in reader.iter_messages(topics=topics, log_time_order=True):
-                    yield ch, sch, msg
-            return
+            try:
+                with open(path, 'rb') as fh:
+                    reader = make_reader(fh, validate_crcs=True)
+                    for sch, ch, msg in reader.iter_messages(topics=topics, log_time_order=True):
+                        seen.add((msg.channel_id, msg.sequence, msg.log_time))
+                        yield ch, sch, msg
+                return
+            except Exception as exc:  # noqa: BLE001 - a damaged chunk: scan the file instead
+                warnings.warn(f'{path}: {type(exc).__name__}: {exc}; reading it record by '
+                              'record, damaged chunks skipped', RuntimeWarning, stacklevel=2)
         res = ScanResult()
         for rec in scan_records(path, res):
             if isinstance(rec, Message):
@@ -221,7 +263,12 @@ class BagReader:
                     continue
                 if topics is not None and ch.topic not in topics:
                     continue
+                if seen and (rec.channel_id, rec.sequence, rec.log_time) in seen:
+                    continue
                 yield ch, res.schemas.get(ch.schema_id), rec
+        if res.damaged:
+            warnings.warn(f'{path}: {len(res.damaged)} damaged record(s) skipped (first at byte '
+                          f'{res.damaged[0][0]}: {res.damaged[0][1]})', RuntimeWarning, stacklevel=2)
 
     @property
     def complete(self):
@@ -426,52 +473,90 @@ def read_arrays(bag, topic):
 
 # ------------------------------------------------------------------- reindex
 
+class ReindexResult(int):
+    """The number of messages kept, with ``backups`` (path of each original, kept beside
+    it) and ``damaged`` ((file, byte offset, why) of each record skipped)."""
+
+    def __new__(cls, kept, backups, damaged):
+        self = super().__new__(cls, kept)
+        self.backups, self.damaged = list(backups), list(damaged)
+        return self
+
+
+def _backup_name(f: Path) -> Path:
+    cand = f.with_name(f.name + '.orig')
+    k = 1
+    while cand.exists():
+        cand = f.with_name(f'{f.name}.orig.{k}')
+        k += 1
+    return cand
+
+
 def reindex(path, compression=None):
     """Rewrite the .mcap file(s) of a bag (folder or bare file) with a complete summary,
-    the rosbag2 metadata record and (for folders) metadata.yaml. Keeps everything up to
-    the last complete chunk. Returns the number of messages kept."""
+    the rosbag2 metadata record and (for folders) metadata.yaml. Keeps every intact chunk
+    and record, skips only the damaged ones (``ReindexResult.damaged``) and a cut tail. The
+    original of each rewritten file is kept beside it (``<file>.orig``, ``ReindexResult.
+    backups``); a file with no intact message is left as it is (BagError), and a failed
+    rewrite leaves no temporary file. Returns the number of messages kept."""
     from .writer import BagWriter, build_metadata, write_metadata_yaml
     reader = BagReader(path)
     files_meta = []
     topic_counts = {}
     topic_info = {}
     kept_total = 0
+    rewritten = []
+    damaged = []
     for f in reader.files:
         tmp = f.with_name(f.name + '.reindex.tmp')
         res = ScanResult()
-        writer = BagWriter(tmp, compression=compression, bare_file=True, max_chunk_age=None,
-                           chunk_size=1024 * 1024)
-        start = end = None
-        count = 0
-        for rec in scan_records(f, res):
-            if isinstance(rec, Channel):
-                sch = res.schemas.get(rec.schema_id)
-                type_name = sch.name if sch else ''
-                writer.add_topic(rec.topic, type_name,
-                                 offered_qos_profiles=rec.metadata.get('offered_qos_profiles'),
-                                 schema_text=sch.data.decode('utf-8') if sch else '',
-                                 type_hash=rec.metadata.get('topic_type_hash', ''),
-                                 serialization_format=rec.message_encoding,
-                                 channel_metadata=rec.metadata)
-                topic_info.setdefault(rec.topic, writer.topics[rec.topic])
-            elif isinstance(rec, Message):
-                ch = res.channels.get(rec.channel_id)
-                if ch is None:
-                    continue
-                writer.write(ch.topic, rec.data, rec.log_time, rec.publish_time, rec.sequence)
-                count += 1
-                topic_counts[ch.topic] = topic_counts.get(ch.topic, 0) + 1
-                start = rec.log_time if start is None else min(start, rec.log_time)
-                end = rec.log_time if end is None else max(end, rec.log_time)
-        files_meta.append({'path': f.name, 'start_ns': start or 0, 'end_ns': end or 0,
-                           'count': count})
-        kept_total += count
-        topics = [dict(t, message_count=topic_counts.get(n, 0))
-                  for n, t in sorted(topic_info.items())]
-        writer.close(bag_metadata=build_metadata(files_meta, topics))
+        try:
+            writer = BagWriter(tmp, compression=compression, bare_file=True, max_chunk_age=None,
+                               chunk_size=1024 * 1024)
+            start = end = None
+            count = 0
+            for rec in scan_records(f, res):
+                if isinstance(rec, Channel):
+                    sch = res.schemas.get(rec.schema_id)
+                    type_name = sch.name if sch else ''
+                    writer.add_topic(rec.topic, type_name,
+                                     offered_qos_profiles=rec.metadata.get('offered_qos_profiles'),
+                                     schema_text=sch.data.decode('utf-8') if sch else '',
+                                     type_hash=rec.metadata.get('topic_type_hash', ''),
+                                     serialization_format=rec.message_encoding,
+                                     channel_metadata=rec.metadata)
+                    topic_info.setdefault(rec.topic, writer.topics[rec.topic])
+                elif isinstance(rec, Message):
+                    ch = res.channels.get(rec.channel_id)
+                    if ch is None:
+                        continue
+                    writer.write(ch.topic, rec.data, rec.log_time, rec.publish_time, rec.sequence)
+                    count += 1
+                    topic_counts[ch.topic] = topic_counts.get(ch.topic, 0) + 1
+                    start = rec.log_time if start is None else min(start, rec.log_time)
+                    end = rec.log_time if end is None else max(end, rec.log_time)
+            damaged += [(str(f), off, why) for off, why in res.damaged]
+            if count == 0 and (res.damaged or res.truncated_at is not None):
+                raise BagError(f'{f}: no intact message found'
+                               + (f' ({len(res.damaged)} damaged record(s))' if res.damaged else '')
+                               + '; the file is left as it is')
+            files_meta.append({'path': f.name, 'start_ns': start or 0, 'end_ns': end or 0,
+                               'count': count})
+            kept_total += count
+            topics = [dict(t, message_count=topic_counts.get(n, 0))
+                      for n, t in sorted(topic_info.items())]
+            writer.close(bag_metadata=build_metadata(files_meta, topics))
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        backup = _backup_name(f)
+        os.replace(f, backup)
         os.replace(tmp, f)
+        rewritten.append(str(backup))
     if reader.path.is_dir():
         topics = [dict(t, message_count=topic_counts.get(n, 0))
                   for n, t in sorted(topic_info.items())]
-        write_metadata_yaml(reader.path, build_metadata(files_meta, topics))
-    return kept_total
+        old = (reader.yaml_metadata or {}).get('topics_with_message_count') or []
+        if topics or not old:  # a header-only bag keeps the topic list it had
+            write_metadata_yaml(reader.path, build_metadata(files_meta, topics))
+    return ReindexResult(kept_total, rewritten, damaged)
