@@ -2,7 +2,6 @@
 
 (rosidl_runtime_py, which does this in a ROS install, is not available from PyPI.)
 """
-import importlib
 import math
 import time
 
@@ -10,18 +9,12 @@ import numpy as np
 
 
 def import_type(name: str):
-    """The Python class of an interface named 'pkg/msg/Type', 'pkg/srv/Type' or 'pkg/Type'."""
-    parts = name.strip('/').split('/')
-    if len(parts) == 2:
-        parts = [parts[0], 'msg', parts[1]]
-    if len(parts) != 3 or parts[1] not in ('msg', 'srv', 'action'):
-        raise ValueError(f'not an interface type name: {name!r} (want pkg/msg/Type)')
-    pkg, kind, type_name = parts
-    try:
-        module = importlib.import_module(f'{pkg}.{kind}')
-        return getattr(module, type_name)
-    except (ImportError, AttributeError) as exc:
-        raise LookupError(f'interface type {name} is not installed ({exc})') from None
+    """The Python class of an interface named 'pkg/msg/Type', 'pkg/srv/Type' or 'pkg/Type'
+    (LookupError if it is not an installed interface). A name read from the graph is data
+    like one read from a bag: the bag library's resolver, which imports only what the ament
+    index of an install prefix lists, serves both."""
+    from pendubot_bag.schema import message_class
+    return message_class(name.strip('/'))
 
 
 def to_plain(value):
