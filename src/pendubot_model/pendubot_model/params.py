@@ -351,8 +351,6 @@ def plant_from_dict(data: Any, default_name: str = "plant") -> Plant:
                          "effort_limit range)")
     kw["counts_per_rev"] = _floats(data, "counts_per_rev", 2, required=False,
                                    default=DEFAULT_COUNTS_PER_REV)
-    if any(c <= 0 or c != int(c) for c in kw["counts_per_rev"]):
-        raise ValueError("counts_per_rev: must be positive integers")
     assumed = data.get("assumed", []) or []
     if not isinstance(assumed, (list, tuple)) or not all(isinstance(a, str) for a in assumed):
         raise ValueError("assumed: expected a list of field names")
