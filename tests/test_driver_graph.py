@@ -28,7 +28,6 @@ def test_driver_graph_balances(ros_env, tmp_path):
     except FileNotFoundError as exc:
         pytest.skip(str(exc))
     from pendubot_bringup.up import Monitor
-    from pendubot_msgs.srv import SetMode
 
     g = Graph(env=graph_env(base=ros_env), log_dir=tmp_path / 'logs')
     mon = None
@@ -41,12 +40,11 @@ def test_driver_graph_balances(ros_env, tmp_path):
                            controller_params={'start_mode': 'idle'},
                            supervisor_params={'arm_on_start': False})
         mon = Monitor(name='driver_graph_test')
-        assert mon.wait_connected(60.0, 1, dead=g.dead), _logs(g)
         said = []
-        mon.arm(20.0, dead=g.dead, log=said.append)
-        mon.restart_stats()
-        answer = mon.call(SetMode, 'controller/set_mode', SetMode.Request(mode='swingup'))
-        assert answer.success, answer.message
+        try:
+            mon.start_trial(60.0, 'swingup', dead=g.dead, log=said.append, arm_timeout=20.0)
+        except RuntimeError as exc:
+            pytest.fail(f'{exc} {said}\n{_logs(g)}')
         balanced_for = 0.0
         t_end = time.time() + 40.0
         last = time.time()

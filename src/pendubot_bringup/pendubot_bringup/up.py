@@ -238,6 +238,29 @@ class Monitor:
                 why += f' ({st.fault_reason})'
         raise RuntimeError(f'supervisor not enabling the plant after arming: {why}')
 
+    def start_trial(self, timeout: float, start_mode: str, subscribers: int = 1,
+                    dead=lambda: False, log=lambda msg: None, reset_to=None,
+                    arm_timeout: Optional[float] = None) -> None:
+        """The start-up sequence of a trial, once the nodes run with the controller idle:
+        wait until the graph is connected, reset the sim to ``reset_to`` (if given), arm
+        (which clears what latched while the graph discovered itself, as an operator would
+        before a run; ``arm_timeout``, default ``timeout``), restart the statistics, switch
+        the controller to ``start_mode``. RuntimeError names the step that failed."""
+        from pendubot_msgs.srv import ResetState, SetMode
+        if not self.wait_connected(timeout, subscribers, dead=dead):
+            raise RuntimeError(f'graph not connected within {timeout} s'
+                               + (f' (dead: {dead()})' if dead() else ''))
+        if reset_to is not None:
+            reset = self.call(ResetState, 'sim/reset',
+                              ResetState.Request(x=[float(v) for v in reset_to]))
+            if not reset.success:
+                raise RuntimeError(f'sim/reset refused: {reset.message}')
+        self.arm(timeout if arm_timeout is None else arm_timeout, dead=dead, log=log)
+        self.restart_stats()
+        answer = self.call(SetMode, 'controller/set_mode', SetMode.Request(mode=start_mode))
+        if not answer.success:
+            raise RuntimeError(f'controller/set_mode {start_mode} refused: {answer.message}')
+
     def restart_stats(self):
         self.stats = RunStats()
 
@@ -372,23 +395,12 @@ def run(args, log=None) -> dict:
                                supervisor_params=sup, vdev_link=args.vdev_link,
                                vdev_args=args.vdev_arg)
         log(f'started {", ".join(f"{n} (pid {c.pid})" for n, c in graph.children.items())}')
+        # a rig (or the virtual one) starts where the arm hangs; the sim is reset to it
+        reset_to = (extra['sim'].get('initial_state', [0.0, 0.0, 0.0, 0.0])
+                    if args.device == 'sim' else None)
         # joint_states subscribers: the controller (+ the recorder)
-        if not mon.wait_connected(args.startup_timeout, 2 if bag else 1, dead=graph.dead):
-            raise RuntimeError(f'graph not connected within {args.startup_timeout} s'
-                               + (f' (dead: {graph.dead()})' if graph.dead() else ''))
-        from pendubot_msgs.srv import ResetState, SetMode
-        if args.device == 'sim':  # a rig (or the virtual one) starts where the arm hangs
-            initial = extra['sim'].get('initial_state', [0.0, 0.0, 0.0, 0.0])
-            reset = mon.call(ResetState, 'sim/reset', ResetState.Request(x=[float(v) for v in initial]))
-            if not reset.success:
-                raise RuntimeError(f'sim/reset refused: {reset.message}')
-        # arm now: clears whatever the supervisor latched while the graph was still
-        # discovering itself (seconds of start-up load), as an operator would before a run
-        mon.arm(args.startup_timeout, dead=graph.dead, log=log)
-        mon.restart_stats()
-        answer = mon.call(SetMode, 'controller/set_mode', SetMode.Request(mode=start_mode))
-        if not answer.success:
-            raise RuntimeError(f'controller/set_mode {start_mode} refused: {answer.message}')
+        mon.start_trial(args.startup_timeout, start_mode, subscribers=2 if bag else 1,
+                        dead=graph.dead, log=log, reset_to=reset_to)
         log(f'trial started: {start_mode} toward {args.target}')
         t_end = time.time() + args.duration if args.duration > 0 else math.inf
         next_print = time.time() + 1.0
