@@ -396,3 +396,34 @@ def test_reindex_of_random_bytes_after_the_magic_leaves_the_file_alone(tmp_path)
         reindex(bag)
     assert (bag / 'junk_0.mcap').read_bytes() == junk
     assert sorted(p.name for p in bag.iterdir()) == ['junk_0.mcap']
+
+
+def test_a_damaged_record_length_resumes_at_the_next_intact_chunk(tmp_path):
+    import struct
+    from rclpy.serialization import serialize_message
+    # a bag killed before its summary: it is read record by record
+    bag = tmp_path / 'killed'
+    w = BagWriter(bag, chunk_size=2000, max_chunk_age=None)
+    w.add_topic('/js', 'sensor_msgs/msg/JointState')
+    for i in range(400):
+        w.write('/js', serialize_message(_js(i)), 10**9 + i)
+    w._file.close()
+    mcap = bag / 'killed_0.mcap'
+    data = bytearray(mcap.read_bytes())
+    pos, chunks = 8, []
+    while pos + 9 <= len(data):
+        opcode, length = struct.unpack_from('<BQ', data, pos)
+        if opcode == 0x06:
+            chunks.append(pos)
+        if opcode == 0x0F:
+            break
+        pos += 9 + length
+    struct.pack_into('<Q', data, chunks[len(chunks) // 2] + 1, 2 ** 40)  # far past the end
+    mcap.write_bytes(bytes(data))
+    with pytest.warns(RuntimeWarning, match='record length damaged'):
+        seqs = [int(m[4].header.frame_id) for m in read_messages(mcap)]
+    # the chunks after the damaged one are read, and only one chunk's messages are missing
+    # (the last chunk, still open when the writer was killed, was never written)
+    assert seqs[-1] > 300 and 250 < len(seqs) < 400 and len(set(seqs)) == len(seqs)
+    missing = sorted(set(range(seqs[-1])) - set(seqs))
+    assert missing and missing == list(range(missing[0], missing[-1] + 1))

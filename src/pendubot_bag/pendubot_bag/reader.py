@@ -91,9 +91,15 @@ def _next_chunk(fh, start, size):
     data = fh.read()
     i = data.find(bytes([Opcode.CHUNK]))
     while i >= 0:
-        if i + 9 <= len(data):
+        if i + 9 + 36 <= len(data):
             length = struct.unpack_from('<Q', data, i + 1)[0]
-            if i + 9 + length <= len(data):
+            # a chunk's own framing must agree before it is parsed (and its body copied):
+            # times, size and CRC (28 bytes), a short compression name, then the records
+            b = i + 9
+            cl = struct.unpack_from('<I', data, b + 28)[0]
+            rl = (struct.unpack_from('<Q', data, b + 32 + cl)[0]
+                  if cl <= 16 and b + 40 + cl <= len(data) else -1)
+            if i + 9 + length <= len(data) and rl == length - 40 - cl:
                 try:
                     rec, inner = _parse(Opcode.CHUNK, data[i + 9:i + 9 + length])
                     return start + i, rec, inner, length
