@@ -17,8 +17,8 @@
 
 Topics are matched with or without the leading '/' (``joint_states`` or ``/joint_states``).
 
-Bag access goes through ``_messages(bag, topics)``: the project's reader
-(pendubot_bag.read_messages) when importable, else mcap + mcap_ros2 directly.
+Bag access goes through ``_messages(bag, topics)``, on the project's reader
+(pendubot_bag.read_messages: chunk CRCs checked, type names resolved safely).
 """
 from __future__ import annotations
 
@@ -41,29 +41,11 @@ def _stamp(msg) -> int:
 
 def _messages(bag, topics: Iterable[str]) -> Iterator[Tuple[str, int, object]]:
     """Yield (normalised topic, log_time_ns, msg) for the wanted topics (names normalised)."""
+    from pendubot_bag import read_messages
     wanted = {_norm(t) for t in topics}
-    try:
-        from pendubot_bag import read_messages
-    except ImportError:  # pragma: no cover - the adapter for a checkout without the bag package
-        read_messages = None
-    if read_messages is not None:
-        names = sorted(wanted | {"/" + w for w in wanted})
-        for topic, _type, log_ns, _pub, msg in read_messages(str(bag), names,
-                                                             on_missing_type="skip"):
-            yield _norm(topic), log_ns, msg
-        return
-    from pathlib import Path
-
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
-    path = Path(bag)
-    files = sorted(path.glob("*.mcap")) if path.is_dir() else [path]
-    for f in files:
-        with open(f, "rb") as fh:
-            reader = make_reader(fh, decoder_factories=[DecoderFactory()])
-            for _s, ch, m, msg in reader.iter_decoded_messages():
-                if _norm(ch.topic) in wanted:
-                    yield _norm(ch.topic), m.log_time, msg
+    names = sorted(wanted | {"/" + w for w in wanted})
+    for topic, _type, log_ns, _pub, msg in read_messages(str(bag), names, on_missing_type="skip"):
+        yield _norm(topic), log_ns, msg
 
 
 def read_run(bag, joint_topic: str = JOINT_STATES,
