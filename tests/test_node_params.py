@@ -335,11 +335,18 @@ def test_supervisor_params(ros_env, probe, procs):
     assert probe.wait(lambda: enables and status, 10), sup.log()
 
     def enable_after(change):
-        """The first enable the supervisor sends after ``change()`` returned."""
-        seq = enables[-1].sequence
+        """The first enable the supervisor built after ``change()`` returned. Its stamp says
+        so (one host, one clock; the supervisor stamps each enable as it builds it, on the
+        thread that also applies a set): an enable numbered after the last one seen before
+        the change may have been built before the set took effect and still be in flight."""
         out = change()
-        assert probe.wait(lambda: enables[-1].sequence > seq, 2.0), 'no enable'
-        return out, next(e for e in enables if e.sequence > seq)
+        t = probe.node.get_clock().now().nanoseconds
+
+        def after():
+            return next((e for e in enables
+                         if e.header.stamp.sec * 10**9 + e.header.stamp.nanosec > t), None)
+        assert probe.wait(lambda: after() is not None, 2.0), 'no enable'
+        return out, after()
 
     default_limit = load_plant(PLANT).u_max_nm * 1.05
     _, e = enable_after(lambda: None)
