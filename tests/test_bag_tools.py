@@ -326,6 +326,74 @@ def test_bag_info_on_a_refused_bag_is_one_line_and_exit_2(tmp_path, capsys):
     assert 'does not exist' in capsys.readouterr().err
 
 
+def _edit_metadata(bag, edit):
+    meta_path = bag / 'metadata.yaml'
+    meta = yaml.safe_load(meta_path.read_text())
+    edit(meta['rosbag2_bagfile_information'])
+    meta_path.write_text(yaml.safe_dump(meta))
+    return bag
+
+
+def _topic_meta(i):
+    return i['topics_with_message_count'][0]['topic_metadata']
+
+
+@pytest.mark.parametrize('edit, says', [
+    (lambda i: i.update(relative_file_paths=7), 'relative_file_paths is an integer, expected a list'),
+    (lambda i: i.update(relative_file_paths=[7]), 'relative_file_paths[0] is an integer'),
+    (lambda i: i.update(topics_with_message_count=5), 'topics_with_message_count is an integer'),
+    (lambda i: i['topics_with_message_count'][0].update(topic_metadata='x'),
+     'topics_with_message_count[0].topic_metadata is a string, expected a mapping'),
+    (lambda i: _topic_meta(i).update(name=3), 'topic_metadata.name is an integer (3), expected a string'),
+    (lambda i: _topic_meta(i).update(offered_qos_profiles=5), 'offered_qos_profiles is an integer'),
+    (lambda i: i.update(message_count='abc'), "message_count is a string ('abc'), expected an integer"),
+    (lambda i: i.update(version=True), 'version is a boolean'),
+    (lambda i: i.update(duration='x'), 'duration is a string, expected a mapping'),
+    (lambda i: i.update(files=[{'path': 1}]), 'files[0].path is an integer'),
+])
+def test_metadata_fields_of_the_wrong_type_are_named_and_the_mcap_is_read(tmp_path, edit, says):
+    """metadata.yaml is an index: one of the wrong shape is ignored with a warning that
+    names the field, and every message is still read from the .mcap file."""
+    bag = _edit_metadata(_bag_with_metadata_files(tmp_path, ['bag_0.mcap']), edit)
+    with pytest.warns(RuntimeWarning, match='metadata.yaml ignored') as rec:
+        info = bag_info(bag)
+    assert says in str(rec[0].message), rec[0].message
+    assert info['metadata_problem'] and says in info['metadata_problem']
+    assert info['message_count'] == 5 and [t['name'] for t in info['topics']] == ['/chatter']
+    assert 'metadata.yaml ignored' in format_info(info)
+    with pytest.warns(RuntimeWarning):
+        assert [m[4].data for m in read_messages(bag)] == [f'm {k}' for k in range(5)]
+
+
+def test_metadata_that_does_not_parse_or_is_not_a_mapping_is_ignored(tmp_path):
+    bag = _bag_with_metadata_files(tmp_path, ['bag_0.mcap'])
+    for text, says in (('a: [\n', 'does not parse'), ('- 1\n- 2\n', 'the document is a list'),
+                       ('rosbag2_bagfile_information: hello\n', 'is a string, expected a mapping')):
+        (bag / 'metadata.yaml').write_text(text)
+        with pytest.warns(RuntimeWarning, match=says):
+            assert bag_info(bag)['message_count'] == 5
+
+
+def test_a_wrong_metadata_field_at_the_command_line_is_one_warning_line(tmp_path):
+    """Through the ``pendubot`` command: exit 0 with the bag's summary on stdout and one
+    line on stderr, no source location; ``bag reindex`` writes a metadata.yaml that reads
+    without a warning."""
+    import subprocess
+    bag = _edit_metadata(_bag_with_metadata_files(tmp_path, ['bag_0.mcap']),
+                         lambda i: i.update(relative_file_paths=7))
+    r = subprocess.run([sys.executable, '-m', 'pendubot_tools.cli', 'bag', 'info', str(bag)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and 'Count: 5' in r.stdout, r.stderr
+    err = r.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith('pendubot: warning: ') and 'relative_file_paths' in err[0]
+    r = subprocess.run([sys.executable, '-m', 'pendubot_tools.cli', 'bag', 'reindex', str(bag)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    with warnings.catch_warnings():
+        warnings.simplefilter('error')
+        assert bag_info(bag)['message_count'] == 5
+
+
 # -- damage costs the damaged chunk, never the rest and never the original ---------------
 
 def _closed_bag(tmp_path, n=400):

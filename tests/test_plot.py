@@ -115,3 +115,42 @@ def test_plot_cli_bad_input_is_one_line_and_exit_2(bag, tmp_path, capsys, extra,
     assert plot.main(argv) == 2
     err = capsys.readouterr().err
     assert says in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def _bag_of(path, topics):
+    """A bag with ``topics``: name -> (type, message) written three times."""
+    from rclpy.serialization import serialize_message
+    from pendubot_bag import BagWriter
+    w = BagWriter(path)
+    for name, (typ, _m) in topics.items():
+        w.add_topic(name, typ)
+    for k in range(3):
+        for name, (_typ, m) in topics.items():
+            w.write(name, serialize_message(m), 1_000_000 * (k + 1))
+    w.close()
+    return path
+
+
+def test_plot_of_joint_states_recorded_as_another_type_names_both(tmp_path, capsys):
+    from std_msgs.msg import String
+    bag = _bag_of(tmp_path / "b", {"/joint_states": ("std_msgs/msg/String", String(data="x"))})
+    with pytest.raises(ValueError, match="/joint_states is recorded as std_msgs/msg/String, "
+                                         "not sensor_msgs/msg/JointState"):
+        read_run(bag)
+    assert plot.main([str(bag), "-o", str(tmp_path / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert "recorded as std_msgs/msg/String" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_plot_with_controller_state_of_another_type_keeps_the_joint_panels(tmp_path):
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
+    js = JointState(name=["shoulder", "elbow"], position=[0.1, 0.2], velocity=[0.0, 0.0],
+                    effort=[0.0, 0.0])
+    bag = _bag_of(tmp_path / "b", {"/joint_states": ("sensor_msgs/msg/JointState", js),
+                                   "/controller/state": ("std_msgs/msg/String", String(data="x"))})
+    with pytest.warns(RuntimeWarning, match="/controller/state is recorded as std_msgs/msg/String"):
+        run = read_run(bag)
+    assert len(run["t"]) == 3 and run["state_t"] is None
+    np.testing.assert_allclose(run["q"], [[0.1, 0.2]] * 3)

@@ -31,6 +31,7 @@ def bag_info(path):
         'path': str(Path(path)),
         'files': [str(f.name) for f in reader.files],
         'missing_files': list(reader.missing_files),
+        'metadata_problem': reader.metadata_problem,
         'size': sum(f.stat().st_size for f in reader.files),
         'storage_id': meta.get('storage_identifier', 'mcap'),
         'ros_distro': meta.get('ros_distro', ''),
@@ -59,6 +60,9 @@ def format_info(info):
         lines.append(label.format('', f))
     for f in info.get('missing_files') or []:
         lines.append(label.format('Missing:', f'{f} (listed in metadata.yaml, not in the folder)'))
+    if info.get('metadata_problem'):
+        lines.append(label.format('Metadata:', f"metadata.yaml ignored: {info['metadata_problem']} "
+                                  '(run `pendubot bag reindex`)'))
     lines.append(label.format('Bag size:', _size(info['size'])))
     lines.append(label.format('Storage id:', info['storage_id']))
     if info['ros_distro']:

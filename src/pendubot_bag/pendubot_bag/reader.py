@@ -28,6 +28,7 @@ from mcap.records import (Channel, Chunk, Footer, Header, Message, Metadata, Sch
                           Statistics)
 from mcap.stream_reader import breakup_chunk
 
+from . import metadata as metadata_mod
 from . import qos as qos_mod
 from . import schema as schema_mod
 
@@ -183,16 +184,20 @@ def _has_summary(path):
 # -------------------------------------------------------------------- reader
 
 def _yaml_metadata_file(folder):
+    """(inner mapping or None, problem or None) of a folder's metadata.yaml. A file that
+    does not parse or has fields of the wrong type is ignored (the caller reads the .mcap
+    files in the folder) with a problem to report."""
     p = Path(folder) / 'metadata.yaml'
     if not p.is_file():
-        return None
+        return None, None
     try:
         data = yaml.safe_load(p.read_text(encoding='utf-8'))
-    except (OSError, yaml.YAMLError):
-        return None
-    if isinstance(data, dict):
-        return data.get('rosbag2_bagfile_information', data)
-    return None
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        return None, f'does not parse ({str(exc).splitlines()[0]})'
+    bad = metadata_mod.problem(data)
+    if bad:
+        return None, bad
+    return data.get('rosbag2_bagfile_information', data), None
 
 
 class BagReader:
@@ -204,7 +209,12 @@ class BagReader:
             raise BagError(f'{self.path} does not exist')
         if self.path.is_dir():
             self.folder = self.path
-            self.yaml_metadata = _yaml_metadata_file(self.path)
+            self.yaml_metadata, self.metadata_problem = _yaml_metadata_file(self.path)
+            if self.metadata_problem:
+                warnings.warn(f'{self.path}/metadata.yaml ignored: {self.metadata_problem}; '
+                              'reading the .mcap files in the folder '
+                              '(pendubot bag reindex writes a new one)',
+                              RuntimeWarning, stacklevel=2)
             files = []
             self.missing_files = []
             if self.yaml_metadata:
@@ -227,7 +237,7 @@ class BagReader:
             self.files = files
         else:
             self.folder = self.path.parent
-            self.yaml_metadata = None
+            self.yaml_metadata = self.metadata_problem = None
             self.missing_files = []
             self.files = [self.path]
         self._summaries = {f: _has_summary(f) for f in self.files}
@@ -360,6 +370,8 @@ class BagReader:
                 meta = yaml.safe_load(rosbag2_meta)
             except yaml.YAMLError:
                 meta = None
+            if metadata_mod.problem(meta):
+                meta = None   # the file's own rosbag2 record is an index too; the records rule
         for entry in (meta or {}).get('topics_with_message_count') or []:
             tm = entry.get('topic_metadata') or {}
             name = tm.get('name')

@@ -7,6 +7,7 @@ Each subcommand lives in its own module exposing ``main(argv)``; it is imported 
 """
 import importlib
 import sys
+import warnings
 
 COMMANDS = {
     'design': ('pendubot_tools.design_cli', 'compute balance gains at an equilibrium'),
@@ -31,8 +32,14 @@ def usage() -> str:
     return '\n'.join(lines)
 
 
+def _warning_line(message, category, filename, lineno, file=None, line=None):
+    """A warning at the command line is one line for the user, not a source location."""
+    return f'pendubot: warning: {message}\n'
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    warnings.formatwarning = _warning_line
     if not argv or argv[0] in ('-h', '--help', 'help'):
         print(usage())
         return 0

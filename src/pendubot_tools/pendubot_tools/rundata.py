@@ -17,12 +17,12 @@
 
 Topics are matched with or without the leading '/' (``joint_states`` or ``/joint_states``).
 
-Bag access goes through ``_messages(bag, topics)``, on the project's reader
+Bag access goes through ``_messages(bag, types)``, on the project's reader
 (pendubot_bag.read_messages: chunk CRCs checked, type names resolved safely).
 """
 from __future__ import annotations
 
-from typing import Dict, Iterable, Iterator, Optional, Tuple
+from typing import Dict, Iterator, Optional, Tuple
 
 import numpy as np
 
@@ -39,11 +39,28 @@ def _stamp(msg) -> int:
     return int(st.sec) * 1_000_000_000 + int(st.nanosec)
 
 
-def _messages(bag, topics: Iterable[str]) -> Iterator[Tuple[str, int, object]]:
-    """Yield (normalised topic, log_time_ns, msg) for the wanted topics (names normalised)."""
-    from pendubot_bag import read_messages
-    wanted = {_norm(t) for t in topics}
-    names = sorted(wanted | {"/" + w for w in wanted})
+JOINT_STATES_TYPE = "sensor_msgs/msg/JointState"
+CONTROLLER_STATE_TYPE = "pendubot_msgs/msg/ControllerState"
+
+
+def _messages(bag, types: Dict[str, str]) -> Iterator[Tuple[str, int, object]]:
+    """Yield (normalised topic, log_time_ns, msg) for the wanted topics (names normalised,
+    ``types``: name -> the type it must have). A joint topic recorded as another type is a
+    ValueError that names both; any other wanted topic of another type is skipped with a
+    warning (the plot loses its panels, not the run)."""
+    import warnings
+    from pendubot_bag import BagReader, read_messages
+    wanted = {_norm(t): typ for t, typ in types.items()}
+    skip = set()
+    for name, info in BagReader(str(bag)).topics().items():
+        want = wanted.get(_norm(name))
+        if want and info.type_name != want:
+            what = f"{bag}: {name} is recorded as {info.type_name or 'an unknown type'}, not {want}"
+            if want == JOINT_STATES_TYPE:
+                raise ValueError(what)
+            warnings.warn(what + "; ignored", RuntimeWarning, stacklevel=3)
+            skip.add(name)
+    names = sorted(n for w in wanted for n in (w, "/" + w) if n not in skip)
     for topic, _type, log_ns, _pub, msg in read_messages(str(bag), names, on_missing_type="skip"):
         yield _norm(topic), log_ns, msg
 
@@ -55,7 +72,7 @@ def read_run(bag, joint_topic: str = JOINT_STATES,
     st = {"state_t": [], "mode": [], "x_hat": [], "x_setpoint": [], "u_effort": [],
           "saturated": []}
     jt, stt = _norm(joint_topic), _norm(state_topic)
-    for topic, _log, msg in _messages(bag, [jt, stt]):
+    for topic, _log, msg in _messages(bag, {jt: JOINT_STATES_TYPE, stt: CONTROLLER_STATE_TYPE}):
         if topic == jt:
             pos = list(msg.position)
             if len(pos) < 2:
