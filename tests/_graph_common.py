@@ -65,6 +65,10 @@ class GraphProbe:
         self.fake = None        # effort of the fake controller (None = silent)
         self.fake_state = True  # the fake controller also publishes controller/state
         self.fake_lag = 0.0     # s: its commands answer a sample this much older than the newest
+        self.fake_token = None  # its commands' token (None: the newest enable's, as the controller)
+        self.token = 0          # command_token of the newest supervisor/enable received
+        self.node.create_subscription(TorqueEnable, 'supervisor/enable',
+                                      lambda m: setattr(self, 'token', m.command_token), qos.ENABLE)
         self._enable = None     # TorqueEnable fields of the heartbeat (None = silent)
         self._enables_sent = 0
         self.node.create_timer(0.005, self._fake_tick)
@@ -102,6 +106,7 @@ class GraphProbe:
             s = self.js[-1][0] - self.fake_lag
             m.header.stamp.sec, m.header.stamp.nanosec = int(s), int((s % 1) * 1e9)
         m.effort = float(self.fake)
+        m.token = self.token if self.fake_token is None else self.fake_token
         self.eff_pub.publish(m)
         if self.fake_state:
             cs = self.ControllerState()

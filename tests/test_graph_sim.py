@@ -146,6 +146,21 @@ def _armed_enabled(graph, tnode, plant='block1996_energy', sim_params=None, sup_
     tnode.spin(1.0)  # past the supervisor's start-up grace
 
 
+def test_a_command_without_the_token_of_the_enable_moves_nothing(graph, tnode):
+    """With the real supervisor: the fake controller's commands act while they carry the
+    enable's token; without it (a stray publisher) a command far over the limit neither
+    acts nor latches a fault, and the plant counts it."""
+    _armed_enabled(graph, tnode, sup_params={'require_controller_state': False})
+    assert tnode.token != 0
+    tnode.fake, tnode.fake_token = 50.0, 0
+    assert tnode.spin(10.0, until=lambda: tnode.plant_status[-1].commands_foreign > 20)
+    tnode.spin(0.2)
+    assert all(e[0] == 0.0 for *_, e in tnode.js[-20:]), tnode.js[-1]
+    assert not tnode.status[-1].fault and tnode.status[-1].torque_enabled, tnode.status[-1]
+    tnode.fake, tnode.fake_token = 0.5, None
+    assert tnode.spin(10.0, until=lambda: tnode.js[-1][4][0] == pytest.approx(0.5))
+
+
 def test_nan_from_plant_zero_and_fault(graph, tnode):
     _armed_enabled(graph, tnode, sup_params={'require_controller_state': False})
     assert tnode.call(SetBool, 'sim/inject_nan', SetBool.Request(data=True)).success

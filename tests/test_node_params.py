@@ -317,7 +317,7 @@ def test_supervisor_params(ros_env, probe, procs):
     supervisor reports."""
     from pendubot_common import qos
     from pendubot_model import load_plant
-    from pendubot_msgs.msg import EffortCommand, SupervisorStatus, TorqueEnable
+    from pendubot_msgs.msg import EffortCommand, PlantStatus, SupervisorStatus, TorqueEnable
     from sensor_msgs.msg import JointState
 
     sup = start_node(ros_env, 'pendubot_control', 'supervisor', procs,
@@ -379,15 +379,25 @@ def test_supervisor_params(ros_env, probe, procs):
     assert probe.wait(lambda: samples and pub.get_subscription_count() > 0
                       and status[-1].torque_enabled, 20), (status[-1], sim.log(), sup.log())
 
-    def fault_after(effort):
+    plant = []
+    probe.node.create_subscription(PlantStatus, 'plant/status', plant.append, qos.COMMAND)
+
+    def fault_after(effort, token=None):
+        """Send one command (with the newest enable's token unless ``token`` is given)."""
         n0 = len(status)
         cmd = EffortCommand(effort=effort)
         cmd.header.stamp = samples[-1]
+        cmd.token = enables[-1].command_token if token is None else token
         pub.publish(cmd)
         probe.wait(lambda: any(s.fault for s in status[n0:]), 1.0)
         return next((s.fault_reason for s in status[n0:] if s.fault), None)
 
+    assert enables[-1].command_token != 0
     assert fault_after(1.0) is None, status[-1]
+    # a stray publisher: no token, or another one; far above the limit, and no fault
+    assert fault_after(100.0, token=0) is None and fault_after(100.0, token=12345) is None
+    assert probe.wait(lambda: plant and plant[-1].commands_foreign >= 2, 2.0), plant[-1:]
+    assert status[-1].torque_enabled and not status[-1].fault
     _, e = enable_after(lambda: accepted(probe, 'supervisor', 'effort_limit', 0.5))
     assert e.enabled and e.effort_limit == 0.5, e
     reason = fault_after(1.0)

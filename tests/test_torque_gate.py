@@ -109,6 +109,34 @@ def test_a_late_command_is_refused_and_counted_without_a_latch():
     assert g.command(0.007, 1.5, T0 + 0.2) is None
 
 
+def test_a_command_without_the_enables_token_neither_acts_nor_disturbs():
+    """A stray publisher (no token, an old arming's token, a bad one) is refused and
+    counted, and the controller's command in force keeps acting: it can neither drive nor
+    stop the arm, and it latches nothing, not even with an effort far over the limit."""
+    g = open_gate(command_token=0xfeed)
+    assert g.command(0.001, 1.0, T0, token=0xfeed) is None and g.effort(0.002) == 1.0
+    for k, token in enumerate((0, 0xbeef, 0xfeed + 1)):
+        t = 0.003 + 1e-3 * k
+        assert g.command(t, 100.0, T0, token=token) == G.FOREIGN_COMMAND
+        assert g.command(t, math.nan, None, token=token) == G.FOREIGN_COMMAND
+        assert g.effort(t) == 1.0
+    assert g.refused[G.FOREIGN_COMMAND] == 6 and not g.fault and g.open_at(0.006)
+    assert g.refused[G.EFFORT_LIMIT] == 0 and g.refused[G.NONFINITE_COMMAND] == 0
+    assert g.report(0.006)['refused_foreign_command'] == '6'
+    # a new arming's token: the old one is foreign from its enable on
+    g.enable(0.007, grant(arm_id=2, command_token=0xcafe))
+    assert g.command(0.008, 2.0, T0, token=0xfeed) == G.FOREIGN_COMMAND
+    assert g.command(0.009, 2.0, T0, token=0xcafe) is None and g.effort(0.009) == 2.0
+
+
+def test_an_enable_without_a_token_checks_none_and_neither_does_a_gate_without_enables():
+    g = open_gate()                               # command_token 0: no check
+    assert g.command(0.001, 1.0, T0, token=12345) is None and g.effort(0.001) == 1.0
+    g = TorqueGate(command_timeout=0.012, require_enable=False)
+    g.sample(0.0, T0, [0.0, 0.0])
+    assert g.command(0.001, 1.0, T0, token=7) is None and g.effort(0.001) == 1.0
+
+
 @pytest.mark.parametrize('ahead', [0.005, 0.04])
 def test_a_command_slightly_ahead_of_the_newest_sample_is_fine(ahead):
     # the controller may answer a sample the plant has published but whose successor the

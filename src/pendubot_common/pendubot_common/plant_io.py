@@ -10,8 +10,9 @@ from __future__ import annotations
 import math
 from typing import Callable, Sequence
 
-from pendubot_model.torque_gate import GATE_FAULTS, STALE_COMMAND, Enable, TorqueGate
-from pendubot_msgs.msg import PlantStatus, TorqueEnable
+from pendubot_model.torque_gate import (FOREIGN_COMMAND, GATE_FAULTS, STALE_COMMAND, Enable,
+                                        TorqueGate)
+from pendubot_msgs.msg import EffortCommand, PlantStatus, TorqueEnable
 
 from . import qos
 from .decimate import StampDecimator
@@ -22,7 +23,14 @@ def enable_from_msg(m: TorqueEnable) -> Enable:
                   effort_limit=float(m.effort_limit), max_command_age=float(m.max_command_age),
                   arm_id=int(m.arm_id), balance=bool(m.balance),
                   q1_setpoint=float(m.q1_setpoint), max_balance_error=float(m.max_balance_error),
-                  reason=m.reason)
+                  reason=m.reason, command_token=int(m.command_token))
+
+
+def command_args(m: EffortCommand) -> tuple:
+    """``TorqueGate.command``'s arguments after the receive time, from a command."""
+    st = m.header.stamp
+    return (float(m.effort), st.sec + 1e-9 * st.nanosec, tuple(m.effort_next), float(m.period),
+            int(m.token))
 
 
 class PlantIO:
@@ -83,8 +91,9 @@ class PlantIO:
         m.samples = self.samples
         m.commands_refused = sum(g.refused[k] for k in GATE_FAULTS)
         m.commands_late = g.refused[STALE_COMMAND]
+        m.commands_foreign = g.refused[FOREIGN_COMMAND]
         self._fault = g.fault
         self.pub.publish(m)
 
 
-__all__ = ['GATE_FAULTS', 'PlantIO', 'enable_from_msg']
+__all__ = ['GATE_FAULTS', 'PlantIO', 'command_args', 'enable_from_msg']

@@ -19,6 +19,8 @@ Topics (docs/interfaces.md; QoS pendubot_common.qos):
       applies it while the supervisor's enable holds
   pub controller/state (pendubot_msgs/ControllerState) COMMAND, at ``state_rate`` (and at
       once when the mode or the setpoint changes)
+  sub supervisor/enable (pendubot_msgs/TorqueEnable) ENABLE: its command_token goes into
+      every effort_command (the plant applies only commands with the token of its enable)
 Services: controller/set_mode (SetMode), controller/set_setpoint (SetSetpoint; implemented
 as an atomic set of the parameters setpoint_q1/setpoint_branch, so they stay in sync).
 Nothing is published before the first joint sample. Executor and shutdown: pendubot_common.run_node
@@ -44,7 +46,7 @@ from sensor_msgs.msg import JointState
 from pendubot_common import qos, run_node
 from pendubot_common.decimate import StampDecimator
 from pendubot_common.params import current_values, declare_all, make_on_set
-from pendubot_msgs.msg import ControllerState, EffortCommand
+from pendubot_msgs.msg import ControllerState, EffortCommand, TorqueEnable
 from pendubot_msgs.srv import SetMode, SetSetpoint
 
 from . import parameters
@@ -81,6 +83,8 @@ class ControllerNode(Node):
         self.pub_cmd = self.create_publisher(EffortCommand, "effort_command", qos.COMMAND)
         self.pub_state = self.create_publisher(ControllerState, "controller/state", qos.COMMAND)
         self.sub = self.create_subscription(JointState, "joint_states", self._on_joints, qos.SENSOR)
+        self._token = 0
+        self.create_subscription(TorqueEnable, "supervisor/enable", self._on_enable, qos.ENABLE)
         self.srv_mode = self.create_service(SetMode, "controller/set_mode", self._srv_mode)
         self.srv_sp = self.create_service(SetSetpoint, "controller/set_setpoint", self._srv_setpoint)
         self.timer = None
@@ -89,6 +93,9 @@ class ControllerNode(Node):
         self.get_logger().info(
             f"plant {self.plant.name}, {self.ctl.config.rate:g} Hz, mode {self.ctl.mode}, "
             f"setpoint {[round(v, 4) for v in x_sp]}, u_eq {u_eq:.4f} {self.plant.input_unit}")
+
+    def _on_enable(self, msg) -> None:
+        self._token = int(msg.command_token)
 
     # -- parameters -----------------------------------------------------------------------
     def _apply(self, changes: Dict[str, Any]) -> None:
@@ -193,6 +200,7 @@ class ControllerNode(Node):
         cmd = EffortCommand()
         cmd.header.stamp = stamp
         cmd.effort = float(effort)
+        cmd.token = self._token
         if plan:
             cmd.effort_next = [float(p.u * self.plant.input_gain) for p in plan]
             cmd.period = self.trigger.Ts

@@ -24,6 +24,7 @@ from pendubot_common import qos, run_node
 from pendubot_common.params import (ParamSpec, ParamTable, current_values, declare_all,
                                      make_on_set)
 import math
+import secrets
 import sys
 import time
 
@@ -103,6 +104,11 @@ PARAMETERS = ParamTable('supervisor', (
 ), check=_lease_covers_ticks)
 
 
+def _new_token() -> int:
+    """A command token for one arming: random, never 0 (0 turns the plant's check off)."""
+    return secrets.randbits(64) or 1
+
+
 def _sec(stamp) -> float:
     return stamp.sec + 1e-9 * stamp.nanosec
 
@@ -129,6 +135,7 @@ class SupervisorNode(Node):
         self.mode = (0, '', math.nan)   # mode_id, mode, stamp it was entered
         self.enables_sent = 0
         self.arm_id = 1 if self.safety.armed else 0
+        self.command_token = _new_token()
         self._enable_key_sent = None    # (enabled, balance, q1_setpoint) of the newest one
         self.x_setpoint = [math.nan] * 4
         self.setpoint_result = ''
@@ -212,6 +219,7 @@ class SupervisorNode(Node):
         m.effort_limit = float(c.effort_limit)
         m.max_command_age = float(self._p('max_command_age'))
         m.arm_id = self.arm_id
+        m.command_token = self.command_token
         m.balance = bounded
         m.q1_setpoint = float(q1_sp) if bounded else math.nan
         m.max_balance_error = float(c.max_balance_error)
@@ -266,6 +274,7 @@ class SupervisorNode(Node):
     def _srv_arm(self, req, resp):
         if req.data:
             self.arm_id += 1  # the plant's gate clears a fault it latched under an earlier one
+            self.command_token = _new_token()
             resp.message = self.safety.arm()
         else:
             resp.message = self.safety.disarm()
@@ -392,6 +401,7 @@ class SupervisorNode(Node):
             'plant_samples': str(p.samples if p else 0),
             'commands_refused': str(p.commands_refused if p else 0),
             'commands_late': str(p.commands_late if p else 0),
+            'commands_foreign': str(p.commands_foreign if p else 0),
             'enables_sent': str(self.enables_sent), 'arm_id': str(self.arm_id),
             'faults_total': str(s.faults_total),
             'setpoint_index': str(self.cycler.index),

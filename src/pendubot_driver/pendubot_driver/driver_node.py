@@ -23,7 +23,7 @@ torque gate: every call on it and on PlantIO (which reads it) holds a lock of it
 from __future__ import annotations
 
 from pendubot_common import qos, run_node
-from pendubot_common.plant_io import PlantIO
+from pendubot_common.plant_io import PlantIO, command_args
 from pendubot_common.description import PARAMETER as DESCRIPTION, publish_robot_description
 from pendubot_common.params import (ParamSpec, ParamTable, current_values, declare_all,
                                      make_on_set)
@@ -340,11 +340,9 @@ class DriverNode(LifecycleNode):
     # ------------------------------------------------------------------ executor side -
     def _on_command(self, msg: EffortCommand):
         self.session.health.c.commands_received += 1
-        st = msg.header.stamp
         now = time.monotonic()
         with self.glock:
-            self.gate.command(now, float(msg.effort), st.sec + 1e-9 * st.nanosec,
-                              tuple(msg.effort_next), float(msg.period))
+            self.gate.command(now, *command_args(msg))
             self.io.after_command(now)
 
     def _on_enable(self, enable):

@@ -32,6 +32,12 @@ a stall) produces for every sample but the newest, and the controller's answer t
 newest is good. A controller that stays late applies zero (every command refused, then the
 command timeout), and in balance the bounds check latches as the arm leaves them.
 
+An enable may carry a ``command_token`` (the supervisor draws one at each arming and the
+controller copies it into its commands). While the gate holds such an enable, a command with
+another token (``foreign_command``: a teleop node, another rig's controller, a bag replayed
+onto the live graph) is refused, counted and otherwise ignored: it neither acts nor zeroes the
+command in force, so a stray publisher can neither drive nor stop the arm.
+
 Times are seconds on the caller's receive clock (the sim's sim time, the driver's monotonic
 clock); stamps are seconds on the plant's sample-stamp clock. Efforts are N*m.
 """
@@ -53,6 +59,7 @@ GATE_FAULTS = (NONFINITE_COMMAND, EFFORT_LIMIT, BAD_COMMAND_STAMP, NONFINITE_JOI
 # refused, not faults
 STALE_COMMAND = 'stale_command'   # answers a sample older than max_command_age
 DISABLED = 'disabled'             # a command while not enabled
+FOREIGN_COMMAND = 'foreign_command'   # a token that is not the enable's
 
 DEFAULT_MAX_COMMAND_AGE = 0.05  # s: the supervisor's stale_timeout, until an enable says
 
@@ -69,6 +76,7 @@ class Enable:
     q1_setpoint: float = math.nan         # rad
     max_balance_error: float = math.inf   # rad
     reason: str = ''
+    command_token: int = 0                # commands must carry it (0: not checked)
 
     def problem(self) -> Optional[str]:
         """Why this enable cannot open the gate (None if it can)."""
@@ -100,7 +108,7 @@ class TorqueGate:
     cmd_time: Optional[float] = None     # receive time of the command in force
     sample_stamp: Optional[float] = None  # the plant's newest sample
     refused: Dict[str, int] = field(default_factory=lambda: {
-        r: 0 for r in GATE_FAULTS + (STALE_COMMAND, DISABLED)})
+        r: 0 for r in GATE_FAULTS + (STALE_COMMAND, DISABLED, FOREIGN_COMMAND)})
     timeouts: int = 0
     lapses: int = 0                      # enables that ran out with no renewal
     _was_applying: bool = False
@@ -139,13 +147,19 @@ class TorqueGate:
         return None
 
     def command(self, t: float, effort: float, stamp: Optional[float],
-                effort_next: Sequence[float] = (), period: float = 0.0) -> Optional[str]:
+                effort_next: Sequence[float] = (), period: float = 0.0,
+                token: int = 0) -> Optional[str]:
         """A command received at t answering the sample stamped ``stamp``: ``effort`` from
         t on, then each of ``effort_next`` ``period`` s after the one before (the inputs the
         controller planned for the rest of the sample period). Returns None if accepted,
-        else the refusal: DISABLED while closed, STALE_COMMAND for a late answer, or the
-        fault it latched; the command in force is zeroed in each case. Every value is
+        else the refusal: FOREIGN_COMMAND for a token that is not the enable's (nothing else
+        changes), DISABLED while closed, STALE_COMMAND for a late answer, or the fault it
+        latched; the command in force is zeroed in the last three. Every value is
         checked."""
+        g = self.grant
+        if self.require_enable and g is not None and g.command_token and token != g.command_token:
+            self.refused[FOREIGN_COMMAND] += 1
+            return FOREIGN_COMMAND
         if not self.open_at(t):
             self.refused[DISABLED] += 1
             self.clear_command()

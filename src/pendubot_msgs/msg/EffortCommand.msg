@@ -6,3 +6,4 @@ float64 effort
 float64[] effort_next       # N*m: the controller's planned inputs for the rest of the sample period
                             # (fill_in), each acting `period` s after the one before it
 float64 period              # s between those inputs (0 when there are none)
+uint64 token                # the command_token of the newest supervisor/enable the sender holds

@@ -9,5 +9,7 @@ string fault                  # the fault latched in the gate ('' none): reason[
 uint32 arm_id                 # arm_id of the enable the fault latched under / the gate holds
 uint64 samples                # joint samples since start
 uint64 commands_refused       # commands refused for a fault since start
+uint64 commands_foreign       # commands refused for a token that is not the enable's since
+                              # start: ignored (the command in force stays), not a fault
 uint64 commands_late          # commands refused as late (answering a sample older than
                               # max_command_age) since start: counted, not a fault

@@ -16,3 +16,7 @@ float64 q1_setpoint         # rad, the balance setpoint's shoulder angle
 float64 max_balance_error   # rad: |wrap(q1 - q1_setpoint)| above this is a fault
 string reason               # why not enabled ('' when enabled)
 uint64 sequence             # counts enables sent
+uint64 command_token        # drawn at random at each arming; the plant applies only
+                            # effort_commands that carry it (0: no check). It keeps stray
+                            # publishers off the command path (a teleop node, another rig's
+                            # controller, a bag replay), not one that reads this topic.

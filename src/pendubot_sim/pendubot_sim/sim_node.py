@@ -19,7 +19,7 @@ being raced through.
 from __future__ import annotations
 
 from pendubot_common import qos, run_node
-from pendubot_common.plant_io import PlantIO
+from pendubot_common.plant_io import PlantIO, command_args
 from pendubot_common.description import PARAMETER as DESCRIPTION, publish_robot_description
 from pendubot_common.params import (ParamSpec, ParamTable, current_values, declare_all,
                                      make_on_set)
@@ -222,9 +222,7 @@ class SimNode(Node):
     # -- inputs -------------------------------------------------------------------------
     def _on_command(self, msg: EffortCommand):
         self.commands_received += 1
-        st = msg.header.stamp
-        self.plant_sim.command(self._sim_now(), float(msg.effort), st.sec + 1e-9 * st.nanosec,
-                               tuple(msg.effort_next), float(msg.period))
+        self.plant_sim.command(self._sim_now(), *command_args(msg))
 
     def _on_enable(self, enable):
         self.plant_sim.enable(self._sim_now(), enable)
