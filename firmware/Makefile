@@ -70,5 +70,8 @@ cycles: $(BUILD)/pendubot.lst
 flash: $(BUILD)/pendubot.hex
 	avrdude -p m2560 -c wiring -P $(PORT) -b 115200 -D -U flash:w:$<:i
 
+# only what this Makefile builds: BUILD may be any folder (tests and CI pass an absolute one)
 clean:
-	rm -rf $(BUILD)
+	rm -f $(addprefix $(BUILD)/,pendubot.elf pendubot.hex pendubot.lst test_protocol test_device)
+	rm -rf $(BUILD)/san
+	-rmdir $(BUILD) 2>/dev/null || true

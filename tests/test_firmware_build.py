@@ -46,3 +46,16 @@ def test_sample_isr_fits_the_period(tmp_path):
 def test_host_tests_under_sanitisers(tmp_path):
     text = make(tmp_path, 'host-test-san')
     assert text.count(' 0 failures') == 2, text
+
+
+def test_clean_removes_only_what_the_build_made(tmp_path):
+    """BUILD may be any folder (an absolute one here, as CI passes): ``make clean`` removes
+    the build's own outputs, never another file in it."""
+    if shutil.which('gcc') is None:
+        pytest.skip('gcc not installed')
+    make(tmp_path, 'host-test')
+    assert (tmp_path / 'test_device').is_file()
+    (tmp_path / 'notes.txt').write_text('mine')
+    make(tmp_path, 'clean')
+    assert [p.name for p in tmp_path.iterdir()] == ['notes.txt']
+    assert (tmp_path / 'notes.txt').read_text() == 'mine'
