@@ -21,6 +21,9 @@
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- the live view's Foxglove WebSocket server (view.py): pip install foxglove-sdk -->
+  <exec_depend>python3-foxglove-sdk-pip</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -320,6 +320,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--realtime', dest='realtime', action='store_true', help=argparse.SUPPRESS)
     p.add_argument('-p', '--param', action='append', default=[], metavar='NODE.NAME=VALUE',
                    help='extra parameter override, e.g. sim.publish_velocity=true (repeatable)')
+    p.add_argument('--view', nargs='?', type=int, const=True, metavar='PORT',
+                   help="also serve the live view for Foxglove on ws://127.0.0.1:PORT "
+                        "(`pendubot view`'s default port without PORT; docs/view.md)")
     add_device_args(p)
     return p
 
@@ -394,6 +397,12 @@ def run(args, log=None) -> dict:
                                driver_params=extra['driver'], controller_params=controller_params,
                                supervisor_params=sup, vdev_link=args.vdev_link,
                                vdev_args=args.vdev_arg)
+        if args.view is not None:
+            from pendubot_bringup.paths import find_executable
+            ns = getattr(args, 'namespace', None)
+            graph.start('view', [str(find_executable('pendubot_bringup', 'view'))]
+                        + ([] if args.view is True else ['--port', str(args.view)])
+                        + (['--namespace', ns] if ns else []))
         log(f'started {", ".join(f"{n} (pid {c.pid})" for n, c in graph.children.items())}')
         # a rig (or the virtual one) starts where the arm hangs; the sim is reset to it
         reset_to = (extra['sim'].get('initial_state', [0.0, 0.0, 0.0, 0.0])

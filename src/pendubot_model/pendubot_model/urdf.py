@@ -7,13 +7,18 @@ zero both links hang straight down (-z); q1 = pi/2 points link 1 along +y, the v
 right. The plane of kinematics.link_ends (x right, y up) is base_link's (y, z). Joints are
 named as in joint_states: ``shoulder`` (q1) and ``elbow`` (q2, relative to link 1), both of
 URDF type ``continuous`` (revolute without stops: the rig's joints turn freely).
+
+``parse_joints`` and ``joint_transforms`` read a URDF back and give each joint's
+parent -> child transform at given joint positions (what robot_state_publisher publishes on
+/tf; the live view sends them to Foxglove).
 """
 from __future__ import annotations
 
 import math
 import textwrap
 import xml.etree.ElementTree as ET
-from typing import List, Tuple
+from dataclasses import dataclass
+from typing import List, Mapping, Optional, Sequence, Tuple
 
 from .kinematics import JOINT_NAMES
 from .params import Physical, Plant
@@ -143,3 +148,107 @@ def urdf(p: Plant) -> str:
                  friction=_num(p.fc[i] * p.input_gain))
     ET.indent(robot)
     return '<?xml version="1.0"?>\n' + ET.tostring(robot, encoding="unicode") + "\n"
+
+
+# -- the frames of a URDF at given joint positions (what robot_state_publisher puts on /tf) --
+Vec3 = Tuple[float, float, float]
+Quat = Tuple[float, float, float, float]  # x, y, z, w
+
+
+@dataclass(frozen=True)
+class Joint:
+    """A URDF joint: its type, parent and child links, origin (xyz, rpy) and axis."""
+    name: str
+    type: str
+    parent: str
+    child: str
+    xyz: Vec3 = (0.0, 0.0, 0.0)
+    rpy: Vec3 = (0.0, 0.0, 0.0)
+    axis: Vec3 = (1.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class FrameTransform:
+    """The pose of frame ``child`` in frame ``parent``: p_parent = rotation * p_child + translation."""
+    parent: str
+    child: str
+    translation: Vec3
+    rotation: Quat
+
+
+def _triple(el: Optional[ET.Element], attr: str, default: Vec3) -> Vec3:
+    if el is None or el.get(attr) is None:
+        return default
+    values = tuple(float(v) for v in el.get(attr).split())
+    if len(values) != 3:
+        raise ValueError(f'URDF: {attr}="{el.get(attr)}" is not three numbers')
+    return values
+
+
+def parse_joints(text: str) -> List[Joint]:
+    """The joints of a URDF document, in document order (ValueError if it is not one)."""
+    try:
+        robot = ET.fromstring(text)
+    except ET.ParseError as exc:
+        raise ValueError(f'URDF does not parse: {exc}') from None
+    if robot.tag != 'robot':
+        raise ValueError(f'URDF: root element <{robot.tag}>, not <robot>')
+    out = []
+    for j in robot.iter('joint'):
+        parent, child = j.find('parent'), j.find('child')
+        if parent is None or child is None:
+            raise ValueError(f'URDF: joint {j.get("name")!r} without parent or child')
+        origin = j.find('origin')
+        out.append(Joint(j.get('name', ''), j.get('type', ''), parent.get('link', ''),
+                         child.get('link', ''), _triple(origin, 'xyz', (0.0, 0.0, 0.0)),
+                         _triple(origin, 'rpy', (0.0, 0.0, 0.0)),
+                         _triple(j.find('axis'), 'xyz', (1.0, 0.0, 0.0))))
+    return out
+
+
+def _qmul(a: Quat, b: Quat) -> Quat:
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return (aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz)
+
+
+def _axis_angle(axis: Vec3, angle: float) -> Quat:
+    n = math.sqrt(sum(c * c for c in axis)) or 1.0
+    s = math.sin(angle / 2.0) / n
+    return (axis[0] * s, axis[1] * s, axis[2] * s, math.cos(angle / 2.0))
+
+
+def _rotate(q: Quat, v: Vec3) -> Vec3:
+    x, y, z, _ = _qmul(_qmul(q, (v[0], v[1], v[2], 0.0)), (-q[0], -q[1], -q[2], q[3]))
+    return (x, y, z)
+
+
+MOVING = ('revolute', 'continuous', 'prismatic')
+
+
+def joint_transforms(joints: Sequence[Joint], positions: Mapping[str, float]) -> List[FrameTransform]:
+    """parent -> child transform of each joint at ``positions`` (joint name -> rad or m), as
+    robot_state_publisher computes them: the joint's origin (translation xyz, then the
+    fixed-axis roll-pitch-yaw rotation Rz(yaw) Ry(pitch) Rx(roll)), followed by a rotation
+    of q about the axis (revolute, continuous) or a translation of q along it (prismatic).
+    Fixed joints are always included; a moving joint without a position is left out."""
+    out = []
+    for j in joints:
+        if j.type in MOVING and j.name not in positions:
+            continue
+        roll, pitch, yaw = j.rpy
+        rot = _qmul(_qmul(_axis_angle((0.0, 0.0, 1.0), yaw), _axis_angle((0.0, 1.0, 0.0), pitch)),
+                    _axis_angle((1.0, 0.0, 0.0), roll))
+        xyz = j.xyz
+        q = float(positions.get(j.name, 0.0))
+        if j.type in ('revolute', 'continuous'):
+            rot = _qmul(rot, _axis_angle(j.axis, q))
+        elif j.type == 'prismatic':
+            n = math.sqrt(sum(c * c for c in j.axis)) or 1.0
+            step = _rotate(rot, tuple(c * q / n for c in j.axis))
+            xyz = tuple(a + b for a, b in zip(xyz, step))
+        out.append(FrameTransform(j.parent, j.child, tuple(xyz), rot))
+    return out

@@ -20,6 +20,7 @@ COMMANDS = {
     'plot': ('pendubot_tools.plot', 'plot a run from a bag'),
     'identify': ('pendubot_tools.identify_cli', 'fit theta1..theta5 (and friction) from a bag'),
     'bench': ('pendubot_tools.bench', 'benchmarks: loop, sim, cpu, quality, robustness, timing'),
+    'view': ('pendubot_bringup.view', 'a live view for Foxglove (WebSocket server): the arm in 3D, plots'),
     'urdf': ('pendubot_tools.urdf_cli', 'a plant\'s URDF, for RViz, robot_state_publisher, Foxglove'),
 }
 
