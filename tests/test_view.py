@@ -5,7 +5,6 @@ ws-protocol's foxglove.websocket.v1, which it refuses) connects to it, sees the
 advertised channels and receives the graph's messages with the content that was published."""
 import json
 import math
-import re
 import struct
 import time
 
@@ -15,11 +14,11 @@ import pytest
 from _graph_common import Graph, GraphProbe, start
 
 from pendubot_bringup.paths import find_executable
+from pendubot_tools.bench.view_client import SUBPROTOCOL, port_in
 from pendubot_model import list_plants, load_plant
 from pendubot_model.kinematics import link_ends
 from pendubot_model.urdf import joint_transforms, parse_joints, urdf
 
-SUBPROTOCOL = 'foxglove.sdk.v1'
 LINKS = {'link1': 'base_link', 'link2': 'link1', 'tip': 'link2'}  # child: parent
 
 
@@ -153,11 +152,12 @@ def test_the_decoder_reads_what_the_sdk_encodes():
 
 # -- the graph test ----------------------------------------------------------------------
 def _port_of(child, timeout=30.0):
+    """The port from the view's start-up line (what `bench cpu --view` reads too)."""
     end = time.time() + timeout
     while time.time() < end and child.poll() is None:
-        m = re.search(r'WebSocket server on ws://[^:]+:(\d+)', child.log_text())
-        if m:
-            return int(m.group(1))
+        port = port_in(child.log_text())
+        if port:
+            return port
         time.sleep(0.1)
     raise AssertionError(f'the view did not start:\n{child.log_text()[-3000:]}')
 

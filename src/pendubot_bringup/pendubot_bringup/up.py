@@ -402,7 +402,7 @@ def run(args, log=None) -> dict:
             ns = getattr(args, 'namespace', None)
             graph.start('view', [str(find_executable('pendubot_bringup', 'view'))]
                         + ([] if args.view is True else ['--port', str(args.view)])
-                        + (['--namespace', ns] if ns else []))
+                        + (['--namespace', ns] if ns else []) + ['--ros-args'])
         log(f'started {", ".join(f"{n} (pid {c.pid})" for n, c in graph.children.items())}')
         # a rig (or the virtual one) starts where the arm hangs; the sim is reset to it
         reset_to = (extra['sim'].get('initial_state', [0.0, 0.0, 0.0, 0.0])

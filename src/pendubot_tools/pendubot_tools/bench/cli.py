@@ -166,7 +166,7 @@ def cmd_timing(a) -> int:
 def cmd_cpu(a) -> int:
     from . import cpu
 
-    res = cpu.run(a.plant or list(cpu.RIGS), a.skip, a.window, a.attempts)
+    res = cpu.run(a.plant or list(cpu.RIGS), a.skip, a.window, a.attempts, a.view)
     _emit("cpu", cpu.table(res), res, a.json)
     return 0 if not any(r.get("error") for r in res["rigs"]) else 1
 
@@ -238,6 +238,8 @@ def main(argv=None) -> int:
     p.add_argument("--window", type=float, default=8.0, help="measurement window, s")
     p.add_argument("--attempts", type=int, default=1,
                    help="graph runs per rig until one is in balance through its window")
+    p.add_argument("--view", action="store_true",
+                   help="with `up --view` and a Foxglove client subscribed to all of it")
     p = add("all", cmd_all, "sim, loop, cpu, quality, robustness with defaults")
     p.add_argument("--plot-dir", default="runs/bench")
     a = ap.parse_args(argv)

@@ -8,7 +8,9 @@ each in an isolated ROS domain of its own:
          read utime + stime (/proc/<pid>/stat) of every process in its tree - the launcher
          (which is also the monitor node) and all its descendants - over ``window`` s.
          Processes are named by their ROS node (``__node:=``) or executable when they take
-         ``--ros-args``, else by their command line.
+         ``--ros-args``, else by their command line. With ``--view`` the graph includes the
+         live view (``up --view``) and a Foxglove client in this process subscribes to all
+         of it: the view's row is what watching the rig costs (the ratio then includes it).
   pair   ``ros_probe stimulus`` (a timer node publishing JointState at the rig's rate) and
          ``ros_probe echo --mode event`` (an EventsExecutor node answering each sample with one
          EffortCommand, which the stimulus receives); CPU of both over a window as long.
@@ -36,7 +38,7 @@ from . import procs
 
 RIGS = ("block1996_energy", "kourtikakis2014")
 LAUNCHER = "launcher/monitor"
-NODE_ORDER = ("sim", "controller", "supervisor", LAUNCHER)
+NODE_ORDER = ("sim", "controller", "supervisor", LAUNCHER, "view")
 TRIAL_STARTED = "[up] trial started"
 TAIL_S = 2.0          # s of `pendubot up` run after the window (its end is not measured)
 STARTUP_S = 120.0     # s to wait for the trial to start (discovery on a loaded machine)
@@ -113,6 +115,9 @@ def table(res: Dict) -> str:
             extra = f"; swing-up {g['swingup_s']:.2f} s" if g.get("swingup_s") is not None else ""
             lines.append(f"    graph: {nodes}; others {pct(g.get('others_pct')).strip()}, "
                          f"load {g.get('loadavg', [math.nan])[0]:.2f}{extra}")
+        if g.get("view_rates"):
+            lines.append("    view client (messages/s): " + ", ".join(
+                f"{t} {r:.1f}" for t, r in g["view_rates"].items()))
         for i, why in enumerate(g.get("failed_attempts") or [], 1):
             lines.append(f"    graph attempt {i} failed (run again): {why[:140]}")
         if p.get("total_pct") is not None:
@@ -185,15 +190,18 @@ def _summary(log_text: str) -> Optional[Dict]:
     return None
 
 
-def run_graph(plant: str, skip: float, window: float, log: str) -> Dict:
+def run_graph(plant: str, skip: float, window: float, log: str, view: bool = False) -> Dict:
     """``pendubot up`` for ``skip + window + TAIL_S`` s of trial; the tree's CPU over the
     window from ``skip`` s after the trial start; {"error": ...} when it failed or the window
-    was not in balance (with whatever was measured)."""
+    was not in balance (with whatever was measured). ``view``: with ``--view`` and a client
+    subscribed to every channel of it through the window (``view_rates``: messages/s)."""
     env = procs.isolated_env()
     cmd = pendubot_command() + ["up", "--plant", plant, "--headless",
                                 "--duration", f"{skip + window + TAIL_S:g}"]
+    cmd += ["--view", "0"] if view else []
     p = procs.start(cmd, env, log)
     out: Dict = {"command": " ".join(cmd[-7:]), "log": log}
+    client = None
     try:
         deadline = time.monotonic() + STARTUP_S
         while TRIAL_STARTED not in _read(log) and p.poll() is None and time.monotonic() < deadline:
@@ -203,11 +211,20 @@ def run_graph(plant: str, skip: float, window: float, log: str) -> Dict:
                 f"no trial start within {STARTUP_S:g} s"
             out["error"] = f"pendubot up {why}: {_read(log)[-300:].strip()}"
             return out
+        if view:
+            from .view_client import ViewClient, port_in
+            client = ViewClient(port_in(_read(log)) or 0)
+            client.start()
         time.sleep(skip)
         if p.poll() is not None:
             out["error"] = f"pendubot up exited with {p.returncode} during the skip"
             return out
+        if client is not None:
+            client.reset()
         m = measure_tree(p.pid, window)
+        if client is not None:
+            out["view_rates"] = client.rates()
+            out["view_error"] = client.error
         per_node: Dict[str, float] = {}
         for row in m["processes"]:
             per_node[row["name"]] = per_node.get(row["name"], 0.0) + row["cpu_pct"]
@@ -217,6 +234,8 @@ def run_graph(plant: str, skip: float, window: float, log: str) -> Dict:
         except subprocess.TimeoutExpired:
             procs.stop(p)
     finally:
+        if client is not None:
+            client.stop()
         procs.stop(p)
     s = _summary(_read(log))
     out["summary"] = s
@@ -233,6 +252,8 @@ def run_graph(plant: str, skip: float, window: float, log: str) -> Dict:
         problems.append(f"not in balance through the window (swing-up {s.get('swingup_s')} s, "
                         f"skip {skip:g} s, balanced at the end: {s.get('balanced')}, "
                         f"stop: {s.get('stop')}, faults {s.get('faults')})")
+    if view and (out.get("view_error") or not out.get("view_rates")):
+        problems.append(f"the view's client received nothing ({out.get('view_error')})")
     if problems:
         out["error"] = "; ".join(problems)
     return out
@@ -260,7 +281,8 @@ def run_pair(rate: float, window: float, log: str) -> Dict:
             "others_pct": _others_pct(0.0, res["machine_busy_s"], own, res["window_s"])}
 
 
-def bench_rig(plant: str, skip: float, window: float, log_dir: str, attempts: int = 1) -> Dict:
+def bench_rig(plant: str, skip: float, window: float, log_dir: str, attempts: int = 1,
+              view: bool = False) -> Dict:
     """Graph, then pair, of one rig. With ``attempts`` > 1 a graph run that failed or was not
     in balance is run again (its errors kept in ``failed_attempts``), up to that many runs."""
     from pendubot_model import load_plant
@@ -273,7 +295,7 @@ def bench_rig(plant: str, skip: float, window: float, log_dir: str, attempts: in
         return out
     failed = []
     for i in range(max(1, attempts)):
-        g = run_graph(plant, skip, window, os.path.join(log_dir, f"up_{plant}_{i + 1}.log"))
+        g = run_graph(plant, skip, window, os.path.join(log_dir, f"up_{plant}_{i + 1}.log"), view)
         if "error" not in g or i + 1 == max(1, attempts):
             break
         failed.append(g["error"])
@@ -288,8 +310,9 @@ def bench_rig(plant: str, skip: float, window: float, log_dir: str, attempts: in
     return out
 
 
-def run(plants: List[str], skip: float = 5.0, window: float = 8.0, attempts: int = 1) -> Dict:
+def run(plants: List[str], skip: float = 5.0, window: float = 8.0, attempts: int = 1,
+        view: bool = False) -> Dict:
     log_dir = tempfile.mkdtemp(prefix="pendubot_bench_cpu_")
     return {"skip_s": skip, "window_s": window, "log_dir": log_dir, "nproc": os.cpu_count(),
-            "attempts": attempts,
-            "rigs": [bench_rig(p, skip, window, log_dir, attempts) for p in plants]}
+            "attempts": attempts, "view": view,
+            "rigs": [bench_rig(p, skip, window, log_dir, attempts, view) for p in plants]}
