@@ -270,3 +270,24 @@ def test_a_foxglove_client_sees_the_arm(ros_env, tmp_path, request):
     assert deserialize_message(got['/robot_description'][0][1], String).data == urdf(p)
     cs = deserialize_message(got['/controller/state'][-1][1], ControllerState)
     assert cs.mode == 'swingup' and list(cs.x_setpoint) == [math.pi, 0.0, 0.0, 0.0]
+
+
+def test_a_namespaced_rig_is_served_under_its_names(ros_env):
+    """``--namespace rig2``: the view reads /rig2/... and serves the channels by those names."""
+    import rclpy
+    from pendubot_bringup.view import View
+
+    rclpy.init()
+    try:
+        view = View(port=0, namespace='rig2')
+        try:
+            assert sorted(c.topic() for c in view.channels.values()) == [
+                '/rig2/controller/state', '/rig2/joint_states', '/rig2/robot_description',
+                '/rig2/supervisor/status']
+            assert view.tf.topic() == '/rig2/tf'
+            assert view.server.port > 0
+        finally:
+            view.on_exit()
+            view.destroy_node()
+    finally:
+        rclpy.try_shutdown()

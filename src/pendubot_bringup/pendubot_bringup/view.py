@@ -81,8 +81,14 @@ class View(Node):
         self._joints = None
         self._description = None     # the newest robot_description (CDR), for late clients
         self._resend = False
-        self.server = foxglove.start_server(name='pendubot', host=host, port=port,
-                                            server_listener=self)
+        try:
+            self.server = foxglove.start_server(name='pendubot', host=host, port=port,
+                                                server_listener=self)
+        except RuntimeError as exc:  # FoxgloveError: e.g. the port is taken
+            raise ValueError(f'no Foxglove server on {host}:{port}: {exc}') from None
+        warning = exposure_warning(host, self.server.port)
+        if warning:
+            self.get_logger().warn(warning)
         self.channels = {}
         for rel, type_name, latched in TOPICS:
             sub = self.create_subscription(
@@ -171,9 +177,6 @@ def main(argv: Optional[List[str]] = None) -> int:
         i = argv.index('--ros-args')
         argv, ros_args = argv[:i], argv[i:]
     args = build_parser().parse_args(argv)
-    warning = exposure_warning(args.host, args.port)
-    if warning:
-        print(f'view: {warning}', file=sys.stderr, flush=True)
     return run_node(lambda: View(args.host, args.port, args.namespace, args.tf_rate),
                     args=['view'] + ros_args, name='view')
 
