@@ -291,3 +291,12 @@ def test_a_namespaced_rig_is_served_under_its_names(ros_env):
             view.destroy_node()
     finally:
         rclpy.try_shutdown()
+
+
+@pytest.mark.parametrize('argv', [['--port', '70000'], ['--port', '-1'], ['--tf-rate', '-5'],
+                                  ['--tf-rate', 'nan']])
+def test_bad_options_are_refused(argv, capsys):
+    from pendubot_bringup.view import main
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2 and argv[0] in capsys.readouterr().err

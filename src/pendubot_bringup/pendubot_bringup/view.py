@@ -6,8 +6,8 @@ A thin rclpy node in front of a Foxglove WebSocket server (foxglove-sdk; the pro
 foxglove_bridge speaks; WebSocket subprotocol ``foxglove.sdk.v1``). It forwards the rig's topics
 as they are on the wire (CDR, with rosbag2's ros2msg schema text, as foxglove_bridge does,
 so Foxglove decodes them as on a ROS graph): ``joint_states``, ``controller/state``,
-``supervisor/status`` and ``robot_description`` (the URDF, std_msgs/String: the 3D panel
-loads it by itself). From ``joint_states`` and that URDF it adds ``tf``
+``supervisor/status`` and ``robot_description`` (the URDF, std_msgs/String, which
+Foxglove's 3D panel takes as a robot model). From ``joint_states`` and that URDF it adds ``tf``
 (foxglove.FrameTransforms, base_link -> link1 -> link2 -> tip, what robot_state_publisher
 would put on /tf), at most ``--tf-rate`` a second. Nothing is sent back to the graph: the
 server advertises no client publishing, services or parameters.
@@ -33,7 +33,7 @@ from std_msgs.msg import String
 
 from pendubot_bag.recorder import header_stamp_ns
 from pendubot_bag.schema import message_class, schema_text
-from pendubot_common import qos
+from pendubot_common import qos, run_node
 from pendubot_common.decimate import StampDecimator
 from pendubot_model.urdf import joint_transforms, parse_joints
 
@@ -169,14 +169,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    from pendubot_common import run_node
-
     argv = list(sys.argv[1:] if argv is None else argv)
     ros_args = []
     if '--ros-args' in argv:
         i = argv.index('--ros-args')
         argv, ros_args = argv[:i], argv[i:]
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not 0 <= args.port <= 65535:
+        parser.error(f'--port {args.port}: a TCP port is 0..65535')
+    if not args.tf_rate >= 0:
+        parser.error(f'--tf-rate {args.tf_rate:g}: Hz >= 0')
     return run_node(lambda: View(args.host, args.port, args.namespace, args.tf_rate),
                     args=['view'] + ros_args, name='view')
 
