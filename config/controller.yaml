@@ -1,4 +1,4 @@
-controller:
+/**/controller:
   ros__parameters:
     plant: 'block1996_energy'
     rate: 500.0

@@ -1,7 +1,7 @@
 # Lifecycle driver node `driver` (pendubot_driver/driver_node.py, docs/driver.md); every default.
 # Generated: .venv/bin/python -m pendubot_common.params yaml pendubot_driver.driver_node:PARAMETERS
 # port, plant and sample_rate are normally given on the command line (pendubot up --device).
-driver:
+/**/driver:
   ros__parameters:
     port: '/dev/ttyACM0'
     baud: 1000000
@@ -9,6 +9,7 @@ driver:
     watchdog_timeout: 0.05
     counts_per_rev: [8192, 4096]
     joint_sign: [1, 1]
+    zero_pose: [0.0, 0.0]
     kt: 0.141
     ka: 1.25
     v_limit: 10.0

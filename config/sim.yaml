@@ -1,5 +1,5 @@
 # Simulator node `sim` (pendubot_sim/sim_node.py, docs/sim.md).
-sim:
+/**/sim:
   ros__parameters:
     plant: block1996_energy       # config/plants/<name>.yaml; read-only
     step_rate: 0.0                # Hz, RK4 step; 0 = smallest multiple of publish_rate >= 1 kHz

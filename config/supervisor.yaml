@@ -1,5 +1,5 @@
 # Supervisor node `supervisor` (pendubot_control/supervisor_node.py, docs/supervisor.md).
-supervisor:
+/**/supervisor:
   ros__parameters:
     plant: block1996_energy       # only for the default effort_limit
     effort_limit: 0.0             # N*m; 0 = plant u_max*input_gain*(1 + effort_margin)

@@ -27,6 +27,17 @@ def test_encoder_zero_and_scaling():
         L.EncoderZero([4096, 4096], [1, 2])
 
 
+def test_a_rigs_zero_pose_is_the_angle_it_zeroes_at():
+    # a rig whose elbow hangs 12 mrad off the vertical: the zeroing pose reads as that
+    z = L.EncoderZero([8192, 4096], [1, -1], pose=(0.0, 0.012))
+    z.set(7, 9)
+    assert z.angles(7, 9) == (0.0, 0.012)
+    q1, q2 = z.angles(7 + 2048, 9 - 1024)
+    assert q1 == pytest.approx(math.pi / 2) and q2 == pytest.approx(0.012 + math.pi / 2)
+    with pytest.raises(ValueError, match='zero_pose'):
+        L.EncoderZero([8192, 4096], [1, 1], pose=(0.0, math.nan))
+
+
 def test_effort_scaling_and_clamp():
     kt, ka = 0.141, 1.25
     assert L.effort_to_mv(0.17625, kt, ka) == 1000

@@ -30,6 +30,17 @@ def test_handshake_configures_the_device_and_zeroes_at_the_first_sample():
     assert s.health.c.samples == len(rig.owner.samples) == s.health.c.published
 
 
+def test_a_rigs_zero_pose_offsets_every_sample():
+    # the rig's zero_pose parameter: the pose it zeroes in reads as these angles
+    rig = Rig(x0=(0.0, 0.0, 0.0, 0.0), zero_pose=(0.0, 0.012))
+    rig.configure()
+    rig.run(0.1)
+    assert rig.owner.samples
+    assert all(js.position[0] == pytest.approx(0.0, abs=0.01)
+               and js.position[1] == pytest.approx(0.012, abs=0.01) for js in rig.owner.samples)
+    assert rig.owner.samples[0].position[1] == pytest.approx(0.012, abs=1e-9)
+
+
 def test_handshake_failures_are_link_errors():
     rig = Rig()
     rig.world.plugged = False

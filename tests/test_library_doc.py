@@ -12,6 +12,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from pendubot_model.paramspec import node_section
+
 ROOT = Path(__file__).resolve().parents[1]
 BALANCED = "balanced: True"
 
@@ -72,7 +74,7 @@ def test_example_in_a_fresh_venv_without_ros(tmp_path):
     assert no_ros == "True"
     assert Path(cfg) == _shipped_data(env_dir), "plant files not found in the installed package"
     overlay = yaml.safe_load((ROOT / "config" / "controller" / "block1996_energy.yaml").read_text())
-    assert float(margin) == overlay["controller"]["ros__parameters"]["energy_margin"], \
+    assert float(margin) == node_section(overlay, "controller")["energy_margin"], \
         "the rig's controller overlay was not found"
     assert BALANCED in _run_example(py, tmp_path)
 

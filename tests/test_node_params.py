@@ -19,6 +19,7 @@ import pytest
 import yaml
 
 from _driver_common import Proc, exe, start_virtual
+from pendubot_model.paramspec import node_section
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLES = {
@@ -86,7 +87,7 @@ def test_docs_table_matches_spec(node):
 def test_config_yaml_matches_defaults(node):
     table = _table(node)
     path = ROOT / 'config' / f'{node}.yaml'
-    params = yaml.safe_load(path.read_text())[node]['ros__parameters']
+    params = node_section(yaml.safe_load(path.read_text()), node)
     for name, value in params.items():
         if name == 'thread_priority':  # every node process has it (pendubot_common.realtime)
             assert type(value) is int and 0 <= value <= 99, f'{path}: {name}: {value!r}'

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from pendubot_common.realtime import set_fifo
+from pendubot_model.paramspec import node_section
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -92,7 +93,7 @@ def test_node_configs_carry_the_priorities():
 
     for node, prio in PRIORITIES.items():
         data = yaml.safe_load((ROOT / "config" / f"{node}.yaml").read_text())
-        assert data[node]["ros__parameters"][PARAM] == prio, node
+        assert node_section(data, node)[PARAM] == prio, node
     assert PRIORITIES["sim"] > PRIORITIES["supervisor"] > PRIORITIES["controller"]
 
 

@@ -5,7 +5,7 @@
 # energy_pump 400 (default 200): re-pumps faster after a missed pass.
 # energy_kp 80 (default 60): link 1 held stiffer, so the first swing lands in the catch region
 # (docs/benchmarks.md, `bench timing`).
-controller:
+/**/controller:
   ros__parameters:
     energy_margin: 0.003
     energy_pump: 400.0

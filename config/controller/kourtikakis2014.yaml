@@ -6,7 +6,7 @@
 # energy_margin 0.03 (default 0.01): after a missed first pass link 2 comes over the top again
 # within about a second; 1 % recovers less often, 4 % misses the start from rest at 500 and
 # 1250 Hz (`pendubot bench timing`).
-controller:
+/**/controller:
   ros__parameters:
     energy_kp: 15.0
     energy_kd: 10.0

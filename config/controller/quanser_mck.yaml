@@ -5,7 +5,7 @@
 # the pure loop and in the graph (`pendubot bench timing`, docs/controller.md).
 # energy_stall_boost 0.3 (default 1.0): the actuator is 39x the gravity torque, and the default
 # boost drives a stalled mismatched swing-up (theta2 +25 %) into a saturated whirl.
-controller:
+/**/controller:
   ros__parameters:
     energy_kp: 60.0
     energy_kd: 6.0

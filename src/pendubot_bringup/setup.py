@@ -24,5 +24,7 @@ setup(
         'Pendubot bring-up: launch descriptions, configuration, and the graph launcher (pendubot '
         'up) that starts the nodes as separate processes.'),
     license='Apache-2.0',
-    entry_points={'console_scripts': []},
+    entry_points={'console_scripts': [
+        'start_trial = pendubot_bringup.start_trial:main',
+    ]},
 )

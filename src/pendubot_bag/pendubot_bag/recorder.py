@@ -9,6 +9,9 @@
 * log_time = receive time (ns, system clock); publish_time = the message's
   ``header.stamp`` when the type starts with a std_msgs/Header, else receive time;
 * the executor thread only enqueues; a writer thread does all disk I/O;
+* ``--namespace NS`` records one rig of several in a domain: relative topic names resolve
+  under /NS, ``--all`` takes only the topics under /NS (not another rig's, nor the global
+  /diagnostics), and the recorder's node is /NS/bag_recorder;
 * SIGINT / SIGTERM (or --duration) stop the recording and finalise the bag;
   received / written / dropped counts are reported at exit.
 """
@@ -62,13 +65,14 @@ class BagRecorder:
     def __init__(self, output, topics=None, all_topics=False, compression=None,
                  chunk_size=256 * 1024, max_chunk_age=1.0, discovery_period=0.5,
                  queue_size=200_000, depth=1000, exclude=(), node_name='bag_recorder',
-                 use_events_executor=True, log=None):
+                 use_events_executor=True, log=None, namespace=''):
         if not topics and not all_topics:
             raise ValueError('give topics or all_topics=True')
         self.output = output
-        self.wanted = list(topics or [])
+        self.namespace = '/' + namespace.strip('/') if namespace.strip('/') else ''
+        self.wanted = [t if t.startswith('/') else f'{self.namespace}/{t}' for t in topics or []]
         self.all_topics = all_topics
-        self.exclude = set(exclude)
+        self.exclude = {t if t.startswith('/') else f'{self.namespace}/{t}' for t in exclude}
         self.depth = depth
         self.discovery_period = discovery_period
         self.log = log or (lambda text: print(f'[bag_recorder] {text}', file=sys.stderr,
@@ -121,6 +125,8 @@ class BagRecorder:
             if name in self._subs or name in self.exclude:
                 continue
             if not self.all_topics and name not in self.wanted:
+                continue
+            if self.all_topics and not name.startswith(self.namespace + '/'):
                 continue
             if not types:
                 continue
@@ -190,8 +196,8 @@ class BagRecorder:
             signal.signal(signal.SIGINT, self.stop)
             signal.signal(signal.SIGTERM, self.stop)
         self._skipped = set()
-        self.node = rclpy.create_node(self._node_name, enable_rosout=False,
-                                      start_parameter_services=False)
+        self.node = rclpy.create_node(self._node_name, namespace=self.namespace or None,
+                                      enable_rosout=False, start_parameter_services=False)
         executor = None
         if self._use_events_executor:
             try:
@@ -247,7 +253,10 @@ class BagRecorder:
 
 def add_arguments(parser):
     parser.add_argument('topics', nargs='*', help='topics to record')
-    parser.add_argument('-a', '--all', action='store_true', help='record all topics')
+    parser.add_argument('-a', '--all', action='store_true',
+                        help='record all topics (with --namespace: all under it)')
+    parser.add_argument('-n', '--namespace', default='', metavar='NS',
+                        help="one rig's topics: relative names under /NS, --all only /NS/...")
     parser.add_argument('-o', '--output', help='bag folder (default rosbag2_<date>)')
     parser.add_argument('--duration', type=float, default=None, help='stop after S seconds')
     parser.add_argument('--compression', choices=available_compressions(),
@@ -268,7 +277,8 @@ def run_from_args(args):
     rec = BagRecorder(output, topics=args.topics, all_topics=args.all,
                       compression=args.compression, chunk_size=args.chunk_size,
                       max_chunk_age=args.max_chunk_age, exclude=args.exclude,
-                      use_events_executor=args.executor == 'events')
+                      use_events_executor=args.executor == 'events',
+                      namespace=args.namespace)
     def emit(report):
         text = json.dumps(report)
         print(f'[bag_recorder] received {report["received"]}, written {report["written"]}, '

@@ -232,24 +232,35 @@ class Graph:
         return False
 
 
-# -- the standard simulated graph ------------------------------------------------------
+# -- a graph description ---------------------------------------------------------------
+def start_spec(graph: Graph, spec, timeout: float = 10.0) -> Graph:
+    """Start the processes of a ``graph_spec.GraphSpec`` in its order, waiting for each
+    one's ``ready_path`` (up to ``timeout`` s; RuntimeError with its log if it does not
+    appear or the process exits)."""
+    for p in spec.processes:
+        child = graph.start(p.name, p.argv())
+        if p.ready_path is None:
+            continue
+        deadline = time.time() + timeout
+        while not os.path.exists(p.ready_path):
+            if child.poll() is not None or time.time() > deadline:
+                raise RuntimeError(f'{p.name} did not create {p.ready_path} '
+                                   f'(exit code {child.poll()}); {child.log_text()[-500:]}')
+            time.sleep(0.02)
+    return graph
+
+
 def start_sim_graph(graph: Graph, plant: str, target: str = 'top',
                     setpoints: Sequence[float] = (), sim_params: Optional[Mapping] = None,
                     controller_params: Optional[Mapping] = None,
                     supervisor_params: Optional[Mapping] = None,
-                    nodes: Sequence[str] = ('sim', 'supervisor', 'controller')) -> Graph:
-    """Start sim, supervisor and controller with config/<node>.yaml and the overrides
-    ``pendubot up`` uses (plant everywhere, target for the controller, setpoints for the
-    supervisor)."""
-    specs = {
-        'sim': ('pendubot_sim', 'sim', {'plant': plant, **(sim_params or {})}),
-        'supervisor': ('pendubot_control', 'supervisor', {
-            'plant': plant, **({'setpoints': [float(s) for s in setpoints]} if setpoints else {}),
-            **(supervisor_params or {})}),
-        'controller': ('pendubot_control', 'controller', {
-            'plant': plant, 'target': target, **(controller_params or {})}),
-    }
-    for name in nodes:
-        pkg, exe, params = specs[name]
-        graph.start_node(name, pkg, exe, params_file=config_files(name, plant), params=params)
-    return graph
+                    nodes: Sequence[str] = ('sim', 'supervisor', 'controller'),
+                    namespace: str = '') -> Graph:
+    """Start sim, supervisor and controller as ``pendubot up`` does
+    (``graph_spec.rig_graph``: config/<node>.yaml and the plant's overlay, plant everywhere,
+    target for the controller, which starts idle, setpoints for the supervisor)."""
+    from pendubot_bringup.graph_spec import rig_graph
+    spec = rig_graph(plant, target, 'sim', namespace, setpoints, nodes=nodes, params={
+        'sim': sim_params or {}, 'controller': controller_params or {},
+        'supervisor': supervisor_params or {}})
+    return start_spec(graph, spec)

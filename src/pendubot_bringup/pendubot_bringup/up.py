@@ -1,11 +1,13 @@
 """``pendubot up``: start the node graph as separate processes, watch it, summarise the run.
 
     pendubot up [--plant NAME] [--target top|mid] [--duration S] [--headless]
-                [--setpoints q1,q1,...] [--record DIR] [--domain-id N]
+                [--setpoints q1,q1,...] [--record DIR] [--domain-id N] [--namespace NS]
 
-Starts ``sim``, ``supervisor`` and ``controller`` (the same executables and ``--ros-args``
-``ros2 run`` would use; parameters from config/<node>.yaml plus ``-p plant:=NAME`` etc.),
-optionally the bag recorder, and watches ``supervisor/status`` (the rig's summary: 20 a
+Starts the graph that ``graph_spec.rig_graph`` describes (as the launch files do): ``sim``
+(or the driver), ``supervisor`` and ``controller`` (the same executables and ``--ros-args``
+``ros2 run`` would use; parameters from config/<node>.yaml plus ``-p plant:=NAME`` etc.;
+with ``--namespace`` all under /NS), optionally the bag recorder, runs the start-up
+sequence (``Monitor.start_trial``: reset, arm, swing-up) and watches ``supervisor/status`` (the rig's summary: 20 a
 second, not every joint sample) from a node of its own. At the end (duration, Ctrl-C, or a
 dead child) it stops the children (SIGINT, then SIGTERM/SIGKILL after a grace period) and
 prints a one-line JSON summary as its LAST line of stdout. Children's output goes to stderr (or DIR/logs with --record).
@@ -23,8 +25,9 @@ from typing import List, Optional
 
 from pendubot_common import make_executor, spin_for
 from pendubot_control.modes import MODE_IDS
-from pendubot_bringup.hardware import add_device_args, cleanup_link, start_device_graph
-from pendubot_bringup.graph import Graph, ros_env, start_sim_graph
+from pendubot_bringup.hardware import add_device_args, cleanup_link
+from pendubot_bringup.graph import Graph, ros_env, start_spec
+from pendubot_bringup.graph_spec import bag_path, namespace_of, rig_graph
 
 MODE_BALANCE = MODE_IDS['balance']
 BALANCED_TOL = 0.2   # rad, "within 0.2 rad of the setpoint"
@@ -126,9 +129,12 @@ class RunStats:
 
 class Monitor:
     """An rclpy node in this process feeding a RunStats from the summaries (and optionally
-    keeping the supervisor status and, from joint_states, every effort sample, for tests)."""
+    keeping the supervisor status and, from joint_states, every effort sample, for tests).
+    In a rig's ``namespace`` its topic and service names resolve under it, as the rig's
+    nodes' do."""
 
-    def __init__(self, name: str = 'pendubot_up', keep_efforts: bool = False, init: bool = True):
+    def __init__(self, name: str = 'pendubot_up', keep_efforts: bool = False, init: bool = True,
+                 namespace: str = ''):
         import rclpy
         from rclpy.node import Node
         from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -139,7 +145,8 @@ class Monitor:
         if init:
             rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
         self._owns = init
-        self.node = Node(f'{name}_{os.getpid()}', start_parameter_services=False)
+        self.node = Node(f'{name}_{os.getpid()}', namespace=namespace_of(namespace) or '/',
+                         start_parameter_services=False)
         self.stats = RunStats()
         self.status = None
         self.statuses_seen = 0
@@ -261,6 +268,12 @@ class Monitor:
         if not answer.success:
             raise RuntimeError(f'controller/set_mode {start_mode} refused: {answer.message}')
 
+    def start(self, startup, timeout: float, dead=lambda: False, log=lambda msg: None) -> None:
+        """``start_trial`` with a ``graph_spec.Startup``'s steps."""
+        self.start_trial(timeout, startup.start_mode, subscribers=startup.subscribers,
+                         dead=dead, log=log,
+                         reset_to=None if startup.reset_to is None else list(startup.reset_to))
+
     def restart_stats(self):
         self.stats = RunStats()
 
@@ -313,11 +326,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--setpoint-step', type=float, default=0.0, help='rad per step toward a setpoint; 0 = jump')
     p.add_argument('--record', metavar='DIR', help='record all topics to DIR/bag; logs in DIR/logs')
     p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID for the graph (and this monitor)')
+    p.add_argument('--namespace', '-n', default='', metavar='NS',
+                   help="the rig's namespace: every topic, service and parameter of its nodes "
+                        'under /NS (several rigs in one ROS domain); /diagnostics, /clock, '
+                        '/rosout stay global')
     p.add_argument('--startup-timeout', type=float, default=30.0, help='s to wait for the first joint sample')
     p.add_argument('--no-realtime', dest='realtime', action='store_false',
                    help='normal scheduling for every node (default: SCHED_FIFO, the '
                         'thread_priority of config/<node>.yaml, where the OS permits it)')
     p.add_argument('--realtime', dest='realtime', action='store_true', help=argparse.SUPPRESS)
+    p.add_argument('--params-file', action='append', default=[], metavar='FILE',
+                   help="a rig's own params file, given to every node after config/ "
+                        '(repeatable; docs/lab.md)')
     p.add_argument('-p', '--param', action='append', default=[], metavar='NODE.NAME=VALUE',
                    help='extra parameter override, e.g. sim.publish_velocity=true (repeatable)')
     add_device_args(p)
@@ -346,6 +366,10 @@ def run(args, log=None) -> dict:
     env = ros_env(localhost=os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST') == 'LOCALHOST')
     log_dir = os.path.join(args.record, 'logs') if args.record else None
     extra = _extra_params(args.param)
+    try:
+        namespace = namespace_of(getattr(args, 'namespace', ''))
+    except ValueError as exc:
+        raise SystemExit(f'pendubot up: {exc}') from None
     from pendubot_common.realtime import HOW_TO_GRANT, PARAM, PRIORITIES, permitted
     why = permitted(max(PRIORITIES.values())) if getattr(args, 'realtime', True) else 'off'
     if why is not None:
@@ -354,10 +378,6 @@ def run(args, log=None) -> dict:
                 f'machine can delay the loop ({HOW_TO_GRANT})')
         for node in PRIORITIES:
             extra[node].setdefault(PARAM, 0)
-    sup = dict(extra['supervisor'])
-    if args.setpoints:
-        sup.setdefault('cycle_period', float(args.cycle_period))
-        sup.setdefault('setpoint_step', float(args.setpoint_step))
     graph = Graph(env=env, log_dir=log_dir)
     bag = None
     stop_reason = 'duration'
@@ -366,41 +386,31 @@ def run(args, log=None) -> dict:
         raise KeyboardInterrupt
 
     old_term = signal.signal(signal.SIGTERM, on_term)
-    mon = Monitor()
+    mon = Monitor(namespace=namespace)
     dead = []
     try:
         if args.record:
             try:
-                from pendubot_bringup.graph import node_command  # noqa: F401
                 from pendubot_bringup.paths import find_executable
-                exe = find_executable('pendubot_bag', 'bag_recorder')
-                bag = os.path.join(args.record, 'bag')
+                find_executable('pendubot_bag', 'bag_recorder')
+                bag = bag_path(args.record)
                 os.makedirs(args.record, exist_ok=True)
-                graph.start('bag_recorder', [str(exe), '-a', '-o', bag])
             except FileNotFoundError as exc:
                 log(f'not recording: {exc}')
                 bag = None
         # The controller starts idle; the trial begins once every process has discovered
         # every other (so nothing of the run is lost to discovery): the sim is reset to
-        # hanging down, then the controller is switched to swing-up.
-        start_mode = extra['controller'].pop('start_mode', 'swingup')
-        controller_params = {**extra['controller'], 'start_mode': 'idle'}
-        if args.device == 'sim':
-            start_sim_graph(graph, args.plant, args.target, args.setpoints,
-                            sim_params=extra['sim'], controller_params=controller_params,
-                            supervisor_params=sup)
-        else:
-            start_device_graph(graph, args.device, args.plant, args.target, args.setpoints,
-                               driver_params=extra['driver'], controller_params=controller_params,
-                               supervisor_params=sup, vdev_link=args.vdev_link,
-                               vdev_args=args.vdev_arg)
-        log(f'started {", ".join(f"{n} (pid {c.pid})" for n, c in graph.children.items())}')
-        # a rig (or the virtual one) starts where the arm hangs; the sim is reset to it
-        reset_to = (extra['sim'].get('initial_state', [0.0, 0.0, 0.0, 0.0])
-                    if args.device == 'sim' else None)
-        # joint_states subscribers: the controller (+ the recorder)
-        mon.start_trial(args.startup_timeout, start_mode, subscribers=2 if bag else 1,
-                        dead=graph.dead, log=log, reset_to=reset_to)
+        # hanging down, the supervisor armed, the controller switched to swing-up.
+        spec = rig_graph(args.plant, args.target, args.device, namespace, args.setpoints,
+                         cycle_period=args.cycle_period, setpoint_step=args.setpoint_step,
+                         record=bag, params=extra, vdev_link=args.vdev_link,
+                         vdev_args=args.vdev_arg,
+                         params_files=getattr(args, 'params_file', []))
+        start_spec(graph, spec)
+        log(f'started {", ".join(f"{n} (pid {c.pid})" for n, c in graph.children.items())}'
+            + (f' in {namespace}' if namespace else ''))
+        mon.start(spec.startup, args.startup_timeout, dead=graph.dead, log=log)
+        start_mode = spec.startup.start_mode
         log(f'trial started: {start_mode} toward {args.target}')
         t_end = time.time() + args.duration if args.duration > 0 else math.inf
         next_print = time.time() + 1.0
@@ -429,6 +439,7 @@ def run(args, log=None) -> dict:
         cleanup_link(graph)
         mon.close()
         signal.signal(signal.SIGTERM, old_term)
+    summary['namespace'] = namespace
     summary['stop'] = stop_reason
     summary['dead'] = [n for n, _ in dead]
     summary['exit_codes'] = rcs

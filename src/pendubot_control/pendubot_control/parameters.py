@@ -21,7 +21,7 @@ import math
 from dataclasses import replace
 from typing import Any, Dict, Mapping, Optional
 
-from pendubot_model.paramspec import ParamSpec, ParamTable, coerce
+from pendubot_model.paramspec import ParamSpec, ParamTable, coerce, node_section
 
 from . import laws
 from .modes import MODES
@@ -297,7 +297,7 @@ def overlay(name: str) -> Dict[str, Any]:
         return {}
     with open(path) as fh:
         data = yaml.safe_load(fh) or {}
-    params = dict(data.get("controller", {}).get("ros__parameters", {}))
+    params = node_section(data, "controller")
     for k in params:
         if k not in SPECS:
             raise ValueError(f"{path}: unknown parameter {k!r}")

@@ -21,6 +21,7 @@ See docs/supervisor.md.
 from __future__ import annotations
 
 from pendubot_common import qos, run_node
+from pendubot_common.diagnostics import status_name
 from pendubot_common.params import (ParamSpec, ParamTable, current_values, declare_all,
                                      make_on_set)
 import math
@@ -374,7 +375,7 @@ class SupervisorNode(Node):
     def _publish_diagnostics(self) -> None:
         now = self._now()
         s = self.safety
-        st = DiagnosticStatus(name='supervisor', hardware_id=str(self._p('plant')))
+        st = DiagnosticStatus(name=status_name(self), hardware_id=str(self._p('plant')))
         if s.fault:
             st.level, st.message = DiagnosticStatus.ERROR, f'fault: {s.fault_reason}'
         elif not self.enabled:

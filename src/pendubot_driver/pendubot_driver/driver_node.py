@@ -25,6 +25,7 @@ from __future__ import annotations
 from pendubot_common import qos, run_node
 from pendubot_common.plant_io import PlantIO
 from pendubot_common.description import PARAMETER as DESCRIPTION, publish_robot_description
+from pendubot_common.diagnostics import status_name
 from pendubot_common.params import (ParamSpec, ParamTable, current_values, declare_all,
                                      make_on_set)
 import threading
@@ -80,6 +81,11 @@ PARAMETERS = ParamTable('driver', (
     ParamSpec('joint_sign', [1, 1], 'integer_array',
               'encoder direction -> model direction, +1/-1 per joint', length=(2,),
               choices=(1, -1), at_configure=True),
+    ParamSpec('zero_pose', [0.0, 0.0], 'double_array',
+              'joint angles [q1, q2] of the pose the encoders are zeroed in (configure, '
+              'driver/rezero, auto_rezero), rad; [0, 0] = hanging straight down. Per rig: '
+              'one that rests against a stop, or whose calibration puts the hanging pose '
+              'off the vertical', length=(2,), range=(-3.15, 3.15), at_configure=True),
     ParamSpec('kt', L.SEED001_KT, 'double', 'motor torque constant, N*m/A (seed 001)',
               range=(0.0, 100.0), lo_open=True, at_configure=True),
     ParamSpec('ka', L.SEED001_KA, 'double', 'amplifier gain, A/V (seed 001); v = u/(kt*ka)',
@@ -245,7 +251,8 @@ class DriverNode(LifecycleNode):
             rest_time=float(gp('rest_time')), rest_tolerance=int(gp('rest_tolerance')),
             link_timeout=float(gp('link_timeout')),
             reconnect_period=float(gp('reconnect_period')),
-            ping_period=float(gp('ping_period')))
+            ping_period=float(gp('ping_period')),
+            zero_pose=[float(v) for v in gp('zero_pose')])
         cfg.check()
         return cfg
 
@@ -387,7 +394,7 @@ class DriverNode(LifecycleNode):
         rtt = ses.ping_rtt.take()
         s = ses.last_sample
         flags = s.flags if s is not None and h.state == L.UP else 0
-        st = DiagnosticStatus(name='driver', hardware_id=str(self.cfg.port if self.cfg else ''))
+        st = DiagnosticStatus(name=status_name(self), hardware_id=str(self.cfg.port if self.cfg else ''))
         zs = ses.zero.state if ses.zero else 'unconfigured'
         lstate = self.lifecycle_state()
         with self.glock:

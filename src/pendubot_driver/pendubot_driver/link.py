@@ -59,18 +59,24 @@ def mv_to_effort(mv: int, kt: float, ka: float) -> float:
 class EncoderZero:
     """Counts -> joint angles relative to a zero pose (the arm hanging down, seed 001).
 
-    ``set(c1, c2)`` declares the counts of the hanging pose; ``angles(c1, c2)`` returns
-    (q1, q2) in rad with per-joint counts per rev (after x4) and sign; differences are
-    taken with 32-bit wrap (wrap_count_delta), so the counter may wrap.
+    ``set(c1, c2)`` declares the counts of the zero pose; ``angles(c1, c2)`` returns
+    (q1, q2) in rad with per-joint counts per rev (after x4) and sign, plus ``pose``: the
+    joint angles of the zero pose (a rig's calibration: (0, 0) when it is the arm hanging
+    straight down). Differences are taken with 32-bit wrap (wrap_count_delta), so the
+    counter may wrap.
     """
 
-    def __init__(self, counts_per_rev: Sequence[int], sign: Sequence[int]) -> None:
+    def __init__(self, counts_per_rev: Sequence[int], sign: Sequence[int],
+                 pose: Sequence[float] = (0.0, 0.0)) -> None:
         if len(counts_per_rev) != 2 or any(int(c) <= 0 for c in counts_per_rev):
             raise ValueError("counts_per_rev: need 2 positive integers")
         if len(sign) != 2 or any(int(s) not in (1, -1) for s in sign):
             raise ValueError("joint_sign: need 2 values, each +1 or -1")
         self.cpr = (int(counts_per_rev[0]), int(counts_per_rev[1]))
         self.sign = (int(sign[0]), int(sign[1]))
+        if len(pose) != 2 or not all(math.isfinite(float(v)) for v in pose):
+            raise ValueError("zero_pose: need 2 finite angles")
+        self.pose = (float(pose[0]), float(pose[1]))
         self.zero: Optional[Tuple[int, int]] = None
         self.state = ZERO_UNSET
         self.rezero_count = 0
@@ -91,8 +97,8 @@ class EncoderZero:
         z = self.zero if self.zero is not None else (0, 0)
         d1 = P.wrap_count_delta(int(c1), z[0])
         d2 = P.wrap_count_delta(int(c2), z[1])
-        return (P.counts_to_rad(d1, self.cpr[0], self.sign[0]),
-                P.counts_to_rad(d2, self.cpr[1], self.sign[1]))
+        return (self.pose[0] + P.counts_to_rad(d1, self.cpr[0], self.sign[0]),
+                self.pose[1] + P.counts_to_rad(d2, self.cpr[1], self.sign[1]))
 
 
 class RestDetector:

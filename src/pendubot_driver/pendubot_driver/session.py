@@ -97,7 +97,8 @@ class SerialTransport:
 class SessionConfig:
     """What a session needs (the driver's parameters of the same names, docs/driver.md):
     ``rate`` = sample_rate (Hz), ``wd_ms`` = watchdog_timeout in whole ms, ``cpr`` =
-    counts_per_rev, ``sign`` = joint_sign; ``port`` names the device in messages only."""
+    counts_per_rev, ``sign`` = joint_sign, ``zero_pose`` = zero_pose; ``port`` names the
+    device in messages only."""
     port: str
     rate: int
     wd_ms: int
@@ -111,6 +112,7 @@ class SessionConfig:
     link_timeout: float
     reconnect_period: float
     ping_period: float
+    zero_pose: Sequence[float] = (0.0, 0.0)
 
     def check(self) -> None:
         """Raises ValueError(why) for a configuration the device or the scaling refuses."""
@@ -121,7 +123,7 @@ class SessionConfig:
             raise ValueError('kt and ka must be > 0')
         if not 0 < self.v_limit <= 10.0:
             raise ValueError('v_limit must be in (0, 10] V')
-        L.EncoderZero(self.cpr, self.sign)  # validates
+        L.EncoderZero(self.cpr, self.sign, self.zero_pose)  # validates
 
 
 class JointSample(NamedTuple):
@@ -222,7 +224,7 @@ class Session:
     def configure(self, cfg: SessionConfig, transport: Transport) -> P.Sample:
         """Connect and zero at the first sample; raises LinkError (port closed, link down)."""
         self.cfg, self.transport = cfg, transport
-        self.zero = L.EncoderZero(cfg.cpr, cfg.sign)
+        self.zero = L.EncoderZero(cfg.cpr, cfg.sign, cfg.zero_pose)
         self.rest = L.RestDetector(cfg.rest_time, cfg.rest_tolerance)
         self.health.timeout = cfg.link_timeout
         try:

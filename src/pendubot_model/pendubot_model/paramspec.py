@@ -264,13 +264,32 @@ class ParamTable:
     def yaml(self, header: str = '') -> str:
         """A params file with every default (unset parameters as comments)."""
         lines = [f'# {ln}' if ln else '#' for ln in header.splitlines()]
-        lines += [f'{self.node}:', '  ros__parameters:']
+        lines += [f'{params_key(self.node)}:', '  ros__parameters:']
         for s in self.specs:
             if s.default is None:
                 lines.append(f'    # {s.name}: unset')
             else:
                 lines.append(f'    {s.name}: {_yaml(s.default)}')
         return '\n'.join(lines) + '\n'
+
+
+def params_key(node: str) -> str:
+    """The key of a node's section in a params file: ``/**/NODE`` (rcl's wildcard), which
+    matches the node in any namespace, so one file serves ``/sim`` and ``/rig1/sim`` alike
+    (a bare ``NODE`` key matches only ``/NODE``)."""
+    return f'/**/{node}'
+
+
+def node_section(data: Mapping, node: str) -> Dict[str, Any]:
+    """The ``ros__parameters`` of ``node`` in a loaded params file, under any key rcl would
+    apply to it in the root namespace (``/**/NODE``, ``NODE``, ``/NODE``, ``/**``), later
+    keys of the file winning as they do in rcl; ``{}`` when there is none."""
+    keys = {params_key(node), node, f'/{node}', '/**'}
+    out: Dict[str, Any] = {}
+    for key, section in (data or {}).items():
+        if key in keys and isinstance(section, Mapping):
+            out.update(section.get('ros__parameters') or {})
+    return out
 
 
 def _fmt(v: Any) -> str:

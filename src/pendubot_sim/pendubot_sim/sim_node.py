@@ -21,6 +21,7 @@ from __future__ import annotations
 from pendubot_common import qos, run_node
 from pendubot_common.plant_io import PlantIO
 from pendubot_common.description import PARAMETER as DESCRIPTION, publish_robot_description
+from pendubot_common.diagnostics import status_name
 from pendubot_common.params import (ParamSpec, ParamTable, current_values, declare_all,
                                      make_on_set)
 import math
@@ -272,7 +273,7 @@ class SimNode(Node):
         rtf = (s.t - t0) / dt
         pub_rate = (self.io.samples - s0) / dt
         nominal = self.step_rate * self.rtf
-        st = DiagnosticStatus(name='sim', hardware_id=self.plant.name)
+        st = DiagnosticStatus(name=status_name(self), hardware_id=self.plant.name)
         finite = all(math.isfinite(v) for v in s.x)
         if not finite or s.nan_positions:
             st.level, st.message = DiagnosticStatus.ERROR, (

@@ -53,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--report", metavar="DIR", default=None, help="write fit.txt + fit.png here")
     ap.add_argument("--mode", default=None,
                     help="use only the span where controller/state mode == MODE (e.g. excitation)")
+    ap.add_argument("-n", "--namespace", default=None, metavar="NS",
+                    help="the rig's namespace in a bag of several rigs (default: the bag's one rig)")
     ap.add_argument("--t0", type=float, default=None, help="start, s from the first sample")
     ap.add_argument("--t1", type=float, default=None, help="end, s from the first sample")
     ap.add_argument("--window", type=float, default=1.0,
@@ -128,8 +130,8 @@ def _load_input(args, reference):
     else:
         if not args.bag:
             raise _CliError("give a BAG (or --simulate PLANT)")
-        from .rundata import crop, mode_span, read_run
-        run = read_run(args.bag)
+        from .rundata import crop, mode_span, read_run, rig_topics
+        run = read_run(args.bag, *rig_topics(args.bag, args.namespace))
         if args.mode:
             span = mode_span(run, args.mode)
             if span is None:

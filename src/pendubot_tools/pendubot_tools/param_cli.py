@@ -13,7 +13,7 @@ from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rclpy.parameter import parameter_value_to_python
 
-from pendubot_tools.rosnode import cli_node
+from pendubot_tools.rosnode import add_namespace_arg, cli_node, full_name
 
 TYPE_NAMES = {
     ParameterType.PARAMETER_NOT_SET: 'not set', ParameterType.PARAMETER_BOOL: 'bool',
@@ -84,10 +84,12 @@ def main(argv=None) -> int:
     p = sub.add_parser('describe', help='type, description and range of a parameter')
     p.add_argument('node')
     p.add_argument('name')
+    for p in sub.choices.values():
+        add_namespace_arg(p)
     args = parser.parse_args(argv)
 
     from rclpy.parameter_client import AsyncParameterClient
-    node_name = args.node if args.node.startswith('/') else '/' + args.node
+    node_name = full_name(args.node, args.namespace)
     with cli_node('pendubot_param') as node:
         client = AsyncParameterClient(node, node_name)
         if not client.wait_for_services(timeout_sec=args.timeout):

@@ -161,13 +161,15 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--t0", type=float, default=None, help="start, s from the first sample")
     ap.add_argument("--t1", type=float, default=None, help="end, s from the first sample")
     ap.add_argument("--dpi", type=int, default=120)
+    ap.add_argument("-n", "--namespace", default=None, metavar="NS",
+                    help="the rig's namespace in a bag of several rigs (default: the bag's one rig)")
     return ap
 
 
 def main(argv=None) -> int:
     import os
 
-    from .rundata import crop, read_run
+    from .rundata import crop, read_run, rig_topics
     args = build_parser().parse_args(argv)
 
     def error(msg: str) -> int:
@@ -179,7 +181,7 @@ def main(argv=None) -> int:
     if not os.path.isdir(folder):
         return error(f"-o {args.output}: folder {folder} does not exist")
     try:
-        run = read_run(args.bag)
+        run = read_run(args.bag, *rig_topics(args.bag, args.namespace))
     except (ValueError, OSError, RuntimeError) as exc:
         return error(str(exc))
     if args.t0 is not None or args.t1 is not None:

@@ -48,6 +48,25 @@ def _messages(bag, topics: Iterable[str]) -> Iterator[Tuple[str, int, object]]:
         yield _norm(topic), log_ns, msg
 
 
+def rig_topics(bag, namespace: Optional[str] = None) -> Tuple[str, str]:
+    """(joint_states, controller/state) topic names of the rig in a bag: under
+    ``namespace`` when given; else the bag's one rig, namespaced or not (a bag of
+    ``pendubot bag record --namespace NS`` holds /NS/joint_states). ValueError when the bag
+    holds several rigs and no namespace says which."""
+    if namespace is not None:
+        from pendubot_bringup.graph_spec import resolve
+        return resolve(JOINT_STATES, namespace), resolve(CONTROLLER_STATE, namespace)
+    from pendubot_bag.reader import BagReader
+    names = sorted(BagReader(str(bag)).topics())
+    rigs = sorted(n[:-len(JOINT_STATES)].rstrip("/") for n in names
+                  if _norm(n) == JOINT_STATES or n.endswith("/" + JOINT_STATES))
+    if len(rigs) > 1:
+        raise ValueError(f"the bag holds several rigs ({', '.join(r or '/' for r in rigs)}): "
+                         "give --namespace")
+    ns = rigs[0] if rigs else ""
+    return f"{ns}/{JOINT_STATES}", f"{ns}/{CONTROLLER_STATE}"
+
+
 def read_run(bag, joint_topic: str = JOINT_STATES,
              state_topic: str = CONTROLLER_STATE) -> Dict[str, Optional[np.ndarray]]:
     """The arrays of one run (see module docstring). Raises ValueError without joint_states."""

@@ -2,6 +2,7 @@
 
     pendubot service call /supervisor/arm std_srvs/srv/SetBool "{data: true}"
     pendubot service call /controller/set_setpoint pendubot_msgs/srv/SetSetpoint "{q1: 3.0, branch: up}"
+    pendubot service call -n rig2 supervisor/arm "{data: true}"     # = /rig2/supervisor/arm
 
 The type may be left out when the service is in the graph.
 """
@@ -11,7 +12,7 @@ import time
 
 import yaml
 
-from pendubot_tools.rosnode import cli_node
+from pendubot_tools.rosnode import add_namespace_arg, cli_node, full_name, under
 from pendubot_tools.rosutil import fill, format_plain, import_type, to_plain
 
 
@@ -26,6 +27,8 @@ def main(argv=None) -> int:
     p.add_argument('type', nargs='?', help='pkg/srv/Type (looked up in the graph if left out)')
     p.add_argument('request', nargs='?', default='{}', help='request fields as YAML')
     parser.add_argument('--timeout', type=float, default=5.0)
+    for p in sub.choices.values():
+        add_namespace_arg(p)
     args = parser.parse_args(argv)
 
     import rclpy
@@ -33,9 +36,11 @@ def main(argv=None) -> int:
         if args.verb == 'list':
             rclpy.spin_once(node, timeout_sec=0.5)
             for name, types in sorted(node.get_service_names_and_types()):
+                if not under(name, args.namespace):
+                    continue
                 print(f'{name} [{", ".join(types)}]' if args.show_types else name)
             return 0
-        name = args.service if args.service.startswith('/') else '/' + args.service
+        name = full_name(args.service, args.namespace)
         type_name, request_text = args.type, args.request
         if type_name and '/' not in type_name:  # only a request was given
             type_name, request_text = None, type_name

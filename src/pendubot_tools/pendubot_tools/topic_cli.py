@@ -3,7 +3,7 @@ import argparse
 import sys
 import time
 
-from pendubot_tools.rosnode import cli_node
+from pendubot_tools.rosnode import add_namespace_arg, cli_node, full_name, under
 from pendubot_tools.rosutil import format_plain, import_type, to_plain
 
 
@@ -44,6 +44,7 @@ def main(argv=None) -> int:
     p.add_argument('--window', type=float, default=2.0, help='seconds to measure')
     for p in sub.choices.values():
         p.add_argument('--timeout', type=float, default=5.0, help='seconds to wait for the topic')
+        add_namespace_arg(p)
     args = parser.parse_args(argv)
 
     import rclpy
@@ -51,9 +52,11 @@ def main(argv=None) -> int:
         if args.verb == 'list':
             rclpy.spin_once(node, timeout_sec=min(args.timeout, 1.0))
             for name, types in sorted(node.get_topic_names_and_types()):
+                if not under(name, args.namespace):
+                    continue
                 print(f'{name} [{", ".join(types)}]' if args.show_types else name)
             return 0
-        topic = args.topic if args.topic.startswith('/') else '/' + args.topic
+        topic = full_name(args.topic, args.namespace)
         try:
             type_name = _topic_type(node, topic, args.timeout)
             msg_type = import_type(type_name)
