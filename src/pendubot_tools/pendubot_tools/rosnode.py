@@ -3,10 +3,11 @@ import contextlib
 import os
 
 
-def add_namespace_arg(parser) -> None:
-    """``-n/--namespace NS``: relative names given to the tool resolve under /NS (a rig of
-    several in one domain); full names (``/rig1/controller``) need none."""
-    parser.add_argument('-n', '--namespace', default='', metavar='NS',
+def add_namespace_arg(parser, short: bool = True) -> None:
+    """``-n/--namespace NS`` (``short`` false: only the long form, where ``-n`` already
+    means something): relative names given to the tool resolve under /NS (a rig of several
+    in one domain); full names (``/rig1/controller``) need none."""
+    parser.add_argument(*(('-n',) if short else ()), '--namespace', default='', metavar='NS',
                         help="the rig's namespace: relative names resolve under /NS")
 
 

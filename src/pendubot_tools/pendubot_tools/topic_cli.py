@@ -44,7 +44,7 @@ def main(argv=None) -> int:
     p.add_argument('--window', type=float, default=2.0, help='seconds to measure')
     for p in sub.choices.values():
         p.add_argument('--timeout', type=float, default=5.0, help='seconds to wait for the topic')
-        add_namespace_arg(p)
+        add_namespace_arg(p, short=False)   # -n is echo's --count, as in ros2 topic
     args = parser.parse_args(argv)
 
     import rclpy
