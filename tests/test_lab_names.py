@@ -51,3 +51,22 @@ def test_plot_takes_the_namespace(tmp_path):
     assert plot.main([str(bag), '-o', str(tmp_path / 'x.png')]) == 2
     assert plot.main([str(bag), '-n', 'rigA', '-o', str(tmp_path / 'a.png')]) == 0
     assert (tmp_path / 'a.png').is_file()
+
+
+def test_a_namespaced_recorder_takes_only_its_rigs_topics(tmp_path):
+    from pendubot_bag.recorder import BagRecorder
+    from pendubot_bringup.graph_spec import record_args, rig_graph
+
+    # what `pendubot up --namespace rig1 --record` starts the recorder with
+    spec = rig_graph('block1996_energy', namespace='rig1', record=str(tmp_path / 'b'))
+    assert spec['bag_recorder'].args == record_args(str(tmp_path / 'b'), '/rig1')
+    rec = BagRecorder(str(tmp_path / 'all'), all_topics=True, namespace='/rig1')
+    assert rec.wants('/rig1/joint_states') and rec.wants('/rig1/supervisor/status')
+    assert not rec.wants('/rig10/joint_states') and not rec.wants('/rig2/joint_states')
+    assert not rec.wants('/diagnostics') and not rec.wants('/rosout')
+    rec = BagRecorder(str(tmp_path / 'named'), topics=['joint_states', '/diagnostics'],
+                      namespace='rig1', exclude=['controller/state'])
+    assert rec.wanted == ['/rig1/joint_states', '/diagnostics']
+    assert rec.wants('/diagnostics') and not rec.wants('/joint_states')
+    rec = BagRecorder(str(tmp_path / 'plain'), all_topics=True)
+    assert rec.wants('/joint_states') and rec.wants('/rig1/joint_states')

@@ -119,14 +119,19 @@ class BagRecorder:
                     self.log(f'write error: {exc!r}')
 
     # ------------------------------------------------------------- discovery
+    def wants(self, name):
+        """Whether a topic of the graph is to be recorded: a named one, or with --all
+        every one (under the namespace, when given), never an excluded one."""
+        if name in self.exclude:
+            return False
+        if not self.all_topics:
+            return name in self.wanted
+        return name.startswith(self.namespace + '/')
+
     def _discover(self):
         node = self.node
         for name, types in node.get_topic_names_and_types():
-            if name in self._subs or name in self.exclude:
-                continue
-            if not self.all_topics and name not in self.wanted:
-                continue
-            if self.all_topics and not name.startswith(self.namespace + '/'):
+            if name in self._subs or not self.wants(name):
                 continue
             if not types:
                 continue

@@ -82,17 +82,24 @@ def node_command(package: str, executable: str, params_file=None,
                  params: Optional[Mapping] = None, remaps: Optional[Mapping] = None,
                  extra_ros_args: Sequence[str] = ()) -> List[str]:
     """argv of ``ros2 run PACKAGE EXECUTABLE --ros-args --params-file F -p k:=v ...``."""
-    cmd = [str(find_executable(package, executable)), '--ros-args']
     files = [params_file] if isinstance(params_file, (str, os.PathLike)) else list(params_file or [])
-    for f in files:
+    return [str(find_executable(package, executable)), '--ros-args',
+            *ros_arguments(files, params, remaps), *extra_ros_args]
+
+
+def ros_arguments(params_files: Iterable = (), params: Optional[Mapping] = None,
+                  remaps: Optional[Mapping] = None) -> List[str]:
+    """What follows ``--ros-args``: ``--params-file F`` in order (later files win),
+    ``-p name:=value``, ``-r from:=to`` (``__ns:=/NS`` puts the node in a namespace)."""
+    out: List[str] = []
+    for f in params_files:
         if f is not None:
-            cmd += ['--params-file', str(f)]
+            out += ['--params-file', str(f)]
     for k, v in (params or {}).items():
-        cmd += ['-p', f'{k}:={format_value(v)}']
+        out += ['-p', f'{k}:={format_value(v)}']
     for a, b in (remaps or {}).items():
-        cmd += ['-r', f'{a}:={b}']
-    cmd += list(extra_ros_args)
-    return cmd
+        out += ['-r', f'{a}:={b}']
+    return out
 
 
 def ros_env(domain_id: Optional[int] = None, localhost: bool = True,

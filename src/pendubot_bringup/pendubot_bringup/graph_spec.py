@@ -22,7 +22,7 @@ import uuid
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
-from pendubot_bringup.graph import config_files, format_value
+from pendubot_bringup.graph import config_files, format_value, ros_arguments
 
 # node name (= config/<name>.yaml stem) -> (package, executable)
 NODES = {
@@ -83,14 +83,8 @@ class Process:
     def ros_args(self) -> List[str]:
         if not self.node:
             return []
-        out = ['--ros-args']
-        for f in self.params_files:
-            out += ['--params-file', str(f)]
-        for k, v in self.params.items():
-            out += ['-p', f'{k}:={format_value(v)}']
-        if self.namespace:
-            out += ['-r', f'__ns:={self.namespace}']
-        return out
+        return ['--ros-args', *ros_arguments(self.params_files, self.params,
+                                             {'__ns': self.namespace} if self.namespace else None)]
 
     def argv(self, find: Optional[Callable[[str, str], Any]] = None) -> List[str]:
         """The command line; ``find(package, executable)`` gives the executable's path

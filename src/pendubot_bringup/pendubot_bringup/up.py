@@ -324,7 +324,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument('--cycle-period', type=float, default=4.0,
                    help='s each setpoint is held (with --setpoints)')
     p.add_argument('--setpoint-step', type=float, default=0.0, help='rad per step toward a setpoint; 0 = jump')
-    p.add_argument('--record', metavar='DIR', help='record all topics to DIR/bag; logs in DIR/logs')
+    p.add_argument('--record', metavar='DIR',
+                   help="record all topics (with --namespace: the rig's) to DIR/bag; logs in DIR/logs")
     p.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID for the graph (and this monitor)')
     p.add_argument('--namespace', '-n', default='', metavar='NS',
                    help="the rig's namespace: every topic, service and parameter of its nodes "
