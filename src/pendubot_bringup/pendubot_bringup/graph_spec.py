@@ -31,8 +31,6 @@ NODES = {
     'supervisor': ('pendubot_control', 'supervisor'),
     'controller': ('pendubot_control', 'controller'),
 }
-# the loop's nodes after the plant, in start order
-LOOP = ('supervisor', 'controller')
 DEFAULT_VDEV_LINK = '/tmp/pendubot-vdev'
 HANGING = (0.0, 0.0, 0.0, 0.0)
 START_MODE = 'swingup'   # what a trial switches the controller to (after it starts idle)
@@ -43,7 +41,7 @@ _TOKEN = re.compile(r'[A-Za-z_][A-Za-z0-9_]*\Z')
 def namespace_of(text: Optional[str]) -> str:
     """A rig's namespace in canonical form: '' (none) or '/a' or '/a/b'. Accepts 'rig1',
     '/rig1', 'lab/rig1/'; ValueError for what ROS refuses as a namespace."""
-    tokens = [t for t in (text or '').strip().strip('/').split('/')]
+    tokens = (text or '').strip().strip('/').split('/')
     if tokens == ['']:
         return ''
     bad = [t for t in tokens if not _TOKEN.match(t)]

@@ -274,8 +274,8 @@ class DriverNode(LifecycleNode):
             f'configured {c.port}: {c.rate} Hz, watchdog {c.wd_ms} ms, cpr {c.cpr}, '
             f'kt*ka {c.kt * c.ka:.5f} N*m/V, '
             + ('gated by supervisor/enable' if self.gate.require_enable else 'NO enable gate')
-            + f'; zero at counts ({first.count1}, {first.count2}) - the arm must be hanging '
-            'at rest now')
+            + f'; zero at counts ({first.count1}, {first.count2}) = q {list(c.zero_pose)} - '
+            'the arm must be at rest in that pose now')
         self.stop_evt.clear()
         self.thread = threading.Thread(target=self._serial_loop, name='driver-serial', daemon=True)
         self.session.reader = self.thread
