@@ -134,7 +134,9 @@ def main(argv=None) -> int:
             names = _call(node, client.list_parameters(), args.timeout).result.names
             values = _call(node, client.get_parameters(list(names)), args.timeout).values
             params = {n: parameter_value_to_python(v) for n, v in sorted(zip(names, values))}
-            print(yaml.safe_dump({node_name.lstrip('/'): {'ros__parameters': params}}, sort_keys=False), end='')
+            # a node in a namespace is keyed by its full name, which rcl matches only there
+            key = node_name.lstrip('/') if node_name.count('/') == 1 else node_name
+            print(yaml.safe_dump({key: {'ros__parameters': params}}, sort_keys=False), end='')
     return 0
 
 
