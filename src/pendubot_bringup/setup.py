@@ -26,5 +26,6 @@ setup(
     license='Apache-2.0',
     entry_points={'console_scripts': [
         'view = pendubot_bringup.view:main',
+        'start_trial = pendubot_bringup.start_trial:main',
     ]},
 )

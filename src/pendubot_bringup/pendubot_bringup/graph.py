@@ -82,17 +82,24 @@ def node_command(package: str, executable: str, params_file=None,
                  params: Optional[Mapping] = None, remaps: Optional[Mapping] = None,
                  extra_ros_args: Sequence[str] = ()) -> List[str]:
     """argv of ``ros2 run PACKAGE EXECUTABLE --ros-args --params-file F -p k:=v ...``."""
-    cmd = [str(find_executable(package, executable)), '--ros-args']
     files = [params_file] if isinstance(params_file, (str, os.PathLike)) else list(params_file or [])
-    for f in files:
+    return [str(find_executable(package, executable)), '--ros-args',
+            *ros_arguments(files, params, remaps), *extra_ros_args]
+
+
+def ros_arguments(params_files: Iterable = (), params: Optional[Mapping] = None,
+                  remaps: Optional[Mapping] = None) -> List[str]:
+    """What follows ``--ros-args``: ``--params-file F`` in order (later files win),
+    ``-p name:=value``, ``-r from:=to`` (``__ns:=/NS`` puts the node in a namespace)."""
+    out: List[str] = []
+    for f in params_files:
         if f is not None:
-            cmd += ['--params-file', str(f)]
+            out += ['--params-file', str(f)]
     for k, v in (params or {}).items():
-        cmd += ['-p', f'{k}:={format_value(v)}']
+        out += ['-p', f'{k}:={format_value(v)}']
     for a, b in (remaps or {}).items():
-        cmd += ['-r', f'{a}:={b}']
-    cmd += list(extra_ros_args)
-    return cmd
+        out += ['-r', f'{a}:={b}']
+    return out
 
 
 def ros_env(domain_id: Optional[int] = None, localhost: bool = True,
@@ -232,24 +239,35 @@ class Graph:
         return False
 
 
-# -- the standard simulated graph ------------------------------------------------------
+# -- a graph description ---------------------------------------------------------------
+def start_spec(graph: Graph, spec, timeout: float = 10.0) -> Graph:
+    """Start the processes of a ``graph_spec.GraphSpec`` in its order, waiting for each
+    one's ``ready_path`` (up to ``timeout`` s; RuntimeError with its log if it does not
+    appear or the process exits)."""
+    for p in spec.processes:
+        child = graph.start(p.name, p.argv())
+        if p.ready_path is None:
+            continue
+        deadline = time.time() + timeout
+        while not os.path.exists(p.ready_path):
+            if child.poll() is not None or time.time() > deadline:
+                raise RuntimeError(f'{p.name} did not create {p.ready_path} '
+                                   f'(exit code {child.poll()}); {child.log_text()[-500:]}')
+            time.sleep(0.02)
+    return graph
+
+
 def start_sim_graph(graph: Graph, plant: str, target: str = 'top',
                     setpoints: Sequence[float] = (), sim_params: Optional[Mapping] = None,
                     controller_params: Optional[Mapping] = None,
                     supervisor_params: Optional[Mapping] = None,
-                    nodes: Sequence[str] = ('sim', 'supervisor', 'controller')) -> Graph:
-    """Start sim, supervisor and controller with config/<node>.yaml and the overrides
-    ``pendubot up`` uses (plant everywhere, target for the controller, setpoints for the
-    supervisor)."""
-    specs = {
-        'sim': ('pendubot_sim', 'sim', {'plant': plant, **(sim_params or {})}),
-        'supervisor': ('pendubot_control', 'supervisor', {
-            'plant': plant, **({'setpoints': [float(s) for s in setpoints]} if setpoints else {}),
-            **(supervisor_params or {})}),
-        'controller': ('pendubot_control', 'controller', {
-            'plant': plant, 'target': target, **(controller_params or {})}),
-    }
-    for name in nodes:
-        pkg, exe, params = specs[name]
-        graph.start_node(name, pkg, exe, params_file=config_files(name, plant), params=params)
-    return graph
+                    nodes: Sequence[str] = ('sim', 'supervisor', 'controller'),
+                    namespace: str = '') -> Graph:
+    """Start sim, supervisor and controller as ``pendubot up`` does
+    (``graph_spec.rig_graph``: config/<node>.yaml and the plant's overlay, plant everywhere,
+    target for the controller, which starts idle, setpoints for the supervisor)."""
+    from pendubot_bringup.graph_spec import rig_graph
+    spec = rig_graph(plant, target, 'sim', namespace, setpoints, nodes=nodes, params={
+        'sim': sim_params or {}, 'controller': controller_params or {},
+        'supervisor': supervisor_params or {}})
+    return start_spec(graph, spec)
