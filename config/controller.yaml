@@ -12,7 +12,9 @@ controller:
     setpoint_margin: 0.35
     setpoint_slew: 0.0
     estimator: 'kalman'
-    kalman_accel_noise: 10.0
+    kalman_accel_noise: 1.0
+    kalman_model_error: 0.3
+    kalman_bias_noise: 3.0
     kalman_use_model: true
     velocity_noise: 0.0
     delay_compensation: true
@@ -58,6 +60,10 @@ controller:
     fall_q2: 1.0
     dither_amplitude: 0.0
     dither_frequency: 40.0
+    friction_compensation: 1.0
+    friction_compensation_velocity: 0.05
+    disturbance_compensation: 1.0
+    disturbance_limit: 0.1
     balance_method: 'lqrd'
     balance_Q: [1.0, 1.0, 0.5, 0.0]
     balance_R: .nan

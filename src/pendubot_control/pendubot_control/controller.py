@@ -293,7 +293,7 @@ class PendubotController:
         if self._t_mode is None:
             self._t_mode = t
         ctx = StepContext(self._t_mode, self._entries, x_sp, u_eq, K, error(x, x_sp), E, E_sp,
-                          self.E_top)
+                          self.E_top, obs.shoulder_disturbance(x))
         u = self._dispatch(t, x, ctx, b)
         m = self.plant.u_max
         us = m if u > m else (-m if u < -m else u)

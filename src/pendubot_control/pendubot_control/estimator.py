@@ -8,9 +8,17 @@ Lag of about 1.5 sample periods and noise of one encoder count per 3 Ts.
 on the state [q, dq] with a KNOWN acceleration input: with ``use_model`` the prediction uses
 the plant model's acceleration ddq = f(x_hat, u_applied) (the input applied over the last
 period is known exactly: it is what the controller sent), so the filter only has to absorb
-the model error, specified as white acceleration noise of std ``accel_noise`` (rad/s^2).
-The measurement noise is the encoder quantisation, variance delta^2/12 with
-delta = 2 pi / counts_per_rev. Why this one: the swing-up makes accelerations of hundreds of
+the model error, specified as white acceleration noise of variance
+
+    sigma_j^2 = accel_noise^2 + (model_error * a_j)^2       (rad/s^2)^2, per joint j,
+
+with a_j the model's own mean acceleration over the sample interval: a relative model error
+(a theta 25 % off is 25 % of the accelerations it predicts) above a floor (what the model
+leaves out at rest: friction, the input's ripple). In a swing-up (hundreds of rad/s^2) the
+filter follows the motion; balancing, where the model predicts little, it trusts the model
+and the quantisation noise stays out of the velocity (and of the input: u = -K x_hat).
+The measurement noise is the encoder quantisation, uniform over one count, variance
+delta^2/12 with delta = 2 pi / counts_per_rev. Why this one: the swing-up makes accelerations of hundreds of
 rad/s^2, which a model-free alpha-beta filter or a filtered differentiator can only follow
 with a wide bandwidth (= quantisation noise) or with lag; feeding the model acceleration
 removes that trade-off, while the per-joint structure keeps it two 2x2 covariance updates
@@ -163,11 +171,14 @@ class KalmanVelocity:
 
     h_max = 0.001  # s, RK4 step of the model prediction between samples
 
-    def __init__(self, plant, accel_noise: float = 50.0, use_model: bool = True):
+    def __init__(self, plant, accel_noise: float = 50.0, use_model: bool = True,
+                 model_error: float = 0.0, bias_noise: float = 0.0):
         self.plant = plant
         self._integ = Integrator(plant.replace(u_max=math.inf))
         self.accel_noise = float(accel_noise)
         self.use_model = bool(use_model)
+        self.model_error = float(model_error)
+        self.bias_noise = float(bias_noise)
         cpr = plant.counts_per_rev
         self._r = [(2.0 * math.pi / c) ** 2 / 12.0 for c in cpr]
         self.reset()
@@ -181,6 +192,17 @@ class KalmanVelocity:
         self._x: Optional[list] = None  # [q1, q2, dq1, dq2]
         self._P = None
         self._t: Optional[float] = None
+        self.bias = [0.0, 0.0]          # the acceleration the model misses, rad/s^2
+        self._Pb = None                 # per joint 3x3 covariance of [q, dq, bias]
+
+    def torque_bias(self, q: Sequence[float]):
+        """The joint torques the model misses, D(q) bias (native unit): D q'' = tau - h
+        with q'' = model + bias."""
+        th1, th2, th3 = self.plant.theta[:3]
+        c2 = math.cos(q[1])
+        d11, d12 = th1 + th2 + 2.0 * th3 * c2, th2 + th3 * c2
+        b1, b2 = self.bias
+        return d11 * b1 + d12 * b2, d12 * b1 + th2 * b2
 
     def update(self, t: float, q: Sequence[float], u_prev=0.0,
                dq: Optional[Sequence[float]] = None, dq_var: float = 0.0):
@@ -206,9 +228,14 @@ class KalmanVelocity:
                 xm = predict(self._integ, x, t_prev, t, u_prev, self.h_max)
             if xm is None:  # no model, or the model prediction diverged: constant velocity
                 xm = (x[0] + x[2] * dt, x[1] + x[3] * dt, x[2], x[3])
-            s2 = self.accel_noise ** 2
+            s0, eps = self.accel_noise ** 2, self.model_error / dt
+            if self.bias_noise > 0.0:
+                self._update_bias(dt, x, xm, q, dq, dq_var, s0, eps)
+                return (x[0], x[1]), (x[2], x[3])
             for j in range(2):
                 p, v = xm[j], xm[2 + j]
+                # the model's error grows with the acceleration it predicts (mean over dt)
+                s2 = s0 + (eps * (v - x[2 + j])) ** 2
                 Ppp, Ppv, _, Pvv = self._P[j]
                 # P = F P F' + Qd, F = [[1, dt], [0, 1]], Qd = s2 [[dt^4/4, dt^3/2], [dt^3/2, dt^2]]
                 Ppp = Ppp + 2 * dt * Ppv + dt * dt * Pvv + s2 * dt ** 4 / 4
@@ -242,6 +269,46 @@ class KalmanVelocity:
         return (x[0], x[1]), (x[2], x[3])
 
 
+    def _update_bias(self, dt, x, xm, q, dq, dq_var, s0, eps) -> None:
+        """The filter with a third state per joint, the acceleration the model misses
+        (a random walk of intensity bias_noise^2): [q, dq, b]' = F [q, dq, b] + model,
+        F = [[1, dt, dt^2/2], [0, 1, dt], [0, 0, 1]]; sequential scalar updates on q (and
+        dq when measured)."""
+        if self._Pb is None:
+            big = (10.0 * self.accel_noise) ** 2
+            self._Pb = [[[P[0], P[1], 0.0], [P[1], P[3], 0.0], [0.0, 0.0, big]] for P in self._P]
+        sb2 = self.bias_noise ** 2 * dt
+        h2 = 0.5 * dt * dt
+        for j in range(2):
+            b = self.bias[j]
+            st = [xm[j] + b * h2, xm[2 + j] + b * dt, b]
+            a2 = s0 + (eps * (xm[2 + j] - x[2 + j])) ** 2
+            P = self._Pb[j]
+            # P <- F P F' + Q
+            FP = [[P[0][k] + dt * P[1][k] + h2 * P[2][k] for k in range(3)],
+                  [P[1][k] + dt * P[2][k] for k in range(3)],
+                  list(P[2])]
+            P = [[FP[i][0] + dt * FP[i][1] + h2 * FP[i][2], FP[i][1] + dt * FP[i][2], FP[i][2]]
+                 for i in range(3)]
+            P[0][0] += a2 * dt ** 4 / 4
+            P[0][1] += a2 * dt ** 3 / 2
+            P[1][0] += a2 * dt ** 3 / 2
+            P[1][1] += a2 * dt * dt
+            P[2][2] += sb2
+            meas = [(0, wrap(q[j] - st[0]), self._r[j])]
+            if dq is not None and dq_var > 0.0:
+                meas.append((1, None, dq_var))
+            for i, y, r in meas:
+                if y is None:
+                    y = float(dq[j]) - st[1]
+                S = P[i][i] + r
+                K = [P[k][i] / S for k in range(3)]
+                st = [st[k] + K[k] * y for k in range(3)]
+                P = [[P[a][c] - K[a] * P[i][c] for c in range(3)] for a in range(3)]
+            self._Pb[j] = P
+            x[j], x[2 + j], self.bias[j] = st
+
+
 class MeasuredVelocity:
     """Use measured velocities when given; else a KalmanVelocity. ``velocity_noise`` (std
     of the measured velocities, rad/s): 0 = take them (and the positions) as measured; > 0 =
@@ -250,12 +317,16 @@ class MeasuredVelocity:
     name = "measured"
 
     def __init__(self, plant, accel_noise: float = 50.0, use_model: bool = True,
-                 velocity_noise: float = 0.0):
-        self._kf = KalmanVelocity(plant, accel_noise, use_model)
+                 velocity_noise: float = 0.0, model_error: float = 0.0,
+                 bias_noise: float = 0.0):
+        self._kf = KalmanVelocity(plant, accel_noise, use_model, model_error, bias_noise)
         self.velocity_noise = float(velocity_noise)
 
     def set_model(self, plant) -> None:
         self._kf.set_model(plant)
+
+    def torque_bias(self, q):
+        return self._kf.torque_bias(q)
 
     def reset(self) -> None:
         self._kf.reset()
@@ -271,11 +342,13 @@ class MeasuredVelocity:
 
 
 def make_estimator(kind: str, plant, accel_noise: float = 50.0, use_model: bool = True,
-                   velocity_noise: float = 0.0):
+                   velocity_noise: float = 0.0, model_error: float = 0.0,
+                   bias_noise: float = 0.0):
     if kind == "fd3":
         return FiniteDifference3(plant)
     if kind == "kalman":
-        return KalmanVelocity(plant, accel_noise, use_model)
+        return KalmanVelocity(plant, accel_noise, use_model, model_error, bias_noise)
     if kind == "measured":
-        return MeasuredVelocity(plant, accel_noise, use_model, velocity_noise)
+        return MeasuredVelocity(plant, accel_noise, use_model, velocity_noise, model_error,
+                                bias_noise)
     raise ValueError(f"estimator: must be fd3, kalman or measured; got {kind!r}")

@@ -48,7 +48,8 @@ class Observer:
         if old is not None and all(same_value(old[n], cfg[n]) for n in self._est_params):
             return
         self.est = make_estimator(cfg.estimator, model, cfg.kalman_accel_noise,
-                                  cfg.kalman_use_model, cfg.velocity_noise)
+                                  cfg.kalman_use_model, cfg.velocity_noise,
+                                  cfg.kalman_model_error, cfg.kalman_bias_noise)
         if old is not None:
             self.est.reset()
             self.t_sample = None
@@ -91,6 +92,12 @@ class Observer:
         qe, dqe = self.est.update(ts, q, self.hist, dq)
         self._x_meas = (qe[0], qe[1], dqe[0], dqe[1])
         return ts, True
+
+    def shoulder_disturbance(self, q) -> float:
+        """The shoulder torque the model misses (native unit), from the estimator's
+        acceleration bias (kalman_bias_noise > 0; else 0)."""
+        tb = getattr(self.est, "torque_bias", None)
+        return tb(q)[0] if tb is not None else 0.0
 
     def applied(self, ts: float, u_applied: Optional[float]) -> float:
         """The input in force at ts: the reported one, else the history's."""

@@ -80,10 +80,21 @@ CORE = (
        "velocity estimate from positions: fd3 (thesis 7.1-7.2), kalman (model-aided Kalman "
        "filter), measured (use joint_states velocity when present, else kalman)",
        choices=("fd3", "kalman", "measured")),
-    _E("kalman_accel_noise", 10.0, "double",
-       "Kalman filter process noise: std of unmodelled acceleration, rad/s^2 (10: the balance "
-       "input chatter from encoder quantisation drops ~4x against 50)",
+    _E("kalman_accel_noise", 1.0, "double",
+       "Kalman filter process noise floor: std of the acceleration the model misses at rest, "
+       "rad/s^2 (with kalman_model_error 0.3 the balance input's roughness std(du) drops "
+       "3.7-6x against 10 alone; docs/controller.md 'Estimator')",
        range=(0.01, 1e5, 0.0)),
+    _E("kalman_model_error", 0.3, "double",
+       "Kalman filter: relative model error; the process noise's acceleration std per joint "
+       "is sqrt(kalman_accel_noise^2 + (kalman_model_error a)^2) with a the model's predicted "
+       "acceleration over the sample interval (0 = kalman_accel_noise alone)",
+       range=(0.0, 10.0, 0.0)),
+    _E("kalman_bias_noise", 3.0, "double",
+       "Kalman filter: std of the random walk of a per-joint acceleration bias (the "
+       "acceleration the model misses: friction, a torque offset), rad/s^2 per sqrt(s); "
+       "0 = no bias state. Its torque D(q) bias is the shoulder disturbance that "
+       "disturbance_compensation cancels in balance", range=(0.0, 1e4, 0.0)),
     _E("kalman_use_model", True, "bool",
        "Kalman prediction integrates the model with the inputs applied between samples"),
     _E("velocity_noise", 0.0, "double",

@@ -59,6 +59,9 @@ from pendubot_model import scalar_params
 # s: link 2's energy swings with link 1's wobble; a stall boost on it watches its average
 # (unaveraged, every swing counted as progress)
 LINK2_AVERAGE = 0.5
+# rad: an apex of link 2 closer to upright than the one before by more than this is progress
+# (the pump is at work: the energy-target adaptations wait for it to settle)
+APEX_PROGRESS = 0.01
 
 
 def link2_energy(k: tuple, x: Sequence[float]) -> float:
@@ -180,13 +183,15 @@ class PFLSwingup:
     def __init__(self, plant, kind: str, kp: float, kd: float, mid_amplitude: float = 1.4,
                  mid_frequency: float = 5.0, kick_duration: float = 0.0,
                  kick_amplitude: float = 0.0, ke: float = 0.0, pump: float = 0.0,
-                 pump_velocity: float = 1.0, stall_boost: float = 0.0):
+                 pump_velocity: float = 1.0, stall_boost: float = 0.0, adapt: float = 0.0):
         from pendubot_model import energy_top
 
         self.ke = ke
         self.pump, self.pump_velocity = pump, pump_velocity
         self.stall_boost = stall_boost
         self.stall = StallBoost(stall_boost, {'link2': LINK2_AVERAGE})
+        self.adapt = adapt
+        self.reset()
         self.E_scale = energy_top(plant)
         if kind not in ("top", "mid"):
             raise ValueError(f"kind: top or mid, got {kind!r}")
@@ -196,6 +201,41 @@ class PFLSwingup:
         self.kick_duration, self.kick_amplitude = kick_duration, kick_amplitude
         self.t0 = None
         self.q1f = 0.0
+
+    def reset(self) -> None:
+        """Forget the mid pump's learnt target offset."""
+        self.offset = 0.0      # added to the mid pump's target, / (2 g theta5)
+        self._prev = None      # (link-2 absolute velocity, wrapped error to upright)
+        self._apex = None      # |error to upright| at the last apex short of it
+        self.adaptations = 0
+
+    def _adapt_mid(self, x: Sequence[float]) -> None:
+        """The mid pump's target adaptation (module docstring, energy_adapt): at an apex of
+        link 2 short of upright by d that is no higher than the apex before it, the target
+        rises by the missing potential g th5 (1 - cos d); at a pass through upright (uncaught:
+        a catch ends the swing-up) it falls by link 2's kinetic energy th2 w2^2 / 2; in steps
+        of at most ADAPT_STEP and within +-ADAPT_LIMIT (of 2 g th5)."""
+        w = x[2] + x[3]
+        d = math.remainder(x[0] + x[1] - math.pi, 2 * math.pi)
+        prev, self._prev = self._prev, (w, d)
+        if prev is None or abs(math.remainder(x[0] - self.q1f, 2 * math.pi)) > EnergySwingup.ADAPT_Q1 \
+                or abs(x[2]) > EnergySwingup.ADAPT_DQ1:
+            return
+        E2_sp = 2.0 * self.k[4]
+        step = 0.0
+        if (prev[0] > 0.0) != (w > 0.0) and abs(d) > 0.02:  # apex short of upright
+            if self._apex is not None and abs(d) >= self._apex - APEX_PROGRESS:
+                step = self.k[4] * (1.0 - math.cos(d)) / E2_sp
+            self._apex = abs(d)
+        elif (prev[1] > 0.0) != (d > 0.0) and abs(d) < 0.5:  # through upright
+            step = -0.5 * self.k[1] * w * w / E2_sp
+            self._apex = None
+        if step:
+            cap = EnergySwingup.ADAPT_STEP
+            step = max(-cap, min(cap, self.adapt * step))
+            lim = EnergySwingup.ADAPT_LIMIT
+            self.offset = max(-lim, min(lim, self.offset + step))
+            self.adaptations += 1
 
     def start(self, t: float, x: Sequence[float], q1_final: float) -> None:
         self.t0 = t
@@ -226,8 +266,11 @@ class PFLSwingup:
         if self.pump and self.kind == "mid" and tau >= 2 * math.pi / self.w + self.PUMP_AFTER:
             E2_sp = 2.0 * self.k[4]
             E2 = link2_energy(self.k, x) / E2_sp
-            gain = self.stall.update(t, E2, 1.0, 'link2') if self.stall_boost else 1.0
-            v -= gain * self.pump * pivot_pump(x, 1.0 - E2, self.pump_velocity)
+            if self.adapt:
+                self._adapt_mid(x)
+            target = 1.0 + self.offset
+            gain = self.stall.update(t, E2, target, 'link2') if self.stall_boost else 1.0
+            v -= gain * self.pump * pivot_pump(x, target - E2, self.pump_velocity)
         return pfl_input(self.k, x, v), qd
 
 
@@ -272,6 +315,7 @@ class EnergySwingup:
         self._prev = None        # (link-2 absolute velocity, wrapped error to upright)
         self._E_avg = None       # E averaged over ~ADAPT_TAU s
         self._t_avg = None
+        self._apex = None        # |error to upright| at link 2's last apex, link 1 held
         self.adaptations = 0
         self.pass_margin = self.margin  # pass kinetic energy aimed at, / E_top
         # on E / E_top; with link 1 held, on link 2's energy / 2 theta5 g
@@ -294,11 +338,20 @@ class EnergySwingup:
         prev, self._prev = self._prev, (w, d)
         if prev is None or abs(x[0] - q1f) > self.ADAPT_Q1 or abs(x[2]) > self.ADAPT_DQ1:
             return
-        if (abs(E - E_sp) > self.ADAPT_BAND * self.E_scale
-                or abs(self._E_avg - E_sp) > self.ADAPT_SETTLED * self.E_scale):
+        apex = (prev[0] > 0.0) != (w > 0.0) and abs(d) > 0.02
+        stalled = False
+        if apex:
+            # an apex no higher than the one before: the pump alone no longer gets there
+            # (friction the model lacks); adapt without waiting for the target
+            stalled = self._apex is not None and abs(d) >= self._apex - APEX_PROGRESS
+            self._apex = abs(d)
+        elif (prev[1] > 0.0) != (d > 0.0) and abs(d) < 0.5:  # through upright
+            self._apex = None
+        if not stalled and (abs(E - E_sp) > self.ADAPT_BAND * self.E_scale
+                            or abs(self._E_avg - E_sp) > self.ADAPT_SETTLED * self.E_scale):
             return
         step = 0.0
-        if (prev[0] > 0.0) != (w > 0.0) and abs(d) > 0.02:        # apex short of upright
+        if apex:                                                   # apex short of upright
             step = self.plant.gravity * th5 * (1.0 - math.cos(d))
         elif ((prev[1] > 0.0) != (d > 0.0) and abs(d) < 0.5
               and abs(E - E_sp) < self.PASS_BAND * self.E_scale):  # through upright

@@ -31,11 +31,31 @@ def _P(*a, **k) -> ParamSpec:
     return ParamSpec(*a, group="balance", **k)
 
 
+def _F(*a, **k) -> ParamSpec:
+    return ParamSpec(*a, group="balance_friction", **k)
+
+
 PARAMS = (
     _dither("dither_amplitude", 0.0, "double",
        "dither added in balance, plant unit (thesis 0.25 V; 0 = off)", range=(0.0, 1e3, 0.0)),
     _dither("dither_frequency", 40.0, "double", "dither angular frequency, rad/s (thesis 40)",
        range=(0.0, 1e4, 0.0)),
+    _F("friction_compensation", 1.0, "double",
+       "balance: fraction of the model's shoulder friction added to the input, fv1 dq1 + "
+       "fc1 tanh(dq1 / friction_compensation_velocity) on the estimated dq1 (the plant "
+       "file's fv, fc; with none there is nothing to add; 0 = off)", range=(0.0, 2.0, 0.0)),
+    _F("friction_compensation_velocity", 0.05, "double",
+       "balance: rad/s over which the Coulomb compensation goes from -fc1 to +fc1 (wider "
+       "than the model's tanh band: the estimate's noise near rest would flip it)",
+       range=(1e-4, 10.0, 0.0)),
+    _F("disturbance_compensation", 1.0, "double",
+       "balance: fraction of the estimated shoulder torque disturbance (kalman_bias_noise > 0) "
+       "subtracted from the input, a disturbance observer's integral action; 0 = off",
+       range=(0.0, 2.0, 0.0)),
+    _F("disturbance_limit", 0.1, "double",
+       "balance: bound of the disturbance compensation, fraction of u_max (anti-windup: a "
+       "bias the estimate runs up while the arm is held is not followed further)",
+       range=(0.0, 1.0, 0.0)),
     _P("balance_method", "lqrd", "string",
        "gain design: lqrd (thesis, continuous cost sampled), dlqr, lqr, place, acker",
        choices=DESIGN_METHODS),
@@ -106,15 +126,38 @@ class Design:
 
 
 class Balance(Law):
-    """u = u_eq - K e (+ dither a sin(w t), thesis ch. 7) about the setpoint in use."""
+    """u = u_eq - K e + F1(dq1) (+ dither a sin(w t), thesis ch. 7) about the setpoint in
+    use; F1 = c (fv1 dq1 + fc1 tanh(dq1 / v_c)), the model's shoulder friction (Block App. A,
+    dynamics.friction) scaled by c = friction_compensation."""
 
-    def __init__(self, p):
+    def __init__(self, model, p):
         self.amplitude, self.frequency = p.dither_amplitude, p.dither_frequency
+        c = p.friction_compensation
+        self.fv1, self.fc1 = c * model.fv[0], c * model.fc[0]
+        self.v_c = p.friction_compensation_velocity
+        self.dob = p.disturbance_compensation
+        self.dob_limit = p.disturbance_limit * model.u_max
+
+    def disturbance(self, d: float) -> float:
+        """The input that cancels the estimated shoulder disturbance d, within the limit."""
+        if not self.dob:
+            return 0.0
+        m = self.dob_limit
+        v = -self.dob * d
+        return m if v > m else (-m if v < -m else v)
+
+    def friction(self, dq1: float) -> float:
+        """The shoulder friction compensated at the estimated velocity dq1."""
+        if not (self.fv1 or self.fc1):
+            return 0.0
+        return self.fv1 * dq1 + self.fc1 * math.tanh(dq1 / self.v_c)
 
     def __call__(self, t, x_hat, ctx) -> float:
-        return law(ctx.u_eq, ctx.K, ctx.e) + dither(t, self.amplitude, self.frequency)
+        return (law(ctx.u_eq, ctx.K, ctx.e) + self.friction(x_hat[2])
+                + self.disturbance(ctx.disturbance) + dither(t, self.amplitude, self.frequency))
 
 
 SETPOINT = LawSpec("setpoint", ("setpoint",), lambda ctx: Setpoint(ctx.model, ctx.params))
 DESIGN = LawSpec("design", ("balance", "rate"), Design, needs=("setpoint",))
-LAW = LawSpec("balance", ("dither",), lambda ctx: Balance(ctx.params), params=PARAMS)
+LAW = LawSpec("balance", ("dither", "balance_friction"),
+              lambda ctx: Balance(ctx.model, ctx.params), params=PARAMS)

@@ -80,6 +80,7 @@ class StepContext:
     E: float
     E_sp: float
     E_top: float
+    disturbance: float = 0.0  # the shoulder torque the model misses (Observer), native unit
 
 
 class Law:

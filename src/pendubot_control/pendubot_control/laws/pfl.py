@@ -63,6 +63,7 @@ class PFLLaw(Law):
         self.started = False
         self.entry = None
         self.phase = ""
+        self.pfl.reset()
 
     def carry(self, old) -> None:
         if not isinstance(old, PFLLaw):
@@ -107,7 +108,7 @@ def build(ctx, *, mid_pump: bool = False) -> PFLLaw:
         pfl = PFLSwingup(model, "mid", p.pfl_mid_kp, p.pfl_mid_kd, p.pfl_mid_amplitude,
                          p.pfl_mid_frequency, ke=p.pfl_energy_ke or MID_ENERGY_KE,
                          pump=p.energy_mid_pump, pump_velocity=p.energy_pump_velocity,
-                         stall_boost=p.energy_stall_boost)
+                         stall_boost=p.energy_stall_boost, adapt=p.energy_adapt)
     else:
         pfl = PFLSwingup(model, "mid", p.pfl_mid_kp, p.pfl_mid_kd, p.pfl_mid_amplitude,
                          p.pfl_mid_frequency, ke=p.pfl_energy_ke)
