@@ -300,19 +300,27 @@ def _late_du_std(r, frac=0.8):
     return float(np.std(np.diff(u)))
 
 
-def test_block_balance_chatter_reduced():
-    """Encoder quantisation through the velocity estimate into the gain: the default
-    kalman_accel_noise 10 cuts the balance input chatter (std of du) at 200 Hz."""
-    p = load_plant("block1996_energy")
+# the estimator and balance defaults before the noise model fitted the encoder: one
+# acceleration std for swing-up and balance alike, no bias state, no disturbance compensation
+PREVIOUS_ESTIMATOR = {"kalman_accel_noise": 10.0, "kalman_model_error": 0.0,
+                      "kalman_bias_noise": 0.0, "disturbance_compensation": 0.0}
+
+
+@pytest.mark.parametrize("rig", ["block1996_energy", "quanser_mck"])
+def test_balance_chatter_reduced(rig):
+    """Encoder quantisation through the velocity estimate into the gain is the balance
+    input's roughness (std of du): the defaults (a process-noise floor of 1 rad/s^2 plus
+    0.3 x the model's acceleration) cut it at least 2.5x against the previous estimator
+    (measured 4.7x on Block's rig, 5.5x on quanser_mck, from the start at 200 Hz)."""
+    p = load_plant(rig)
     out = {}
-    for an in (50.0, 10.0):
+    for name, extra in (("previous", PREVIOUS_ESTIMATOR), ("default", {})):
         c = PendubotController(p, ControllerConfig.for_plant(
-            "block1996_energy", {"rate": 200.0, "start_mode": "balance",
-                                 "kalman_accel_noise": an}))
+            rig, {"rate": 200.0, "start_mode": "balance", **extra}))
         r = closed_loop.run(p, c, x0=(math.pi + 0.02, -0.02, 0.0, 0.0), T=3.0)
         assert r["mode"][-1] == "balance"
-        out[an] = _late_du_std(r)
-    assert out[10.0] < 0.5 * out[50.0], out
+        out[name] = _late_du_std(r)
+    assert out["default"] < out["previous"] / 2.5, out
 
 
 def test_link2_pump_repumps_with_link1_held():

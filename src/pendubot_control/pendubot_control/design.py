@@ -24,6 +24,7 @@ Note the closed-loop matrix A - BK (not A) in the exponent.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Optional, Sequence
 
@@ -200,3 +201,32 @@ def _design(A, B, x_eq, u_eq, method, Ts, Q, R, poles, exact_average) -> Design:
         K_discrete = average_gain(A, B, K, Ts, exact=exact_average)
     return Design(A=A, B=B, K=K, K_discrete=K_discrete, x_eq=x_eq, u_eq=float(u_eq),
                   method=method, Ts=Ts, Q=Qm, R=Rm, poles=P)
+
+
+def slowest_mode(plant, x_eq, K, Ts: Optional[float] = None) -> float:
+    """Real part (1/s) of the slowest closed-loop mode of u = u_eq - K (x - x_eq) on
+    ``plant`` linearised at x_eq (its viscous friction included, ``linearize``): of
+    A - B K, or with Ts of the sampled loop Ad - Bd K as log(z) / Ts."""
+    from pendubot_model import linearize
+
+    A, B = linearize(plant, np.asarray(x_eq, dtype=float))
+    K = np.asarray(K, dtype=float).reshape(1, -1)
+    if Ts is None:
+        return float(np.linalg.eigvals(A - B @ K).real.max())
+    Ad, Bd = zoh(A, B, Ts)
+    z = np.linalg.eigvals(Ad - Bd @ K).astype(complex)
+    return float((np.log(z) / Ts).real.max())
+
+
+def friction_margin(plant, x_eq, K, b2_range: Sequence[float], Ts: Optional[float] = None,
+                    points: int = 21) -> float:
+    """The worst ``slowest_mode`` of the gain K over elbow viscous friction fv2 in
+    [b2_range[0], b2_range[1]] (``points`` values; the shoulder's as the plant's): the
+    closed loop's margin against a friction range, not only at its nominal point (< 0:
+    stable over all of it)."""
+    lo, hi = float(b2_range[0]), float(b2_range[1])
+    worst = -math.inf
+    for b2 in np.linspace(lo, hi, points):
+        p = plant.replace(fv=(plant.fv[0], float(b2)))
+        worst = max(worst, slowest_mode(p, x_eq, K, Ts))
+    return worst

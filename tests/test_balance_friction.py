@@ -1,0 +1,132 @@
+"""The balance's observer and friction handling (pure): the velocity estimate on quantised
+angles, the compensation of the model's shoulder friction, the disturbance estimate, the
+friction-aware gain design over a friction range, and friction the model lacks (the
+robustness bench's 'friction x2') on the seed rigs."""
+import math
+import random
+
+import numpy as np
+import pytest
+
+from pendubot_model import Integrator, equilibrium, load_plant, quantise
+from pendubot_control import PendubotController, closed_loop
+from pendubot_control.design import design, friction_margin
+from pendubot_control.estimator import KalmanVelocity
+from pendubot_control.laws.balance import auto_balance_R
+from pendubot_control.parameters import ControllerConfig
+
+# the estimator before its noise model fitted the encoder (one acceleration std throughout)
+PREVIOUS = {"accel_noise": 10.0}
+
+
+def _velocity_error_std(plant, amplitude: float, **kw):
+    """Std of the velocity error (per joint) of a KalmanVelocity on the quantised samples of
+    the arm swinging freely about hanging (u = 0) from (amplitude, -amplitude)."""
+    integ = Integrator(plant)
+    h = 0.0002
+    n = round(plant.sample_period / h)
+    kf = KalmanVelocity(plant, **kw)
+    x = (amplitude, -amplitude, 0.0, 0.0)
+    err = []
+    for k in range(int(3.0 / h)):
+        if k % n == 0:
+            t = k * h
+            q = [quantise(x[j], plant.counts_per_rev[j]) for j in range(2)]
+            _, dq = kf.update(t, q, 0.0)
+            if t > 1.0:
+                err.append((dq[0] - x[2], dq[1] - x[3]))
+        x = integ.step(x, 0.0, h)
+    return np.std(np.array(err), axis=0)
+
+
+@pytest.mark.parametrize("rig", ["block1996_energy", "quanser_mck"])
+def test_observer_velocity_noise_lower_on_small_motion(rig):
+    """Motion of a balance's size (0.05 rad, u = 0, the model exact): the default noise
+    model's velocity error is at most 1/1.6 of the previous estimator's on both joints
+    (measured 2.1-2.9 x lower at 200 Hz). In a large swing the relative model error trusts
+    the samples more (there it is up to 2 x noisier: the price of following a swing-up on a
+    model 25 % off)."""
+    p = load_plant(rig)
+    cfg = ControllerConfig.for_plant(rig)
+    new = _velocity_error_std(p, 0.05, accel_noise=cfg.kalman_accel_noise,
+                              model_error=cfg.kalman_model_error,
+                              bias_noise=cfg.kalman_bias_noise)
+    old = _velocity_error_std(p, 0.05, **PREVIOUS)
+    assert np.all(new < old / 1.6), (new, old)
+
+
+def test_bias_state_estimates_a_constant_torque():
+    """A constant shoulder torque the model lacks: the bias state's D(q) b converges to it
+    (within 10 % after 3 s at rest hanging, where the torque holds link 1 off vertical)."""
+    p = load_plant("quanser_mck")
+    tau = 0.02  # N*m, ~8 % of the gravity torque
+    integ = Integrator(p)
+    kf = KalmanVelocity(p, accel_noise=1.0, model_error=0.3, bias_noise=3.0)
+    x = (0.0, 0.0, 0.0, 0.0)
+    h = 0.001
+    for k in range(3000):
+        if k % 5 == 0:
+            q = [quantise(x[j], p.counts_per_rev[j]) for j in range(2)]
+            kf.update(k * h, q, 0.0)
+        x = integ.step(x, tau, h)
+    d1, _ = kf.torque_bias(x[:2])
+    assert abs(d1 - tau) < 0.1 * tau, d1
+
+
+def test_friction_compensation_adds_the_model_shoulder_friction():
+    """block1996_friction carries fv, fc: the balance law adds fv1 dq1 + fc1
+    tanh(dq1 / friction_compensation_velocity), scaled by friction_compensation."""
+    p = load_plant("block1996_friction")
+    out = {}
+    for c in (0.0, 1.0):
+        ctl = PendubotController(p, {"start_mode": "balance", "friction_compensation": c,
+                                     "disturbance_compensation": 0.0})
+        bal = ctl.parts["balance"]
+        out[c] = bal.friction(0.2)
+    v_c = ControllerConfig.for_plant("block1996_friction").friction_compensation_velocity
+    assert out[0.0] == 0.0
+    assert out[1.0] == pytest.approx(p.fv[0] * 0.2 + p.fc[0] * math.tanh(0.2 / v_c))
+
+
+RIGS = ("block1996_energy", "kourtikakis2014", "quanser_mck")
+
+
+@pytest.mark.parametrize("rig", RIGS)
+def test_friction_aware_design_stable_over_friction_range(rig):
+    """An elbow damped by b2 = 0.1 sqrt(theta2 g theta5) (the identified friction in the
+    plant file): the gain designed on it (linearised with both joints' viscous terms) keeps
+    the slowest closed-loop mode below -1.5 1/s over b2 in [0, 2 x that] at both targets
+    (measured -2.0 .. -3.8). At the top the gain designed without it has far less margin
+    over the same range on Block's rig and quanser_mck (measured -0.6, -0.7)."""
+    p = load_plant(rig)
+    b2 = 0.1 * math.sqrt(p.theta[1] * p.gravity * p.theta[4])
+    pf = p.replace(fv=(p.fv[0], b2))
+    kw = dict(method="lqrd", Ts=0.002, Q=[1.0, 1.0, 0.5, 0.0], R=auto_balance_R(p, math.nan))
+    for q1 in (math.pi, 0.0):
+        x, ue = equilibrium(p, q1, "up")
+        K = design(pf, x, ue, **kw).K_discrete
+        assert friction_margin(p, x, K, (0.0, 2 * b2), Ts=0.002) < -1.5
+        if q1 == math.pi and rig != "kourtikakis2014":
+            K0 = design(p, x, ue, **kw).K_discrete
+            assert friction_margin(p, x, K0, (0.0, 2 * b2), Ts=0.002) > -1.0
+
+
+@pytest.mark.parametrize("rig,target", [("quanser_mck", "top"), ("quanser_mck", "mid"),
+                                        ("block1996_energy", "mid")])
+def test_friction_x2_unknown_to_the_model_balances(rig, target):
+    """Friction twice the bench's reference at both joints, not in the model (the cases
+    that fell: the pumps stalled short of upright, the energy average outside the
+    adaptation's band): from 2 perturbed starts each, the arm ends balanced at the target
+    (within 0.35 rad and 1 rad/s) on all of them."""
+    from pendubot_tools.bench import perturb
+
+    p = load_plant(rig)
+    pt = perturb.add_friction(p, 2.0)
+    ok = 0
+    for seed in (1, 2):
+        rng = random.Random(seed)
+        ctl = PendubotController(p, ControllerConfig.for_plant(rig, {"target": target}))
+        x0 = (rng.gauss(0.0, 0.02), rng.gauss(0.0, 0.02), 0.0, 0.0)
+        r = closed_loop.run(p, ctl, x0=x0, T=10.0, plant_true=pt)
+        ok += perturb.success(r, ctl.setpoint[0])
+    assert ok == 2
