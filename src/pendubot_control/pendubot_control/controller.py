@@ -277,6 +277,7 @@ class PendubotController:
         if t_now is None:
             t_now = t
         obs = self.observer
+        obs.estimate_disturbance(self._mode == "balance")
         ts, new = obs.sample(t, q, dq, u_applied)
         if new and self._b.cfg.model_adapt and self._mode in ("swingup", "balance"):
             self.adoption.sample(ts, q, obs.applied(ts, u_applied), self._mode == "swingup")

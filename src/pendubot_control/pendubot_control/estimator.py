@@ -194,6 +194,16 @@ class KalmanVelocity:
         self._t: Optional[float] = None
         self.bias = [0.0, 0.0]          # the acceleration the model misses, rad/s^2
         self._Pb = None                 # per joint 3x3 covariance of [q, dq, bias]
+        self.bias_on = True
+
+    def estimate_bias(self, on: bool) -> None:
+        """Run the bias state (bias_noise > 0) or not: off, the bias is 0 and the filter is
+        the [q, dq] one; on again, the bias starts from 0, unknown."""
+        on = bool(on)
+        if on != self.bias_on:
+            self.bias_on = on
+            self.bias = [0.0, 0.0]
+            self._Pb = None
 
     def torque_bias(self, q: Sequence[float]):
         """The joint torques the model misses, D(q) bias (native unit): D q'' = tau - h
@@ -229,7 +239,7 @@ class KalmanVelocity:
             if xm is None:  # no model, or the model prediction diverged: constant velocity
                 xm = (x[0] + x[2] * dt, x[1] + x[3] * dt, x[2], x[3])
             s0, eps = self.accel_noise ** 2, self.model_error / dt
-            if self.bias_noise > 0.0:
+            if self.bias_noise > 0.0 and self.bias_on:
                 self._update_bias(dt, x, xm, q, dq, dq_var, s0, eps)
                 return (x[0], x[1]), (x[2], x[3])
             for j in range(2):
@@ -306,6 +316,7 @@ class KalmanVelocity:
                 st = [st[k] + K[k] * y for k in range(3)]
                 P = [[P[a][c] - K[a] * P[i][c] for c in range(3)] for a in range(3)]
             self._Pb[j] = P
+            self._P[j] = [P[0][0], P[0][1], P[0][1], P[1][1]]
             x[j], x[2 + j], self.bias[j] = st
 
 
@@ -327,6 +338,9 @@ class MeasuredVelocity:
 
     def torque_bias(self, q):
         return self._kf.torque_bias(q)
+
+    def estimate_bias(self, on: bool) -> None:
+        self._kf.estimate_bias(on)
 
     def reset(self) -> None:
         self._kf.reset()

@@ -93,6 +93,14 @@ class Observer:
         self._x_meas = (qe[0], qe[1], dqe[0], dqe[1])
         return ts, True
 
+    def estimate_disturbance(self, on: bool) -> None:
+        """Run the estimator's bias state (the disturbance estimate) or not: the controller
+        runs it in balance only (in a swing-up the relative model error covers the model's
+        errors, and a bias lagging a swing's reversals biases the velocity)."""
+        fn = getattr(self.est, "estimate_bias", None)
+        if fn is not None:
+            fn(on)
+
     def shoulder_disturbance(self, q) -> float:
         """The shoulder torque the model misses (native unit), from the estimator's
         acceleration bias (kalman_bias_noise > 0; else 0)."""
