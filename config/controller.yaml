@@ -14,7 +14,7 @@ controller:
     estimator: 'kalman'
     kalman_accel_noise: 1.0
     kalman_model_error: 0.3
-    kalman_bias_noise: 3.0
+    kalman_bias_noise: 0.0
     kalman_use_model: true
     velocity_noise: 0.0
     delay_compensation: true
@@ -62,7 +62,7 @@ controller:
     dither_frequency: 40.0
     friction_compensation: 1.0
     friction_compensation_velocity: 0.05
-    disturbance_compensation: 1.0
+    disturbance_compensation: 0.0
     disturbance_limit: 0.1
     balance_method: 'lqrd'
     balance_Q: [1.0, 1.0, 0.5, 0.0]

@@ -310,8 +310,8 @@ PREVIOUS_ESTIMATOR = {"kalman_accel_noise": 10.0, "kalman_model_error": 0.0,
 def test_balance_chatter_reduced(rig):
     """Encoder quantisation through the velocity estimate into the gain is the balance
     input's roughness (std of du): the defaults (a process-noise floor of 1 rad/s^2 plus
-    0.3 x the model's acceleration) cut it at least 2.5x against the previous estimator
-    (measured 4.7x on Block's rig, 5.5x on quanser_mck, from the start at 200 Hz)."""
+    0.3 x the model's acceleration) cut it at least 3x against the previous estimator
+    (measured 6.0x on Block's rig, 9.1x on quanser_mck, from the start at 200 Hz)."""
     p = load_plant(rig)
     out = {}
     for name, extra in (("previous", PREVIOUS_ESTIMATOR), ("default", {})):
@@ -320,7 +320,7 @@ def test_balance_chatter_reduced(rig):
         r = closed_loop.run(p, c, x0=(math.pi + 0.02, -0.02, 0.0, 0.0), T=3.0)
         assert r["mode"][-1] == "balance"
         out[name] = _late_du_std(r)
-    assert out["default"] < out["previous"] / 2.5, out
+    assert out["default"] < out["previous"] / 3.0, out
 
 
 def test_link2_pump_repumps_with_link1_held():

@@ -90,7 +90,7 @@ CORE = (
        "is sqrt(kalman_accel_noise^2 + (kalman_model_error a)^2) with a the model's predicted "
        "acceleration over the sample interval (0 = kalman_accel_noise alone)",
        range=(0.0, 10.0, 0.0)),
-    _E("kalman_bias_noise", 3.0, "double",
+    _E("kalman_bias_noise", 0.0, "double",
        "Kalman filter: std of the random walk of a per-joint acceleration bias (the "
        "acceleration the model misses: friction, a torque offset), rad/s^2 per sqrt(s); "
        "0 = no bias state. Its torque D(q) bias is the shoulder disturbance that "

@@ -21,7 +21,8 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
   w2 = q1' + q2', toward E2_sp = 2 g th5 (upright): v -= pump (E2_sp - E2) / E2_sp
   sat(cos q2 w2 / pump_velocity). With link 1 nearly still, dE2/dt = -th3 cos q2 q1'' w2
   (second row of 3.1), so the term moves E2 toward E2_sp; the total energy cannot tell
-  link 2 upright from both links swinging in anti-phase.
+  link 2 upright from both links swinging in anti-phase. Its target E2_sp adapts as the top's
+  (``adapt``, ``PFLSwingup._adapt_mid``: stalled apexes raise it, uncaught passes lower it).
 
 * ``EnergySwingup`` (method 'energy'), Spong-style: same inner loop, outer loop
       v = -Kd q1' - Kp (q1 - q1d) + Ke (E_sp - E) / E_sp * q1'
@@ -39,7 +40,8 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
   - adapt (energy_adapt): "E = E_sp" in the model can leave link 2 short of upright or
     passing it too fast. At each apex of link 2 short of upright (d rad) the target rises
     by g th5 (1 - cos d); at each uncaught pass it falls by the link-2 kinetic energy above
-    the margin's; only with link 1 held and the pump settled, in steps of at most
+    the margin's; only with link 1 held and the pump settled (or, at an apex, when it is
+    no higher than the one before: friction the model lacks), in steps of at most
     ADAPT_STEP E_top, the total within +-ADAPT_LIMIT E_top (kept across catches, cleared
     by ``reset()``);
   - stall boost (energy_stall_boost, ``StallBoost``): friction the model lacks can hold

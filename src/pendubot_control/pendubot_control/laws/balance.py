@@ -48,7 +48,7 @@ PARAMS = (
        "balance: rad/s over which the Coulomb compensation goes from -fc1 to +fc1 (wider "
        "than the model's tanh band: the estimate's noise near rest would flip it)",
        range=(1e-4, 10.0, 0.0)),
-    _F("disturbance_compensation", 1.0, "double",
+    _F("disturbance_compensation", 0.0, "double",
        "balance: fraction of the estimated shoulder torque disturbance (kalman_bias_noise > 0) "
        "subtracted from the input, a disturbance observer's integral action; 0 = off",
        range=(0.0, 2.0, 0.0)),
