@@ -18,6 +18,12 @@ from pendubot_control import PendubotController
 from pendubot_model import load_plant
 
 
+# the estimator whose velocity noise the nominal design's failures below were measured with
+# (the default's noise model, which trusts the model in balance, holds some of these points
+# without the adaptation: kourtikakis2014 theta1 -25 % 4 of 4)
+PREVIOUS_ESTIMATOR = {"kalman_accel_noise": 10.0, "kalman_model_error": 0.0}
+
+
 def _controller(rig, **cfg):
     base = {"rate": 500.0, "model_adapt": True}
     base.update(cfg)
@@ -139,7 +145,7 @@ def test_adapter_refuses_what_it_cannot_use():
 
 def test_adopts_the_fit_balances_and_reset_restores_the_parameter_file():
     p, true = _mismatched("kourtikakis2014", 2, -0.25)
-    ctl = _controller("kourtikakis2014")
+    ctl = _controller("kourtikakis2014", **PREVIOUS_ESTIMATOR)
     nominal_K = list(ctl._cur[2])
     res = closed_loop.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=6.0, plant_true=true, seed=3)
     assert ctl.adaptations >= 1 and ctl.model is not ctl.plant
@@ -151,7 +157,7 @@ def test_adopts_the_fit_balances_and_reset_restores_the_parameter_file():
     assert ctl.model is ctl.plant and ctl.adaptations == 0
     assert ctl._cur[2] == pytest.approx(nominal_K)
     # without the adaptation the same run never balances
-    off = _controller("kourtikakis2014", model_adapt=False)
+    off = _controller("kourtikakis2014", model_adapt=False, **PREVIOUS_ESTIMATOR)
     res = closed_loop.run(p, off, x0=(0.01, 0.0, 0.0, 0.0), T=6.0, plant_true=true, seed=3)
     assert "balance" not in res["mode"][-500:]
 
@@ -172,7 +178,7 @@ def test_adoption_mid_swing_keeps_the_pfl_trajectory_going():
 
 def test_switching_it_off_live_goes_back_to_the_parameter_file():
     p, true = _mismatched("kourtikakis2014", 2, -0.25)
-    ctl = _controller("kourtikakis2014")
+    ctl = _controller("kourtikakis2014", **PREVIOUS_ESTIMATOR)
     closed_loop.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=1.5, plant_true=true, seed=3)
     assert ctl.model is not ctl.plant
     ctl.update({"model_adapt": False})
@@ -287,7 +293,7 @@ class _Deferred:
 
 def test_offloaded_fit_runs_after_the_step_and_is_adopted_by_a_later_one():
     p, true = _mismatched("kourtikakis2014", 2, -0.25)
-    ctl = _controller("kourtikakis2014")
+    ctl = _controller("kourtikakis2014", **PREVIOUS_ESTIMATOR)
     d = _Deferred(ctl)
     res = closed_loop.run(p, d, x0=(0.01, 0.0, 0.0, 0.0), T=6.0, plant_true=true, seed=3)
     assert d.ran >= 1 and ctl.adaptations >= 1
@@ -321,9 +327,9 @@ def _wins(rig, criterion, level, runs, **cfg):
     ("quanser_mck", "theta3", -0.25, 10, 8, 7),
 ])
 def test_robustness_points_the_adaptation_wins(rig, criterion, level, runs, at_least, at_most):
-    won = _wins(rig, criterion, level, runs)
+    won = _wins(rig, criterion, level, runs, **PREVIOUS_ESTIMATOR)
     assert won >= at_least, (won, runs)
-    won = _wins(rig, criterion, level, runs, model_adapt=False)
+    won = _wins(rig, criterion, level, runs, model_adapt=False, **PREVIOUS_ESTIMATOR)
     assert won <= at_most, (won, runs)
 
 
