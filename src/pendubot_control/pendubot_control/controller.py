@@ -277,6 +277,7 @@ class PendubotController:
         if t_now is None:
             t_now = t
         obs = self.observer
+        obs.estimate_disturbance(self._mode == "balance")
         ts, new = obs.sample(t, q, dq, u_applied)
         if new and self._b.cfg.model_adapt and self._mode in ("swingup", "balance"):
             self.adoption.sample(ts, q, obs.applied(ts, u_applied), self._mode == "swingup")
@@ -293,7 +294,7 @@ class PendubotController:
         if self._t_mode is None:
             self._t_mode = t
         ctx = StepContext(self._t_mode, self._entries, x_sp, u_eq, K, error(x, x_sp), E, E_sp,
-                          self.E_top)
+                          self.E_top, obs.shoulder_disturbance(x))
         u = self._dispatch(t, x, ctx, b)
         m = self.plant.u_max
         us = m if u > m else (-m if u < -m else u)
