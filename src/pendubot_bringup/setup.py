@@ -15,6 +15,7 @@ setup(
         ('share/' + package_name + '/config', glob('config/*.yaml')),
         ('share/' + package_name + '/config/plants', glob('config/plants/*.yaml')),
         ('share/' + package_name + '/config/controller', glob('config/controller/*.yaml')),
+        ('share/' + package_name + '/config/trajectories', glob('config/trajectories/*.json')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

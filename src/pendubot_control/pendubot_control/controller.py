@@ -42,6 +42,10 @@ from .scheduling import check_setpoint
 
 # after the catch check refused, s before it runs again
 ROLLOUT_RETRY = 0.02
+# swing-up phases without the catch test: pfl's settle (draining to rest first) and
+# trajectory's track (the TVLQR flies the trajectory to its end, where its gain is a
+# balance LQR: a catch half-way would step the input)
+NO_CATCH_PHASES = ("settle", "track")
 
 
 @dataclass
@@ -318,7 +322,7 @@ class PendubotController:
         e = ctx.e
         u = 0.0
         if mode == "swingup":
-            if self._phase != "settle" and b.switch.can_catch(e, law(ctx.u_eq, ctx.K, e)) \
+            if self._phase not in NO_CATCH_PHASES and b.switch.can_catch(e, law(ctx.u_eq, ctx.K, e)) \
                     and self._rollout_ok(t, x, ctx, b):
                 self._switch("balance", t, ctx, auto=True)
                 mode = "balance"

@@ -131,7 +131,8 @@ CORE = (
     _W("swingup_method", "energy", "string",
        "pfl: collocated PFL + trajectory (thesis ch. 5); energy: PFL with an energy-pumping "
        "outer loop (Spong-style; toward mid: the thesis mid trajectory + energy term); "
-       "lyapunov: Fantoni-Lozano-Spong 2000 energy law (experimental)",
+       "lyapunov: Fantoni-Lozano-Spong 2000 energy law (experimental); trajectory: TVLQR "
+       "along an optimised trajectory, the energy method outside its funnel",
        choices=("energy",)),  # (build_table: the registered methods)
 )
 

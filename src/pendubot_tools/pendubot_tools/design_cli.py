@@ -9,6 +9,7 @@ state_order, q_eq, u_eq, A, B, K (for u = u_eq - K (x - x_eq)), input_unit, meth
 closed_loop_poles, controllability_margin and, when a continuous design is given --Ts,
 K_discrete (average-gain method). Matrices are in the plant's native input unit.
 Errors print "pendubot design: error: ..." on stderr and exit with code 2.
+``pendubot design --trajectory ...``: an optimised swing-up trajectory (trajectory_cli).
 """
 from __future__ import annotations
 
@@ -133,7 +134,12 @@ def run(args):
 
 
 def main(argv: Optional[List[str]] = None) -> int:
-    """Entry point; returns the exit code (0 ok, 2 on any user error)."""
+    """Entry point; returns the exit code (0 ok, 2 on any user error). With --trajectory:
+    ``trajectory_cli`` (an optimised swing-up trajectory)."""
+    if "--trajectory" in (sys.argv[1:] if argv is None else argv):
+        from . import trajectory_cli
+
+        return trajectory_cli.main(argv)
     try:
         args = build_parser().parse_args(argv)
         out, d = run(args)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Dict, Tuple
 
-from . import balance, catch, energy, excitation, lyapunov, pfl, suboptimal
+from . import balance, catch, energy, excitation, lyapunov, pfl, suboptimal, trajectory
 from .base import BuildContext, Law, LawSpec, Params, StepContext, build_parts
 
 PARTS: Tuple[LawSpec, ...] = (balance.SETPOINT, balance.DESIGN, catch.PART)
@@ -25,6 +25,7 @@ SWINGUP: Dict[str, LawSpec] = {
     "pfl": pfl.LAW,
     "energy": energy.LAW,
     "lyapunov": lyapunov.LAW,
+    "trajectory": trajectory.LAW,
 }
 
 __all__ = ["BuildContext", "Law", "LawSpec", "Params", "StepContext", "build_parts",

@@ -111,12 +111,46 @@ def velocity_cost(t, x) -> float:
     return float(np.sum((x[:, 2] ** 2 + x[:, 3] ** 2) * hold_times(t)))
 
 
+def balance_phase(modes) -> slice:
+    """The samples of the last stretch in mode ``balance`` that lasts to the end (empty
+    when the run does not end balancing)."""
+    i = len(modes)
+    while i > 0 and modes[i - 1] == "balance":
+        i -= 1
+    return slice(i, len(modes))
+
+
 METRIC_NAMES = ("swingup_time", "settling_time", "max_abs_u", "energy_abs_work",
-                "integral_abs_u", "integral_u2", "torque_smoothness", "velocity_cost")
+                "integral_abs_u", "integral_u2", "torque_smoothness",
+                "balance_torque_smoothness", "velocity_cost")
+
+# the composite score's terms and each one's reference: the default configuration's pure
+# figures of `bench quality` (docs/benchmarks.md), per rig and target
+SCORE_TERMS = ("swingup_time", "energy_abs_work", "integral_u2", "torque_smoothness",
+               "velocity_cost")
+SCORE_REFERENCE = {
+    ("block1996_energy", "top"): (0.644, 6.750, 3.613, 0.104, 75.018),
+    ("block1996_energy", "mid"): (1.887, 3.735, 1.291, 0.042, 129.418),
+    ("kourtikakis2014", "top"): (0.562, 0.900, 0.058, 0.010, 56.100),
+    ("kourtikakis2014", "mid"): (2.310, 1.594, 0.289, 0.009, 411.399),
+    ("quanser_mck", "top"): (1.175, 1.021, 0.053, 0.011, 250.768),
+    ("quanser_mck", "mid"): (2.859, 0.640, 0.035, 0.005, 318.002),
+}
 
 
-def all_metrics(t, x, u, x_sp, region=(0.35, 0.45)) -> Dict[str, Optional[float]]:
-    """Every metric of METRIC_NAMES for one run."""
+def composite_score(m: Dict[str, Optional[float]], rig: str, target: str) -> Optional[float]:
+    """Mean over SCORE_TERMS of metric / its SCORE_REFERENCE (1.0: the default swing-up's
+    figures, lower is better); None when the rig has no reference or the swing-up failed."""
+    ref = SCORE_REFERENCE.get((rig, target))
+    if ref is None or any(m.get(k) is None for k in SCORE_TERMS):
+        return None
+    return float(np.mean([m[k] / r for k, r in zip(SCORE_TERMS, ref)]))
+
+
+def all_metrics(t, x, u, x_sp, region=(0.35, 0.45), modes=None) -> Dict[str, Optional[float]]:
+    """Every metric of METRIC_NAMES for one run (``modes``: the controller's mode per
+    sample, for the balance phase's std(du); None: not computed)."""
+    bal = balance_phase(modes) if modes is not None else None
     return {
         "swingup_time": swingup_time(t, x, x_sp, *region),
         "settling_time": settling_time(t, x, x_sp),
@@ -125,6 +159,8 @@ def all_metrics(t, x, u, x_sp, region=(0.35, 0.45)) -> Dict[str, Optional[float]
         "integral_abs_u": integral_abs_u(t, u),
         "integral_u2": integral_u2(t, u),
         "torque_smoothness": torque_smoothness(u),
+        "balance_torque_smoothness": (None if bal is None or bal.stop - bal.start < 3
+                                      else torque_smoothness(np.asarray(u)[bal])),
         "velocity_cost": velocity_cost(t, x),
     }
 

@@ -39,7 +39,9 @@ def pure(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None) 
     t0 = time.perf_counter()
     r = sim.run(p, ctl, T=T)
     x_sp = ctl.setpoint[0]
-    m = metrics.all_metrics(r["t"], r["x_hat"], np.asarray(r["u"]) * p.input_gain, x_sp)
+    m = metrics.all_metrics(r["t"], r["x_hat"], np.asarray(r["u"]) * p.input_gain, x_sp,
+                            modes=r["mode"])
+    m["score"] = metrics.composite_score(m, rig, target)
     m["_true_state_swingup_time"] = metrics.swingup_time(r["t"], r["x"], x_sp)
     m["_final_mode"] = r["mode"][-1]
     m["_seconds"] = time.perf_counter() - t0
@@ -110,7 +112,8 @@ def ros(rig: str, target: str, T: float = 10.0, config: Optional[Dict] = None,
     xh = np.array([c[2:6] for c in cs])[keep]
     x_sp = cs[-1][6:10]
     u = np.array([c[11] for c in cs])[keep]
-    m = metrics.all_metrics(t[keep], xh, u, x_sp)
+    m = metrics.all_metrics(t[keep], xh, u, x_sp, modes=[c[1] for c in cs][:int(keep.sum())])
+    m["score"] = metrics.composite_score(m, rig, target)
     m["_first_mode"], m["_final_mode"] = cs[0][1], cs[-1][1]
     m["_steps"] = int(keep.sum())
     m["_step_rate"] = float(keep.sum() / max(t[keep][-1], 1e-9))
@@ -140,7 +143,8 @@ def table(res: Dict) -> str:
         if isinstance(v, str):
             return f"{v:>7}"
         return f"{v:7.3f}"
-    head = ("rig/target               src  | swingup settle  max|u|  Σ|Δq1u|  ∫|u|dt  Σu²Δt  std(Δu)  Σq̇²Δt | mode")
+    head = ("rig/target               src  | swingup settle  max|u|  Σ|Δq1u|  ∫|u|dt  Σu²Δt  "
+            "std(Δu) bal.std  Σq̇²Δt |  score | mode")
     lines = [head]
     for r in res["rows"]:
         for src in ("pure", "ros", "agreement"):
@@ -152,6 +156,10 @@ def table(res: Dict) -> str:
                 lines.append(f"{name:<24} {src:<4} | ERROR {m['error'][:90]}")
                 continue
             vals = " ".join(f(m.get(k)) for k in metrics.METRIC_NAMES)
-            lines.append(f"{name:<24} {src[:4]:<4} | {vals} | {m.get('_final_mode', '')}")
-    lines.append("(agreement rows: |pure - ros| / max(|pure|, |ros|); 1.0 = one of them never got there)")
+            score = f(m.get("score")) if src != "agreement" else "       "
+            lines.append(f"{name:<24} {src[:4]:<4} | {vals} | {score} | "
+                         f"{m.get('_final_mode', '')}")
+    lines.append("(agreement rows: |pure - ros| / max(|pure|, |ros|); 1.0 = one of them never got there;"
+                 " bal.std: std(Δu) over the final balance phase; score: metrics.composite_score,"
+                 " 1.0 = the default swing-up's reference figures, lower is better)")
     return "\n".join(lines)

@@ -1,0 +1,144 @@
+"""The trajectory swing-up: the collocation optimiser (trajopt), the TVLQR law along it
+(laws/trajectory) with its funnel fallback and parameters, and `pendubot design
+--trajectory` (pure; no ROS)."""
+import math
+
+import numpy as np
+import pytest
+
+from pendubot_control import PendubotController, closed_loop, trajopt
+from pendubot_control.laws import trajectory as trajectory_law
+from pendubot_control.parameters import ControllerConfig
+from pendubot_model import Integrator, load_plant
+
+RIG = "kourtikakis2014"
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return load_plant(RIG)
+
+
+@pytest.fixture(scope="module")
+def coarse(plant):
+    """A coarse optimisation (the test's budget): 12 intervals, 1 s, one guess."""
+    return trajopt.optimise(plant, "top", T=1.0, N=12, swings=(0,))
+
+
+def test_optimiser_obeys_the_model_the_limit_and_the_ends(plant, coarse):
+    tr = coarse
+    assert tr.defect < 1e-6
+    assert np.max(np.abs(tr.u)) <= 0.8 * plant.u_max + 1e-9
+    assert np.allclose(tr.x[0], 0.0) and tr.u[0] == 0.0
+    assert np.allclose(tr.x[-1], [math.pi, 0.0, 0.0, 0.0], atol=1e-9)
+    # independent of the collocation: RK4 on the model with the piecewise linear input
+    # from each knot lands near the next knot (the scheme's error on a coarse grid)
+    integ = Integrator(plant)
+    worst = 0.0
+    for k in range(len(tr.t) - 1):
+        h = tr.t[k + 1] - tr.t[k]
+        x = tuple(tr.x[k])
+        n = 40
+        for j in range(n):
+            s = (j + 0.5) / n
+            x = integ.step(x, (1 - s) * tr.u[k] + s * tr.u[k + 1], h / n)
+        worst = max(worst, float(np.max(np.abs(np.subtract(x, tr.x[k + 1])[:2]))))
+    assert worst < 0.05, worst
+    assert tr.cost > 0
+
+
+def _controller(plant, **cfg):
+    base = {"rate": 500.0, "target": "top", "swingup_method": "trajectory",
+            "model_adapt": False}
+    base.update(cfg)
+    return PendubotController(plant, ControllerConfig.for_plant(plant.name, base))
+
+
+def test_shipped_trajectories_are_for_their_plants():
+    for rig in ("block1996_energy", "kourtikakis2014", "quanser_mck"):
+        for target in ("top", "mid"):
+            tr = trajopt.Trajectory.load(trajectory_law.shipped(rig, target))
+            tr.check_model(load_plant(rig))
+            assert tr.target == target and tr.defect < 1e-6
+
+
+@pytest.mark.parametrize("x0", [(0.0, 0.0, 0.0, 0.0), (0.03, -0.04, 0.0, 0.0),
+                                (-0.04, 0.05, 0.1, -0.1)])
+def test_tvlqr_tracks_from_a_perturbed_start_and_hands_over(plant, x0):
+    ctl = _controller(plant)
+    law = ctl.parts["trajectory"]
+    r = closed_loop.run(plant, ctl, x0=x0, T=3.0)
+    modes = r["mode"]
+    assert not law.fallen, law.V
+    assert modes[-1] == "balance"
+    i = modes.index("balance")
+    tau = r["t"][i] - law.t0
+    assert tau >= law.plan.T - 0.01  # the hand-over is at the trajectory's end, not before
+    e = r["x"][-1] - np.array([math.pi, 0.0, 0.0, 0.0])
+    assert np.max(np.abs(e[:2])) < 0.05
+    # it followed the nominal: the largest angle error on the way is well inside the funnel
+    sel = (r["t"] - law.t0) < law.plan.T
+    x_nom, _ = law.traj.sample(plant, r["t"][sel] - law.t0)
+    err = np.abs(np.remainder(r["x"][sel, :2] - x_nom[:, :2] + np.pi, 2 * np.pi) - np.pi)
+    assert err.max() < 0.3
+
+
+def test_funnel_fallback_to_the_energy_method(plant):
+    ctl = _controller(plant)
+    law = ctl.parts["trajectory"]
+    r = closed_loop.run(plant, ctl, x0=(1.2, -1.0, 0.0, 0.0), T=0.2)
+    assert law.fallen and law.phase != "track"
+    assert r["mode"][-1] == "swingup"
+
+    # pushed far off on the way: a torque pulse of the full limit for 0.1 s
+    class Pulse:
+        def command(self, u, t):
+            return u
+
+        def torque(self, u, t, h):
+            return u + (plant.u_max if 0.3 <= t < 0.4 else 0.0)
+
+    ctl = _controller(plant)
+    law = ctl.parts["trajectory"]
+    closed_loop.run(plant, ctl, T=0.6, actuator=Pulse())
+    assert law.fallen and law.V > law.rho
+
+
+def test_parameters_refused_with_a_reason(plant, tmp_path):
+    ctl = _controller(plant)
+    for changes, words in (({"trajectory_file": "a.txt"}, ".json"),
+                           ({"trajectory_rho": -1.0}, "outside"),
+                           ({"trajectory_R": 0.0}, "outside"),
+                           ({"trajectory_Q": [1.0, 1.0]}, "needs 4"),
+                           ({"trajectory_file": str(tmp_path / "none.json")}, "cannot read")):
+        with pytest.raises(ValueError, match=words):
+            ctl.update(changes)
+    assert ctl.config.trajectory_file == ""
+
+
+def test_design_command_writes_a_file_that_loads_and_another_plant_refuses_it(tmp_path):
+    from pendubot_tools import design_cli
+
+    out = tmp_path / "k.json"
+    rc = design_cli.main(["--trajectory", "--plant", RIG, "--target", "top", "--time", "1.0",
+                          "--knots", "12", "-o", str(out)])
+    assert rc == 0 and out.is_file() and out.with_suffix(".png").is_file()
+    tr = trajopt.Trajectory.load(out)
+    tr.check_model(load_plant(RIG))
+    assert tr.model["name"] == RIG and len(tr.t) == 13
+    # the controller on this plant takes it ...
+    ctl = _controller(load_plant(RIG), trajectory_file=str(out))
+    assert ctl.parts["trajectory"].traj.T == pytest.approx(1.0)
+    # ... another plant's refuses it, saying why
+    other = load_plant("quanser_mck")
+    with pytest.raises(ValueError, match="made for model 'kourtikakis2014'"):
+        _controller(other, trajectory_file=str(out))
+    # and a file toward the other target
+    with pytest.raises(ValueError, match="goes to top"):
+        _controller(load_plant(RIG), trajectory_file=str(out), target="mid")
+
+
+def test_default_method_builds_no_trajectory(plant):
+    ctl = PendubotController(plant, ControllerConfig.for_plant(RIG))
+    assert ctl.config.swingup_method == "energy"
+    assert ctl.parts["trajectory"].plan is None
