@@ -45,6 +45,12 @@ controller:
     energy_brake: 0.5
     energy_adapt: 1.0
     energy_stall_boost: 1.0
+    trajectory_file: ''
+    trajectory_time: 1.5
+    trajectory_knots: 30
+    trajectory_Q: [10.0, 10.0, 1.0, 1.0]
+    trajectory_R: 100.0
+    trajectory_rho: 10.0
     catch_window: 'lqr'
     catch_level: 6.0
     catch_angle: 0.6

@@ -198,11 +198,12 @@ def optimise(plant, target: str = "top", T: float = 1.5, N: int = 40,
              Q: Sequence[float] = (0.0, 0.0, 1e-4, 1e-4), w_du: float = 3e-3,
              u_margin: float = 0.8, swings: Sequence[int] = (0, 1, 2),
              maxiter: int = 300, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0)) -> Trajectory:
-    """The least-cost swing-up to ``target`` in T s on N intervals (module docstring);
-    The cost returned is J u_g^2 (native input unit^2 s). ``Q``: diagonal state weight, ``w_du``: input-rate weight (both relative to
-    (u / theta4 g0)^2), ``u_margin``: |u| <= u_margin u_max. Each guess of ``swings`` (link-1 swings
-    of the initial guess) is solved and the feasible one of least cost returned. Raises
-    ValueError when none converges to a feasible trajectory."""
+    """The least-cost swing-up to ``target`` in T s on N intervals (module docstring).
+    ``Q``: diagonal state weight and ``w_du``: input-rate weight, both relative to
+    (u / theta4 g0)^2; ``u_margin``: |u| <= u_margin u_max. Each initial guess of
+    ``swings`` (link-1 swings on the way) is solved and the feasible one of least cost
+    returned, with its cost J in the native unit (u^2 s). Raises ValueError when none
+    converges to a feasible trajectory."""
     from scipy.optimize import minimize
 
     xg, u_eq = goal(plant, target)
