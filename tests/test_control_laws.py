@@ -22,15 +22,16 @@ def _ctl(**cfg):
 
 
 @pytest.mark.parametrize("name, value, rebuilt", [
-    ("energy_kp", 61.0, {"energy"}),
-    ("pfl_top_kp", 140.0, {"pfl", "energy"}),          # the energy law's mid variant is PFL
+    ("energy_kp", 61.0, {"energy", "trajectory"}),      # trajectory falls back on energy
+    ("pfl_top_kp", 140.0, {"pfl", "energy", "trajectory"}),  # energy's mid variant is PFL
     ("suboptimal_R", 3.0, {"suboptimal"}),
     ("dither_amplitude", 0.1, {"balance"}),
     ("excitation_frequency", 5.0, {"excitation"}),
     ("balance_R", 2.0, {"design", "catch"}),            # the catch region is the gain's
     ("catch_level", 5.0, {"catch"}),
     ("setpoint_q1", math.pi + 0.1, {"setpoint", "design", "catch", "suboptimal", "pfl",
-                                    "energy", "lyapunov"}),
+                                    "energy", "lyapunov", "trajectory"}),
+    ("trajectory_rho", 5.0, {"trajectory"}),
     ("state_rate", 50.0, set()),
     ("estimator", "fd3", set()),
 ])
