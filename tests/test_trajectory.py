@@ -142,3 +142,20 @@ def test_default_method_builds_no_trajectory(plant):
     ctl = PendubotController(plant, ControllerConfig.for_plant(RIG))
     assert ctl.config.swingup_method == "energy"
     assert ctl.parts["trajectory"].plan is None
+
+
+def test_an_adopted_model_keeps_the_trajectory_and_relinearises(plant):
+    from pendubot_control.controller import _Built
+
+    ctl = _controller(plant, model_adapt=True)
+    old = ctl._b
+    law = old.parts["trajectory"]
+    fitted = plant.replace(theta=tuple(v * (1.1 if i == 1 else 1.0)
+                                       for i, v in enumerate(plant.theta)),
+                           name=f"{plant.name}[adapted]")
+    nb = _Built(fitted, old.cfg, old)      # what adoption builds on a fit
+    new = nb.parts["trajectory"]
+    assert new.traj is law.traj            # the trajectory in flight is kept ...
+    assert not np.allclose(new.plan.K, law.plan.K)  # ... and the plan is the new model's
+    with pytest.raises(ValueError, match="made for model"):
+        law.traj.check_model(fitted)       # (a file would be refused for it)
