@@ -159,3 +159,12 @@ def test_an_adopted_model_keeps_the_trajectory_and_relinearises(plant):
     assert not np.allclose(new.plan.K, law.plan.K)  # ... and the plan is the new model's
     with pytest.raises(ValueError, match="made for model"):
         law.traj.check_model(fitted)       # (a file would be refused for it)
+
+
+def test_a_live_change_loads_but_does_not_optimise():
+    other = load_plant("block1996_friction")  # no shipped trajectory
+    assert not trajectory_law.shipped(other.name, "top").is_file()
+    ctl = PendubotController(other, ControllerConfig.for_plant(other.name))
+    with pytest.raises(ValueError, match="a live change does not optimise"):
+        ctl.update({"swingup_method": "trajectory"})
+    assert ctl.config.swingup_method == "energy"

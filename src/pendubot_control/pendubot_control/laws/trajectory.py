@@ -3,8 +3,10 @@ swing-up method ``trajectory``.
 
 The trajectory (hanging at rest -> the target's equilibrium) is the file
 ``trajectory_file``, or with it empty the shipped config/trajectories/<plant>_<target>.json,
-or, when there is none, optimised when the law is built (trajectory_time,
-trajectory_knots). A file made for another model is refused with the reason.
+or, when there is none, optimised when the controller is built with this method
+(trajectory_time, trajectory_knots; a live change that would need an optimisation is
+refused instead: it would stall the loop). A file made for another model is refused with
+the reason.
 
 At each entry of the swing-up the trajectory starts (tau = 0 at the entry's first step) and
 the law tracks it, u = u0(tau) - K(tau) (x - x0(tau)) (angle errors wrapped), in phase
@@ -86,8 +88,10 @@ def shipped(plant_name: str, target: str) -> Path:
     return config_dir() / "trajectories" / f"{plant_name}_{target}.json"
 
 
-def source(model, p, target: str, plant_name: str) -> trajopt.Trajectory:
-    """The trajectory of the parameters (module docstring); ValueError(reason) if refused."""
+def source(model, p, target: str, plant_name: str, live: bool) -> trajopt.Trajectory:
+    """The trajectory of the parameters (module docstring); ValueError(reason) if refused.
+    ``live``: a change while running, which loads a file but does not optimise (seconds of
+    optimisation in the loop's parameter callback would stall the loop)."""
     path = Path(p.trajectory_file) if p.trajectory_file else shipped(plant_name, target)
     if p.trajectory_file or path.is_file():
         traj = trajopt.Trajectory.load(path)
@@ -100,6 +104,12 @@ def source(model, p, target: str, plant_name: str) -> trajopt.Trajectory:
             raise ValueError(f"trajectory_file: {path}: {exc}") from None
         return traj
     key = (repr(trajopt.model_record(model)), target, p.trajectory_time, p.trajectory_knots)
+    if key not in _CACHE and live:
+        raise ValueError(f"trajectory_file: no trajectory for {plant_name} toward {target} "
+                         f"({path} does not exist), and a live change does not optimise one: "
+                         f"make it with `pendubot design --trajectory --plant {plant_name} "
+                         f"--target {target} -o FILE.json`, or start with swingup_method "
+                         "trajectory")
     if key not in _CACHE:
         _CACHE[key] = trajopt.optimise(model, target, T=p.trajectory_time,
                                        N=p.trajectory_knots)
@@ -172,7 +182,7 @@ def build(ctx) -> TrajectoryLaw:
         traj = old.traj  # (an adopted model keeps the trajectory: module docstring)
     else:
         plant_name = model.name.split("[")[0]
-        traj = source(model, p, sp.kind, plant_name)
+        traj = source(model, p, sp.kind, plant_name, live=old is not None)
     ug = model.theta[3] * model.gravity
     R = p.trajectory_R / (ug * ug)
     try:
