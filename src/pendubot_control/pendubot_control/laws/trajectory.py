@@ -65,11 +65,12 @@ PARAMS = (
        "swing-up method trajectory: collocation intervals of a trajectory optimised at "
        "start-up", range=(8, 200)),
     _P("trajectory_Q", [10.0, 10.0, 1.0, 1.0], "double_array",
-       "swing-up method trajectory: TVLQR state weights per control step, [q1, q2, dq1, dq2]",
+       "swing-up method trajectory: TVLQR state weights of the cost int e' Q e + R du^2 dt, "
+       "[q1, q2, dq1, dq2]",
        length=(4,), range=(0.0, 1e6, 0.0)),
     _P("trajectory_R", 100.0, "double",
-       "swing-up method trajectory: TVLQR input weight per control step on (u / theta4 g0)^2 "
-       "(the input relative to link 1's gravity torque: the same meaning on every rig)",
+       "swing-up method trajectory: TVLQR input weight R on (du / theta4 g0)^2 (the input "
+       "relative to link 1's gravity torque: the same meaning on every rig)",
        range=(1e-6, 1e6, 0.0), lo_open=True),
     _P("trajectory_rho", 10.0, "double",
        "swing-up method trajectory: tracking funnel; fall back to the energy method once "
