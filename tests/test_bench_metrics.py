@@ -68,3 +68,11 @@ def test_agreement_and_percentiles():
     p = m.percentiles([1.0, 2.0, 3.0])
     assert p["p50"] == 2.0 and p["max"] == 3.0 and p["n"] == 3
     assert math.isnan(m.percentiles([])["p99"])
+
+
+def test_the_default_configuration_scores_about_one():
+    """SCORE_REFERENCE is the default's figures: a change of the defaults that moves them
+    must move the reference too, or the score stops meaning 'against the default'."""
+    from pendubot_tools.bench import quality
+    row = quality.pure("quanser_mck", "top")
+    assert row["score"] == pytest.approx(1.0, abs=0.15), row

@@ -125,16 +125,17 @@ METRIC_NAMES = ("swingup_time", "settling_time", "max_abs_u", "energy_abs_work",
                 "balance_torque_smoothness", "velocity_cost")
 
 # the composite score's terms and each one's reference: the default configuration's pure
-# figures of `bench quality` (docs/benchmarks.md), per rig and target
+# figures of `bench quality` (docs/benchmarks.md), per rig and target; test_bench_metrics
+# checks that the default still scores about 1.0
 SCORE_TERMS = ("swingup_time", "energy_abs_work", "integral_u2", "torque_smoothness",
                "velocity_cost")
 SCORE_REFERENCE = {
-    ("block1996_energy", "top"): (0.644, 6.750, 3.613, 0.104, 75.018),
-    ("block1996_energy", "mid"): (1.887, 3.735, 1.291, 0.042, 129.418),
-    ("kourtikakis2014", "top"): (0.562, 0.900, 0.058, 0.010, 56.100),
-    ("kourtikakis2014", "mid"): (2.310, 1.594, 0.289, 0.009, 411.399),
-    ("quanser_mck", "top"): (1.175, 1.021, 0.053, 0.011, 250.768),
-    ("quanser_mck", "mid"): (2.859, 0.640, 0.035, 0.005, 318.002),
+    ("block1996_energy", "top"): (0.647, 6.637, 3.349, 0.02676, 74.96),
+    ("block1996_energy", "mid"): (1.887, 3.691, 1.256, 0.02141, 129.4),
+    ("kourtikakis2014", "top"): (0.56, 0.8976, 0.05782, 0.008705, 56.1),
+    ("kourtikakis2014", "mid"): (2.31, 1.591, 0.2882, 0.008433, 411),
+    ("quanser_mck", "top"): (1.175, 1.012, 0.05155, 0.006363, 250.9),
+    ("quanser_mck", "mid"): (2.864, 0.6409, 0.03517, 0.003883, 318),
 }
 
 
