@@ -42,7 +42,8 @@ def _velocity_error_std(plant, amplitude: float, **kw):
 @pytest.mark.parametrize("rig", ["block1996_energy", "quanser_mck"])
 def test_observer_velocity_noise_lower_on_small_motion(rig):
     """Motion of a balance's size (0.05 rad, u = 0, the model exact): the default noise
-    model's velocity error is at most 1/2 of the previous estimator's on both joints
+    model's velocity error is at most 1/2 of the plain noise model's (kalman_accel_noise 10,
+    kalman_model_error 0) on both joints
     (measured 2.7-5.2 x lower at 200 Hz). In a large swing the relative model error trusts
     the samples more (there it is up to 2 x noisier: the price of following a swing-up on a
     model 25 % off)."""

@@ -310,7 +310,7 @@ PREVIOUS_ESTIMATOR = {"kalman_accel_noise": 10.0, "kalman_model_error": 0.0,
 def test_balance_chatter_reduced(rig):
     """Encoder quantisation through the velocity estimate into the gain is the balance
     input's roughness (std of du): the defaults (a process-noise floor of 1 rad/s^2 plus
-    0.3 x the model's acceleration) cut it at least 3x against the previous estimator
+    0.3 x the model's acceleration) cut it at least 3x against the plain noise model
     (measured 6.0x on Block's rig, 9.1x on quanser_mck, from the start at 200 Hz)."""
     p = load_plant(rig)
     out = {}
