@@ -127,17 +127,23 @@ def test_writer_round_trip_and_mcap_ros2_decoder(tmp_path):
     assert yaml.safe_load(md[0].metadata['serialized_metadata'])['message_count'] == 100
 
 
-def test_truncated_file_and_reindex(tmp_path):
+def _killed_bag(tmp_path, name, n=400):
+    """A bag of ``n`` JointStates in small chunks whose writer was never closed, as after
+    SIGKILL: no summary, the open chunk lost; metadata.yaml is the provisional one written
+    at open. Returns (bag folder, its .mcap file)."""
     from rclpy.serialization import serialize_message
-    bag = tmp_path / 'cut'
+    bag = tmp_path / name
     w = BagWriter(bag, chunk_size=2000, max_chunk_age=None)
     w.add_topic('/js', 'sensor_msgs/msg/JointState')
-    for i in range(400):
+    for i in range(n):
         w.write('/js', serialize_message(_js(i)), 10**9 + i)
-    # simulate SIGKILL: never closed (the open chunk is lost), and the last chunk on
-    # disk is cut short; metadata.yaml is the provisional one written at open
     w._file.close()
-    mcap = bag / 'cut_0.mcap'
+    return bag, bag / f'{name}_0.mcap'
+
+
+def test_truncated_file_and_reindex(tmp_path):
+    # killed, and the last chunk on disk is cut short
+    bag, mcap = _killed_bag(tmp_path, 'cut')
     data = mcap.read_bytes()
     assert (bag / 'metadata.yaml').is_file()
     mcap.write_bytes(data[:int(len(data) * 0.9)])
@@ -468,15 +474,8 @@ def test_reindex_of_random_bytes_after_the_magic_leaves_the_file_alone(tmp_path)
 
 def test_a_damaged_record_length_resumes_at_the_next_intact_chunk(tmp_path):
     import struct
-    from rclpy.serialization import serialize_message
     # a bag killed before its summary: it is read record by record
-    bag = tmp_path / 'killed'
-    w = BagWriter(bag, chunk_size=2000, max_chunk_age=None)
-    w.add_topic('/js', 'sensor_msgs/msg/JointState')
-    for i in range(400):
-        w.write('/js', serialize_message(_js(i)), 10**9 + i)
-    w._file.close()
-    mcap = bag / 'killed_0.mcap'
+    bag, mcap = _killed_bag(tmp_path, 'killed')
     data = bytearray(mcap.read_bytes())
     pos, chunks = 8, []
     while pos + 9 <= len(data):

@@ -154,3 +154,24 @@ def test_plot_with_controller_state_of_another_type_keeps_the_joint_panels(tmp_p
         run = read_run(bag)
     assert len(run["t"]) == 3 and run["state_t"] is None
     np.testing.assert_allclose(run["q"], [[0.1, 0.2]] * 3)
+
+
+def test_a_run_opens_its_bag_once_so_a_bag_warning_comes_once(bag, tmp_path):
+    """rig_topics and read_run on one open reader: a metadata.yaml of the wrong shape is
+    warned about once, not once per pass over the bag."""
+    import shutil
+    import warnings
+    import yaml
+    from pendubot_tools.rundata import open_bag, rig_topics
+    path, _, _ = bag
+    copy = tmp_path / "run_bag"
+    shutil.copytree(path, copy)
+    meta = yaml.safe_load((copy / "metadata.yaml").read_text())
+    meta["rosbag2_bagfile_information"]["relative_file_paths"] = 7
+    (copy / "metadata.yaml").write_text(yaml.safe_dump(meta))
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        reader = open_bag(copy)
+        run = read_run(reader, *rig_topics(reader))
+    assert len(run["t"]) > 100
+    assert sum("metadata.yaml ignored" in str(w.message) for w in seen) == 1, seen

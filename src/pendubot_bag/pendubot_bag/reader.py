@@ -410,10 +410,11 @@ def read_raw(bag, topics=None):
 
 def read_messages(bag, topics=None, on_missing_type='warn'):
     """Yield (topic, type_name, log_time_ns, publish_time_ns, msg) with msg deserialized
-    into the installed Python class. Topics whose type is not installed are skipped
-    with a warning (on_missing_type='warn'), silently ('skip'), or raise ('raise')."""
+    into the installed Python class; ``bag``: a path or an open BagReader. Topics whose type
+    is not installed are skipped with a warning (on_missing_type='warn'), silently
+    ('skip'), or raise ('raise')."""
     from rclpy.serialization import deserialize_message
-    reader = BagReader(bag)
+    reader = bag if isinstance(bag, BagReader) else BagReader(bag)
     missing = set()
     classes = {}
     for raw in reader.raw_messages(topics):

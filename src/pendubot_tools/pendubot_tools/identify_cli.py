@@ -130,8 +130,9 @@ def _load_input(args, reference):
     else:
         if not args.bag:
             raise _CliError("give a BAG (or --simulate PLANT)")
-        from .rundata import crop, mode_span, read_run, rig_topics
-        run = read_run(args.bag, *rig_topics(args.bag, args.namespace))
+        from .rundata import crop, mode_span, open_bag, read_run, rig_topics
+        bag = open_bag(args.bag)
+        run = read_run(bag, *rig_topics(bag, args.namespace))
         if args.mode:
             span = mode_span(run, args.mode)
             if span is None:

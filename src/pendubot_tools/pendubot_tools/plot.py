@@ -169,7 +169,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     import os
 
-    from .rundata import crop, read_run, rig_topics
+    from .rundata import crop, open_bag, read_run, rig_topics
     args = build_parser().parse_args(argv)
 
     def error(msg: str) -> int:
@@ -181,7 +181,8 @@ def main(argv=None) -> int:
     if not os.path.isdir(folder):
         return error(f"-o {args.output}: folder {folder} does not exist")
     try:
-        run = read_run(args.bag, *rig_topics(args.bag, args.namespace))
+        bag = open_bag(args.bag)
+        run = read_run(bag, *rig_topics(bag, args.namespace))
     except (ValueError, OSError, RuntimeError) as exc:
         return error(str(exc))
     if args.t0 is not None or args.t1 is not None:

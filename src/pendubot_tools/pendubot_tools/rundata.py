@@ -43,16 +43,25 @@ JOINT_STATES_TYPE = "sensor_msgs/msg/JointState"
 CONTROLLER_STATE_TYPE = "pendubot_msgs/msg/ControllerState"
 
 
+def open_bag(bag):
+    """An open pendubot_bag.BagReader of ``bag`` (a path, or one already open, returned
+    as it is): a command opens its bag once, so the bag's warnings come once."""
+    from pendubot_bag import BagReader
+    return bag if isinstance(bag, BagReader) else BagReader(str(bag))
+
+
 def _messages(bag, types: Dict[str, str]) -> Iterator[Tuple[str, int, object]]:
     """Yield (normalised topic, log_time_ns, msg) for the wanted topics (names normalised,
     ``types``: name -> the type it must have). A joint topic recorded as another type is a
     ValueError that names both; any other wanted topic of another type is skipped with a
     warning (the plot loses its panels, not the run)."""
     import warnings
-    from pendubot_bag import BagReader, read_messages
+    from pendubot_bag import read_messages
+    reader = open_bag(bag)
+    bag = reader.path
     wanted = {_norm(t): typ for t, typ in types.items()}
     skip = set()
-    for name, info in BagReader(str(bag)).topics().items():
+    for name, info in reader.topics().items():
         want = wanted.get(_norm(name))
         if want and info.type_name != want:
             what = f"{bag}: {name} is recorded as {info.type_name or 'an unknown type'}, not {want}"
@@ -61,20 +70,19 @@ def _messages(bag, types: Dict[str, str]) -> Iterator[Tuple[str, int, object]]:
             warnings.warn(what + "; ignored", RuntimeWarning, stacklevel=3)
             skip.add(name)
     names = sorted(n for w in wanted for n in (w, "/" + w) if n not in skip)
-    for topic, _type, log_ns, _pub, msg in read_messages(str(bag), names, on_missing_type="skip"):
+    for topic, _type, log_ns, _pub, msg in read_messages(reader, names, on_missing_type="skip"):
         yield _norm(topic), log_ns, msg
 
 
 def rig_topics(bag, namespace: Optional[str] = None) -> Tuple[str, str]:
-    """(joint_states, controller/state) topic names of the rig in a bag: under
-    ``namespace`` when given; else the bag's one rig, namespaced or not (a bag of
-    ``pendubot bag record --namespace NS`` holds /NS/joint_states). ValueError when the bag
-    holds several rigs and no namespace says which."""
+    """(joint_states, controller/state) topic names of the rig in a bag (a path or an open
+    BagReader): under ``namespace`` when given; else the bag's one rig, namespaced or not
+    (a bag of ``pendubot bag record --namespace NS`` holds /NS/joint_states). ValueError
+    when the bag holds several rigs and no namespace says which."""
     if namespace is not None:
         from pendubot_bringup.graph_spec import resolve
         return resolve(JOINT_STATES, namespace), resolve(CONTROLLER_STATE, namespace)
-    from pendubot_bag.reader import BagReader
-    names = sorted(BagReader(str(bag)).topics())
+    names = sorted(open_bag(bag).topics())
     rigs = sorted(n[:-len(JOINT_STATES)].rstrip("/") for n in names
                   if _norm(n) == JOINT_STATES or n.endswith("/" + JOINT_STATES))
     if len(rigs) > 1:
@@ -86,7 +94,9 @@ def rig_topics(bag, namespace: Optional[str] = None) -> Tuple[str, str]:
 
 def read_run(bag, joint_topic: str = JOINT_STATES,
              state_topic: str = CONTROLLER_STATE) -> Dict[str, Optional[np.ndarray]]:
-    """The arrays of one run (see module docstring). Raises ValueError without joint_states."""
+    """The arrays of one run (see module docstring; ``bag``: a path or an open BagReader).
+    Raises ValueError without joint_states."""
+    bag = open_bag(bag)
     js_t, js_q, js_dq, js_e = [], [], [], []
     st = {"state_t": [], "mode": [], "x_hat": [], "x_setpoint": [], "u_effort": [],
           "saturated": []}
@@ -110,7 +120,7 @@ def read_run(bag, joint_topic: str = JOINT_STATES,
             st["u_effort"].append(float(msg.effort))
             st["saturated"].append(bool(msg.saturated))
     if not js_t:
-        raise ValueError(f"{bag}: no {jt} messages with two positions")
+        raise ValueError(f"{bag.path}: no {jt} messages with two positions")
     order = np.argsort(js_t, kind="stable")
     dq = np.asarray(js_dq, dtype=float)[order]
     ns = np.asarray(js_t, dtype=np.int64)[order]
