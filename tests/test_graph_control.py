@@ -128,3 +128,33 @@ def test_controller_kill_zero_within_the_command_timeout(ros_env, tmp_path):
     finally:
         g.stop()
         probe.close()
+
+
+def test_ctrl_c_stops_up_cleanly(ros_env):
+    # Ctrl-C while the monitor takes in the supervisor's status: up ends the trial as
+    # interrupted (exit 0) and stops every child, a second Ctrl-C during the teardown too.
+    # The signal handler only asks the monitor to stop; raised at once, it could land in
+    # rclpy's conversion of a message and come out as a pybind11 RuntimeError.
+    import signal
+    import subprocess
+    import sys
+    p = subprocess.Popen([sys.executable, '-m', 'pendubot_tools.cli', 'up', '--plant',
+                          'block1996_energy', '--duration', '0'],
+                         env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    err = []
+    try:
+        for line in p.stderr:
+            err.append(line)
+            if 'mode=' in line and 'mode=-' not in line:   # the trial's status lines
+                break
+        p.send_signal(signal.SIGINT)
+        time.sleep(0.05)
+        p.send_signal(signal.SIGINT)
+        out, rest = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    err = ''.join(err) + rest
+    s = json.loads([ln for ln in out.splitlines() if ln.strip()][-1])
+    assert p.returncode == 0 and s['stop'] == 'interrupted' and not s['dead'], (s, err[-3000:])
+    assert s['samples'] > 0, s

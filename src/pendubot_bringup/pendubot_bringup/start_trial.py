@@ -36,8 +36,11 @@ def main(argv=None) -> int:
         reset_to = tuple(float(v) for v in args.reset_to.split(','))
     startup = Startup(start_mode=args.start_mode, reset_to=reset_to,
                       subscribers=args.subscribers, namespace=args.namespace)
+    import signal
     from pendubot_bringup.up import Monitor
     mon = Monitor(name='start_trial', namespace=startup.namespace)
+    for s in (signal.SIGINT, signal.SIGTERM):   # a launch shut down before the trial began
+        signal.signal(s, mon.request_stop)
 
     def log(msg):
         print(f'[start_trial] {msg}', file=sys.stderr, flush=True)
@@ -45,6 +48,9 @@ def main(argv=None) -> int:
         mon.start(startup, args.timeout, log=log)
     except RuntimeError as exc:
         log(str(exc))
+        return 1
+    except KeyboardInterrupt:
+        log('interrupted before the trial started')
         return 1
     finally:
         mon.close()

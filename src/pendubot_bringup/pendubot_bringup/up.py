@@ -20,6 +20,7 @@ import math
 import os
 import signal
 import sys
+import threading
 import time
 from typing import List, Optional
 
@@ -159,12 +160,19 @@ class Monitor:
         self.node.create_subscription(SupervisorStatus, 'supervisor/status', self._ss, rel)
         self.executor = make_executor()
         self.executor.add_node(self.node)
+        self._stop = threading.Event()
+
+    def request_stop(self, *_signal):
+        """Ask the monitor to stop (a signal handler): the next spin raises KeyboardInterrupt
+        between slices. A handler that raised at once could land inside rclpy's conversion
+        of a message, where pybind11 turns it into a RuntimeError that names no signal."""
+        self._stop.set()
 
     def call(self, srv_type, name: str, request, timeout: float = 5.0):
         """Call a service of the graph; returns the response or raises RuntimeError."""
         client = self.node.create_client(srv_type, name)
         try:
-            if not client.wait_for_service(timeout_sec=timeout):
+            if not self.spin_for(timeout, until=client.service_is_ready):
                 raise RuntimeError(f'service {name} not available')
             future = client.call_async(request)
             self.spin_for(timeout, until=future.done)
@@ -295,7 +303,14 @@ class Monitor:
             self.statuses.append(m)
 
     def spin_for(self, seconds: float, until=None) -> bool:
-        return spin_for(self.executor, seconds, until)
+        """Spin for up to ``seconds`` until ``until()``; KeyboardInterrupt once a stop was
+        requested."""
+        stop = self._stop.is_set
+        done = spin_for(self.executor, seconds,
+                        lambda: stop() or (until is not None and until()))
+        if stop():
+            raise KeyboardInterrupt
+        return done if until is not None else True
 
     def close(self):
         self.executor.remove_node(self.node)
@@ -386,11 +401,8 @@ def run(args, log=None) -> dict:
     bag = None
     stop_reason = 'duration'
 
-    def on_term(signum, frame):
-        raise KeyboardInterrupt
-
-    old_term = signal.signal(signal.SIGTERM, on_term)
     mon = Monitor(namespace=namespace)
+    old_handlers = {s: signal.signal(s, mon.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
     dead = []
     try:
         if args.record:
@@ -443,7 +455,8 @@ def run(args, log=None) -> dict:
         rcs = graph.stop()
         cleanup_link(graph)
         mon.close()
-        signal.signal(signal.SIGTERM, old_term)
+        for s, h in old_handlers.items():
+            signal.signal(s, h)
     summary['namespace'] = namespace
     summary['stop'] = stop_reason
     summary['dead'] = [n for n, _ in dead]
