@@ -119,15 +119,16 @@ DOB = {"kalman_bias_noise": 3.0, "disturbance_compensation": 1.0}
 @pytest.mark.parametrize("rig,target,extra,starts,need", [
     ("quanser_mck", "mid", {}, 2, 2),
     ("block1996_energy", "mid", {}, 2, 2),
-    ("quanser_mck", "top", DOB, 4, 3),
+    # about 9 starts in 10 succeed: asking 8 of 12 fails about 1 run in 600
+    ("quanser_mck", "top", DOB, 12, 8),
 ])
 def test_friction_x2_unknown_to_the_model_balances(rig, target, extra, starts, need):
     """Friction twice the bench's reference at both joints, not in the model. Toward mid
     (the cases that fell: the pump stalled short of upright, the energy average outside the
     adaptation's band) the defaults end balanced at the target (within 0.35 rad and
     1 rad/s) from every start. At quanser_mck's top the elbow's Coulomb friction leaves a
-    limit cycle near the 1 rad/s bound (the defaults: 2 of 6 starts here, the bench's own
-    start passes); with the disturbance observer 5 of 6 (measured), 3 of 4 asked."""
+    limit cycle near the 1 rad/s bound (the defaults: about 1 start in 3 here, the bench's
+    own start passes); with the disturbance observer about 9 in 10, 8 of 12 asked."""
     from pendubot_tools.bench import perturb
 
     p = load_plant(rig)

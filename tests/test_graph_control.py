@@ -91,11 +91,8 @@ def test_controller_kill_zero_within_the_command_timeout(ros_env, tmp_path):
         assert probe.spin(60.0, until=lambda: (cs and probe.js and probe.status) or g.dead()) \
             and not g.dead(), [(c.name, c.log_text()[-2000:]) for c in g.children.values()]
         from pendubot_msgs.srv import ResetState, SetMode
-        from std_srvs.srv import SetBool
         assert probe.call(ResetState, 'sim/reset', ResetState.Request(x=[math.pi, 0.0, 0.0, 0.0])).success
-        assert probe.call(SetBool, 'supervisor/arm', SetBool.Request(data=True)).success
-        assert probe.spin(10.0, until=lambda: probe.status and probe.status[-1].armed
-                          and not list(probe.status[-1].active_conditions)), probe.status[-1:]
+        probe.arm()
         # at the top again just before balancing: exactly at the top with zero torque the
         # arm falls (sin(pi) = 1.2e-16 grows as e^(9.4 t): 1 rad in ~4 s on this plant), and
         # arming can take seconds on a loaded machine
