@@ -27,6 +27,7 @@
     model_adapt_period: 1.0
     model_adapt_threshold: 0.05
     model_adapt_bound: 0.5
+    model_adapt_friction: false
     swingup_method: 'energy'
     pfl_top_kp: 150.0
     pfl_top_kd: 21.7

@@ -162,6 +162,26 @@ def test_block_mid_a_missed_shot_is_pumped_up_again(x0):
     assert out[0.0][0] is None and out[0.0][1] == "swingup", out
 
 
+@pytest.mark.parametrize("rig", RIGS)
+def test_mid_swingup_entered_swinging_pumps_at_once(rig):
+    # what a fall from the mid balance leaves: link 2 swinging well short of upright. The
+    # pfl method settles to hanging at rest first, which with link 1 held never ends on
+    # these frictionless elbows (none of these starts balanced so); the energy method's
+    # mid pump works from any motion. A pump-up is chaotic: 3 of 4 starts asked
+    p = load_plant(rig)
+    won, phases = 0, set()
+    for x0 in [(0.0, 2.4, 0.0, 0.0), (0.01, 2.39, 0.0, 0.0), (0.3, 2.0, -1.0, 3.0),
+               (0.29, 2.01, -1.0, 3.0)]:
+        c = PendubotController(p, ControllerConfig.for_plant(rig, {"rate": 500.0,
+                                                                  "target": "mid"}))
+        r = closed_loop.run(p, c, x0=x0, T=6.0, seed=1,
+                            events=lambda t, ctl: phases.add(ctl.parts["energy"].phase))
+        ts = closed_loop.settled_time(r, c.setpoint[0])
+        won += ts is not None and ts < 5.0 and r["mode"][-1] == "balance"
+    assert won >= 3, won
+    assert "pump" in phases and "settle" not in phases, phases
+
+
 def test_overlay_loader():
     assert ControllerConfig().catch_window == "lqr" and ControllerConfig().energy_margin == 0.01
     assert ControllerConfig.for_plant("block1996_energy").energy_margin == 0.003

@@ -24,6 +24,12 @@ the record's positions better than the model in use (open-loop predictions 0.3 s
 the record's own states: the simulation error of thesis sec. 4.3 as a check, not a fit),
 so a rig that is its parameter file keeps the nominal design (neither a poorly excited
 direction nor the smoothed velocities' bias is a reason to change it).
+
+With ``friction`` (model_adapt_friction) the joints' viscous and Coulomb friction are four
+more unknowns of the same equations (``energy_fit``): a friction the file lacks (an elbow
+damping) otherwise leaves them unbalanced, and the fit is refused for its residual. A
+fitted friction counts as a change by the share of the input work it dissipates beyond the
+model's (``friction_change``), and the adopted model carries it (``Fit.plant``).
 """
 from __future__ import annotations
 
@@ -60,6 +66,15 @@ class Fit:
     change: float           # max_i |theta_i / theta_model_i - 1| over significant changes
     stats: Dict[str, float]
     samples: int
+    # fitted joint friction (``friction``: fv, fc per joint, native units), else None
+    fv: Optional[Tuple[float, float]] = None
+    fc: Optional[Tuple[float, float]] = None
+
+    def plant(self, base):
+        """``base`` with the fitted theta (and friction, when fitted)."""
+        if self.fv is None:
+            return base.replace(theta=self.theta)
+        return base.replace(theta=self.theta, fv=self.fv, fc=self.fc)
 
 
 class ModelAdapter:
@@ -69,8 +84,9 @@ class ModelAdapter:
     def __init__(self, nominal, *, after: float = 1.0, period: float = 1.0,
                  horizon: float = 5.0, window: float = 0.25, bound: float = 0.5,
                  max_residual: float = 0.1, sg_window: float = 0.05,
-                 validate_last: float = 2.0):
+                 validate_last: float = 2.0, friction: bool = False):
         self.nominal = nominal
+        self.friction = friction  # fit the joints' friction too (``energy_fit``)
         self.after = after
         self.period = period
         self.horizon = horizon
@@ -93,9 +109,12 @@ class ModelAdapter:
         self._next_fit = None
         self._backoff = 1.0  # x period: doubles after each fit that changes nothing
 
-    def configure(self, after: float, period: float, bound: float) -> None:
-        """The schedule and bound from the controller's parameters (model_adapt_*)."""
+    def configure(self, after: float, period: float, bound: float,
+                  friction: bool = False) -> None:
+        """The schedule, bound and friction fit from the controller's parameters
+        (model_adapt_*)."""
         self.after, self.period, self.bound = after, period, bound
+        self.friction = friction
 
     def push(self, t: float, q1: float, q2: float, u: float) -> None:
         """A new sample at t (strictly later than the last one pushed, else ignored)."""
@@ -133,15 +152,20 @@ class ModelAdapter:
             # the next fit was scheduled with the old back-off
             self._next_fit = min(self._next_fit, self._t[-1] + self.period)
 
-    def fit(self, record, model_theta: Sequence[float]) -> Optional[Fit]:
+    def fit(self, record, model_theta: Sequence[float], model_friction=None) -> Optional[Fit]:
         """The energy-method fit of ``record`` (from ``snapshot``), or None with
-        ``last_reason`` saying why it is not usable. ``change`` is against model_theta."""
+        ``last_reason`` saying why it is not usable. ``change`` is against the model in use,
+        ``model_theta`` and (with ``friction``) ``model_friction`` = (fv, fc), default none:
+        a friction change counts as the share of the record's input work that the fitted
+        friction dissipates beyond the model's (``friction_change``)."""
         t, q, u = record
         self.fits += 1
         fit = None
+        friction = self.friction
         try:
             th, stats, run = energy_fit(t, q, u, self.nominal.gravity, self.window,
-                                        self.sg_window)
+                                        self.sg_window, friction=friction,
+                                        friction_eps=self.nominal.friction_eps)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             self.last_reason = f"no fit: {exc}"
         else:
@@ -161,15 +185,22 @@ class ModelAdapter:
                 m = np.asarray(model_theta, float)
                 sig = np.abs(th - m) > SIGNIFICANCE * np.asarray(stats["se_rel"]) * th
                 change = float(np.max(np.where(sig, np.abs(th / m - 1.0), 0.0)))
+                fv = fc = None
+                if friction:
+                    mf = model_friction or ((0.0, 0.0), (0.0, 0.0))
+                    fv, fc = friction_kept(stats, mf)
+                    change = max(change, friction_change(stats, fv, fc, mf))
                 self.last_reason = ""
-                if change > 0.0 and not self._predicts_better(run, th, m, stats):
+                if change > 0.0 and not self._predicts_better(run, th, m, stats, fv, fc,
+                                                              model_friction):
                     change = 0.0
-                fit = Fit(tuple(float(v) for v in th), change, stats, len(t))
+                fit = Fit(tuple(float(v) for v in th), change, stats, len(t), fv, fc)
         if fit is None:
             self.rejected += 1
         return fit
 
-    def _predicts_better(self, run, th, model_theta, stats) -> bool:
+    def _predicts_better(self, run, th, model_theta, stats, fv=None, fc=None,
+                         model_friction=None) -> bool:
         """Whether the fit predicts the record's positions better than the model in use
         (``identification.prediction_rms``; ``PREDICTION_GAIN``; the ratio goes to
         ``stats['prediction_ratio']``). The jackknife bounds the equation error's spread,
@@ -181,10 +212,15 @@ class ModelAdapter:
         ue = run.u.copy()
         ue[:-1] = alpha * run.u[:-1] + (1.0 - alpha) * run.u[1:]
         pred = dataclasses.replace(run, u=ue)
+        fitted = self.nominal.replace(theta=tuple(th))
+        in_use = self.nominal.replace(theta=tuple(model_theta))
+        if fv is not None:
+            fitted = fitted.replace(fv=fv, fc=fc)
+        if model_friction is not None:
+            in_use = in_use.replace(fv=tuple(model_friction[0]), fc=tuple(model_friction[1]))
         try:
             rms = identification.prediction_rms(
-                pred, [self.nominal.replace(theta=tuple(th)),
-                       self.nominal.replace(theta=tuple(model_theta))],
+                pred, [fitted, in_use],
                 segment=PREDICTION_SEGMENT, last=self.validate_last)
         except (ValueError, ArithmeticError) as exc:
             self.last_reason = f"prediction check: {exc}"
@@ -202,7 +238,7 @@ class ModelAdapter:
 
 
 def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float = 0.05,
-               skip: int = 10):
+               skip: int = 10, friction: bool = False, friction_eps: float = 0.01):
     """(theta (5,), stats, run) from samples t, q (N, 2) and u (N,) = the input in force AT
     each sample (the samples' effort); run: the ``identification.Run`` it fitted on.
 
@@ -218,7 +254,14 @@ def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float =
     0 <= alpha <= 1) on normalised columns; theta3 clipped to 0.99 sqrt(theta1 theta2) if
     the fit's inertia matrix is not positive definite (kept: a rig can be that close).
     Windows with an end where the filter does not follow the positions (``TRACK_FACTOR``)
-    are left out (``stats['rows_dropped']``)."""
+    are left out (``stats['rows_dropped']``).
+
+    ``friction``: four more unknowns >= 0, each joint's viscous and Coulomb friction, whose
+    work the input also does (``identification.energy_system``'s columns, App. A):
+        ... + fv_i int dq_i^2 dt + fc_i int tanh(dq_i / eps) dq_i dt;
+    stats then holds ``fv``, ``fc`` (native units), their jackknife standard errors
+    ``se_fv``, ``se_fc``, and each term's dissipated work over the record as a share of the
+    input's, ``friction_share`` [fv1, fv2, fc1, fc2]."""
     run = identification.make_run(t, q, u)
     identification.prepare(run, sg_window)
     DL = identification.energy_regressors(run.q_s, run.dq, gravity)
@@ -238,11 +281,17 @@ def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float =
     if len(a) < 8:
         raise ValueError(f"record too short: {len(a)} windows"
                          + (f" ({dropped} more the filter does not follow)" if dropped else ""))
-    A = np.column_stack([DL[b] - DL[a], -((Wa[b] - Wa[a]) - (Wb[b] - Wb[a]))])
+    cols = [DL[b] - DL[a], -((Wa[b] - Wa[a]) - (Wb[b] - Wb[a]))]
+    if friction:
+        F = identification.friction_columns(run.dq, run.Ts, friction_eps)
+        cols.append(F[b] - F[a])
+    A = np.column_stack(cols)
     rhs = Wb[b] - Wb[a]
     scale = identification.column_scale(A)
     As = A / scale
-    sol = lsq_linear(As, rhs, bounds=([0.0] * 6, [np.inf] * 5 + [scale[5]]))
+    upper = np.full(A.shape[1], np.inf)
+    upper[5] = scale[5]   # alpha <= 1
+    sol = lsq_linear(As, rhs, bounds=(np.zeros(A.shape[1]), upper))
     x = sol.x / scale
     resid = A @ x - rhs
     th = x[:5].copy()
@@ -252,4 +301,36 @@ def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float =
     stats = {"rows": int(len(rhs)), "rows_dropped": dropped, "alpha": float(x[5]),
              "energy_rel": float(np.linalg.norm(resid) / max(np.linalg.norm(rhs), 1e-300)),
              "se_rel": [float(v) for v in se[:5] / np.maximum(th, 1e-300)]}
+    if friction:
+        work = max(float(np.sum(np.abs(rhs))), 1e-300)
+        stats["fv"], stats["fc"] = [float(v) for v in x[6:8]], [float(v) for v in x[8:10]]
+        stats["se_fv"], stats["se_fc"] = [float(v) for v in se[6:8]], [float(v) for v in se[8:10]]
+        stats["friction_share"] = [float(np.sum(np.abs(A[:, 6 + i] * x[6 + i])) / work)
+                                   for i in range(4)]
     return th, stats, run
+
+
+def friction_kept(stats, model_friction=((0.0, 0.0), (0.0, 0.0))
+                  ) -> Tuple[Tuple[float, float], Tuple[float, float]]:
+    """(fv, fc) of a friction fit where each coefficient the record does not pin down (its
+    difference from the model in use's, ``model_friction`` = (fv, fc), within SIGNIFICANCE
+    standard errors) is the model's."""
+    vals = stats["fv"] + stats["fc"]
+    ses = stats["se_fv"] + stats["se_fc"]
+    model = list(model_friction[0]) + list(model_friction[1])
+    kept = [v if abs(v - m) > SIGNIFICANCE * s else m for v, s, m in zip(vals, ses, model)]
+    return (kept[0], kept[1]), (kept[2], kept[3])
+
+
+def friction_change(stats, fv, fc, model_friction) -> float:
+    """The share of the record's input work that the kept friction (fv, fc) dissipates
+    beyond the model in use's (model_friction = (fv, fc)): per coefficient, the fit's share
+    scaled by |kept - model| / kept, the largest of the four."""
+    fitted = list(fv) + list(fc)
+    model = list(model_friction[0]) + list(model_friction[1])
+    share = stats["friction_share"]
+    out = 0.0
+    for f, m, s in zip(fitted, model, share):
+        if f > 0.0:
+            out = max(out, s * abs(f - m) / f)
+    return out

@@ -1,6 +1,7 @@
 """The model adaptation's jobs for the controller (pure; no ROS): record the swing, fit
-theta1..theta5 to it (``adaptation.ModelAdapter``), design on a wanted fit and hand the
-build over to be installed.
+theta1..theta5 (with model_adapt_friction, the joints' friction too) to it
+(``adaptation.ModelAdapter``), design on a wanted fit and hand the build over to be
+installed.
 
 ``offload``: None = the fit and the design run inside the step that makes them due (the
 pure simulation); or a callable ``offload(fn, *args) -> Future`` (the node runs each after
@@ -28,7 +29,7 @@ class Adoption:
 
     def configure(self, cfg) -> None:
         self.adapter.configure(cfg.model_adapt_after, cfg.model_adapt_period,
-                               cfg.model_adapt_bound)
+                               cfg.model_adapt_bound, cfg.model_adapt_friction)
 
     def cancel(self) -> None:
         """Drop a job still running (it was made from another configuration or model)."""
@@ -74,11 +75,12 @@ class Adoption:
 
     def _fit(self, record, old):
         """The fit (reads ``old``; changes nothing but the adapter's counters)."""
-        return self.adapter.fit(record, old.model.theta), old
+        m = old.model
+        return self.adapter.fit(record, m.theta, (m.fv, m.fc)), old
 
     def _design(self, fit, old):
         """The build on the fitted model (reads ``old``; changes nothing in use)."""
-        model = self.plant.replace(theta=fit.theta, name=f"{self.plant.name}[adapted]")
+        model = fit.plant(self.plant).replace(name=f"{self.plant.name}[adapted]")
         try:
             nb = self._build(model, old.cfg, old)
         except ValueError as exc:

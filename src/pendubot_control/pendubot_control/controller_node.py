@@ -269,8 +269,11 @@ class ControllerNode(Node):
             f"model adapted ({self._adaptations}): theta / plant file {ratio}, from "
             f"{fit.samples} samples (energy residual {fit.stats['energy_rel']:.3f}, standard "
             f"errors {[round(100 * v, 1) for v in fit.stats['se_rel']]} %, position error "
-            f"{fit.stats.get('prediction_ratio', math.nan):.2f} x the model's); balance "
-            f"gain {[round(v, 3) for v in self.ctl.setpoint_gain]}")
+            f"{fit.stats.get('prediction_ratio', math.nan):.2f} x the model's)"
+            + ("" if fit.fv is None else
+               f"; friction fv {[round(v, 6) for v in fit.fv]}, fc "
+               f"{[round(v, 6) for v in fit.fc]} (native units)")
+            + f"; balance gain {[round(v, 3) for v in self.ctl.setpoint_gain]}")
 
 
 def main(args=None) -> int:

@@ -172,6 +172,12 @@ def window_rows(n: int, Ts: float, window: Optional[float], stride: Optional[flo
     return a, a + L
 
 
+def friction_columns(dq: np.ndarray, Ts: float, friction_eps: float) -> np.ndarray:
+    """(N, 4) cumulative friction work per unit coefficient at each sample, the columns of
+    fv1, fv2 (int dq_i^2 dt) and fc1, fc2 (int tanh(dq_i / eps) dq_i dt), App. A."""
+    return np.column_stack([_cumtrapz(dq * dq, Ts), _cumtrapz(np.tanh(dq / friction_eps) * dq, Ts)])
+
+
 def energy_system(run: Run, gravity: float, *, friction: bool = False,
                   friction_eps: float = 0.01, window: Optional[float] = 1.0,
                   stride: Optional[float] = None, skip: int = 10):
@@ -184,9 +190,7 @@ def energy_system(run: Run, gravity: float, *, friction: bool = False,
     W[1:] = np.cumsum(run.u[:-1] * np.diff(run.q[:, 0]))
     cols = [DL]
     if friction:
-        w = run.dq
-        cols.append(_cumtrapz(w * w, run.Ts))                                  # fv1, fv2
-        cols.append(_cumtrapz(np.tanh(w / friction_eps) * w, run.Ts))          # fc1, fc2
+        cols.append(friction_columns(run.dq, run.Ts, friction_eps))
     # cumulative quantities, Z[k] = value at sample k. Input work = energy change + work
     # dissipated by friction: W = dE + fv . int dq^2 + fc . int tanh(dq/eps) dq (all >= 0)
     Z = np.column_stack(cols)

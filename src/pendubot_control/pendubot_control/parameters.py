@@ -139,6 +139,12 @@ CORE = (
     _A("model_adapt_bound", 0.5, "double",
        "model adaptation: refuse a fit with some theta_i outside [1/(1+b), 1+b] x the "
        "parameter file's value", range=(0.05, 4.0, 0.0)),
+    _A("model_adapt_friction", False, "bool",
+       "model adaptation: fit each joint's viscous and Coulomb friction too (four more "
+       "unknowns of the energy equations); a fitted friction counts as a change when it is "
+       "significant and dissipates more than model_adapt_threshold of the record's input work "
+       "beyond the model's, and the adopted model's friction goes into every design (the "
+       "balance gain on the friction of both joints, the friction compensation)"),
     _W("swingup_method", "energy", "string",
        "pfl: collocated PFL + trajectory (thesis ch. 5); energy: PFL with an energy-pumping "
        "outer loop (Spong-style; toward mid: the thesis mid trajectory + energy term); "

@@ -239,6 +239,17 @@ class PFLSwingup:
             self.offset = max(-lim, min(lim, self.offset + step))
             self.adaptations += 1
 
+    @property
+    def pumps_mid(self) -> bool:
+        """Toward mid with the link-2 pump (the energy method's mid swing-up)."""
+        return self.kind == "mid" and bool(self.pump)
+
+    @property
+    def pump_from(self) -> float:
+        """s after ``start`` at which the mid pump takes over (the trajectory's period +
+        PUMP_AFTER)."""
+        return 2 * math.pi / self.w + self.PUMP_AFTER
+
     def start(self, t: float, x: Sequence[float], q1_final: float) -> None:
         self.t0 = t
         self.stall.reset()
@@ -265,7 +276,7 @@ class PFLSwingup:
         v = ddqd + self.kd * (dqd - x[2]) + self.kp * (qd - x[0])
         if self.ke:
             v += self.ke * (E_sp - E) / self.E_scale * x[2]
-        if self.pump and self.kind == "mid" and tau >= 2 * math.pi / self.w + self.PUMP_AFTER:
+        if self.pumps_mid and tau >= self.pump_from:
             E2_sp = 2.0 * self.k[4]
             E2 = link2_energy(self.k, x) / E2_sp
             if self.adapt:

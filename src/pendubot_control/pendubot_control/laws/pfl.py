@@ -3,7 +3,9 @@
 
 The trajectories start from hanging at rest: from anywhere else the law first settles the
 arm there (an energy law toward E = 0), then swings; a swing whose trajectory ended
-RETRY_AFTER s ago without a catch has failed and starts again the same way.
+RETRY_AFTER s ago without a catch has failed and starts again the same way. The energy
+method's mid swing-up (``mid_pump``) is the exception: from anywhere but rest it pumps at
+once (phase ``pump``, the phase its trajectory ends in).
 """
 from __future__ import annotations
 
@@ -82,13 +84,21 @@ class PFLLaw(Law):
                 self.started = True
                 self.phase = "swing"
                 self.pfl.start(t, x, self.q1)
+            elif self.pfl.pumps_mid:
+                # the mid pump works from any motion (a fall from the mid balance leaves link 2
+                # swinging): no settling first, which a frictionless elbow never ends
+                # with link 1 held, and no trajectory, which starts from rest
+                self.started = True
+                self.pfl.start(t - self.pfl.pump_from, x, self.q1)
             else:
                 self.phase = "settle"
                 self.settle.q1f = lift_nearest(0.0, x[0])
                 return self.settle(t, x, E, 0.0)[0]
         pfl = self.pfl
         u, _ = pfl(t, x, E, ctx.E_sp)
-        self.phase = "kick" if (pfl.kind == "top" and t - pfl.t0 < pfl.kick_duration) else "swing"
+        tau = t - pfl.t0
+        self.phase = ("kick" if (pfl.kind == "top" and tau < pfl.kick_duration)
+                      else "pump" if pfl.pumps_mid and tau >= pfl.pump_from else "swing")
         if t - pfl.t0 > RETRY_AFTER + pfl.kick_duration:
             self.started = False
         return u
