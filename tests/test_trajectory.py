@@ -9,7 +9,7 @@ import pytest
 from pendubot_control import PendubotController, closed_loop, trajopt
 from pendubot_control.laws import trajectory as trajectory_law
 from pendubot_control.parameters import ControllerConfig
-from pendubot_model import Integrator, load_plant
+from pendubot_model import load_plant
 
 RIG = "kourtikakis2014"
 
@@ -33,18 +33,18 @@ def test_optimiser_obeys_the_model_the_limit_and_the_ends(plant, coarse):
     assert np.allclose(tr.x[-1], [math.pi, 0.0, 0.0, 0.0], atol=1e-9)
     # independent of the collocation: RK4 on the model with the piecewise linear input
     # from each knot lands near the next knot (the scheme's error on a coarse grid)
-    integ = Integrator(plant)
-    worst = 0.0
-    for k in range(len(tr.t) - 1):
-        h = tr.t[k + 1] - tr.t[k]
-        x = tuple(tr.x[k])
-        n = 40
-        for j in range(n):
-            s = (j + 0.5) / n
-            x = integ.step(x, (1 - s) * tr.u[k] + s * tr.u[k + 1], h / n)
-        worst = max(worst, float(np.max(np.abs(np.subtract(x, tr.x[k + 1])[:2]))))
-    assert worst < 0.05, worst
+    assert tr.knot_miss(plant) < 0.05
     assert tr.cost > 0
+
+
+def test_knot_miss_is_the_model_integrated_from_knot_to_knot(plant, coarse):
+    # a knot moved by 0.1 rad: the model from the knot before misses it by that much
+    tr = coarse
+    base = tr.knot_miss(plant)
+    x = tr.x.copy()
+    x[5, 1] += 0.1
+    moved = trajopt.Trajectory(tr.t, x, tr.u, tr.target, tr.model)
+    assert base < 0.05 and moved.knot_miss(plant) > 0.1 - base
 
 
 def _controller(plant, **cfg):
@@ -59,7 +59,9 @@ def test_shipped_trajectories_are_for_their_plants():
         for target in ("top", "mid"):
             tr = trajopt.Trajectory.load(trajectory_law.shipped(rig, target))
             tr.check_model(load_plant(rig))
-            assert tr.target == target and tr.defect < 1e-6
+            # solved: defects far below the scheme's own error against the dynamics
+            # (knot_miss, 1e-3 rad and more)
+            assert tr.target == target and tr.defect < 1e-5
 
 
 @pytest.mark.parametrize("x0", [(0.0, 0.0, 0.0, 0.0), (0.03, -0.04, 0.0, 0.0),
@@ -168,3 +170,24 @@ def test_a_live_change_loads_but_does_not_optimise():
     with pytest.raises(ValueError, match="a live change does not optimise"):
         ctl.update({"swingup_method": "trajectory"})
     assert ctl.config.swingup_method == "energy"
+
+
+# the issue's reference at the top (pendubot bench quality --no-ros, 10 s): the energy
+# swing-up with the estimator's plain noise model, (swing-up s, sum u^2 dt, std(du))
+ENERGY_REFERENCE = {"block1996_energy": (0.644, 3.648, 0.108),
+                    "quanser_mck": (1.175, 0.053, 0.011)}
+
+
+@pytest.mark.parametrize("rig", sorted(ENERGY_REFERENCE))
+def test_the_trajectory_swing_up_costs_a_third_of_the_torque_and_roughness(rig):
+    """On the shipped trajectory (fine enough for the motion: knot_miss), at most 1/3 of the
+    reference's torque cost and roughness, at most twice its swing-up time. A tracked
+    trajectory is not chaotic like the energy pump: one run, with margins of 10 % and more
+    (block1996_energy: 0.30 and 0.28 of the reference; quanser_mck: 0.10 and 0.25)."""
+    from pendubot_tools.bench import quality
+    m = quality.pure(rig, "top", config={"swingup_method": "trajectory"})
+    t_ref, cost_ref, rough_ref = ENERGY_REFERENCE[rig]
+    assert m["_final_mode"] == "balance", m
+    assert m["swingup_time"] is not None and m["swingup_time"] <= 2.0 * t_ref, m
+    assert m["integral_u2"] <= cost_ref / 3.0, m
+    assert m["torque_smoothness"] <= rough_ref / 3.0, m

@@ -35,7 +35,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from pendubot_model import f_scalar, named_equilibrium, scalar_params
+from pendubot_model import Integrator, f_scalar, named_equilibrium, scalar_params
 
 TARGETS = ("top", "mid")
 # the model fields a trajectory depends on (check_model compares them)
@@ -134,6 +134,24 @@ class Trajectory:
         x = h00 * self.x[i] + h10 * h * F[i] + h01 * self.x[i + 1] + h11 * h * F[i + 1]
         u = (1 - s[:, 0]) * self.u[i] + s[:, 0] * self.u[i + 1]
         return x, u
+
+    def knot_miss(self, plant, substeps: int = 40) -> float:
+        """The largest angle error (rad) by which the model, integrated (RK4, ``substeps``
+        per interval) from each knot with the piecewise linear input, misses the next knot.
+        The defects are those of the collocation scheme; this is its error against the
+        dynamics: where it is large the grid is too coarse for the motion (a fast whip of
+        link 2 between two knots), and the TVLQR must make up the difference with feedback
+        (torque and roughness). Few tenths of a degree: resolved."""
+        integ = Integrator(plant.replace(u_max=math.inf))
+        worst = 0.0
+        for k in range(len(self.t) - 1):
+            h = (self.t[k + 1] - self.t[k]) / substeps
+            x = tuple(self.x[k])
+            for j in range(substeps):
+                s = (j + 0.5) / substeps
+                x = integ.step(x, (1 - s) * self.u[k] + s * self.u[k + 1], h)
+            worst = max(worst, float(np.max(np.abs(np.subtract(x[:2], self.x[k + 1][:2])))))
+        return worst
 
     def to_dict(self) -> dict:
         return {"format": FORMAT, "target": self.target, "model": self.model,

@@ -5,8 +5,10 @@
 
 Writes the trajectory (``pendubot_control.trajopt.Trajectory``: times, states, inputs in the
 plant's native unit, the model it was made for, the cost) as JSON, and a plot beside it
-(FILE.png unless --png). Prints one line: cost, largest defect, largest |u|. Errors print
-"pendubot design: error: ..." on stderr and exit with code 2.
+(FILE.png unless --png). Prints one line: cost, largest defect, knot miss
+(``Trajectory.knot_miss``: the model integrated from each knot misses the next by this
+much; a warning on stderr above 0.01 rad says the knots are too few), largest |u|. Errors
+print "pendubot design: error: ..." on stderr and exit with code 2.
 """
 from __future__ import annotations
 
@@ -16,6 +18,9 @@ from pathlib import Path
 from typing import List, Optional
 
 import numpy as np
+
+# rad: above this, knot_miss says the grid does not resolve the motion
+KNOT_MISS_WARN = 0.01
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -83,9 +88,15 @@ def main(argv: Optional[List[str]] = None) -> int:
     png = Path(args.png) if args.png else out.with_suffix(".png")
     plot(traj, png, f"{plant.name} -> {args.target}: cost {traj.cost:.4g} "
                     f"{plant.input_unit}^2 s, T {traj.T:g} s")
+    miss = traj.knot_miss(plant)
     print(f"{out}: cost {traj.cost:.6g} {plant.input_unit}^2 s, max defect "
-          f"{traj.defect:.2e}, max |u| {float(np.max(np.abs(traj.u))):.4g} {plant.input_unit}"
-          f" (plot {png})")
+          f"{traj.defect:.2e}, knot miss {miss:.2g} rad, max |u| "
+          f"{float(np.max(np.abs(traj.u))):.4g} {plant.input_unit} (plot {png})")
+    if miss > KNOT_MISS_WARN:
+        print(f"pendubot design: warning: the model integrated from knot to knot misses the "
+              f"next by up to {miss:.2g} rad: {args.knots} knots are too few for this motion "
+              f"(the TVLQR then tracks with feedback torque); try --knots "
+              f"{2 * args.knots}", file=sys.stderr)
     return 0
 
 
