@@ -126,30 +126,6 @@ class GraphProbe:
         assert fut.done(), f'{name}: no answer'
         return fut.result()
 
-    def arm(self, attempts=4, timeout=10.0):
-        """Arm the supervisor until a status after the call reports it armed with no active
-        condition; returns that status. A stale_* fault that latches meanwhile (a process
-        descheduled past stale_timeout on a loaded machine, before the test's trial) is
-        cleared by arming again, as an operator would (``up.Monitor.arm``), up to
-        ``attempts`` calls; any other fault fails at once."""
-        from std_srvs.srv import SetBool
-
-        def ok(st):
-            return st.armed and not st.fault and not list(st.active_conditions)
-        for _ in range(attempts):
-            before = self.status[-1].faults_total if self.status else 0
-            n = len(self.status)
-            assert self.call(SetBool, 'supervisor/arm', SetBool.Request(data=True)).success
-            # from the second status after the call: one may have been built before it
-            self.spin(timeout, until=lambda n=n, before=before: len(self.status) > n + 1 and (
-                ok(self.status[-1]) or self.status[-1].faults_total > before))
-            st = self.status[-1] if len(self.status) > n + 1 else None
-            if st is not None and ok(st):
-                return st
-            if st is None or not st.fault_reason.startswith('stale_'):
-                break
-        raise AssertionError(f'supervisor not armed: {self.status[-1:]}')
-
     def close(self):
         self.executor.remove_node(self.node)
         self.node.destroy_node()

@@ -92,7 +92,13 @@ def test_controller_kill_zero_within_the_command_timeout(ros_env, tmp_path):
             and not g.dead(), [(c.name, c.log_text()[-2000:]) for c in g.children.values()]
         from pendubot_msgs.srv import ResetState, SetMode
         assert probe.call(ResetState, 'sim/reset', ResetState.Request(x=[math.pi, 0.0, 0.0, 0.0])).success
-        probe.arm()
+        # armed as `pendubot up` arms (re-armed after a stale_* fault that latches under load)
+        from pendubot_bringup.up import Monitor
+        mon = Monitor(name='kill_test', init=False)   # in the probe's rclpy context
+        try:
+            mon.arm(10.0)
+        finally:
+            mon.close()
         # at the top again just before balancing: exactly at the top with zero torque the
         # arm falls (sin(pi) = 1.2e-16 grows as e^(9.4 t): 1 rad in ~4 s on this plant), and
         # arming can take seconds on a loaded machine

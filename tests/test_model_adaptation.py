@@ -96,7 +96,8 @@ def test_energy_fit_with_friction_finds_an_elbow_damping_the_file_lacks():
 
 def test_an_adopted_elbow_friction_swings_up_and_balances():
     """The fitted friction goes into the adopted model and every design on it. Fractions
-    over seeds (chaotic swing-ups): 6 of 6 balance with the friction fit, none without."""
+    over seeds (chaotic swing-ups): every start balances with the friction fit and none
+    without; 3 of 4 and at most 1 of 4 asked."""
     p = load_plant("kourtikakis2014")
     true = p.replace(fv=(0.0, ELBOW_DAMPING))
     won = {False: 0, True: 0}

@@ -250,6 +250,10 @@ class PFLSwingup:
         PUMP_AFTER)."""
         return 2 * math.pi / self.w + self.PUMP_AFTER
 
+    def pumping(self, t: float) -> bool:
+        """Whether the mid pump acts at t (``pumps_mid``, from ``pump_from`` after start)."""
+        return self.pumps_mid and t - self.t0 >= self.pump_from
+
     def start(self, t: float, x: Sequence[float], q1_final: float) -> None:
         self.t0 = t
         self.stall.reset()
@@ -276,7 +280,7 @@ class PFLSwingup:
         v = ddqd + self.kd * (dqd - x[2]) + self.kp * (qd - x[0])
         if self.ke:
             v += self.ke * (E_sp - E) / self.E_scale * x[2]
-        if self.pumps_mid and tau >= self.pump_from:
+        if self.pumping(t):
             E2_sp = 2.0 * self.k[4]
             E2 = link2_energy(self.k, x) / E2_sp
             if self.adapt:

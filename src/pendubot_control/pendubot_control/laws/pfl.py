@@ -98,8 +98,8 @@ class PFLLaw(Law):
         u, _ = pfl(t, x, E, ctx.E_sp)
         tau = t - pfl.t0
         self.phase = ("kick" if (pfl.kind == "top" and tau < pfl.kick_duration)
-                      else "pump" if pfl.pumps_mid and tau >= pfl.pump_from else "swing")
-        if t - pfl.t0 > RETRY_AFTER + pfl.kick_duration:
+                      else "pump" if pfl.pumping(t) else "swing")
+        if tau > RETRY_AFTER + pfl.kick_duration:
             self.started = False
         return u
 
