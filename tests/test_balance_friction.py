@@ -141,3 +141,65 @@ def test_friction_x2_unknown_to_the_model_balances(rig, target, extra, starts, n
         r = closed_loop.run(p, ctl, x0=x0, T=10.0, plant_true=pt)
         ok += perturb.success(r, ctl.setpoint[0])
     assert ok >= need, ok
+
+
+def test_no_linear_gain_balances_on_both_sides_of_the_elbow_damping_limit():
+    """``elbow_damping_limit``: at the top an open-loop pole crosses the elbow's zero
+    z = sqrt(th5 g / (th2 + th3)) at one elbow damping b2*, where the mode is uncontrollable
+    (PBH); there is none toward mid. The LQR gain designed on the frictionless elbow is
+    unstable just above b2*, the one designed at 2 b2* is unstable on the frictionless
+    elbow: the Coulomb friction's equivalent damping, which grows without bound as the
+    motion shrinks, crosses b2* (docs/controller.md "The passive elbow's friction")."""
+    from pendubot_model import elbow_damping_limit, linearize
+
+    p = load_plant("quanser_mck")
+    x, ue = equilibrium(p, math.pi, "up")
+    b_star = elbow_damping_limit(p, x)
+    assert 0.004 < b_star < 0.006, b_star  # 0.0047 N*m*s/rad
+    A, B = linearize(p.replace(fv=(p.fv[0], b_star)), x)
+    z = math.sqrt(p.theta[4] * p.gravity / (p.theta[1] + p.theta[2]))
+    assert np.min(np.abs(np.linalg.eigvals(A) - z)) < 1e-6 * z
+    assert np.linalg.svd(np.hstack([A - z * np.eye(4), B]), compute_uv=False)[-1] < 1e-9
+    assert math.isinf(elbow_damping_limit(p, equilibrium(p, 0.0, "up")[0]))
+    kw = dict(method="lqrd", Ts=0.002, Q=[1.0, 1.0, 0.5, 0.0], R=auto_balance_R(p, math.nan))
+    K0 = design(p, x, ue, **kw).K_discrete
+    K2 = design(p.replace(fv=(p.fv[0], 2 * b_star)), x, ue, **kw).K_discrete
+    assert friction_margin(p, x, K0, (0.0, 0.25 * b_star), Ts=0.002) < -1.0
+    assert friction_margin(p, x, K0, (1.1 * b_star, 1.1 * b_star), Ts=0.002, points=1) > 0.0
+    assert friction_margin(p, x, K2, (2 * b_star, 10 * b_star), Ts=0.002) < 0.0
+    assert friction_margin(p, x, K2, (0.0, 0.0), Ts=0.002, points=1) > 0.0
+
+
+def _slow_shoulder_swing(r, x_sp, after: float = 6.0, w: float = 40.0) -> float:
+    """Largest |q1 - q1_sp| after ``after`` s, averaged over one period of a dither at w rad/s
+    (what is left is the slow swing, not the dither's)."""
+    t = np.asarray(r["t"])
+    e1 = np.remainder(np.asarray(r["x"])[:, 0] - x_sp[0] + math.pi, 2 * math.pi) - math.pi
+    n = max(1, int(round(2 * math.pi / w / float(np.median(np.diff(t))))))
+    slow = np.convolve(e1, np.ones(n) / n, mode="same")
+    return float(np.max(np.abs(slow[(t > after) & (t < t[-1] - 0.2)])))
+
+
+def test_dither_removes_the_elbow_friction_limit_cycle():
+    """quanser_mck's top with friction x2 the model lacks: the elbow's Coulomb friction holds
+    the defaults in a slow swing of link 1 (measured 0.15-0.17 rad at 6 of 6 starts). A
+    dither of 0.04 N*m at 40 rad/s (opt-in: its torque and roughness are paid on every
+    run) shakes the elbow at about 0.8 rad/s, the friction averages to a damping below
+    b2*, and the swing is gone: at least 3 of 4 starts balance with a slow swing under
+    0.05 rad (measured 6 of 6 balanced, 0.008-0.021 rad at 5, 0.079 at 1)."""
+    from pendubot_tools.bench import perturb
+
+    p = load_plant("quanser_mck")
+    pt = perturb.add_friction(p, 2.0)
+
+    def run(seed, extra):
+        rng = random.Random(seed)
+        ctl = PendubotController(p, ControllerConfig.for_plant("quanser_mck", extra))
+        x0 = (rng.gauss(0.0, 0.02), rng.gauss(0.0, 0.02), 0.0, 0.0)
+        r = closed_loop.run(p, ctl, x0=x0, T=10.0, plant_true=pt)
+        return perturb.success(r, ctl.setpoint[0]), _slow_shoulder_swing(r, ctl.setpoint[0])
+
+    assert run(1, {})[1] > 0.1
+    dithered = [run(seed, {"dither_amplitude": 0.04, "dither_frequency": 40.0})
+                for seed in range(1, 5)]
+    assert sum(ok and swing < 0.05 for ok, swing in dithered) >= 3, dithered

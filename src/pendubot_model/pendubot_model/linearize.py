@@ -74,3 +74,37 @@ def controllability_margin(A, B) -> float:
 def is_controllable(A, B, tol: float = 1e-6) -> bool:
     """controllability_margin(A, B) > tol."""
     return controllability_margin(A, B) > tol
+
+
+def elbow_damping_limit(p: Plant, x_eq) -> float:
+    """The elbow's viscous friction fv2 (plant torque unit s/rad) at which the equilibrium
+    x_eq cannot be balanced by any controller of the shoulder input, or inf when there is
+    none >= 0.
+
+    The elbow's row of the linearisation, D21 e1'' + D22 e2'' + fv2 e2' + b c12 (e1 + e2) = 0
+    (module docstring), has with e2 = 0 the motion e1 ~ exp(z t), z^2 = -b c12 / D21: a zero
+    of u -> q2 that no damping moves (z = sqrt(th5 g0 / (th2 + th3)) at the top). The
+    characteristic polynomial det(s I - A) is affine in fv2 (it enters one column of A), so
+    there is one fv2 at which it vanishes at s = z: an open-loop pole sits on the zero, and
+    that unstable mode is uncontrollable (PBH). Every linear controller, of any gain or
+    order, then has a closed-loop pole at +z, so none is stable on both sides of this fv2.
+    A Coulomb friction at the elbow acts as a damping 4 fc / (pi |dq2|) that sweeps through
+    it as the motion shrinks: a linear balance law holds the arm in a limit cycle there
+    (docs/controller.md "The passive elbow's friction")."""
+    q2 = float(x_eq[1])
+    c12 = math.cos(float(x_eq[0]) + q2)
+    D21 = p.theta[1] + p.theta[2] * math.cos(q2)
+    z2 = -p.theta[4] * p.gravity * c12 / D21
+    if z2 <= 0.0:
+        return math.inf  # the zero is not real: no pole of A can reach it
+    z = math.sqrt(z2)
+
+    def charpoly_at_z(fv2: float) -> float:
+        A, _ = linearize(p.replace(fv=(p.fv[0], fv2)), x_eq)
+        return float(np.linalg.det(z * np.eye(4) - A))
+
+    d0, d1 = charpoly_at_z(0.0), charpoly_at_z(1.0)
+    if d1 == d0:
+        return math.inf
+    b = -d0 / (d1 - d0)
+    return b if b >= 0.0 else math.inf
