@@ -90,6 +90,38 @@ def test_simulation_error_method_recovers_theta(name):
     assert res.stats["rms_q1"] < 1e-3 and res.stats["rms_q2"] < 1e-3
 
 
+
+def test_a_record_with_lost_samples_restarts_the_resimulation_after_each_gap():
+    """Samples lost from the record (a recorder that fell behind a loaded machine: gaps of
+    40 to 280 ms were seen in graph bags): make_run marks the grid points it fills inside
+    each gap not valid, a segment starts after each gap, the gap's points weigh nothing
+    and no energy window spans one, so theta is found as without the gaps (< 2 %; measured
+    1e-8). Integrating through the gaps with the input held from before each one, the fit
+    is far off (measured 43 %). (The resampled grid t0 + k Ts falls a rounding error before
+    the samples; its input must be the sample's own, not the one before: taken one sample
+    late, this fit was 2.4 % off.)"""
+    p = load_plant("block1996_energy")
+    d = _run(p, "sine", 6.0)
+    t = np.asarray(d["t"])
+    keep = np.ones(len(t), dtype=bool)
+    for a, b in ((0.9, 1.18), (2.5, 2.56), (3.7, 3.86), (4.8, 4.85)):
+        keep &= ~((t > a) & (t < b))
+    tq, qq, uq = t[keep], np.asarray(d["q"])[keep], np.asarray(d["u"])[keep]
+    run = idn.make_run(tq, qq, uq)
+    assert run.valid is not None and 40 < int((~run.valid).sum()) < 120
+    assert len(idn.segment_bounds(len(run.t), run.Ts, 2.0, run.valid)) >= 5
+    res = idn.identify(tq, qq, uq, method="simulation-error", reference=p, segment=2.0,
+                       substeps=2, max_nfev=30)
+    assert _max_err(res.relative_errors(p), idn.THETA_NAMES) < 0.02
+    # the same record with every grid point taken as real: integrated through the gaps
+    blind = idn.make_run(tq, qq, uq)
+    blind.valid = None
+    init = idn.energy_method(blind, gravity=p.gravity, reference=p)
+    off = idn.simulation_error_method(blind, init, segment=2.0, substeps=2, max_nfev=30,
+                                      reference=p)
+    assert _max_err(off.relative_errors(p), idn.THETA_NAMES) > 0.05
+
+
 # ------------------------------------------------ friction + quantisation, 5 % / 20 %
 @pytest.fixture(scope="module")
 def friction_fit():

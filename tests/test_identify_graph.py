@@ -15,10 +15,12 @@ def test_identify_from_a_recorded_graph_run(ros_env, tmp_path):
     run = subprocess.run(PENDUBOT + [
         'up', '--headless', '--plant', 'block1996_energy', '--duration', '10',
         '-p', 'controller.start_mode=excitation', '-p', 'controller.excitation_type=sine',
-        # the fit takes the sampled effort as held until the next sample: a command timeout
-        # between two samples (a scheduling hiccup of this shared machine) would break that,
-        # so the excitation run allows the longest timeout the sim accepts
-        '-p', 'sim.command_timeout=0.05',
+        # the fit takes the sampled effort as held until the next sample. With the sim's
+        # step at the sample rate a command acts from the sample after its arrival, so that
+        # holds at any transport latency (with 1 kHz steps a command lands between two
+        # samples, later the busier the machine); a command timeout between two samples (a
+        # scheduling hiccup) would break it too, so the run allows the longest the sim takes
+        '-p', 'sim.step_rate=200.0', '-p', 'sim.command_timeout=0.05',
         '--record', str(tmp_path / 'run')], env=ros_env, capture_output=True, text=True, timeout=180)
     assert run.returncode == 0, run.stderr[-3000:]
     summary = json.loads(run.stdout.strip().splitlines()[-1])

@@ -78,7 +78,8 @@ class Run:
 
     t (N,), q (N, 2) unwrapped positions, u (N,) native-unit input held over [t_k, t_k+1),
     Ts sample period. ``q_s``/``dq`` are filled by ``prepare`` (smoothed positions and
-    velocities)."""
+    velocities). ``valid`` (N,) bool: False at the grid points ``make_run`` filled inside a
+    gap of the record (None: every sample is real)."""
 
     t: np.ndarray
     q: np.ndarray
@@ -87,12 +88,20 @@ class Run:
     q_s: Optional[np.ndarray] = None
     dq: Optional[np.ndarray] = None
     sg_window: int = 0
+    valid: Optional[np.ndarray] = None
+
+
+# a stamp step above this many sample periods is a gap: samples the record lost (a
+# recorder that fell behind), whose inputs are unknown
+GAP_PERIODS = 1.5
 
 
 def make_run(t, q, u, *, resample: bool = True) -> Run:
     """Build a Run from raw samples: unwrap the angles, and (if the clock jitters by more
     than 10 % of the median period) resample onto a uniform grid (positions linearly,
-    the input as zero-order hold)."""
+    the input as zero-order hold). Grid points inside a gap (a stamp step above
+    GAP_PERIODS periods) are marked not ``valid``: what the input did there is not in the
+    record, so the re-simulation starts again after each gap and ignores them."""
     t = np.asarray(t, dtype=float)
     q = np.unwrap(np.asarray(q, dtype=float).reshape(len(t), 2), axis=0)
     u = np.asarray(u, dtype=float).reshape(len(t))
@@ -108,12 +117,19 @@ def make_run(t, q, u, *, resample: bool = True) -> Run:
     Ts = float(np.median(dt))
     if not Ts > 0:
         raise ValueError("time stamps do not increase")
+    valid = None
     if resample and np.max(np.abs(dt - Ts)) > 0.1 * Ts:
         tu = t[0] + Ts * np.arange(int(math.floor((t[-1] - t[0]) / Ts)) + 1)
         qu = np.column_stack([np.interp(tu, t, q[:, j]) for j in range(2)])
-        idx = np.clip(np.searchsorted(t, tu, side="right") - 1, 0, len(t) - 1)
+        # the sample at or before each grid point (a sample a rounding error after it counts
+        # as at it: the grid t0 + k Ts drifts by the last bits of the median Ts)
+        idx = np.clip(np.searchsorted(t, tu + 1e-6 * Ts, side="right") - 1, 0, len(t) - 1)
+        step = np.r_[dt, Ts][idx]          # the stamp step each grid point falls in
+        valid = (step <= GAP_PERIODS * Ts) | (tu - t[idx] <= 0.5 * Ts)
+        if np.all(valid):
+            valid = None
         t, q, u = tu, qu, u[idx]
-    return Run(t=t - t[0], q=q, u=u, Ts=Ts)
+    return Run(t=t - t[0], q=q, u=u, Ts=Ts, valid=valid)
 
 
 def smooth_derivative(q: np.ndarray, Ts: float, window: int, polyorder: int = 3):
@@ -194,13 +210,33 @@ def energy_system(run: Run, gravity: float, *, friction: bool = False,
     # cumulative quantities, Z[k] = value at sample k. Input work = energy change + work
     # dissipated by friction: W = dE + fv . int dq^2 + fc . int tanh(dq/eps) dq (all >= 0)
     Z = np.column_stack(cols)
-    a, b = window_rows(len(run.t), run.Ts, window, stride, skip)
+    a, b = _gap_free_windows(run, window, stride, skip, Z.shape[1] + 1)
     if len(a) < Z.shape[1] + 1:
         raise ValueError("record too short for the requested windows")
     A = Z[b] - Z[a]
     # cumulative friction columns are already integrals; DL columns are state functions
     rhs = W[b] - W[a]
     return A, rhs
+
+
+def _gap_free_windows(run: Run, window: Optional[float], stride: Optional[float], skip: int,
+                      need: int):
+    """window_rows without the windows over a gap of the record (or within the smoothing's
+    reach of one: they would hold the work of an input the record does not have); the
+    window is halved, at most three times, while fewer than ``need`` remain."""
+    a, b = window_rows(len(run.t), run.Ts, window, stride, skip)
+    if run.valid is None:
+        return a, b
+    hw = max(run.sg_window, 1) // 2 + 1
+    bad = np.concatenate([[0], np.cumsum(~run.valid)])
+    for _ in range(4):
+        a, b = window_rows(len(run.t), run.Ts, window, stride, skip)
+        lo, hi = np.clip(a - hw, 0, len(run.t)), np.clip(b + hw + 1, 0, len(run.t))
+        keep = bad[hi] == bad[lo]
+        if keep.sum() >= need or window is None:
+            break
+        window = window / 2
+    return a[keep], b[keep]
 
 
 def column_scale(A: np.ndarray) -> np.ndarray:
@@ -338,18 +374,28 @@ def _plant_with(base: Plant, theta, fv=(0.0, 0.0), fc=(0.0, 0.0), eps=None, name
 # ---------------------------------------------------------------------------------------
 # re-simulation (shared by both methods)
 # ---------------------------------------------------------------------------------------
-def segment_bounds(n: int, Ts: float, segment: Optional[float]) -> List[Tuple[int, int]]:
+def segment_bounds(n: int, Ts: float, segment: Optional[float],
+                   valid: Optional[np.ndarray] = None) -> List[Tuple[int, int]]:
     """[(start, stop)) sample index pairs covering 0..n, each ``segment`` seconds long
-    (None: one segment); a short tail is merged into the previous segment."""
+    (None: one segment); a short tail is merged into the previous segment. With ``valid``
+    (Run.valid) a segment also starts at the first real sample after each gap (the gap's
+    points end the segment before it)."""
+    pieces = [(0, n)]
+    if valid is not None:
+        v = np.asarray(valid, dtype=bool)
+        starts = [0] + [int(k) for k in np.nonzero(v[1:] & ~v[:-1])[0] + 1]
+        pieces = list(zip(starts, starts[1:] + [n]))
     if segment is None:
-        return [(0, n)]
+        return pieces
     L = max(10, int(round(segment / Ts)))
-    starts = list(range(0, n, L))
-    bounds = [(s, min(s + L, n)) for s in starts]
-    if len(bounds) > 1 and bounds[-1][1] - bounds[-1][0] < L // 2:
-        s, _ = bounds.pop()
-        bounds[-1] = (bounds[-1][0], n)
-    return bounds
+    out = []
+    for a, b in pieces:
+        bounds = [(s, min(s + L, b)) for s in range(a, b, L)]
+        if len(bounds) > 1 and bounds[-1][1] - bounds[-1][0] < L // 2:
+            bounds.pop()
+            bounds[-1] = (bounds[-1][0], b)
+        out += bounds
+    return out
 
 
 def resimulate(plant: Plant, u: np.ndarray, Ts: float, x0s: Sequence, bounds, substeps: int = 5,
@@ -419,6 +465,8 @@ def _initial_states(run: Run, bounds) -> np.ndarray:
 
 def _position_stats(run: Run, q_sim: np.ndarray) -> Dict[str, float]:
     r = run.q - q_sim
+    if run.valid is not None:
+        r = r[run.valid]
     return {"rms_q1": float(np.sqrt(np.mean(r[:, 0] ** 2))),
             "rms_q2": float(np.sqrt(np.mean(r[:, 1] ** 2))),
             "max_abs_q1": float(np.max(np.abs(r[:, 0]))),
@@ -461,7 +509,7 @@ def energy_method(run: Run, *, gravity: float = 9.81, friction: bool = False,
                     q=run.q, u=run.u, friction_eps=friction_eps, notes=notes,
                     std_errors=std_errors)
     if resim:
-        bounds = segment_bounds(len(run.t), run.Ts, segment)
+        bounds = segment_bounds(len(run.t), run.Ts, segment, run.valid)
         res.q_sim = resimulate(plant, run.u, run.Ts, _initial_states(run, bounds), bounds)
         res.segments = bounds
         res.stats.update(_position_stats(run, res.q_sim))
@@ -487,7 +535,7 @@ def simulation_error_method(run: Run, initial: FitResult, *, friction: Optional[
     eps = initial.friction_eps
     base = _base_plant(reference, gravity).replace(gravity=gravity) if reference is not None \
         else initial.plant.replace(u_max=math.inf)
-    bounds = segment_bounds(len(run.t), run.Ts, segment)
+    bounds = segment_bounds(len(run.t), run.Ts, segment, run.valid)
     nseg = len(bounds)
     x0_meas = _initial_states(run, bounds)
 
@@ -504,8 +552,11 @@ def simulation_error_method(run: Run, initial: FitResult, *, friction: Optional[
     lo = np.r_[np.full(npar, 1e-6), np.full(4 * nseg if fit_x0 else 0, -np.inf)]
     lo[5:npar] = 0.0                              # friction may reach zero
     hi = np.r_[np.full(npar, np.inf), np.full(4 * nseg if fit_x0 else 0, np.inf)]
-    # weight: residuals in units of the encoder resolution (dimensionless, ~1 at the optimum)
+    # weight: residuals in units of the encoder resolution (dimensionless, ~1 at the optimum);
+    # the points inside a gap of the record weigh nothing
     res_scale = TWO_PI / np.asarray(base.counts_per_rev, dtype=float)
+    if run.valid is not None:
+        res_scale = np.where(run.valid[:, None], res_scale, np.inf)
 
     def unpack(z):
         p = z[:npar] * scale
