@@ -53,6 +53,7 @@
     trajectory_knots: 30
     trajectory_Q: [10.0, 10.0, 1.0, 1.0]
     trajectory_R: 100.0
+    trajectory_model_error: 0.1
     trajectory_rho: 10.0
     catch_window: 'lqr'
     catch_level: 6.0

@@ -47,6 +47,39 @@ def test_knot_miss_is_the_model_integrated_from_knot_to_knot(plant, coarse):
     assert base < 0.05 and moved.knot_miss(plant) > 0.1 - base
 
 
+
+def test_refine_starts_the_fine_grid_from_the_coarse_solution(plant, coarse):
+    """Mesh refinement: the 12-interval solution, sampled at 24 intervals, leads the fine
+    solve to a feasible trajectory that the model follows more closely (knot miss); a guess
+    of another duration is refused."""
+    fine = trajopt.optimise(plant, "top", T=1.0, N=24, guess=coarse)
+    assert fine.defect < 1e-6 and len(fine.t) == 25
+    assert fine.weights["refined_from"] == 12
+    assert fine.knot_miss(plant) < coarse.knot_miss(plant)
+    assert np.allclose(fine.x[-1], [math.pi, 0.0, 0.0, 0.0], atol=1e-9)
+    with pytest.raises(ValueError, match="T = 1.2 s"):
+        trajopt.optimise(plant, "top", T=1.2, N=24, guess=coarse)
+    with pytest.raises(ValueError, match="w_du"):
+        trajopt.optimise(plant, "top", T=1.0, N=12, w_du=-1.0)
+
+
+
+def test_arrive_by_holds_the_knots_near_the_goal_from_then_on(plant):
+    """arrive_by: every knot from that time on lies within ARRIVE_BOX of the goal, where the
+    unbounded optimum is still swinging link 2 (1.2 rad off at 0.7 s); it costs more. An
+    arrival time outside (0, T) is refused."""
+    free = trajopt.optimise(plant, "top", T=1.4, N=14, swings=(0,))
+    tr = trajopt.optimise(plant, "top", T=1.4, N=14, swings=(0,), arrive_by=0.7)
+    assert tr.defect < 1e-6 and tr.weights["arrive_by"] == 0.7
+    late = tr.t >= 0.7 - 1e-12
+    box = np.asarray(trajopt.ARRIVE_BOX)
+    assert np.any(np.abs(free.x[late, :2] - [math.pi, 0.0]) > box + 0.1)
+    err = np.abs(tr.x[late, :2] - [math.pi, 0.0])
+    assert np.all(err <= box + 1e-9), err
+    assert tr.cost > free.cost
+    with pytest.raises(ValueError, match="arrive_by"):
+        trajopt.optimise(plant, "top", T=1.0, N=12, arrive_by=1.0)
+
 def _controller(plant, **cfg):
     base = {"rate": 500.0, "target": "top", "swingup_method": "trajectory",
             "model_adapt": False}
@@ -138,6 +171,13 @@ def test_design_command_writes_a_file_that_loads_and_another_plant_refuses_it(tm
     # and a file toward the other target
     with pytest.raises(ValueError, match="goes to top"):
         _controller(load_plant(RIG), trajectory_file=str(out), target="mid")
+    # mesh refinement from the command line: solved on 6 intervals, then on 12 from it
+    ref = tmp_path / "r.json"
+    assert design_cli.main(["--trajectory", "--plant", RIG, "--target", "top", "--time", "1.0",
+                            "--knots", "12", "--coarse-knots", "6", "-o", str(ref)]) == 0
+    assert trajopt.Trajectory.load(ref).weights["refined_from"] == 6
+    assert design_cli.main(["--trajectory", "--plant", RIG, "--target", "top",
+                            "--coarse-knots", "2", "-o", str(ref)]) == 2
 
 
 def test_default_method_builds_no_trajectory(plant):
@@ -175,6 +215,7 @@ def test_a_live_change_loads_but_does_not_optimise():
 # the issue's reference at the top (pendubot bench quality --no-ros, 10 s): the energy
 # swing-up with the estimator's plain noise model, (swing-up s, sum u^2 dt, std(du))
 ENERGY_REFERENCE = {"block1996_energy": (0.644, 3.648, 0.108),
+                    "kourtikakis2014": (0.562, 0.058, 0.010),
                     "quanser_mck": (1.175, 0.053, 0.011)}
 
 
@@ -182,8 +223,10 @@ ENERGY_REFERENCE = {"block1996_energy": (0.644, 3.648, 0.108),
 def test_the_trajectory_swing_up_costs_a_third_of_the_torque_and_roughness(rig):
     """On the shipped trajectory (fine enough for the motion: knot_miss), at most 1/3 of the
     reference's torque cost and roughness, at most twice its swing-up time. A tracked
-    trajectory is not chaotic like the energy pump: one run, with margins of 10 % and more
-    (block1996_energy: 0.30 and 0.28 of the reference; quanser_mck: 0.10 and 0.25)."""
+    trajectory is not chaotic like the energy pump: one run (measured, cost / roughness /
+    time against the reference: block1996_energy 0.29 / 0.19 / 1.7x, kourtikakis2014
+    0.32 / 0.23 / 1.8x, quanser_mck 0.10 / 0.19 / 0.9x; kourtikakis2014's cost is the
+    closest to its bound, 5 % under it)."""
     from pendubot_tools.bench import quality
     m = quality.pure(rig, "top", config={"swingup_method": "trajectory"})
     t_ref, cost_ref, rough_ref = ENERGY_REFERENCE[rig]

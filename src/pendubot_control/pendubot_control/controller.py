@@ -35,6 +35,7 @@ from . import laws, parameters
 from .adoption import Adoption
 from .balance import error, law
 from .laws.base import StepContext
+from .laws.trajectory import TRACKING_PHASES
 from .modes import MODES
 from .observer import Observer
 from .parameters import ControllerConfig
@@ -282,6 +283,7 @@ class PendubotController:
             t_now = t
         obs = self.observer
         obs.estimate_disturbance(self._mode == "balance")
+        obs.set_model_error(self._model_error())
         ts, new = obs.sample(t, q, dq, u_applied)
         if new and self._b.cfg.model_adapt and self._mode in ("swingup", "balance"):
             self.adoption.sample(ts, q, obs.applied(ts, u_applied), self._mode == "swingup")
@@ -310,6 +312,15 @@ class PendubotController:
                           x_setpoint=tuple(x_sp), u_eq=u_eq, energy=E, energy_setpoint=E_sp,
                           phase=self._phase if self._mode == "swingup" else "",
                           energy_target=E_target)
+
+    def _model_error(self) -> float:
+        """The estimator's relative model error for this step: trajectory_model_error while
+        the trajectory law tracks (its phase in the last step), else kalman_model_error."""
+        cfg = self._b.cfg
+        if self._mode == "swingup" and self._phase in TRACKING_PHASES \
+                and math.isfinite(cfg.trajectory_model_error):
+            return cfg.trajectory_model_error
+        return cfg.kalman_model_error
 
     def _switch(self, mode: str, t: float, ctx: StepContext, auto: bool = False) -> None:
         """Enter ``mode`` within a step (its law runs in this step)."""

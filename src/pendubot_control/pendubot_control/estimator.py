@@ -325,6 +325,14 @@ class MeasuredVelocity:
     of the measured velocities, rad/s): 0 = take them (and the positions) as measured; > 0 =
     fuse them into the Kalman filter with that variance (the filter's estimate is used)."""
 
+    @property
+    def model_error(self) -> float:
+        return self._kf.model_error
+
+    @model_error.setter
+    def model_error(self, v: float) -> None:
+        self._kf.model_error = float(v)
+
     name = "measured"
 
     def __init__(self, plant, accel_noise: float = 50.0, use_model: bool = True,

@@ -54,6 +54,12 @@ class Observer:
             self.est.reset()
             self.t_sample = None
 
+    def set_model_error(self, model_error: float) -> None:
+        """The estimator's relative model error from this step on (an estimator without a
+        model, fd3, has none)."""
+        if hasattr(self.est, "model_error"):
+            self.est.model_error = model_error
+
     def set_model(self, model) -> None:
         """Predict and estimate with ``model`` from now on (the estimate is kept)."""
         self._integ = Integrator(model.replace(u_max=math.inf))

@@ -31,7 +31,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Optional, Sequence, Union
 
 import numpy as np
 
@@ -45,6 +45,9 @@ MODEL_RTOL = 1e-6
 # central-difference step of the model's Jacobians (relative to 1 + |value|)
 FD_STEP = 1e-6
 FORMAT = "pendubot-trajectory/1"
+# rad (q1, q2): optimise's arrive_by box about the goal, inside the bench's swing-up region
+# (0.35, 0.45 rad: pendubot_tools.bench.metrics.swingup_time)
+ARRIVE_BOX = (0.3, 0.4)
 
 
 def dynamics(plant):
@@ -215,12 +218,18 @@ def _initial_guess(t, x0, xg, T, swings: int):
 def optimise(plant, target: str = "top", T: float = 1.5, N: int = 40,
              Q: Sequence[float] = (0.0, 0.0, 1e-4, 1e-4), w_du: float = 3e-3,
              u_margin: float = 0.8, swings: Sequence[int] = (0, 1, 2),
-             maxiter: int = 300, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0)) -> Trajectory:
+             maxiter: int = 300, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0),
+             guess: Optional[Trajectory] = None, arrive_by: Optional[float] = None,
+             arrive_box: Sequence[float] = ARRIVE_BOX) -> Trajectory:
     """The least-cost swing-up to ``target`` in T s on N intervals (module docstring).
     ``Q``: diagonal state weight and ``w_du``: input-rate weight, both relative to
     (u / theta4 g0)^2; ``u_margin``: |u| <= u_margin u_max. Each initial guess of
     ``swings`` (link-1 swings on the way) is solved and the feasible one of least cost
-    returned, with its cost J in the native unit (u^2 s). Raises ValueError when none
+    returned, with its cost J in the native unit (u^2 s); with ``guess`` (a trajectory of
+    the same T, e.g. on fewer knots: ``refine``) the one start is it, sampled at the knots.
+    ``arrive_by`` (s, < T): every knot from then on within ``arrive_box`` (rad, q1 and q2)
+    of the goal, the swing-up done by then and the rest of T a gentle settling (a long T
+    spends less torque, the box keeps the arrival early). Raises ValueError when none
     converges to a feasible trajectory."""
     from scipy.optimize import minimize
 
@@ -228,6 +237,8 @@ def optimise(plant, target: str = "top", T: float = 1.5, N: int = 40,
     x0 = np.asarray(x0, dtype=float)
     if not (T > 0 and N >= 4):
         raise ValueError(f"T, N: need T > 0 and N >= 4, got {T}, {N}")
+    if not w_du >= 0.0:
+        raise ValueError(f"w_du: need a weight >= 0, got {w_du}")
     f = dynamics(plant)
     h = T / N
     t = np.linspace(0.0, T, N + 1)
@@ -300,11 +311,25 @@ def optimise(plant, target: str = "top", T: float = 1.5, N: int = 40,
     hi[nx:] = u_lim / us
     lo[nx] = hi[nx] = 0.0
     lo[-1] = hi[-1] = u_eq / us
+    if arrive_by is not None:
+        if not 0.0 < arrive_by < T:
+            raise ValueError(f"arrive_by: need 0 < arrive_by < T = {T} s, got {arrive_by}")
+        for k in np.nonzero(t >= arrive_by - 1e-12)[0]:
+            for j in range(2):
+                lo[4 * k + j] = max(lo[4 * k + j], xg[j] - arrive_box[j])
+                hi[4 * k + j] = min(hi[4 * k + j], xg[j] + arrive_box[j])
     bounds = list(zip(lo, hi))
+    if guess is not None:
+        if abs(guess.T - T) > 1e-9 * T:
+            raise ValueError(f"guess: a trajectory of T = {T} s, got {guess.T} s")
+        Xg, Ug = guess.sample(plant, t)
+        starts = [(Xg, np.clip(Ug, -u_lim, u_lim) / us)]
+    else:
+        starts = [(_initial_guess(t, x0, xg, T, n_sw), np.zeros(N + 1)) for n_sw in swings]
     best = None
-    for n_sw in swings:
-        X = _initial_guess(t, x0, xg, T, n_sw)
-        z0 = np.concatenate([X.ravel(), np.zeros(N + 1)])
+    for X, V0 in starts:
+        z0 = np.concatenate([X.ravel(), V0])
+        z0[nx] = 0.0
         z0[-1] = u_eq / us
         res = minimize(cost, z0, jac=cost_grad, method="SLSQP", bounds=bounds,
                        constraints=[{"type": "eq", "fun": defects, "jac": defects_jac}],
@@ -318,6 +343,27 @@ def optimise(plant, target: str = "top", T: float = 1.5, N: int = 40,
         raise ValueError(f"trajectory optimisation toward {target} in {T} s did not converge "
                          "to a feasible trajectory (try another T or N)")
     X, U = split(best[1])
-    return Trajectory(t, X.copy(), U.copy(), target, model_record(plant), best[0] * T * us * us, best[2],
-                      {"T": T, "N": N, "Q": list(map(float, Qd)), "w_du": w_du,
-                       "u_margin": u_margin})
+    weights = {"T": T, "N": N, "Q": list(map(float, Qd)), "w_du": w_du, "u_margin": u_margin}
+    if guess is not None:
+        weights["refined_from"] = len(guess.t) - 1
+    if arrive_by is not None:
+        weights["arrive_by"] = float(arrive_by)
+        weights["arrive_box"] = list(map(float, arrive_box))
+    return Trajectory(t, X.copy(), U.copy(), target, model_record(plant),
+                      best[0] * T * us * us, best[2], weights)
+
+
+def refine(plant, target: str = "top", T: float = 1.5, N: int = 60,
+           coarse: Union[int, Sequence[int]] = 30, **kw) -> Trajectory:
+    """``optimise`` on ``coarse`` intervals (or on each of a sequence in turn, each solve
+    started from the one before), then on N starting from that result (mesh refinement).
+    On a fine grid the sinusoid guesses often do not converge, and a coarse solution that
+    exploits its grid (a large ``Trajectory.knot_miss``) still leads the fine solve to a
+    nearby motion the grid resolves. ``kw``: optimise's weights and ``swings`` (of the
+    first solve)."""
+    grids = [coarse] if isinstance(coarse, int) else list(coarse)
+    tr = optimise(plant, target, T=T, N=grids[0], **kw)
+    kw.pop("swings", None)
+    for n in grids[1:] + [N]:
+        tr = optimise(plant, target, T=T, N=n, guess=tr, **kw)
+    return tr

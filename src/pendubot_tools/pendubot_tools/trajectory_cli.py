@@ -1,7 +1,8 @@
 """``pendubot design --trajectory``: an optimised swing-up trajectory for a plant.
 
     pendubot design --trajectory --plant NAME --target top|mid -o FILE.json
-                    [--time S] [--knots N] [--guesses 0,1] [--png FILE.png]
+                    [--time S] [--knots N] [--coarse-knots M[,M2...]] [--guesses 0,1]
+                    [--w-du W] [--arrive-by S] [--png FILE.png]
 
 Writes the trajectory (``pendubot_control.trajopt.Trajectory``: times, states, inputs in the
 plant's native unit, the model it was made for, the cost) as JSON, and a plot beside it
@@ -32,6 +33,17 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("-o", "--output", required=True, help="the trajectory file (.json)")
     ap.add_argument("--time", type=float, default=1.5, help="duration T, s (default 1.5)")
     ap.add_argument("--knots", type=int, default=30, help="collocation intervals (default 30)")
+    ap.add_argument("--coarse-knots", default="0",
+                    help="solve on this many intervals first (or on each of a comma-separated "
+                         "list in turn) and start the --knots solve from the result (mesh "
+                         "refinement, trajopt.refine; 0 = solve directly)")
+    ap.add_argument("--w-du", type=float, default=3e-3,
+                    help="weight of the input rate (du/dt)^2 in the cost, relative to "
+                         "(u / theta4 g0)^2 (default 0.003): higher = a smoother, costlier input")
+    ap.add_argument("--arrive-by", type=float, default=None,
+                    help="s: from then on every knot within (0.3, 0.4) rad of the goal "
+                         "(trajopt.ARRIVE_BOX): a long --time spends less torque, this keeps "
+                         "the arrival early (default: no bound)")
     ap.add_argument("--guesses", default="0,1",
                     help="link-1 swings of the initial guesses, each solved (default 0,1)")
     ap.add_argument("--png", help="the plot (default: the output with .png)")
@@ -67,7 +79,7 @@ def plot(traj, path, title: str) -> None:
 
 def main(argv: Optional[List[str]] = None) -> int:
     args = build_parser().parse_args(argv)
-    from pendubot_control.trajopt import optimise
+    from pendubot_control.trajopt import optimise, refine
     from pendubot_model import load_plant
 
     try:
@@ -78,7 +90,18 @@ def main(argv: Optional[List[str]] = None) -> int:
             swings = tuple(int(v) for v in args.guesses.split(","))
         except ValueError:
             raise ValueError(f"--guesses: comma-separated integers, got {args.guesses!r}") from None
-        traj = optimise(plant, args.target, T=args.time, N=args.knots, swings=swings)
+        try:
+            coarse = [int(v) for v in args.coarse_knots.split(",")]
+        except ValueError:
+            coarse = [-1]
+        if coarse != [0] and min(coarse) < 4:
+            raise ValueError(f"--coarse-knots: 0, or intervals of at least 4 each, got "
+                             f"{args.coarse_knots!r}")
+        kw = {"T": args.time, "swings": swings, "w_du": args.w_du, "arrive_by": args.arrive_by}
+        if coarse != [0]:
+            traj = refine(plant, args.target, N=args.knots, coarse=coarse, **kw)
+        else:
+            traj = optimise(plant, args.target, N=args.knots, **kw)
     except (FileNotFoundError, ValueError) as exc:
         print(f"pendubot design: error: {str(exc).strip(chr(39))}", file=sys.stderr)
         return 2
@@ -96,7 +119,7 @@ def main(argv: Optional[List[str]] = None) -> int:
         print(f"pendubot design: warning: the model integrated from knot to knot misses the "
               f"next by up to {miss:.2g} rad: {args.knots} knots are too few for this motion "
               f"(the TVLQR then tracks with feedback torque); try --knots "
-              f"{2 * args.knots}", file=sys.stderr)
+              f"{2 * args.knots} --coarse-knots {args.knots}", file=sys.stderr)
     return 0
 
 

@@ -23,6 +23,12 @@ this entry of the swing-up) at the first step where
 A swing-up entered away from the trajectory's start (after a fall from balance, a reset
 while moving) fails the rule at its first step and is the energy method's.
 
+Estimator: while the law tracks (phases ``track`` and ``arrive``) the estimator's relative
+model error is ``trajectory_model_error`` instead of kalman_model_error (the controller sets
+it at each step): the TVLQR feeds the estimate back at every step, and the estimate's noise
+on a fast swing was most of the input's roughness; off the plan (the energy fallback) and
+in balance the estimator is as configured.
+
 Model adaptation: on an adopted model the trajectory is kept (it is already being flown,
 and a new optimisation would start from another state) and the plan is re-linearised on
 the new model; the funnel rule decides whether the nominal inputs still do.
@@ -40,6 +46,8 @@ from .base import Law, LawSpec
 
 # s after the trajectory's end without a catch: fall back to the energy method
 HOLD_AFTER = 1.0
+# the phases in which the law follows the plan (trajectory_model_error applies)
+TRACKING_PHASES = ("track", "arrive")
 
 
 def _file_ok(v: str):
@@ -72,6 +80,11 @@ PARAMS = (
        "swing-up method trajectory: TVLQR input weight R on (du / theta4 g0)^2 (the input "
        "relative to link 1's gravity torque: the same meaning on every rig)",
        range=(1e-6, 1e6, 0.0), lo_open=True),
+    _P("trajectory_model_error", 0.1, "double",
+       "swing-up method trajectory: the estimator's relative model error "
+       "(kalman_model_error) while the trajectory is tracked (phases track, arrive): the "
+       "TVLQR feeds back the estimate at every step, so its noise is the input's roughness; "
+       "nan = kalman_model_error throughout", range=(0.0, 100.0, 0.0), nan_ok=True),
     _P("trajectory_rho", 10.0, "double",
        "swing-up method trajectory: tracking funnel; fall back to the energy method once "
        "the TVLQR cost-to-go (x - x0)' S (x - x0) exceeds it (0 = from the start)",
