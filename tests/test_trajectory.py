@@ -180,6 +180,24 @@ def test_design_command_writes_a_file_that_loads_and_another_plant_refuses_it(tm
                             "--coarse-knots", "2", "-o", str(ref)]) == 2
 
 
+
+def test_the_estimator_trusts_the_model_more_while_the_trajectory_is_tracked(plant):
+    """trajectory_model_error while the law tracks (phase track), kalman_model_error once it
+    is not (here: balance after the catch); nan keeps kalman_model_error throughout."""
+    ctl = _controller(plant)
+    cfg = ctl.config
+    assert cfg.trajectory_model_error == 0.1 and cfg.kalman_model_error == 0.3
+    closed_loop.run(plant, ctl, x0=(0.0, 0.0, 0.0, 0.0), T=0.3)
+    assert ctl.mode == "swingup" and ctl.observer.est.model_error == 0.1
+    ctl.reset()
+    ctl.set_mode("balance")
+    closed_loop.run(plant, ctl, x0=(math.pi, 0.0, 0.0, 0.0), T=0.3)
+    assert ctl.mode == "balance" and ctl.observer.est.model_error == 0.3
+    same = _controller(plant, trajectory_model_error=math.nan)
+    closed_loop.run(plant, same, x0=(0.0, 0.0, 0.0, 0.0), T=0.3)
+    assert same.mode == "swingup" and same.observer.est.model_error == 0.3
+
+
 def test_default_method_builds_no_trajectory(plant):
     ctl = PendubotController(plant, ControllerConfig.for_plant(RIG))
     assert ctl.config.swingup_method == "energy"

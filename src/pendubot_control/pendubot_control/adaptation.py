@@ -253,8 +253,9 @@ def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float =
     Wa / Wb the work sums with u[k] / u[k+1]. Bounded least squares (theta >= 0,
     0 <= alpha <= 1) on normalised columns; theta3 clipped to 0.99 sqrt(theta1 theta2) if
     the fit's inertia matrix is not positive definite (kept: a rig can be that close).
-    Windows with an end where the filter does not follow the positions (``TRACK_FACTOR``)
-    are left out (``stats['rows_dropped']``).
+    Windows with an end where the filter does not follow the positions (``TRACK_FACTOR``),
+    and windows over a gap of the record (``identification.gap_free``), are left out
+    (``stats['rows_dropped']``).
 
     ``friction``: four more unknowns >= 0, each joint's viscous and Coulomb friction, whose
     work the input also does (``identification.energy_system``'s columns, App. A):
@@ -275,7 +276,7 @@ def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float =
     Wa[1:] = np.cumsum(run.u[:-1] * dq1)
     Wb[1:] = np.cumsum(run.u[1:] * dq1)
     a, b = identification.window_rows(len(run.t), run.Ts, window, skip=skip)
-    keep = tracked[a] & tracked[b]
+    keep = tracked[a] & tracked[b] & identification.gap_free(run, a, b)
     dropped = int(len(a) - np.count_nonzero(keep))
     a, b = a[keep], b[keep]
     if len(a) < 8:

@@ -219,21 +219,26 @@ def energy_system(run: Run, gravity: float, *, friction: bool = False,
     return A, rhs
 
 
-def _gap_free_windows(run: Run, window: Optional[float], stride: Optional[float], skip: int,
-                      need: int):
-    """window_rows without the windows over a gap of the record (or within the smoothing's
-    reach of one: they would hold the work of an input the record does not have); the
-    window is halved, at most three times, while fewer than ``need`` remain."""
-    a, b = window_rows(len(run.t), run.Ts, window, stride, skip)
+def gap_free(run: Run, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Which windows [a, b] hold no gap of the record, nor come within the smoothing's reach
+    of one (their work would be of an input the record does not have): all of them when
+    ``run.valid`` is None."""
     if run.valid is None:
-        return a, b
+        return np.ones(len(a), dtype=bool)
     hw = max(run.sg_window, 1) // 2 + 1
     bad = np.concatenate([[0], np.cumsum(~run.valid)])
+    lo, hi = np.clip(a - hw, 0, len(run.t)), np.clip(b + hw + 1, 0, len(run.t))
+    return bad[hi] == bad[lo]
+
+
+def _gap_free_windows(run: Run, window: Optional[float], stride: Optional[float], skip: int,
+                      need: int):
+    """window_rows without the windows over a gap (``gap_free``); the window is halved, at
+    most three times, while fewer than ``need`` remain."""
     for _ in range(4):
         a, b = window_rows(len(run.t), run.Ts, window, stride, skip)
-        lo, hi = np.clip(a - hw, 0, len(run.t)), np.clip(b + hw + 1, 0, len(run.t))
-        keep = bad[hi] == bad[lo]
-        if keep.sum() >= need or window is None:
+        keep = gap_free(run, a, b)
+        if keep.sum() >= need or window is None or run.valid is None:
             break
         window = window / 2
     return a[keep], b[keep]
