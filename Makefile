@@ -13,8 +13,9 @@ setup:
 demo: setup
 	$(PENDUBOT) demo
 
+# the pure tests on two workers, then the process tests one at a time (tools/test.sh)
 test: setup
-	$(PY) -m pytest tests $(PYTEST_ARGS)
+	@bash tools/test.sh $(PYTEST_ARGS)
 
 # the tests that start no process (no ROS graph, no pty device, no compiler)
 test-fast: setup
