@@ -25,8 +25,8 @@ while moving) fails the rule at its first step and is the energy method's.
 
 Estimator: while the law tracks (phases ``track`` and ``arrive``) the estimator's relative
 model error is ``trajectory_model_error`` instead of kalman_model_error (the controller sets
-it at each step): the TVLQR feeds the estimate back at every step, and the estimate's noise
-on a fast swing was most of the input's roughness; off the plan (the energy fallback) and
+it at each step): the TVLQR feeds the estimate back at every step, and on a fast swing the
+estimate's noise is most of the input's roughness; off the plan (the energy fallback) and
 in balance the estimator is as configured.
 
 Model adaptation: on an adopted model the trajectory is kept (it is already being flown,
