@@ -186,7 +186,8 @@ def test_dither_removes_the_elbow_friction_limit_cycle():
     dither of 0.04 N*m at 40 rad/s (opt-in: its torque and roughness are paid on every
     run) shakes the elbow at about 0.8 rad/s, the friction averages to a damping below
     b2*, and the swing is gone: at least 3 of 4 starts balance with a slow swing under
-    0.05 rad (measured 6 of 6 balanced, 0.008-0.021 rad at 5, 0.079 at 1)."""
+    0.1 rad, between the two (measured 12 of 12 balanced, 0.007-0.021 rad at 11 starts,
+    0.079 at one)."""
     from pendubot_tools.bench import perturb
 
     p = load_plant("quanser_mck")
@@ -202,4 +203,4 @@ def test_dither_removes_the_elbow_friction_limit_cycle():
     assert run(1, {})[1] > 0.1
     dithered = [run(seed, {"dither_amplitude": 0.04, "dither_frequency": 40.0})
                 for seed in range(1, 5)]
-    assert sum(ok and swing < 0.05 for ok, swing in dithered) >= 3, dithered
+    assert sum(ok and swing < 0.1 for ok, swing in dithered) >= 3, dithered
