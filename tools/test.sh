@@ -6,22 +6,21 @@
 # (pytest's 5, e.g. with -k) counts as passed unless neither selects anything.
 set -u
 cd "$(dirname "$0")/.."
-PY=.venv/bin/python
 status=0
 empty=0
-for marks in "not process" "process"; do
-    if [ "$marks" = "process" ]; then
-        "$PY" -m pytest tests -m "$marks" "$@"
-    else
-        "$PY" -m pytest tests -m "$marks" -n 2 "$@"
-    fi
-    rc=$?
+
+pass() {
+    .venv/bin/python -m pytest tests "$@"
+    local rc=$?
     if [ "$rc" -eq 5 ]; then
         empty=$((empty + 1))
     elif [ "$rc" -ne 0 ] && [ "$status" -eq 0 ]; then
         status=$rc
     fi
-done
+}
+
+pass -m "not process" -n 2 "$@"
+pass -m process "$@"
 if [ "$status" -eq 0 ] && [ "$empty" -eq 2 ]; then
     status=5
 fi

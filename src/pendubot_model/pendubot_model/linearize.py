@@ -91,10 +91,8 @@ def elbow_damping_limit(p: Plant, x_eq) -> float:
     A Coulomb friction at the elbow acts as a damping 4 fc / (pi |dq2|) that sweeps through
     it as the motion shrinks: a linear balance law holds the arm in a limit cycle there
     (docs/controller.md "The passive elbow's friction")."""
-    q2 = float(x_eq[1])
-    c12 = math.cos(float(x_eq[0]) + q2)
-    D21 = p.theta[1] + p.theta[2] * math.cos(q2)
-    z2 = -p.theta[4] * p.gravity * c12 / D21
+    q1, q2 = float(x_eq[0]), float(x_eq[1])
+    z2 = -p.theta[4] * p.gravity * math.cos(q1 + q2) / D(p, (q1, q2))[1, 0]
     if z2 <= 0.0:
         return math.inf  # the zero is not real: no pole of A can reach it
     z = math.sqrt(z2)

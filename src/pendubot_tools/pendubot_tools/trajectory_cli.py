@@ -90,13 +90,13 @@ def main(argv: Optional[List[str]] = None) -> int:
             swings = tuple(int(v) for v in args.guesses.split(","))
         except ValueError:
             raise ValueError(f"--guesses: comma-separated integers, got {args.guesses!r}") from None
+        why = f"--coarse-knots {args.coarse_knots!r}: 0, or intervals of at least 4 each"
         try:
             coarse = [int(v) for v in args.coarse_knots.split(",")]
         except ValueError:
-            coarse = [-1]
+            raise ValueError(why) from None
         if coarse != [0] and min(coarse) < 4:
-            raise ValueError(f"--coarse-knots: 0, or intervals of at least 4 each, got "
-                             f"{args.coarse_knots!r}")
+            raise ValueError(why)
         kw = {"T": args.time, "swings": swings, "w_du": args.w_du, "arrive_by": args.arrive_by}
         if coarse != [0]:
             traj = refine(plant, args.target, N=args.knots, coarse=coarse, **kw)
