@@ -75,6 +75,7 @@
     balance_method: 'lqrd'
     balance_Q: [1.0, 1.0, 0.5, 0.0]
     balance_R: .nan
+    balance_sampling_ratio: 20.0
     balance_poles_real: [-7.5, -7.5, -8.5, -8.0]
     balance_poles_imag: [2.0, -2.0, 0.0, 0.0]
     balance_K: [0.0, 0.0, 0.0, 0.0]

@@ -168,3 +168,82 @@ def test_default_balance_weights_damp_link_1_under_mid():
     assert slowest([1.0, 1.0, 0.0, 0.0], 0.125) > -0.5
     assert slowest(None, 0.0) < -4.0
     assert slowest(None, 0.125) < -4.0
+
+
+def _near_singular_top():
+    """kourtikakis2014 with theta3 +25 %: th1 th2 - th3^2 = 3.1e-7 against the file's
+    3.55e-6, so link 2 answers a torque 13 x more (B) and the plain lqrd at 500 Hz puts a
+    closed-loop pole at -263 rad/s."""
+    from pendubot_tools.bench import perturb
+
+    p = load_plant("kourtikakis2014")
+    return p, perturb.perturb_lumped(p, 2, 0.25).replace(name=p.name)
+
+
+def _fastest_sampled_pole(d, Ts):
+    Ad, Bd = zoh(d.A, d.B, Ts)
+    z = np.linalg.eigvals(Ad - Bd @ d.K_discrete[None, :]).astype(complex)
+    return float(np.max(np.abs(np.log(z) / Ts)))
+
+
+def test_max_pole_raises_R_only_where_the_design_is_too_fast():
+    from pendubot_control.laws.balance import auto_balance_R
+
+    nominal, fast = _near_singular_top()
+    Ts, bound = 1 / 500, 2 * math.pi * 500 / 20
+    Q = [1.0, 1.0, 0.5, 0.0]
+    for p in (nominal, fast):
+        R = auto_balance_R(p, float("nan"))
+        x_eq, u_eq = named_equilibrium(p, "top")
+        plain = design(p, x_eq, u_eq, method="lqrd", Ts=Ts, Q=Q, R=R)
+        capped = design(p, x_eq, u_eq, method="lqrd", Ts=Ts, Q=Q, R=R, max_pole=bound)
+        if p is nominal:  # -38.6 rad/s: untouched
+            assert _fastest_sampled_pole(plain, Ts) < bound
+            np.testing.assert_array_equal(capped.K_discrete, plain.K_discrete)
+            continue
+        assert _fastest_sampled_pole(plain, Ts) > 1.5 * bound
+        # the least R that meets the bound: within it, and not far below it
+        assert 0.9 * bound < _fastest_sampled_pole(capped, Ts) <= bound
+        assert capped.R[0, 0] > 2 * R
+        Ad, Bd = zoh(capped.A, capped.B, Ts)
+        assert np.max(np.abs(np.linalg.eigvals(Ad - Bd @ capped.K_discrete[None, :]))) < 1
+
+
+def test_max_pole_below_the_mirror_of_the_unstable_pole_takes_the_slowest_design():
+    # the open loop's unstable pole is at +62 rad/s: no R brings the loop under 30 rad/s;
+    # the design goes as far as R can (toward -62) and stays stable
+    _, p = _near_singular_top()
+    x_eq, u_eq = named_equilibrium(p, "top")
+    unstable = float(np.max(np.linalg.eigvals(design(p, x_eq, u_eq, method="lqr").A).real))
+    d = design(p, x_eq, u_eq, method="lqrd", Ts=1 / 500, Q=[1, 1, 0.5, 0], R=144.0,
+               max_pole=30.0)
+    fastest = _fastest_sampled_pole(d, 1 / 500)
+    assert unstable < fastest < 1.1 * unstable
+
+
+def test_the_sampling_ratio_halves_the_balance_roughness_on_a_near_singular_rig():
+    """Balancing the near-singular rig (the model exact, 500 Hz, quantised encoders) with the
+    default balance_sampling_ratio against 0 (off): the torque's roughness std(du) after
+    the first 2 s, mean over four starts."""
+    from pendubot_control import PendubotController, closed_loop
+    from pendubot_control.parameters import ControllerConfig
+
+    _, p = _near_singular_top()
+
+    def roughness(extra):
+        cfg = {"rate": 500.0, "target": "top", "start_mode": "balance", "model_adapt": False}
+        cfg.update(extra)
+        ctl = PendubotController(p, ControllerConfig.for_plant("kourtikakis2014", cfg))
+        out = []
+        for s in range(4):
+            rng = np.random.default_rng(s)
+            ctl.reset()
+            r = closed_loop.run(p, ctl, x0=(math.pi + rng.normal(0, 0.03),
+                                            rng.normal(0, 0.03), 0.0, 0.0), T=5.0, seed=s)
+            assert not r["diverged"]
+            t, u = np.asarray(r["t"]), np.asarray(r["u"])
+            out.append(np.std(np.diff(u[t > 2.0])))
+        return float(np.mean(out))
+
+    off, on = roughness({"balance_sampling_ratio": 0.0}), roughness({})
+    assert on < 0.75 * off, (on, off)

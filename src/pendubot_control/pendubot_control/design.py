@@ -136,7 +136,8 @@ def _diag_or_matrix(M, n, name):
 
 def design(plant, x_eq, u_eq: float, method: str = "dlqr", Ts: Optional[float] = None,
            Q=None, R=None, poles: Optional[Sequence[complex]] = None,
-           min_margin: float = 1e-3, exact_average: bool = True) -> Design:
+           min_margin: float = 1e-3, exact_average: bool = True,
+           max_pole: Optional[float] = None) -> Design:
     """Design a balance gain K for u = u_eq - K (x - x_eq) at the equilibrium (x_eq, u_eq).
 
     Q (4 diagonal entries or 4x4, project state order; default identity) and R (default 1)
@@ -145,6 +146,9 @@ def design(plant, x_eq, u_eq: float, method: str = "dlqr", Ts: Optional[float] =
     Raises ValueError for bad arguments or when the linearisation's controllability margin
     is below min_margin (the margin grows ~0.4 * |q2 -+ pi/2| near the singular points, so
     the default 1e-3 refuses setpoints within a few mrad of q2 = +-pi/2).
+
+    max_pole (rad/s, LQR methods): when the design puts a closed-loop pole faster than this,
+    R is raised until none is (``bounded_R``), as far as R can move them.
     """
     from pendubot_model import controllability_margin, linearize
 
@@ -159,7 +163,11 @@ def design(plant, x_eq, u_eq: float, method: str = "dlqr", Ts: Optional[float] =
     if Ts is not None and not Ts > 0:
         raise ValueError("Ts: must be positive")
     try:
-        return _design(A, B, x_eq, u_eq, method, Ts, Q, R, poles, exact_average)
+        d = _design(A, B, x_eq, u_eq, method, Ts, Q, R, poles, exact_average)
+        if max_pole is not None and d.R is not None and _fastest(d) > max_pole:
+            d = bounded_R(lambda r: _design(A, B, x_eq, u_eq, method, Ts, Q, r, poles,
+                                            exact_average), float(d.R[0, 0]), max_pole)
+        return d
     except (np.linalg.LinAlgError, ValueError) as exc:
         if isinstance(exc, ValueError) and str(exc).split(":")[0] in ("Q", "R", "Ts", "poles"):
             raise
@@ -201,6 +209,39 @@ def _design(A, B, x_eq, u_eq, method, Ts, Q, R, poles, exact_average) -> Design:
         K_discrete = average_gain(A, B, K, Ts, exact=exact_average)
     return Design(A=A, B=B, K=K, K_discrete=K_discrete, x_eq=x_eq, u_eq=float(u_eq),
                   method=method, Ts=Ts, Q=Qm, R=Rm, poles=P)
+
+
+def _fastest(d: Design) -> float:
+    """|s| of the fastest closed-loop pole, rad/s: of the sampled loop (log z / Ts) when
+    the design has a sampled gain."""
+    if d.K_discrete is None or d.Ts is None:
+        return float(np.abs(d.closed_loop_poles()).max())
+    Ad, Bd = zoh(d.A, d.B, d.Ts)
+    z = np.linalg.eigvals(Ad - Bd @ d.K_discrete.reshape(1, -1)).astype(complex)
+    return float(np.abs(np.log(z) / d.Ts).max())
+
+
+def bounded_R(design_at, R: float, max_pole: float, span: float = 1e6,
+              iterations: int = 30) -> Design:
+    """The design of the least R' in [R, span R] whose closed-loop poles are all within
+    max_pole rad/s (bisection on log R'; the fastest pole falls as R' grows), or of span R
+    when none is: as R' grows the LQR's poles go to the stable open-loop poles and the
+    mirror images of the unstable ones, so a bound below those cannot be met.
+    ``design_at(R')`` designs with input weight R'."""
+    lo, hi = math.log(R), math.log(R * span)
+    best = design_at(R * span)
+    if _fastest(best) > max_pole:
+        return best
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        d = design_at(math.exp(mid))
+        if _fastest(d) > max_pole:
+            lo = mid
+        else:
+            hi, best = mid, d
+        if hi - lo < 0.01:
+            break
+    return best
 
 
 def slowest_mode(plant, x_eq, K, Ts: Optional[float] = None) -> float:

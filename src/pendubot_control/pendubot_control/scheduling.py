@@ -42,8 +42,10 @@ class GainScheduler:
 
     def __init__(self, plant, method: str = "lqrd", Ts: Optional[float] = None, Q=None, R=None,
                  poles=None, margin: float = 0.35, grid: float = 0.01,
-                 K_explicit: Optional[Sequence[float]] = None):
+                 K_explicit: Optional[Sequence[float]] = None,
+                 max_pole: Optional[float] = None):
         self.plant = plant
+        self.max_pole = max_pole
         self.method, self.Ts, self.Q, self.R, self.poles = method, Ts, Q, R, poles
         self.margin = margin
         self.grid = grid
@@ -53,7 +55,7 @@ class GainScheduler:
     def _design(self, q1: float, branch: str) -> list:
         x_eq, u_eq = equilibrium(self.plant, q1, branch)
         d = design(self.plant, x_eq, u_eq, method=self.method, Ts=self.Ts, Q=self.Q, R=self.R,
-                   poles=self.poles)
+                   poles=self.poles, max_pole=self.max_pole)
         K = d.K_discrete if d.K_discrete is not None else d.K
         return [float(k) for k in K]
 

@@ -68,6 +68,13 @@ PARAMS = (
        "LQR input weight; nan = automatic: the thesis's R = 1 (V^-2, Block's rig) scaled by "
        "(5.1724 V / (g0 (theta4 + theta5)))^2, i.e. the same weight relative to each rig's "
        "gravity torque (1.0 on block1996_*)", range=(1e-9, 1e9, 0.0), nan_ok=True),
+    _P("balance_sampling_ratio", 20.0, "double",
+       "LQR methods: least ratio of the sampling frequency 2 pi rate to the fastest "
+       "closed-loop pole, rad/s over rad/s (Franklin, Powell & Workman: sample at 20 x the "
+       "closed-loop bandwidth); where the design puts a pole faster, R is raised until none "
+       "is (an inertia matrix near singular makes the input cheap and the LQR fast, and a "
+       "fast loop feeds the encoder's quantisation back as torque jitter); 0 = off",
+       range=(0.0, 1e3, 0.0)),
     _P("balance_poles_real", [-7.5, -7.5, -8.5, -8.0], "double_array",
        "place/acker: real parts of the 4 continuous poles (seed 001)", length=(4,),
        range=(-1e4, -1e-6, 0.0)),
@@ -119,9 +126,11 @@ class Design:
                 K_exp = (thesis_gain_to_project(p.balance_K)
                          if p.balance_K_convention == "thesis" else list(p.balance_K))
             poles = [complex(a, b) for a, b in zip(p.balance_poles_real, p.balance_poles_imag)]
+            ratio = p.balance_sampling_ratio
             self.sched = GainScheduler(model, method=p.balance_method, Ts=1.0 / p.rate,
                                        Q=p.balance_Q, R=auto_balance_R(model, p.balance_R),
-                                       poles=poles, K_explicit=K_exp)
+                                       poles=poles, K_explicit=K_exp,
+                                       max_pole=2 * math.pi * p.rate / ratio if ratio > 0 else None)
         self.K = self.sched.gain_at(sp.q1, sp.branch)
 
 
