@@ -181,6 +181,19 @@ def test_design_command_writes_a_file_that_loads_and_another_plant_refuses_it(tm
 
 
 
+@pytest.mark.parametrize("flags, words", [
+    (["--guesses", "a,b"], "--guesses: comma-separated integers, got 'a,b'"),
+    (["--coarse-knots", "x"], "--coarse-knots: 0, or intervals of at least 4 each, got 'x'"),
+    (["-o", "t.yaml"], "-o: a trajectory file is a .json, got 't.yaml'"),
+])
+def test_design_command_refuses_bad_flags_saying_why(flags, words, capsys):
+    from pendubot_tools import design_cli
+
+    argv = ["--trajectory", "--plant", RIG, "--target", "top", "-o", "t.json"] + flags
+    assert design_cli.main(argv) == 2
+    assert capsys.readouterr().err.strip() == f"pendubot design: error: {words}"
+
+
 def test_the_estimator_trusts_the_model_more_while_the_trajectory_is_tracked(plant):
     """trajectory_model_error while the law tracks (phase track), kalman_model_error once it
     is not (here: balance after the catch); nan keeps kalman_model_error throughout."""

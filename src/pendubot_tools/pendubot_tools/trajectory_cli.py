@@ -90,7 +90,7 @@ def main(argv: Optional[List[str]] = None) -> int:
             swings = tuple(int(v) for v in args.guesses.split(","))
         except ValueError:
             raise ValueError(f"--guesses: comma-separated integers, got {args.guesses!r}") from None
-        why = f"--coarse-knots {args.coarse_knots!r}: 0, or intervals of at least 4 each"
+        why = f"--coarse-knots: 0, or intervals of at least 4 each, got {args.coarse_knots!r}"
         try:
             coarse = [int(v) for v in args.coarse_knots.split(",")]
         except ValueError:
@@ -103,7 +103,10 @@ def main(argv: Optional[List[str]] = None) -> int:
         else:
             traj = optimise(plant, args.target, N=args.knots, **kw)
     except (FileNotFoundError, ValueError) as exc:
-        print(f"pendubot design: error: {str(exc).strip(chr(39))}", file=sys.stderr)
+        msg = str(exc)
+        if len(msg) > 1 and msg[0] == msg[-1] == "'":  # a message quoted whole
+            msg = msg[1:-1]
+        print(f"pendubot design: error: {msg}", file=sys.stderr)
         return 2
     out = Path(args.output)
     out.parent.mkdir(parents=True, exist_ok=True)
