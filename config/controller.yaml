@@ -14,6 +14,7 @@
     estimator: 'kalman'
     kalman_accel_noise: 1.0
     kalman_model_error: 0.3
+    adapted_model_error: 0.1
     kalman_bias_noise: 0.0
     kalman_use_model: true
     velocity_noise: 0.0

@@ -388,3 +388,29 @@ def test_the_adaptation_schedule_follows_its_parameters_from_the_first_fit():
     p = load_plant("block1996_energy")
     closed_loop.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=2.4, seed=1)
     assert ctl.adapter.fits == 0       # nothing before 2.5 s of swing-up
+
+
+def test_an_adopted_model_steadies_the_balance_of_a_near_singular_rig():
+    """kourtikakis2014 with theta3 +25 % (link 2 answers a torque 13 x more than on the file's
+    rig): over swing-ups from rest that adopt a fit and end balanced, the balance's std(du)
+    over the last 2 s with adapted_model_error (0.1 in balance on the adopted model) against
+    nan (kalman_model_error 0.3 throughout); the median over the starts that balance."""
+    p, true = _mismatched("kourtikakis2014", 2, 0.25)
+
+    def roughness(adapted):
+        out = []
+        ctl = _controller("kourtikakis2014", adapted_model_error=adapted)
+        for seed in range(10):
+            ctl.reset()
+            res = closed_loop.run(p, ctl, x0=(0.005 * (seed - 4.5), 0.0, 0.0, 0.0), T=8.0,
+                                  plant_true=true, seed=seed)
+            t, u = np.asarray(res["t"]), np.asarray(res["u"])
+            late = t > 6.0
+            if ctl.adaptations and all(m == "balance" for m, k in zip(res["mode"], late) if k):
+                if ctl.observer.est.model_error == (0.3 if math.isnan(adapted) else adapted):
+                    out.append(float(np.std(np.diff(u[late]))))
+        return out
+
+    on, off = roughness(0.1), roughness(float("nan"))
+    assert len(on) >= 3 and len(off) >= 3, (on, off)
+    assert np.median(on) < 0.4 * np.median(off), (on, off)

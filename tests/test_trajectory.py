@@ -95,6 +95,10 @@ def test_shipped_trajectories_are_for_their_plants():
             # solved: defects far below the scheme's own error against the dynamics
             # (knot_miss, 1e-3 rad and more)
             assert tr.target == target and tr.defect < 1e-5
+            # and on a grid that resolves the motion (the design command warns above 0.01;
+            # kourtikakis2014 mid on 30 intervals misses by 0.16 and costs twice the torque
+            # in flight)
+            assert tr.knot_miss(load_plant(rig)) < 0.015, (rig, target)
 
 
 @pytest.mark.parametrize("x0", [(0.0, 0.0, 0.0, 0.0), (0.03, -0.04, 0.0, 0.0),

@@ -315,11 +315,15 @@ class PendubotController:
 
     def _model_error(self) -> float:
         """The estimator's relative model error for this step: trajectory_model_error while
-        the trajectory law tracks (its phase in the last step), else kalman_model_error."""
+        the trajectory law tracks (its phase in the last step), adapted_model_error in
+        balance on an adopted model, else kalman_model_error."""
         cfg = self._b.cfg
         if self._mode == "swingup" and self._phase in TRACKING_PHASES \
                 and math.isfinite(cfg.trajectory_model_error):
             return cfg.trajectory_model_error
+        if self._mode == "balance" and self.adaptations \
+                and math.isfinite(cfg.adapted_model_error):
+            return cfg.adapted_model_error
         return cfg.kalman_model_error
 
     def _switch(self, mode: str, t: float, ctx: StepContext, auto: bool = False) -> None:
