@@ -14,7 +14,6 @@
     estimator: 'kalman'
     kalman_accel_noise: 1.0
     kalman_model_error: 0.3
-    adapted_model_error: 0.1
     kalman_bias_noise: 0.0
     kalman_use_model: true
     velocity_noise: 0.0
@@ -29,6 +28,7 @@
     model_adapt_threshold: 0.05
     model_adapt_bound: 0.5
     model_adapt_friction: false
+    adapted_model_error: 0.1
     swingup_method: 'energy'
     pfl_top_kp: 150.0
     pfl_top_kd: 21.7

@@ -414,3 +414,17 @@ def test_an_adopted_model_steadies_the_balance_of_a_near_singular_rig():
     on, off = roughness(0.1), roughness(float("nan"))
     assert len(on) >= 3 and len(off) >= 3, (on, off)
     assert np.median(on) < 0.4 * np.median(off), (on, off)
+
+
+def test_adapted_model_error_is_live_without_restarting_the_estimator():
+    # read at every step: a retune keeps the estimate (an estimator-group change starts a
+    # new filter, which mid-balance would drop the velocity estimate)
+    ctl = _controller("kourtikakis2014")
+    est = ctl.observer.est
+    ctl.update({"adapted_model_error": 0.2})
+    assert ctl.observer.est is est and ctl.config.adapted_model_error == 0.2
+    with pytest.raises(ValueError, match="adapted_model_error"):
+        ctl.update({"adapted_model_error": -1.0})
+    assert ctl.config.adapted_model_error == 0.2
+    ctl.update({"kalman_model_error": 0.25})
+    assert ctl.observer.est is not est

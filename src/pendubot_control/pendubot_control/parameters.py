@@ -90,14 +90,6 @@ CORE = (
        "is sqrt(kalman_accel_noise^2 + (kalman_model_error a)^2) with a the model's predicted "
        "acceleration over the sample interval (0 = kalman_accel_noise alone)",
        range=(0.0, 10.0, 0.0)),
-    _E("adapted_model_error", 0.1, "double",
-       "Kalman filter: the relative model error (kalman_model_error) in balance once "
-       "model_adapt has adopted a re-identified model, which has shown that it predicts the "
-       "recorded motion: where link 2 answers the input strongly (an inertia matrix near "
-       "singular) the process noise of 0.3 follows the input's own jitter, opens the filter "
-       "to the encoders' quantisation and so sustains the jitter (docs/controller.md "
-       "'Estimator'); nan = kalman_model_error throughout", range=(0.0, 10.0, 0.0),
-       nan_ok=True),
     _E("kalman_bias_noise", 0.0, "double",
        "Kalman filter: std of the random walk of a per-joint acceleration bias (the "
        "acceleration the model misses: friction, a torque offset), rad/s^2 per sqrt(s); "
@@ -153,6 +145,14 @@ CORE = (
        "significant and dissipates more than model_adapt_threshold of the record's input work "
        "beyond the model's, and the adopted model's friction goes into every design (the "
        "balance gain on the friction of both joints, the friction compensation)"),
+    _A("adapted_model_error", 0.1, "double",
+       "Kalman filter: the relative model error (kalman_model_error) in balance once "
+       "model_adapt has adopted a re-identified model, which has shown that it predicts the "
+       "recorded motion: where link 2 answers the input strongly (an inertia matrix near "
+       "singular) the process noise of 0.3 follows the input's own jitter, opens the filter "
+       "to the encoders' quantisation and so sustains the jitter (docs/controller.md "
+       "'Estimator'); nan = kalman_model_error throughout", range=(0.0, 10.0, 0.0),
+       nan_ok=True),
     _W("swingup_method", "energy", "string",
        "pfl: collocated PFL + trajectory (thesis ch. 5); energy: PFL with an energy-pumping "
        "outer loop (Spong-style; toward mid: the thesis mid trajectory + energy term); "
