@@ -444,3 +444,36 @@ def test_catch_rollout_refuses_an_edge_state_that_falls():
     assert r["mode"][-1] == "idle"  # balance set explicitly: falling out of the basin -> idle
     near = (math.pi + 0.02, -0.03, 0.1, -0.2)
     assert sw.holds(c._integ, near, *args)
+
+
+@pytest.mark.parametrize("change", [{"kalman_accel_noise": 3.0}, {"kalman_model_error": 0.2},
+                                    {"kalman_bias_noise": 3.0}, {"estimator": "measured"},
+                                    {"estimator": "fd3"}])
+def test_a_live_estimator_retune_goes_on_from_the_estimate(change):
+    """In the swing-up (link 2 at several rad/s), a live change of the estimator's noise
+    model, or a switch to another estimator, keeps the velocity estimate: the first step
+    after it is within 1 rad/s of the one before (a filter started afresh reads 0)."""
+    p = load_plant("block1996_energy")
+    c = PendubotController(p, ControllerConfig.for_plant("block1996_energy", {"rate": 500.0}))
+    seen = []
+
+    def events(t, ctl):
+        if t >= 0.3 and not seen:
+            ctl.update(change)
+            seen.append(t)
+
+    xs = []
+    orig = c.step
+
+    def step(t, q, *a, **k):
+        r = orig(t, q, *a, **k)
+        xs.append((t, r.x_hat))
+        return r
+
+    c.step = step
+    closed_loop.run(p, c, x0=(0.0, 0.0, 0.0, 0.0), T=0.4, events=events)
+    t_change = seen[0]
+    before = [x for t, x in xs if t < t_change][-1]
+    after = next(x for t, x in xs if t >= t_change)
+    assert max(abs(before[2]), abs(before[3])) > 3.0  # a swing-up, not rest
+    assert abs(after[2] - before[2]) < 1.0 and abs(after[3] - before[3]) < 1.0, (before, after)

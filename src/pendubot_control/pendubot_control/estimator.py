@@ -142,6 +142,22 @@ class FiniteDifference3:
         self._t: Optional[float] = None
         self._hist: list = []  # last 3 backward differences per sample, [(v1, v2), ...]
 
+    def carry(self, old) -> bool:
+        """Take over ``old``'s estimate: another FiniteDifference3's history, or a Kalman
+        filter's positions and velocities as the one difference so far. False if it has
+        none."""
+        if isinstance(old, FiniteDifference3):
+            if old._q is None:
+                return False
+            self._q, self._t, self._hist = list(old._q), old._t, list(old._hist)
+            return True
+        kf = getattr(old, "_kf", old)
+        if not isinstance(kf, KalmanVelocity) or kf._x is None:
+            return False
+        x = kf._x
+        self._q, self._t, self._hist = [x[0], x[1]], kf._t, [(x[2], x[3])]
+        return True
+
     def update(self, t: float, q: Sequence[float], u_prev: float = 0.0,
                dq: Optional[Sequence[float]] = None) -> Tuple[Tuple[float, float], Tuple[float, float]]:
         if self._q is None:
@@ -195,6 +211,28 @@ class KalmanVelocity:
         self.bias = [0.0, 0.0]          # the acceleration the model misses, rad/s^2
         self._Pb = None                 # per joint 3x3 covariance of [q, dq, bias]
         self.bias_on = True
+
+    def carry(self, old) -> bool:
+        """Take over ``old``'s estimate and covariance (a KalmanVelocity, or the one inside a
+        MeasuredVelocity), so that a retune of the noise model goes on from the estimate
+        instead of from an unknown velocity; the bias state only if both run one of the
+        same noise. False if there is nothing to take over."""
+        old = getattr(old, "_kf", old)
+        if isinstance(old, FiniteDifference3) and old._q is not None:
+            # its velocity as the mean, known to +-1 rad/s (the start's prior)
+            h, n = old._hist, max(1, len(old._hist))
+            v1, v2 = sum(d[0] for d in h) / n, sum(d[1] for d in h) / n
+            self._x, self._t = [old._q[0], old._q[1], v1, v2], old._t
+            self._P = [[r, 0.0, 0.0, 1.0] for r in self._r]
+            return True
+        if not isinstance(old, KalmanVelocity) or old._x is None:
+            return False
+        self._x, self._t = list(old._x), old._t
+        self._P = [list(p) for p in old._P]
+        if self.bias_noise == old.bias_noise and old._Pb is not None:
+            self.bias, self._Pb = list(old.bias), [[list(r) for r in P] for P in old._Pb]
+        self.bias_on = old.bias_on
+        return True
 
     def estimate_bias(self, on: bool) -> None:
         """Run the bias state (bias_noise > 0) or not: off, the bias is 0 and the filter is
@@ -352,6 +390,9 @@ class MeasuredVelocity:
 
     def reset(self) -> None:
         self._kf.reset()
+
+    def carry(self, old) -> bool:
+        return self._kf.carry(old)
 
     def update(self, t, q, u_prev=0.0, dq=None):
         have = dq is not None and len(dq) >= 2

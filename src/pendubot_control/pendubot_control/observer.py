@@ -43,14 +43,17 @@ class Observer:
         self.reset()
 
     def configure(self, cfg, model) -> None:
-        """Take ``cfg``; a new estimator (reset, on ``model``) when its group changed."""
+        """Take ``cfg``; a new estimator (on ``model``) when its group changed, which goes on
+        from the old one's estimate where it can (``carry``: a retuned noise model), else
+        starts from the next sample (another kind of estimator)."""
         old, self.cfg = self.cfg, cfg
         if old is not None and all(same_value(old[n], cfg[n]) for n in self._est_params):
             return
+        prev = self.est
         self.est = make_estimator(cfg.estimator, model, cfg.kalman_accel_noise,
                                   cfg.kalman_use_model, cfg.velocity_noise,
                                   cfg.kalman_model_error, cfg.kalman_bias_noise)
-        if old is not None:
+        if old is not None and not self.est.carry(prev):
             self.est.reset()
             self.t_sample = None
 
