@@ -247,3 +247,30 @@ def test_the_sampling_ratio_halves_the_balance_roughness_on_a_near_singular_rig(
 
     off, on = roughness({"balance_sampling_ratio": 0.0}), roughness({})
     assert on < 0.75 * off, (on, off)
+
+
+def test_bounded_R_from_a_nearby_hint_takes_two_or_three_designs():
+    # a slewing setpoint designs each new grid point inside the control loop: from the
+    # neighbour's R the bound costs two designs, not a dozen, and lands on the same R
+    from pendubot_control.design import _design, bounded_R
+
+    _, p = _near_singular_top()
+    x_eq, u_eq = named_equilibrium(p, "top")
+    d0 = design(p, x_eq, u_eq, method="lqrd", Ts=1 / 500, Q=[1, 1, 0.5, 0], R=144.0)
+    bound = 2 * math.pi * 500 / 20
+    calls = []
+
+    def at(r):
+        calls.append(r)
+        return _design(d0.A, d0.B, x_eq, u_eq, "lqrd", 1 / 500, [1, 1, 0.5, 0], r, None, True)
+
+    least = float(bounded_R(at, 144.0, bound).R[0, 0])
+    assert len(calls) > 8
+    for hint, most in ((least * 1.01, 2), (least * 1.08, 3), (least * 0.97, 3),
+                       (least * 10.0, 30), (least / 3.0, 30)):
+        calls.clear()
+        d = bounded_R(at, 144.0, bound, hint=hint)
+        assert len(calls) <= most, (hint, len(calls))
+        assert _fastest_sampled_pole(d, 1 / 500) <= bound
+        # the least R within a hint step (from a hint) or the bisection's 1 %
+        assert least / 1.02 < float(d.R[0, 0]) < least * 1.06, (hint, float(d.R[0, 0]), least)

@@ -137,7 +137,7 @@ def _diag_or_matrix(M, n, name):
 def design(plant, x_eq, u_eq: float, method: str = "dlqr", Ts: Optional[float] = None,
            Q=None, R=None, poles: Optional[Sequence[complex]] = None,
            min_margin: float = 1e-3, exact_average: bool = True,
-           max_pole: Optional[float] = None) -> Design:
+           max_pole: Optional[float] = None, R_hint: Optional[float] = None) -> Design:
     """Design a balance gain K for u = u_eq - K (x - x_eq) at the equilibrium (x_eq, u_eq).
 
     Q (4 diagonal entries or 4x4, project state order; default identity) and R (default 1)
@@ -148,7 +148,8 @@ def design(plant, x_eq, u_eq: float, method: str = "dlqr", Ts: Optional[float] =
     the default 1e-3 refuses setpoints within a few mrad of q2 = +-pi/2).
 
     max_pole (rad/s, LQR methods): when the design puts a closed-loop pole faster than this,
-    R is raised until none is (``bounded_R``), as far as R can move them.
+    R is raised until none is (``bounded_R``, starting from ``R_hint`` if given), as far as R
+    can move them.
     """
     from pendubot_model import controllability_margin, linearize
 
@@ -166,7 +167,8 @@ def design(plant, x_eq, u_eq: float, method: str = "dlqr", Ts: Optional[float] =
         d = _design(A, B, x_eq, u_eq, method, Ts, Q, R, poles, exact_average)
         if max_pole is not None and d.R is not None and _fastest(d) > max_pole:
             d = bounded_R(lambda r: _design(A, B, x_eq, u_eq, method, Ts, Q, r, poles,
-                                            exact_average), float(d.R[0, 0]), max_pole)
+                                            exact_average), float(d.R[0, 0]), max_pole,
+                          hint=R_hint)
         return d
     except (np.linalg.LinAlgError, ValueError) as exc:
         if isinstance(exc, ValueError) and str(exc).split(":")[0] in ("Q", "R", "Ts", "poles"):
@@ -222,26 +224,59 @@ def _fastest(d: Design) -> float:
 
 
 def bounded_R(design_at, R: float, max_pole: float, span: float = 1e6,
-              iterations: int = 30) -> Design:
+              iterations: int = 30, hint: Optional[float] = None) -> Design:
     """The design of the least R' in [R, span R] whose closed-loop poles are all within
-    max_pole rad/s (bisection on log R'; the fastest pole falls as R' grows), or of span R
-    when none is: as R' grows the LQR's poles go to the stable open-loop poles and the
-    mirror images of the unstable ones, so a bound below those cannot be met.
-    ``design_at(R')`` designs with input weight R'."""
+    max_pole rad/s (bisection on log R' to 1 %; the fastest pole falls as R' grows), or of
+    span R when none is: as R' grows the LQR's poles go to the stable open-loop poles and
+    the mirror images of the unstable ones, so a bound below those cannot be met.
+    ``design_at(R')`` designs with input weight R'. ``hint``: an R' found nearby (the
+    neighbouring setpoint's): steps of HINT_STEP from it down (or up) to where the bound
+    starts to hold, within HINT_STEP of the least R', in two or three designs where the
+    bisection takes a dozen (about 20 ms: inside the control loop when a slewing setpoint
+    reaches a new grid point); after HINT_STEPS steps the bisection goes on from there."""
     lo, hi = math.log(R), math.log(R * span)
-    best = design_at(R * span)
-    if _fastest(best) > max_pole:
-        return best
+    best = None
+    if hint is not None and R < hint < R * span:
+        d = design_at(hint)
+        meets = _fastest(d) <= max_pole
+        step = 1.0 / HINT_STEP if meets else HINT_STEP
+        r = hint
+        for _ in range(HINT_STEPS):
+            if meets:
+                best, hi = d, math.log(r)
+            else:
+                lo = math.log(r)
+            r_next = r * step
+            if not R < r_next < R * span:
+                break
+            d_next = design_at(r_next)
+            meets_next = _fastest(d_next) <= max_pole
+            if meets_next != meets:  # bracketed: the lower end fails, the upper meets
+                return d_next if meets_next else d
+            r, d, meets = r_next, d_next, meets_next
+        else:
+            if meets:
+                best, hi = d, math.log(r)
+            else:
+                lo = math.log(r)
+    if best is None:
+        best = design_at(math.exp(hi))
+        if _fastest(best) > max_pole:
+            return best
     for _ in range(iterations):
+        if hi - lo < 0.01:
+            break
         mid = 0.5 * (lo + hi)
         d = design_at(math.exp(mid))
         if _fastest(d) > max_pole:
             lo = mid
         else:
             hi, best = mid, d
-        if hi - lo < 0.01:
-            break
     return best
+
+
+# bounded_R: the steps from a hint (a factor of R), and how many before it bisects
+HINT_STEP, HINT_STEPS = 1.05, 4
 
 
 def slowest_mode(plant, x_eq, K, Ts: Optional[float] = None) -> float:

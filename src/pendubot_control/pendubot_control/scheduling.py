@@ -46,6 +46,7 @@ class GainScheduler:
                  max_pole: Optional[float] = None):
         self.plant = plant
         self.max_pole = max_pole
+        self._R_used: Dict[str, float] = {}  # per branch: the R of the last bounded design
         self.method, self.Ts, self.Q, self.R, self.poles = method, Ts, Q, R, poles
         self.margin = margin
         self.grid = grid
@@ -55,7 +56,10 @@ class GainScheduler:
     def _design(self, q1: float, branch: str) -> list:
         x_eq, u_eq = equilibrium(self.plant, q1, branch)
         d = design(self.plant, x_eq, u_eq, method=self.method, Ts=self.Ts, Q=self.Q, R=self.R,
-                   poles=self.poles, max_pole=self.max_pole)
+                   poles=self.poles, max_pole=self.max_pole,
+                   R_hint=self._R_used.get(branch))
+        if d.R is not None and self.R is not None and float(d.R[0, 0]) != float(self.R):
+            self._R_used[branch] = float(d.R[0, 0])
         K = d.K_discrete if d.K_discrete is not None else d.K
         return [float(k) for k in K]
 
