@@ -114,32 +114,75 @@ def test_an_adopted_elbow_friction_swings_up_and_balances():
     assert won[True] >= 3 and won[False] <= 1, won
 
 
-def test_energy_fit_leaves_out_the_windows_of_a_whirl_the_filter_cannot_follow(monkeypatch):
-    """kourtikakis2014 with theta3 +25 % (the robustness sweep's run 4 at the top): the catch
-    at 0.4 s on the parameter file's model fails and link 2 whirls at ~110 rad/s, where the
-    cubic Savitzky-Golay filter misses the positions by up to 0.13 rad. The windows ending
-    there bias the fit of the first 2 s (theta1 -9 %, theta3 -5 %); without them it is
-    within 1 %."""
-    records = []
-    fit = ModelAdapter.fit
-
-    def keep(self, record, *model):
-        records.append(record)
-        return fit(self, record, *model)
-
-    monkeypatch.setattr(ModelAdapter, "fit", keep)
-    rb.run_point(("kourtikakis2014", "top", "theta3", 0.25, 4, 2.1,
-                  {"rate": 500.0, "model_adapt": True}))
-    t, q, u = next(r for r in records if abs(r[0][-1] - 2.0) < 0.01)
-    assert np.max(np.abs(np.diff(q[:, 1]))) / np.median(np.diff(t)) > 50.0  # the whirl
+def test_energy_fit_leaves_out_the_windows_of_a_whirl_the_filter_cannot_follow():
+    """kourtikakis2014 with theta3 +25 %: the catch at 0.4 s on the parameter file's model
+    fails and link 2 whirls at 80-110 rad/s, where the cubic Savitzky-Golay filter misses the
+    positions by up to 0.15 rad. The record of the first 2 s, failed balance included (as a
+    bag of the run gives it to ``pendubot identify``): the windows ending in the whirl bias
+    the fit (6-55 %). Fractions over six starts (the whirl is chaotic): without those
+    windows the fit is better at every start and within 4 % at five of them, 4 of 6 asked."""
     p, true = _mismatched("kourtikakis2014", 2, 0.25)
-    th, stats, _ = energy_fit(t, q, u, p.gravity)
-    assert stats["rows_dropped"] > 0
-    assert np.max(np.abs(th / np.array(true.theta) - 1.0)) < 0.02
-    monkeypatch.setattr(adaptation, "TRACK_FACTOR", math.inf)
-    th, stats, _ = energy_fit(t, q, u, p.gravity)
-    assert stats["rows_dropped"] == 0
-    assert np.max(np.abs(th / np.array(true.theta) - 1.0)) > 0.06
+    within = 0
+    for x0 in ((0.01, 0.0), (-0.01, 0.0), (0.02, 0.01), (0.0, 0.01), (0.005, 0.0),
+               (-0.02, 0.005)):
+        rec = _Recorder(_controller("kourtikakis2014"))
+        closed_loop.run(p, rec, x0=(*x0, 0.0, 0.0), T=2.05, plant_true=true, seed=3)
+        a = np.array(rec.rows)
+        a = a[a[:, 0] <= 2.0]
+        t, q, u = a[:, 0], a[:, 1:3], a[:, 3]
+        assert np.max(np.abs(np.diff(q[:, 1]))) / np.median(np.diff(t)) > 50.0  # the whirl
+        th, stats, _ = energy_fit(t, q, u, p.gravity)
+        err = np.max(np.abs(th / np.array(true.theta) - 1.0))
+        assert stats["rows_dropped"] > 0
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(adaptation, "TRACK_FACTOR", math.inf)
+            th, stats, _ = energy_fit(t, q, u, p.gravity)
+        assert stats["rows_dropped"] == 0
+        assert np.max(np.abs(th / np.array(true.theta) - 1.0)) > err, x0
+        within += err < 0.04
+    assert within >= 4, within
+
+
+class _FallWatch:
+    """closed_loop.run's ``events``: the time of the first fall from balance, of the first
+    adoption, and the record's first stamp at each step between the two."""
+
+    def __init__(self):
+        self.mode = self.fall = self.adopted = None
+        self.starts = []
+
+    def __call__(self, t, ctl):
+        if self.mode == "balance" and ctl.mode == "swingup" and self.fall is None:
+            self.fall = t
+        if ctl.adaptations and self.adopted is None:
+            self.adopted = t
+        if self.fall is not None and self.adopted is None:
+            self.starts.append(ctl.adapter.start)
+        self.mode = ctl.mode
+
+
+def test_a_fall_from_balance_starts_a_new_record():
+    """kourtikakis2014 with theta3 +25 %: the first catch, on the parameter file's model,
+    falls (link 2 answers a torque 13 x more than the model says, and at the graph's
+    transport delay the balance loop is unstable; without delays it holds). That motion,
+    fed back on the wrong model and then falling, fits badly: with it in the record the fits
+    of the next seconds were refused (their prediction check, outside the bound) or not
+    significant, and backed off. So the fall clears the record: the next fit is due
+    model_adapt_after (1 s) after the fall and holds only what came after it, and it is
+    adopted then at 5 or more of 6 starts (4 asked)."""
+    p, true = _mismatched("kourtikakis2014", 2, 0.25)
+    on_time = 0
+    for x0 in ((0.01, 0.0), (-0.01, 0.0), (0.02, 0.01), (0.0, 0.01), (0.005, 0.0),
+               (-0.02, 0.005)):
+        w = _FallWatch()
+        closed_loop.run(p, _controller("kourtikakis2014"), x0=(*x0, 0.0, 0.0), T=3.5,
+                        plant_true=true, seed=3, events=w)
+        assert w.fall is not None, x0                   # the first catch fell
+        # every sample in the record from then on came after the fall
+        assert w.starts and all(s is None or s >= w.fall - 0.01 for s in w.starts), x0
+        assert w.adopted is None or w.adopted >= w.fall + 1.0 - 0.01, x0
+        on_time += w.adopted is not None and w.adopted < w.fall + 1.1
+    assert on_time >= 4, on_time
 
 
 def test_after_an_adopted_fit_the_next_is_due_one_period_on():

@@ -130,6 +130,11 @@ class ModelAdapter:
             i = next(i for i, ti in enumerate(self._t) if ti >= t - self.horizon)
             del self._t[:i], self._q1[:i], self._q2[:i], self._u[:i]
 
+    @property
+    def start(self) -> Optional[float]:
+        """The stamp of the record's first sample (None: the record is empty)."""
+        return self._t[0] if self._t else None
+
     def due(self, t: float) -> bool:
         return self._next_fit is not None and t >= self._next_fit
 

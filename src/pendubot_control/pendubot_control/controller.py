@@ -183,8 +183,12 @@ class PendubotController:
         self._enter(self._b.cfg.start_mode)
 
     def _enter(self, mode: str, auto: bool = False) -> None:
-        if mode not in ("swingup", "balance"):
-            self.adapter.reset()  # the record must be continuous swing-up / balance
+        # the record must be continuous swing-up / balance; a balance that falls back to the
+        # swing-up clears it too: the fall's motion misleads the fits (docs/controller.md,
+        # model adaptation)
+        if mode not in ("swingup", "balance") or (
+                mode == "swingup" and getattr(self, "_mode", None) == "balance"):
+            self.adapter.reset()
         self._mode = mode
         self._t_mode = None  # set on the next step
         self._entries += 1
