@@ -154,6 +154,21 @@ def test_brake_saves_a_swing_up_the_pump_would_spin_away():
     assert _wins("block1996_energy", "theta2", -0.25, 4, energy_brake=0.0) <= 1
 
 
+def test_braking_from_40_percent_over_gets_a_whirl_out():
+    """block1996_energy with theta3 +25 %, as the robustness sweep runs it: a first swing
+    that overshoots can leave link 2 whirling round while link 1 wanders, the energy swinging
+    +-50 % about its target, so never 50 % over it. The rig's overlay brakes from 40 % over
+    (energy_brake 0.4). The seeds are those of the sweep's first 48 at which braking from
+    50 % fails on the machine these figures were taken on (AMD EPYC); 6 of the 8 pass with
+    the overlay's brake there. On other arithmetic they are ordinary seeds, which pass at
+    46 of 48 with it (40 of 48 without)."""
+    seeds = (3, 11, 19, 22, 26, 39, 41, 45)
+    out = [rb.run_point(("block1996_energy", "top", "theta3", 0.25, i, 10.0, {}))
+           for i in seeds]
+    assert all(r["error"] is None for r in out), out
+    assert sum(r["success"] for r in out) >= 5
+
+
 def test_adaptation_finds_the_energy_a_mismatched_model_misses():
     # theta5 +25 %: the model's upright energy is below the plant's, so at E = the target
     # link 2's apexes stop short of upright; those apexes raise the target (by 0.21 of
