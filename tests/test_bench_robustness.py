@@ -179,6 +179,8 @@ def test_part5_targets_count_every_seed_rig_point_and_name_the_misses():
     g = v["every theta +-25 %"]
     assert (g["passed"], g["points"], g["met"]) == (23, 24, False)  # 3 rigs x 2 x 2 x 2
     assert g["fails"] == ["kourtikakis2014/top theta5 +0.25 0.50"]
+    assert (g["runs"], g["failed_runs"]) == (48, 1)
     results = [r for r in results if not (r["criterion"] == "theta5" and r["run"] == 1)]
     g = rb.targets(rb.summarise(results))[0]
     assert g["met"] and g["passed"] == g["points"] == 24 and g["fails"] == []
+    assert (g["runs"], g["failed_runs"]) == (36, 0)   # every theta5 point down to 1 run

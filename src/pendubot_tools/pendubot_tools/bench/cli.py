@@ -130,7 +130,8 @@ def cmd_robustness(a) -> int:
     for v in verdicts:
         text += (f"\ntarget, {v['name']} (seed rigs, every run): {v['passed']}/{v['points']} "
                  f"points: {'MET' if v['met'] else 'NOT MET'}"
-                 + (f" ({'; '.join(v['fails'])})" if v["fails"] else ""))
+                 + (f" ({'; '.join(v['fails'])})" if v["fails"] else "")
+                 + f"; {v['failed_runs']} of {v['runs']} runs failed")
     text += (f"\n{res['runs']} runs ({a.timing} timing) on {res['workers']} workers in "
              f"{res['wall_s']:.1f} s "
              f"(CPU {res['cpu_s']:.1f} s; target < 120 s: "

@@ -175,12 +175,15 @@ def sweep(runs_per_point: int = 2, workers: int = 2, T: float = 10.0,
 
 
 def summarise(results: List[Dict]) -> Dict:
-    """{(rig, target): {criterion: {level: fraction}}} plus per-(rig, target) scores."""
+    """{(rig, target): {criterion: {level: fraction}}} plus per-(rig, target) scores and
+    ``runs``: {(rig, target): {criterion: {level: runs made}}}."""
     table: Dict = {}
     for r in results:
         d = table.setdefault((r["rig"], r["target"]), {}).setdefault(r["criterion"], {})
         d.setdefault(r["level"], []).append(r["success"])
     frac = {k: {c: {lv: sum(v) / len(v) for lv, v in sorted(levels.items())}
+                for c, levels in crits.items()} for k, crits in table.items()}
+    runs = {k: {c: {lv: len(v) for lv, v in sorted(levels.items())}
                 for c, levels in crits.items()} for k, crits in table.items()}
     scores = {}
     for k, crits in frac.items():
@@ -188,7 +191,7 @@ def summarise(results: List[Dict]) -> Dict:
         scores[k] = sum(allv) / len(allv) if allv else math.nan
     allf = [f for crits in frac.values() for c in crits.values() for f in c.values()]
     overall = sum(allf) / len(allf) if allf else math.nan
-    return {"fractions": frac, "scores": scores, "overall": overall}
+    return {"fractions": frac, "scores": scores, "overall": overall, "runs": runs}
 
 
 # the robustness targets: on every seed rig, at both targets, every point of these passes every run
@@ -203,10 +206,12 @@ TARGET_GROUPS = (
 def targets(summary: Dict, rigs: Sequence[str] = SEED_RIGS) -> List[Dict]:
     """The part-5 verdicts (``TARGET_GROUPS``) over the points the sweep ran: per group the
     points at success fraction 1, the points run and the ones below 1 ("rig/target
-    criterion level fraction"); a group with no point run is left out."""
+    criterion level fraction"), and the group's runs and failed runs (a point that fails one
+    run in 50 passes 2 runs at most sweeps: the runs say how near the verdict is); a group
+    with no point run is left out."""
     out = []
     for name, crits, levels in TARGET_GROUPS:
-        ran, fails = 0, []
+        ran, fails, runs, failed = 0, [], 0, 0
         for (rig, tgt), table in sorted(summary["fractions"].items()):
             if rig not in rigs:
                 continue
@@ -216,11 +221,15 @@ def targets(summary: Dict, rigs: Sequence[str] = SEED_RIGS) -> List[Dict]:
                     if f is None:
                         continue
                     ran += 1
+                    n = summary.get("runs", {}).get((rig, tgt), {}).get(crit, {}).get(lv, 0)
+                    runs += n
+                    failed += round((1.0 - f) * n)
                     if f < 1.0:
                         fails.append(f"{rig}/{tgt} {crit} {lv:+g} {f:.2f}")
         if ran:
             out.append({"name": name, "passed": ran - len(fails), "points": ran,
-                        "met": not fails, "fails": fails})
+                        "met": not fails, "fails": fails, "runs": runs,
+                        "failed_runs": failed})
     return out
 
 
