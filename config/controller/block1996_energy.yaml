@@ -7,8 +7,8 @@
 # (docs/benchmarks.md, `bench timing`).
 # energy_brake 0.4 (default 0.5): on a rig whose model is off, a first swing that overshoots
 # can leave link 2 whirling round while link 1 wanders, the energy swinging +-50 % about its
-# target; braking from 40 % over gets it out. theta +-12.5/25 % at the top, 48 runs per
-# point: 17 failed runs of 960 instead of 31 (docs/benchmarks.md).
+# target; braking from 40 % over gets it out. theta +-12.5/25 % at the top, 96 runs per
+# point: 22 failed runs of 1920 instead of 54 (docs/benchmarks.md).
 /**/controller:
   ros__parameters:
     energy_margin: 0.003
