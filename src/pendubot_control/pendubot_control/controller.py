@@ -104,6 +104,7 @@ class PendubotController:
         self.adaptations = 0             # models adopted since reset
         self.adapted_fit = None          # adaptation.Fit of the model in use (None: nominal)
         self._entries = 0                # mode entries (StepContext.entry)
+        self._mode: Optional[str] = None
         nb = _Built(plant, cfg)
         self.observer = Observer(plant, cfg, plant,
                                  parameters.PARAMETERS.groups().get("estimator", ()))
@@ -187,7 +188,7 @@ class PendubotController:
         # swing-up clears it too: the fall's motion misleads the fits (docs/controller.md,
         # model adaptation)
         if mode not in ("swingup", "balance") or (
-                mode == "swingup" and getattr(self, "_mode", None) == "balance"):
+                mode == "swingup" and self._mode == "balance"):
             self.adapter.reset()
         self._mode = mode
         self._t_mode = None  # set on the next step

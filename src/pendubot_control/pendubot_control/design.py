@@ -241,24 +241,19 @@ def bounded_R(design_at, R: float, max_pole: float, span: float = 1e6,
         meets = _fastest(d) <= max_pole
         step = 1.0 / HINT_STEP if meets else HINT_STEP
         r = hint
-        for _ in range(HINT_STEPS):
+        for i in range(HINT_STEPS + 1):
             if meets:
                 best, hi = d, math.log(r)
             else:
                 lo = math.log(r)
             r_next = r * step
-            if not R < r_next < R * span:
+            if i == HINT_STEPS or not R < r_next < R * span:
                 break
             d_next = design_at(r_next)
             meets_next = _fastest(d_next) <= max_pole
             if meets_next != meets:  # bracketed: the lower end fails, the upper meets
                 return d_next if meets_next else d
             r, d, meets = r_next, d_next, meets_next
-        else:
-            if meets:
-                best, hi = d, math.log(r)
-            else:
-                lo = math.log(r)
     if best is None:
         best = design_at(math.exp(hi))
         if _fastest(best) > max_pole:

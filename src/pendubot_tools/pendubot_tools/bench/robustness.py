@@ -221,7 +221,7 @@ def targets(summary: Dict, rigs: Sequence[str] = SEED_RIGS) -> List[Dict]:
                     if f is None:
                         continue
                     ran += 1
-                    n = summary.get("runs", {}).get((rig, tgt), {}).get(crit, {}).get(lv, 0)
+                    n = summary["runs"][(rig, tgt)][crit][lv]
                     runs += n
                     failed += round((1.0 - f) * n)
                     if f < 1.0:
