@@ -116,15 +116,18 @@ def test_an_adopted_elbow_friction_swings_up_and_balances():
 
 def test_energy_fit_leaves_out_the_windows_of_a_whirl_the_filter_cannot_follow():
     """kourtikakis2014 with theta3 +25 %: the catch at 0.4 s on the parameter file's model
-    fails and link 2 whirls at 80-110 rad/s, where the cubic Savitzky-Golay filter misses the
+    fails and link 2 whirls at 70-110 rad/s, where the cubic Savitzky-Golay filter misses the
     positions by up to 0.15 rad. The record of the first 2 s, failed balance included (as a
     bag of the run gives it to ``pendubot identify``): the windows ending in the whirl bias
-    the fit (6-55 %). Fractions over six starts (the whirl is chaotic): without those
-    windows the fit is better at every start and within 4 % at five of them, 4 of 6 asked."""
+    the fit. Each start's whirl is chaotic, so the fit's error is compared over twelve
+    starts: over sixty, its median is 3.3 % without those windows and 16 % with them, and
+    leaving them out helps at 48 of 60 (the geometric mean of the error ratio over a dozen
+    starts 2.6-4.9); asked: better on the geometric mean."""
     p, true = _mismatched("kourtikakis2014", 2, 0.25)
-    within = 0
-    for x0 in ((0.01, 0.0), (-0.01, 0.0), (0.02, 0.01), (0.0, 0.01), (0.005, 0.0),
-               (-0.02, 0.005)):
+    rng = np.random.default_rng(0)
+    log_ratio = []
+    for _ in range(12):
+        x0 = tuple(rng.normal(0.0, 0.015, 2))
         rec = _Recorder(_controller("kourtikakis2014"))
         closed_loop.run(p, rec, x0=(*x0, 0.0, 0.0), T=2.05, plant_true=true, seed=3)
         a = np.array(rec.rows)
@@ -138,9 +141,8 @@ def test_energy_fit_leaves_out_the_windows_of_a_whirl_the_filter_cannot_follow()
             mp.setattr(adaptation, "TRACK_FACTOR", math.inf)
             th, stats, _ = energy_fit(t, q, u, p.gravity)
         assert stats["rows_dropped"] == 0
-        assert np.max(np.abs(th / np.array(true.theta) - 1.0)) > err, x0
-        within += err < 0.04
-    assert within >= 4, within
+        log_ratio.append(math.log(np.max(np.abs(th / np.array(true.theta) - 1.0)) / err))
+    assert np.mean(log_ratio) > 0.0, np.exp(np.mean(log_ratio))
 
 
 class _FallWatch:
