@@ -145,8 +145,26 @@ class ParamProbe:
         if target not in self.clients:
             c = AsyncParameterClient(self.node, target)
             assert c.wait_for_services(timeout_sec=20.0), f'{target}: no parameter services'
+            self._first_answer(c, target)
             self.clients[target] = c
         return self.clients[target]
+
+    @staticmethod
+    def _first_answer(client, target, tries=5, each=2.0):
+        """A read until one is answered: a service is "available" once it reads the client's
+        requests, and the reply of a request sent before its reply writer has matched the
+        client's reader is dropped (rmw_fastrtps waits 100 ms for that match,
+        ros2/rmw_fastrtps#390, #467), so the first request to a node just started can go
+        unanswered. Reads change nothing, so resending one is safe; every call after it
+        goes once, as before."""
+        for _ in range(tries):
+            fut = client.list_parameters([], 1)
+            deadline = time.monotonic() + each
+            while not fut.done() and time.monotonic() < deadline:
+                time.sleep(0.01)
+            if fut.done():
+                return
+        raise AssertionError(f'{target}: parameter service: no answer to {tries} reads')
 
     @staticmethod
     def _wait(fut, timeout=10.0):
