@@ -49,6 +49,7 @@
     energy_brake: 0.5
     energy_adapt: 1.0
     energy_stall_boost: 1.0
+    energy_whirl: 0.0
     trajectory_file: ''
     trajectory_time: 1.5
     trajectory_knots: 30

@@ -1,5 +1,5 @@
 """The energy swing-up's guards against a model that is not the plant (swingup.py:
-energy_brake, energy_adapt, energy_stall_boost), on their own and in the robustness bench's
+energy_brake, energy_adapt, energy_stall_boost, energy_whirl), on their own and in the robustness bench's
 closed loop (graph timing, the controller on the NOMINAL model, deterministic seeds)."""
 import math
 
@@ -30,6 +30,37 @@ def test_brake_removes_energy_whatever_the_model():
     assert not sw.braking                            # under E_sp + brake / 2: pumping again
     _, off = _sw()
     assert not math.isfinite(off.brake)
+
+
+def test_a_whirling_link_2_is_pumped_down_with_the_total_at_its_target():
+    # link 1 1 rad off the top and moving (not held), link 2 spinning past the bottom: the
+    # total energy is handed in as its own target, so the total's pump rests; with
+    # energy_whirl its link-2 energy (2.4 x upright) is pumped down instead, and a slower
+    # link 2 (0.6 x upright) leaves the law as it was
+    from pendubot_control.swingup import link2_energy
+    from pendubot_model import scalar_params, total
+
+    p, on = _sw(whirl=1.5)
+    _, off = _sw()
+    k = scalar_params(p)
+    E2_up = 2.0 * k[4]
+    q1, dq1 = math.pi - 1.0, 2.0
+    for w2, whirls in ((20.0, True), (10.0, False)):
+        x = (q1, 0.3 - q1, dq1, w2 - dq1)
+        assert (link2_energy(k, x) > 1.5 * E2_up) is whirls
+        E = total(p, x)
+        u_on, _ = on(0.0, x, E, E)
+        u_off, _ = off(0.0, x, E, E)
+        if not whirls:
+            assert u_on == u_off
+            continue
+        # u = d_bar q1'' + h: the whirl's share of q1'' and what it does to link 2's energy
+        # on a still elbow, dE2/dt = -theta3 cos q2 q1'' w2 (module docstring)
+        d_bar = on.k[0] + on.k[1] + 2 * on.k[2] * math.cos(x[1]) \
+            - (on.k[1] + on.k[2] * math.cos(x[1])) ** 2 / on.k[1]
+        dv = (u_on - u_off) / d_bar
+        assert abs(dv) > 10.0                       # rad/s^2: the pump at work, not rounding
+        assert -on.k[2] * math.cos(x[1]) * dv * w2 < 0.0
 
 
 def test_adaptation_raises_the_target_at_a_short_apex_and_lowers_it_on_a_fast_pass():
@@ -167,6 +198,23 @@ def test_braking_from_40_percent_over_gets_a_whirl_out():
            for i in seeds]
     assert all(r["error"] is None for r in out), out
     assert sum(r["success"] for r in out) >= 5
+
+
+def test_a_whirl_the_total_energy_hides_is_pumped_out():
+    """block1996_energy, theta +-12.5/25 %, as the robustness sweep runs it (the re-identified
+    model adopted within 2 s): after an overshooting first swing the total energy can sit at
+    its target with link 2 whirling round and a saturated link 1 wandering, for the rest of
+    the run. These are the runs of the sweep's first 48 seeds that fail without
+    energy_whirl on the machine these figures were taken on (AMD EPYC); 13 of the 15 pass
+    with it there. On other arithmetic they are ordinary runs, which pass at about 99 %."""
+    runs = (("theta1", -0.25, 7), ("theta1", -0.125, 0), ("theta2", -0.125, 46),
+            ("theta2", 0.25, 2), ("theta2", 0.25, 5), ("theta2", 0.25, 8), ("theta2", 0.25, 12),
+            ("theta3", -0.25, 7), ("theta3", -0.25, 17), ("theta3", -0.25, 21),
+            ("theta3", -0.25, 32), ("theta3", -0.125, 3), ("theta3", -0.125, 21),
+            ("theta3", -0.125, 35), ("theta5", 0.125, 0))
+    out = [rb.run_point(("block1996_energy", "top", c, lv, i, 10.0, {})) for c, lv, i in runs]
+    assert all(r["error"] is None for r in out), out
+    assert sum(r["success"] for r in out) >= 10
 
 
 def test_adaptation_finds_the_energy_a_mismatched_model_misses():

@@ -9,9 +9,14 @@
 # can leave link 2 whirling round while link 1 wanders, the energy swinging +-50 % about its
 # target; braking from 40 % over gets it out. theta +-12.5/25 % at the top, 96 runs per
 # point: 22 failed runs of 1920 instead of 54 (docs/benchmarks.md).
+# energy_whirl 1.5 (default 0, off): the same whirl with the total energy at its target, link 1
+# wandering saturated; the pump then works on link 2's excess. With it the same 1920 runs fail
+# 14 times instead of 22, and input lag 40 ms at the top 7 of 24 instead of 13. Not the
+# default: on kourtikakis2014 theta3 +25 % it fails 15 of 96 runs instead of 9.
 /**/controller:
   ros__parameters:
     energy_margin: 0.003
     energy_pump: 400.0
     energy_kp: 80.0
     energy_brake: 0.4
+    energy_whirl: 1.5

@@ -47,6 +47,15 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
   - stall boost (energy_stall_boost, ``StallBoost``): friction the model lacks can hold
     link 1 against a small pump input; once the energy error has made no progress for a
     second the pump gain grows (at most 10 x) and falls back once within the band.
+  And one against a state the total energy cannot tell from the swing it wants:
+  - whirl (energy_whirl): with link 2's own energy ``link2_energy`` above ``whirl`` x its
+    upright value 2 g th5, link 2 would go over the top even on a still elbow. The total
+    can sit at its target then, link 2 whirling round while a saturated link 1 wanders (the
+    energy in the wrong link), and the pump would rest. So the pump acts on the energy of
+    the arm with link 1 at rest at the setpoint, as while link 1 is held, which is over its
+    target by link 2's excess. A model within +-25 % of the plant in one theta reads a
+    homoclinic link 2 at most 1/0.75 = 1.33 x upright (th2 over by a third at the bottom),
+    so 1.5 is not reached by a model error alone.
 
 Both saturate at the plant limit in the controller (u_max, native unit).
 """
@@ -312,7 +321,7 @@ class EnergySwingup:
 
     def __init__(self, plant, kp: float, kd: float, ke: float, pump: float = 0.0,
                  pump_velocity: float = 1.0, brake: float = math.inf, adapt: float = 0.0,
-                 margin: float = 0.0, stall_boost: float = 0.0):
+                 margin: float = 0.0, stall_boost: float = 0.0, whirl: float = 0.0):
         from pendubot_model import energy_top
 
         self.plant = plant
@@ -321,6 +330,7 @@ class EnergySwingup:
         self.pump, self.pump_velocity = pump, pump_velocity
         self.brake, self.adapt, self.margin = brake, adapt, margin
         self.stall_boost = stall_boost
+        self.whirl = whirl
         self.E_scale = energy_top(plant)
         self.q1f = 0.0
         self.reset()
@@ -402,9 +412,11 @@ class EnergySwingup:
         v = -self.kd * x[2] - self.kp * (x[0] - q1f) + self.ke * (E_sp - E) / self.E_scale * x[2]
         if self.pump:
             held = abs(x[0] - q1f) < self.ADAPT_Q1 and abs(x[2]) < self.ADAPT_DQ1
-            if held:
-                # link 1 held at the setpoint: pump what decides the catch, link 2's energy
-                E = self.k[3] * (1.0 - math.cos(q1f)) + link2_energy(self.k, x)
+            E2 = link2_energy(self.k, x)
+            if held or (self.whirl and E2 > self.whirl * 2.0 * self.k[4]):
+                # link 1 held at the setpoint, or link 2 whirling: pump what decides the
+                # catch, the energy with link 1 at rest there
+                E = self.k[3] * (1.0 - math.cos(q1f)) + E2
             Et = (E_sp - E) / self.E_scale
             gain = 1.0
             if self.stall_boost:

@@ -63,6 +63,13 @@ PARAMS = (
        "for 1 s, the pump gain grows by this x its "
        "value per s (at most 10 x; back at twice the rate once within 1.5 % below / 1 % "
        "above; 0 = off)", range=(0.0, 20.0, 0.0)),
+    _P("energy_whirl", 0.0, "double",
+       "energy swing-up toward top: while link 2's own energy theta2 (dq1 + dq2)^2 / 2 + "
+       "g theta5 (1 - cos(q1 + q2)) is above energy_whirl x its upright value 2 g theta5 "
+       "(link 2 whirling round, which the total energy at its target does not show while "
+       "link 1 wanders), the pump acts on the energy with link 1 at rest at the setpoint, "
+       "as while link 1 is held (0 = off; block1996_energy's overlay 1.5)",
+       range=(0.0, 100.0, 0.0)),
 )
 
 # toward mid from hanging at rest the energy law cannot start (q1 = q1d, E = 0 give v = 0):
@@ -79,7 +86,7 @@ class EnergyLaw(Law):
         self.sw = EnergySwingup(model, p.energy_kp, p.energy_kd, p.energy_ke, p.energy_pump,
                                 p.energy_pump_velocity, brake=p.energy_brake or math.inf,
                                 adapt=p.energy_adapt, margin=p.energy_margin,
-                                stall_boost=p.energy_stall_boost)
+                                stall_boost=p.energy_stall_boost, whirl=p.energy_whirl)
         self.q1 = q1
         self.margin = p.energy_margin
 
