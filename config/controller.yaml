@@ -50,6 +50,7 @@
     energy_adapt: 1.0
     energy_stall_boost: 1.0
     energy_whirl: 0.0
+    energy_held_angle: 0.3
     trajectory_file: ''
     trajectory_time: 1.5
     trajectory_knots: 30

@@ -1,6 +1,7 @@
 """The energy swing-up's guards against a model that is not the plant (swingup.py:
-energy_brake, energy_adapt, energy_stall_boost, energy_whirl), on their own and in the robustness bench's
-closed loop (graph timing, the controller on the NOMINAL model, deterministic seeds)."""
+energy_brake, energy_adapt, energy_stall_boost, energy_whirl, energy_held_angle), on their
+own and in the robustness bench's closed loop (graph timing, the controller on the NOMINAL
+model, deterministic seeds)."""
 import math
 
 import pytest
@@ -215,6 +216,37 @@ def test_a_whirl_the_total_energy_hides_is_pumped_out():
     out = [rb.run_point(("block1996_energy", "top", c, lv, i, 10.0, {})) for c, lv, i in runs]
     assert all(r["error"] is None for r in out), out
     assert sum(r["success"] for r in out) >= 10
+
+
+def test_held_angle_decides_where_the_pump_regulates_link_2s_energy():
+    # link 1 0.35 rad past the top and still, link 2 short of upright: with the default
+    # 0.3 rad it is not held and the total's pump rests at the total's target; with 0.4 the
+    # pump regulates the energy with link 1 at rest at the setpoint, which is below that
+    # target by the potential link 1 would gain there
+    from pendubot_model import total
+
+    p, d = _sw()
+    _, wide = _sw(held_angle=0.4)
+    x = (math.pi + 0.35, 0.4, 0.2, 3.0)
+    E = total(p, x)
+    assert d(0.0, x, E, E)[0] != wide(0.0, x, E, E)[0]
+    x = (math.pi + 0.25, 0.4, 0.2, 3.0)                # held by both
+    E = total(p, x)
+    assert d(0.0, x, E, E)[0] == wide(0.0, x, E, E)[0]
+
+
+def test_a_wider_held_angle_helps_the_near_singular_rig():
+    """kourtikakis2014 with theta3 +25 % (det D at the top 3.1e-7 against 3.55e-6): link 1
+    answers link 2's swing by 0.3-0.4 rad at its apexes, and with the default 0.3 rad "held"
+    the pump leaves link 2's energy and the target stops adapting there. These are the runs
+    of the sweep's first 96 seeds at that point that fail with 0.3 on the machine these
+    figures were taken on (AMD EPYC); 5 of the 9 pass with the rig's overlay (0.4) there,
+    7-9 with x0 moved by 1e-9..1e-3 relative. On other arithmetic they are ordinary runs,
+    which pass at about 95 %."""
+    seeds = (22, 41, 44, 60, 61, 66, 71, 82, 83)
+    out = [rb.run_point(("kourtikakis2014", "top", "theta3", 0.25, i, 10.0, {})) for i in seeds]
+    assert all(r["error"] is None for r in out), out
+    assert sum(r["success"] for r in out) >= 3
 
 
 def test_adaptation_finds_the_energy_a_mismatched_model_misses():

@@ -12,7 +12,7 @@
 # energy_whirl 1.5 (default 0, off): the same whirl with the total energy at its target, link 1
 # wandering saturated; the pump then works on link 2's excess. With it the same 1920 runs fail
 # 14 times instead of 22, and input lag 40 ms at the top 7 of 24 instead of 13. Not the
-# default: on kourtikakis2014 theta3 +25 % it fails 15 of 96 runs instead of 9.
+# default: on kourtikakis2014 theta3 +25 % it fails 12 of 96 runs instead of 5.
 /**/controller:
   ros__parameters:
     energy_margin: 0.003

@@ -6,9 +6,15 @@
 # energy_margin 0.03 (default 0.01): after a missed first pass link 2 comes over the top again
 # within about a second; 1 % recovers less often, 4 % misses the start from rest at 500 and
 # 1250 Hz (`pendubot bench timing`).
+# energy_held_angle 0.4 (default 0.3): on a plant near singular (theta3 +25 %) link 1 answers
+# link 2's swing by 0.3-0.4 rad at its apexes, so with 0.3 the pump left its link-2 regulation
+# and the energy target stopped adapting there, with link 2's apexes 0.2-0.7 rad short of
+# upright for seconds. That point fails 9 of 192 runs instead of 16; the rig's other top
+# points fail as often as before (docs/controller.md).
 /**/controller:
   ros__parameters:
     energy_kp: 15.0
     energy_kd: 10.0
     energy_pump: 100.0
     energy_margin: 0.03
+    energy_held_angle: 0.4

@@ -304,9 +304,9 @@ class EnergySwingup:
     """PFL inner loop + energy-pumping outer loop (see module docstring)."""
 
     # adapt: E within this fraction of E_top of its target counts as "at the target"; link 1
-    # within this of the setpoint (rad), moving slower than ADAPT_DQ1 (rad/s), counts as "at
-    # the setpoint" (link 2 alone then carries the energy the apex / pass measures); the
-    # offset's bound
+    # within ADAPT_Q1 of the setpoint (rad; ``held_angle``, energy_held_angle), moving slower
+    # than ADAPT_DQ1 (rad/s), counts as "at the setpoint" (link 2 alone then carries the
+    # energy the apex / pass measures, and the pump regulates it); the offset's bound
     ADAPT_BAND, ADAPT_Q1, ADAPT_DQ1, ADAPT_LIMIT = 0.05, 0.3, 1.0, 0.3
     # ... and only once the pump has settled: E averaged over ADAPT_TAU s within
     # ADAPT_SETTLED of the target (while E still climbs, a short apex is the pump's business)
@@ -321,7 +321,8 @@ class EnergySwingup:
 
     def __init__(self, plant, kp: float, kd: float, ke: float, pump: float = 0.0,
                  pump_velocity: float = 1.0, brake: float = math.inf, adapt: float = 0.0,
-                 margin: float = 0.0, stall_boost: float = 0.0, whirl: float = 0.0):
+                 margin: float = 0.0, stall_boost: float = 0.0, whirl: float = 0.0,
+                 held_angle: float = ADAPT_Q1):
         from pendubot_model import energy_top
 
         self.plant = plant
@@ -331,6 +332,7 @@ class EnergySwingup:
         self.brake, self.adapt, self.margin = brake, adapt, margin
         self.stall_boost = stall_boost
         self.whirl = whirl
+        self.held_angle = held_angle
         self.E_scale = energy_top(plant)
         self.q1f = 0.0
         self.reset()
@@ -363,7 +365,7 @@ class EnergySwingup:
         w = x[2] + x[3]
         d = math.remainder(x[0] + x[1] - math.pi, 2 * math.pi)  # link 2 vs upright
         prev, self._prev = self._prev, (w, d)
-        if prev is None or abs(x[0] - q1f) > self.ADAPT_Q1 or abs(x[2]) > self.ADAPT_DQ1:
+        if prev is None or abs(x[0] - q1f) > self.held_angle or abs(x[2]) > self.ADAPT_DQ1:
             return
         apex = (prev[0] > 0.0) != (w > 0.0) and abs(d) > 0.02
         stalled = False
@@ -411,7 +413,7 @@ class EnergySwingup:
             self.braking = False
         v = -self.kd * x[2] - self.kp * (x[0] - q1f) + self.ke * (E_sp - E) / self.E_scale * x[2]
         if self.pump:
-            held = abs(x[0] - q1f) < self.ADAPT_Q1 and abs(x[2]) < self.ADAPT_DQ1
+            held = abs(x[0] - q1f) < self.held_angle and abs(x[2]) < self.ADAPT_DQ1
             E2 = link2_energy(self.k, x)
             if held or (self.whirl and E2 > self.whirl * 2.0 * self.k[4]):
                 # link 1 held at the setpoint, or link 2 whirling: pump what decides the

@@ -70,6 +70,12 @@ PARAMS = (
        "link 1 wanders), the pump acts on the energy with link 1 at rest at the setpoint, "
        "as while link 1 is held (0 = off; block1996_energy's overlay 1.5)",
        range=(0.0, 100.0, 0.0)),
+    _P("energy_held_angle", 0.3, "double",
+       "energy swing-up toward top: link 1 within this of the setpoint, rad, and slower than "
+       "1 rad/s counts as held: the pump then regulates the energy with link 1 at rest there, "
+       "and the energy-target adaptation reads link 2's apexes and passes (a rig whose link 1 "
+       "answers link 2's swing more moves further at its apexes; kourtikakis2014's overlay "
+       "0.4)", range=(0.05, 1.5, 0.0)),
 )
 
 # toward mid from hanging at rest the energy law cannot start (q1 = q1d, E = 0 give v = 0):
@@ -86,7 +92,8 @@ class EnergyLaw(Law):
         self.sw = EnergySwingup(model, p.energy_kp, p.energy_kd, p.energy_ke, p.energy_pump,
                                 p.energy_pump_velocity, brake=p.energy_brake or math.inf,
                                 adapt=p.energy_adapt, margin=p.energy_margin,
-                                stall_boost=p.energy_stall_boost, whirl=p.energy_whirl)
+                                stall_boost=p.energy_stall_boost, whirl=p.energy_whirl,
+                                held_angle=p.energy_held_angle)
         self.q1 = q1
         self.margin = p.energy_margin
 
