@@ -71,6 +71,7 @@
     fall_q2: 1.0
     dither_amplitude: 0.0
     dither_frequency: 40.0
+    dither_gate: 0.0
     friction_compensation: 1.0
     friction_compensation_velocity: 0.05
     disturbance_compensation: 0.0

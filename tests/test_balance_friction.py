@@ -182,12 +182,12 @@ def _slow_shoulder_swing(r, x_sp, after: float = 6.0, w: float = 40.0) -> float:
 
 def test_dither_removes_the_elbow_friction_limit_cycle():
     """quanser_mck's top with friction x2 the model lacks: the elbow's Coulomb friction holds
-    the defaults in a slow swing of link 1 (measured 0.15-0.17 rad at 6 of 6 starts). A
-    dither of 0.04 N*m at 40 rad/s (opt-in: its torque and roughness are paid on every
-    run) shakes the elbow at about 0.8 rad/s, the friction averages to a damping below
-    b2*, and the swing is gone: at least 3 of 4 starts balance with a slow swing under
-    0.1 rad, between the two (measured 12 of 12 balanced, 0.007-0.021 rad at 11 starts,
-    0.079 at one)."""
+    the balance without dither in a slow swing of link 1 (measured 0.15-0.17 rad at 6 of 6
+    starts). A dither of 0.04 N*m at 40 rad/s shakes the elbow at about 0.8 rad/s, the
+    friction averages to a damping below b2*, and the swing is gone: at least 3 of 4 starts
+    balance with a slow swing under 0.1 rad, between the two (measured 12 of 12 balanced,
+    0.007-0.021 rad at 11 starts, 0.079 at one), acting from the catch on (dither_gate 0;
+    the gate: the test below)."""
     from pendubot_tools.bench import perturb
 
     p = load_plant("quanser_mck")
@@ -204,3 +204,36 @@ def test_dither_removes_the_elbow_friction_limit_cycle():
     dithered = [run(seed, {"dither_amplitude": 0.04, "dither_frequency": 40.0})
                 for seed in range(1, 5)]
     assert sum(ok and swing < 0.1 for ok, swing in dithered) >= 3, dithered
+
+
+def test_the_dither_gate_shakes_only_a_balance_in_the_friction_cycle():
+    """quanser_mck, dither 0.04 N*m gated at 0.2 rad/s, the elbow's RMS speed over
+    1 s from 2 s after the catch (0.06-0.08 in a nominal balance, 0.45-0.54 in the cycle of
+    friction x2). On the plant file the gate stays shut and every input is the one without
+    dither; with friction x2 it opens and the slow swing is gone by 8 s, at 3 or more of
+    4 starts (measured 4)."""
+    from pendubot_tools.bench import perturb
+
+    p = load_plant("quanser_mck")
+
+    def run(seed, extra, plant_true=None, T=6.0):
+        rng = random.Random(seed)
+        cfg = {"dither_amplitude": 0.04, "dither_gate": 0.2}
+        cfg.update(extra)
+        ctl = PendubotController(p, ControllerConfig.for_plant("quanser_mck", cfg))
+        x0 = (rng.gauss(0.0, 0.02), rng.gauss(0.0, 0.02), 0.0, 0.0)
+        r = closed_loop.run(p, ctl, x0=x0, T=T, plant_true=plant_true)
+        return ctl, r
+
+    ctl, r = run(1, {})
+    assert r["mode"][-1] == "balance" and not ctl.parts["balance"].dithering
+    _, r0 = run(1, {"dither_amplitude": 0.0})
+    assert np.array_equal(r["u"], r0["u"])
+
+    pt = perturb.add_friction(p, 2.0)
+    out = []
+    for seed in range(1, 5):
+        ctl, r = run(seed, {}, pt, T=10.0)
+        out.append((ctl.parts["balance"].dithering, perturb.success(r, ctl.setpoint[0]),
+                    _slow_shoulder_swing(r, ctl.setpoint[0], after=8.0)))
+    assert sum(d and ok and swing < 0.1 for d, ok, swing in out) >= 3, out

@@ -40,6 +40,11 @@ PARAMS = (
        "dither added in balance, plant unit (thesis 0.25 V; 0 = off)", range=(0.0, 1e3, 0.0)),
     _dither("dither_frequency", 40.0, "double", "dither angular frequency, rad/s (thesis 40)",
        range=(0.0, 1e4, 0.0)),
+    _dither("dither_gate", 0.0, "double",
+       "the dither starts once the elbow's speed in balance, RMS over 1 s from 2 s after "
+       "the catch, exceeds this, rad/s (a limit cycle of the elbow's Coulomb friction; a "
+       "balance that settles never has it), and stays on until balance is left; 0 = from "
+       "the catch on, as the thesis", range=(0.0, 100.0, 0.0)),
     _F("friction_compensation", 1.0, "double",
        "balance: fraction of the model's shoulder friction added to the input, fv1 dq1 + "
        "fc1 tanh(dq1 / friction_compensation_velocity) on the estimated dq1 (the plant "
@@ -139,13 +144,49 @@ class Balance(Law):
     use; F1 = c (fv1 dq1 + fc1 tanh(dq1 / v_c)), the model's shoulder friction (Block App. A,
     dynamics.friction) scaled by c = friction_compensation."""
 
+    # dither_gate: s after the catch the elbow's speed is watched from, and the s its mean
+    # square is averaged over
+    GATE_AFTER, GATE_TAU = 2.0, 1.0
+
     def __init__(self, model, p):
         self.amplitude, self.frequency = p.dither_amplitude, p.dither_frequency
+        self.gate = p.dither_gate
+        self.reset()
         c = p.friction_compensation
         self.fv1, self.fc1 = c * model.fv[0], c * model.fc[0]
         self.v_c = p.friction_compensation_velocity
         self.dob = p.disturbance_compensation
         self.dob_limit = p.disturbance_limit * model.u_max
+
+    def reset(self) -> None:
+        self._entry = None      # the balance entry the gate watches
+        self._ms = 0.0          # elbow speed^2 averaged over GATE_TAU
+        self._t = None
+        self.dithering = not self.gate
+
+    def carry(self, old) -> None:
+        if isinstance(old, Balance):
+            self._entry, self._ms, self._t = old._entry, old._ms, old._t
+            self.dithering = self.dithering or old.dithering
+
+    def _gate(self, t: float, dq2: float, ctx) -> bool:
+        """Whether the dither acts (dither_gate): open for good within this balance once
+        the elbow's mean square speed over GATE_TAU, from GATE_AFTER s after the catch, is
+        above gate^2."""
+        if not self.gate:
+            return True
+        if ctx.entry != self._entry:
+            self._entry, self._ms, self._t, self.dithering = ctx.entry, 0.0, None, False
+        if not self.dithering and t - ctx.t_mode >= self.GATE_AFTER:
+            if self._t is not None:
+                a = min(1.0, max(0.0, t - self._t) / self.GATE_TAU)
+                self._ms += a * (dq2 * dq2 - self._ms)
+                # the average starts from 0: it has had GATE_TAU to rise
+                if t - ctx.t_mode >= self.GATE_AFTER + self.GATE_TAU \
+                        and self._ms > self.gate * self.gate:
+                    self.dithering = True
+            self._t = t
+        return self.dithering
 
     def disturbance(self, d: float) -> float:
         """The input that cancels the estimated shoulder disturbance d, within the limit."""
@@ -162,8 +203,10 @@ class Balance(Law):
         return self.fv1 * dq1 + self.fc1 * math.tanh(dq1 / self.v_c)
 
     def __call__(self, t, x_hat, ctx) -> float:
-        return (law(ctx.u_eq, ctx.K, ctx.e) + self.friction(x_hat[2])
-                + self.disturbance(ctx.disturbance) + dither(t, self.amplitude, self.frequency))
+        u = law(ctx.u_eq, ctx.K, ctx.e) + self.friction(x_hat[2]) + self.disturbance(ctx.disturbance)
+        if self.amplitude and self._gate(t, x_hat[3], ctx):
+            u += dither(t, self.amplitude, self.frequency)
+        return u
 
 
 SETPOINT = LawSpec("setpoint", ("setpoint",), lambda ctx: Setpoint(ctx.model, ctx.params))
