@@ -38,7 +38,7 @@ def test_a_whirling_link_2_is_pumped_down_with_the_total_at_its_target():
     # total energy is handed in as its own target, so the total's pump rests; with
     # energy_whirl its link-2 energy (2.4 x upright) is pumped down instead, and a slower
     # link 2 (0.6 x upright) leaves the law as it was
-    from pendubot_control.swingup import link2_energy
+    from pendubot_control.swingup import link2_energy, pfl_terms
     from pendubot_model import scalar_params, total
 
     p, on = _sw(whirl=1.5)
@@ -57,9 +57,7 @@ def test_a_whirling_link_2_is_pumped_down_with_the_total_at_its_target():
             continue
         # u = d_bar q1'' + h: the whirl's share of q1'' and what it does to link 2's energy
         # on a still elbow, dE2/dt = -theta3 cos q2 q1'' w2 (module docstring)
-        d_bar = on.k[0] + on.k[1] + 2 * on.k[2] * math.cos(x[1]) \
-            - (on.k[1] + on.k[2] * math.cos(x[1])) ** 2 / on.k[1]
-        dv = (u_on - u_off) / d_bar
+        dv = (u_on - u_off) / pfl_terms(on.k, x)[0]
         assert abs(dv) > 10.0                       # rad/s^2: the pump at work, not rounding
         assert -on.k[2] * math.cos(x[1]) * dv * w2 < 0.0
 

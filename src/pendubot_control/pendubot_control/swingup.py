@@ -414,7 +414,7 @@ class EnergySwingup:
         v = -self.kd * x[2] - self.kp * (x[0] - q1f) + self.ke * (E_sp - E) / self.E_scale * x[2]
         if self.pump:
             held = abs(x[0] - q1f) < self.held_angle and abs(x[2]) < self.ADAPT_DQ1
-            E2 = link2_energy(self.k, x)
+            E2 = link2_energy(self.k, x) if held or self.whirl else 0.0
             if held or (self.whirl and E2 > self.whirl * 2.0 * self.k[4]):
                 # link 1 held at the setpoint, or link 2 whirling: pump what decides the
                 # catch, the energy with link 1 at rest there
