@@ -28,6 +28,7 @@
     model_adapt_threshold: 0.05
     model_adapt_bound: 0.5
     model_adapt_friction: false
+    model_adapt_balance: true
     adapted_model_error: 0.1
     swingup_method: 'energy'
     pfl_top_kp: 150.0

@@ -126,9 +126,11 @@ def test_friction_x2_unknown_to_the_model_balances(rig, target, extra, starts, n
     """Friction twice the bench's reference at both joints, not in the model. Toward mid
     (the cases that fell: the pump stalled short of upright, the energy average outside the
     adaptation's band) the defaults end balanced at the target (within 0.35 rad and
-    1 rad/s) from every start. At quanser_mck's top the elbow's Coulomb friction leaves a
-    limit cycle near the 1 rad/s bound (the defaults: about 1 start in 3 here, the bench's
-    own start passes); with the disturbance observer about 9 in 10, 8 of 12 asked."""
+    1 rad/s) from every start. At quanser_mck's top the friction leaves a slow swing near
+    the 1 rad/s bound until the balance's fits adopt the shoulder's friction
+    (model_adapt_balance, tests/test_model_adaptation.py); the disturbance observer,
+    which follows the same torque without a model of it, holds about 9 starts in 10
+    (8 of 12 asked)."""
     from pendubot_tools.bench import perturb
 
     p = load_plant(rig)

@@ -114,6 +114,54 @@ def test_an_adopted_elbow_friction_swings_up_and_balances():
     assert won[True] >= 3 and won[False] <= 1, won
 
 
+@pytest.mark.parametrize("x0", [(math.pi + 0.05, -0.05, 0.0, 0.0),
+                                (math.pi - 0.08, 0.05, 0.0, 0.0)])
+def test_energy_fit_with_theta_held_finds_the_shoulder_friction_of_a_balance(x0):
+    """quanser_mck balancing at the top with the robustness sweep's friction x2, which the
+    file lacks: the shoulder's Coulomb friction holds link 1 in a slow swing, and the
+    energy equations of 5 s of that balance, theta held at the file's (``energy_fit
+    (theta=)``, what model_adapt_balance fits), give fc1 within 20 % (measured 4-9 %),
+    dissipating most of the input's work. The same record with theta free is no fit of
+    theta: a balance does not excite it (measured theta2 x2.2-3.2, theta3 at 0)."""
+    p = load_plant("quanser_mck")
+    true = perturb.add_friction(p, 2.0)
+    ctl = _controller("quanser_mck", start_mode="balance", model_adapt=False)
+    rec = _Recorder(ctl)
+    res = closed_loop.run(p, rec, x0=x0, T=6.0, plant_true=true, seed=3)
+    assert res["mode"][-1] == "balance"
+    a = np.array(rec.rows)
+    a = a[a[:, 0] >= 1.0]
+    th, stats, _ = energy_fit(a[:, 0], a[:, 1:3], a[:, 3], p.gravity, theta=p.theta)
+    assert th.tolist() == list(p.theta) and stats["se_rel"] == [0.0] * 5
+    assert stats["fc"][0] == pytest.approx(true.fc[0], rel=0.2)
+    assert stats["friction_share"][2] > 0.4 and stats["energy_rel"] < 0.1
+    free, _, _ = energy_fit(a[:, 0], a[:, 1:3], a[:, 3], p.gravity, friction=True)
+    assert np.max(np.abs(free / np.array(p.theta) - 1.0)) > 0.5
+
+
+def test_balance_fits_adopt_the_shoulder_friction_and_end_the_slow_swing():
+    """model_adapt_balance: the fits go on in balance on the friction alone, and the
+    adopted friction goes into the compensation and the design. quanser_mck's top with
+    friction x2 at both joints: without them about half of the starts end in the slow
+    swing past the bench's 1 rad/s bound (measured 6 of 12 pass); with them every adopted
+    fc1 is within 30 % of the truth (measured 0.0083-0.0116 for 0.0094 N*m) and 12 of 12
+    pass, 10 of 12 asked."""
+    p = load_plant("quanser_mck")
+    true = perturb.add_friction(p, 2.0)
+    ok = adopted = 0
+    for seed in range(1, 13):
+        rng = np.random.default_rng(seed)
+        ctl = _controller("quanser_mck", target="top")
+        x0 = (*rng.normal(0.0, 0.02, 2), 0.0, 0.0)
+        res = closed_loop.run(p, ctl, x0=x0, T=10.0, plant_true=true, seed=seed)
+        ok += perturb.success(res, ctl.setpoint[0])
+        if ctl.adaptations:
+            adopted += 1
+            assert ctl.model.fc[0] == pytest.approx(true.fc[0], rel=0.3)
+            assert ctl.model.theta == p.theta    # the balance's fits hold theta
+    assert adopted >= 10 and ok >= 10, (adopted, ok)
+
+
 def test_energy_fit_leaves_out_the_windows_of_a_whirl_the_filter_cannot_follow():
     """kourtikakis2014 with theta3 +25 %: the catch at 0.4 s on the parameter file's model
     fails and link 2 whirls at 70-110 rad/s, where the cubic Savitzky-Golay filter misses the
@@ -297,6 +345,22 @@ def test_a_rig_that_is_its_parameter_file_keeps_the_nominal_design(rig, cfg, fit
     assert c_on.adapter.fits >= fits and c_on.adaptations == 0
     assert np.array_equal(on["u"], off["u"])          # bit for bit the same run
 
+
+
+@pytest.mark.parametrize("rig", ["block1996_energy", "kourtikakis2014", "quanser_mck",
+                                 "block1996_friction"])
+@pytest.mark.parametrize("target", ["top", "mid"])
+def test_a_long_balance_on_a_rig_that_is_its_file_adopts_no_friction(rig, target):
+    """model_adapt_balance: 30 s at the target on a rig that is its parameter file (one
+    whose file has friction too) go on fitting the friction in balance and adopt nothing:
+    the fits find no friction beyond the file's, or are refused (a balance that settles
+    moves within a few encoder counts, and its energy equations do not close: measured
+    residuals 0.13-0.95 > 0.1)."""
+    p = load_plant(rig)
+    ctl = _controller(rig, target=target)
+    res = closed_loop.run(p, ctl, x0=(0.01, 0.0, 0.0, 0.0), T=30.0, seed=4)
+    assert res["mode"][-1] == "balance"
+    assert ctl.adapter.fits >= 4 and ctl.adaptations == 0, ctl.adapter.last_reason
 
 
 @pytest.mark.parametrize("jitter", [0.0005, 0.001])

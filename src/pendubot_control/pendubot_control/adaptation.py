@@ -157,20 +157,23 @@ class ModelAdapter:
             # the next fit was scheduled with the old back-off
             self._next_fit = min(self._next_fit, self._t[-1] + self.period)
 
-    def fit(self, record, model_theta: Sequence[float], model_friction=None) -> Optional[Fit]:
+    def fit(self, record, model_theta: Sequence[float], model_friction=None,
+            friction_only: bool = False) -> Optional[Fit]:
         """The energy-method fit of ``record`` (from ``snapshot``), or None with
         ``last_reason`` saying why it is not usable. ``change`` is against the model in use,
         ``model_theta`` and (with ``friction``) ``model_friction`` = (fv, fc), default none:
         a friction change counts as the share of the record's input work that the fitted
-        friction dissipates beyond the model's (``friction_change``)."""
+        friction dissipates beyond the model's (``friction_change``). ``friction_only``:
+        theta held at ``model_theta``, the friction fitted alone (``energy_fit(theta=)``)."""
         t, q, u = record
         self.fits += 1
         fit = None
-        friction = self.friction
+        friction = self.friction or friction_only
         try:
             th, stats, run = energy_fit(t, q, u, self.nominal.gravity, self.window,
                                         self.sg_window, friction=friction,
-                                        friction_eps=self.nominal.friction_eps)
+                                        friction_eps=self.nominal.friction_eps,
+                                        theta=model_theta if friction_only else None)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             self.last_reason = f"no fit: {exc}"
         else:
@@ -243,7 +246,8 @@ class ModelAdapter:
 
 
 def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float = 0.05,
-               skip: int = 10, friction: bool = False, friction_eps: float = 0.01):
+               skip: int = 10, friction: bool = False, friction_eps: float = 0.01,
+               theta: Optional[Sequence[float]] = None):
     """(theta (5,), stats, run) from samples t, q (N, 2) and u (N,) = the input in force AT
     each sample (the samples' effort); run: the ``identification.Run`` it fitted on.
 
@@ -267,7 +271,12 @@ def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float =
         ... + fv_i int dq_i^2 dt + fc_i int tanh(dq_i / eps) dq_i dt;
     stats then holds ``fv``, ``fc`` (native units), their jackknife standard errors
     ``se_fv``, ``se_fc``, and each term's dissipated work over the record as a share of the
-    input's, ``friction_share`` [fv1, fv2, fc1, fc2]."""
+    input's, ``friction_share`` [fv1, fv2, fc1, fc2].
+
+    ``theta`` given: theta is held there and only alpha and the friction are fitted (the
+    energy change DL . theta goes to the right-hand side; ``friction`` implied, ``se_rel``
+    zeros): a balance's record moves too little to pin theta down, but the motion a
+    friction the model lacks causes (a limit cycle) shows that friction's work."""
     run = identification.make_run(t, q, u)
     identification.prepare(run, sg_window)
     DL = identification.energy_regressors(run.q_s, run.dq, gravity)
@@ -287,31 +296,43 @@ def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float =
     if len(a) < 8:
         raise ValueError(f"record too short: {len(a)} windows"
                          + (f" ({dropped} more the filter does not follow)" if dropped else ""))
-    cols = [DL[b] - DL[a], -((Wa[b] - Wa[a]) - (Wb[b] - Wb[a]))]
+    fixed = theta is not None
+    friction = friction or fixed
+    k = 0 if fixed else 5  # the column of alpha; the friction's follow it
+    cols = [] if fixed else [DL[b] - DL[a]]
+    cols.append(-((Wa[b] - Wa[a]) - (Wb[b] - Wb[a])))
     if friction:
         F = identification.friction_columns(run.dq, run.Ts, friction_eps)
         cols.append(F[b] - F[a])
     A = np.column_stack(cols)
-    rhs = Wb[b] - Wb[a]
+    work_rhs = Wb[b] - Wb[a]
+    rhs = work_rhs - (DL[b] - DL[a]) @ np.asarray(theta, float) if fixed else work_rhs
     scale = identification.column_scale(A)
     As = A / scale
     upper = np.full(A.shape[1], np.inf)
-    upper[5] = scale[5]   # alpha <= 1
+    upper[k] = scale[k]   # alpha <= 1
     sol = lsq_linear(As, rhs, bounds=(np.zeros(A.shape[1]), upper))
     x = sol.x / scale
     resid = A @ x - rhs
-    th = x[:5].copy()
-    if th[0] * th[1] <= th[2] ** 2:
-        th[2] = 0.99 * math.sqrt(th[0] * th[1])
     se = identification.jackknife_se(As, rhs) / scale
-    stats = {"rows": int(len(rhs)), "rows_dropped": dropped, "alpha": float(x[5]),
-             "energy_rel": float(np.linalg.norm(resid) / max(np.linalg.norm(rhs), 1e-300)),
-             "se_rel": [float(v) for v in se[:5] / np.maximum(th, 1e-300)]}
+    if fixed:
+        th = np.asarray(theta, float).copy()
+        se_rel = [0.0] * 5
+    else:
+        th = x[:5].copy()
+        if th[0] * th[1] <= th[2] ** 2:
+            th[2] = 0.99 * math.sqrt(th[0] * th[1])
+        se_rel = [float(v) for v in se[:5] / np.maximum(th, 1e-300)]
+    stats = {"rows": int(len(rhs)), "rows_dropped": dropped, "alpha": float(x[k]),
+             "energy_rel": float(np.linalg.norm(resid)
+                                 / max(np.linalg.norm(work_rhs), 1e-300)),
+             "se_rel": se_rel}
     if friction:
-        work = max(float(np.sum(np.abs(rhs))), 1e-300)
-        stats["fv"], stats["fc"] = [float(v) for v in x[6:8]], [float(v) for v in x[8:10]]
-        stats["se_fv"], stats["se_fc"] = [float(v) for v in se[6:8]], [float(v) for v in se[8:10]]
-        stats["friction_share"] = [float(np.sum(np.abs(A[:, 6 + i] * x[6 + i])) / work)
+        work = max(float(np.sum(np.abs(work_rhs))), 1e-300)
+        f, sf = x[k + 1:k + 5], se[k + 1:k + 5]
+        stats["fv"], stats["fc"] = [float(v) for v in f[:2]], [float(v) for v in f[2:]]
+        stats["se_fv"], stats["se_fc"] = [float(v) for v in sf[:2]], [float(v) for v in sf[2:]]
+        stats["friction_share"] = [float(np.sum(np.abs(A[:, k + 1 + i] * f[i]))) / work
                                    for i in range(4)]
     return th, stats, run
 

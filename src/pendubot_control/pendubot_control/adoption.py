@@ -1,7 +1,7 @@
 """The model adaptation's jobs for the controller (pure; no ROS): record the swing, fit
 theta1..theta5 (with model_adapt_friction, the joints' friction too) to it
-(``adaptation.ModelAdapter``), design on a wanted fit and hand the build over to be
-installed.
+(``adaptation.ModelAdapter``), in balance the joints' friction alone (model_adapt_balance),
+design on a wanted fit and hand the build over to be installed.
 
 ``offload``: None = the fit and the design run inside the step that makes them due (the
 pure simulation); or a callable ``offload(fn, *args) -> Future`` (the node runs each after
@@ -30,14 +30,16 @@ class Adoption:
     def configure(self, cfg) -> None:
         self.adapter.configure(cfg.model_adapt_after, cfg.model_adapt_period,
                                cfg.model_adapt_bound, cfg.model_adapt_friction)
+        self.in_balance = cfg.model_adapt_balance
 
     def cancel(self) -> None:
         """Drop a job still running (it was made from another configuration or model)."""
         self.job = None
 
-    def sample(self, ts: float, q, u: float, swinging: bool) -> None:
-        """Record the sample (u: the input in force at ts); start a fit that is due while
-        ``swinging``, take a finished job on."""
+    def sample(self, ts: float, q, u: float, mode: str) -> None:
+        """Record the sample (u: the input in force at ts); start a fit that is due in a
+        swing-up, or in balance a fit of the friction alone (model_adapt_balance), take a
+        finished job on."""
         ad = self.adapter
         ad.push(ts, q[0], q[1], u)
         job = self.job
@@ -55,8 +57,8 @@ class Adoption:
                 self._after_fit(*result, lambda *a: self.offload(self._design, *a))
             else:
                 self._outcome(*result)
-        elif swinging and ad.due(ts):
-            args = (ad.snapshot(), self._current())
+        elif (mode == "swingup" or (mode == "balance" and self.in_balance)) and ad.due(ts):
+            args = (ad.snapshot(), self._current(), mode == "balance")
             if self.offload is None:
                 self._after_fit(*self._fit(*args), lambda *a: self._outcome(*self._design(*a)))
             else:
@@ -73,10 +75,10 @@ class Adoption:
         else:
             self._outcome(fit, old, None)
 
-    def _fit(self, record, old):
+    def _fit(self, record, old, friction_only: bool = False):
         """The fit (reads ``old``; changes nothing but the adapter's counters)."""
         m = old.model
-        return self.adapter.fit(record, m.theta, (m.fv, m.fc)), old
+        return self.adapter.fit(record, m.theta, (m.fv, m.fc), friction_only), old
 
     def _design(self, fit, old):
         """The build on the fitted model (reads ``old``; changes nothing in use)."""

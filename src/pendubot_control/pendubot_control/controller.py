@@ -291,7 +291,7 @@ class PendubotController:
         obs.set_model_error(self._model_error())
         ts, new = obs.sample(t, q, dq, u_applied)
         if new and self._b.cfg.model_adapt and self._mode in ("swingup", "balance"):
-            self.adoption.sample(ts, q, obs.applied(ts, u_applied), self._mode == "swingup")
+            self.adoption.sample(ts, q, obs.applied(ts, u_applied), self._mode)
         b = self._b
         cfg = b.cfg
         t_act = t_now + cfg.input_delay

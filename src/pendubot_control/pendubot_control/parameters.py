@@ -145,6 +145,13 @@ CORE = (
        "significant and dissipates more than model_adapt_threshold of the record's input work "
        "beyond the model's, and the adopted model's friction goes into every design (the "
        "balance gain on the friction of both joints, the friction compensation)"),
+    _A("model_adapt_balance", True, "bool",
+       "model adaptation in balance: go on fitting, on the joints' friction alone (theta "
+       "held at the model in use; a balance moves too little to pin theta down), every "
+       "model_adapt_period as in the swing-up; a friction the model lacks shows in the "
+       "balance's own motion (the shoulder's Coulomb friction: a slow swing of link 1) and "
+       "is adopted, and compensated, by the rules of model_adapt_friction; false: fits in "
+       "the swing-up only"),
     _A("adapted_model_error", 0.1, "double",
        "Kalman filter: the relative model error (kalman_model_error) in balance once "
        "model_adapt has adopted a re-identified model, which has shown that it predicts the "
