@@ -159,6 +159,7 @@ def test_balance_fits_adopt_the_shoulder_friction_and_end_the_slow_swing():
             adopted += 1
             assert ctl.model.fc[0] == pytest.approx(true.fc[0], rel=0.3)
             assert ctl.model.theta == p.theta    # the balance's fits hold theta
+            assert ctl.adapted_fit.theta_held
     assert adopted >= 10 and ok >= 10, (adopted, ok)
 
 

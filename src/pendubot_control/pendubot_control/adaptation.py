@@ -69,6 +69,7 @@ class Fit:
     # fitted joint friction (``friction``: fv, fc per joint, native units), else None
     fv: Optional[Tuple[float, float]] = None
     fc: Optional[Tuple[float, float]] = None
+    theta_held: bool = False  # a fit of the friction alone (``friction_only``)
 
     def plant(self, base):
         """``base`` with the fitted theta (and friction, when fitted)."""
@@ -202,9 +203,12 @@ class ModelAdapter:
                 if change > 0.0 and not self._predicts_better(run, th, m, stats, fv, fc,
                                                               model_friction):
                     change = 0.0
-                fit = Fit(tuple(float(v) for v in th), change, stats, len(t), fv, fc)
+                fit = Fit(tuple(float(v) for v in th), change, stats, len(t), fv, fc,
+                          friction_only)
         if fit is None:
             self.rejected += 1
+        if friction_only and self.last_reason:
+            self.last_reason = f"friction alone (balance): {self.last_reason}"
         return fit
 
     def _predicts_better(self, run, th, model_theta, stats, fv=None, fc=None,

@@ -267,9 +267,11 @@ class ControllerNode(Node):
         ratio = [round(a / b, 3) for a, b in zip(self.ctl.model.theta, self.plant.theta)]
         self.get_logger().info(
             f"model adapted ({self._adaptations}): theta / plant file {ratio}, from "
-            f"{fit.samples} samples (energy residual {fit.stats['energy_rel']:.3f}, standard "
-            f"errors {[round(100 * v, 1) for v in fit.stats['se_rel']]} %, position error "
-            f"{fit.stats.get('prediction_ratio', math.nan):.2f} x the model's)"
+            f"{fit.samples} samples (energy residual {fit.stats['energy_rel']:.3f}, "
+            + ("theta held, the friction alone" if fit.theta_held else
+               f"standard errors {[round(100 * v, 1) for v in fit.stats['se_rel']]} %")
+            + f", position error {fit.stats.get('prediction_ratio', math.nan):.2f} x the "
+            "model's)"
             + ("" if fit.fv is None else
                f"; friction fv {[round(v, 6) for v in fit.fv]}, fc "
                f"{[round(v, 6) for v in fit.fc]} (native units)")
