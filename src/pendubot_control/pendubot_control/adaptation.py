@@ -30,6 +30,10 @@ more unknowns of the same equations (``energy_fit``): a friction the file lacks 
 damping) otherwise leaves them unbalanced, and the fit is refused for its residual. A
 fitted friction counts as a change by the share of the input work it dissipates beyond the
 model's (``friction_change``), and the adopted model carries it (``Fit.plant``).
+
+In balance (``fit(friction_only=True)``, the controller's model_adapt_balance) theta is held
+at the model in use and the friction alone is fitted (``energy_fit(theta=)``): a balance
+does not excite theta, but a friction the model lacks drives the balance's own motion.
 """
 from __future__ import annotations
 
