@@ -539,3 +539,19 @@ def test_adapted_model_error_is_live_without_restarting_the_estimator():
     assert ctl.config.adapted_model_error == 0.2
     ctl.update({"kalman_model_error": 0.25})
     assert ctl.observer.est is not est
+
+
+def test_refining_fits_count_on_the_near_singular_rig():
+    """kourtikakis2014's overlay: model_adapt_threshold 0.01. At theta3 +25 %, theta3^2 /
+    (theta1 theta2) = 0.97, so det D moves 30 x as much as theta1, and the fits after the
+    first adoption (1-3 % changes) are what brings det D right. These are the runs of the
+    sweep's first 96 seeds at that point that fail with the default 0.05 on the machine
+    these figures were taken on (AMD EPYC): with 0.01 all 7 pass there, 6 of 7 with x0 moved
+    by 1e-9..1e-3 relative (with 0.05: 0 of 7, and 3-5 of 7 moved; they are chaotic runs).
+    Over 192 runs at the top 6 fail instead of 9, over 96 toward mid 6 instead of 10."""
+    assert ControllerConfig.for_plant("kourtikakis2014").model_adapt_threshold == 0.01
+    runs = [("top", 22), ("top", 111), ("top", 186), ("mid", 27), ("mid", 37), ("mid", 73),
+            ("mid", 85)]
+    out = [rb.run_point(("kourtikakis2014", t, "theta3", 0.25, i, 10.0, {})) for t, i in runs]
+    assert all(r["error"] is None for r in out), out
+    assert sum(r["success"] for r in out) >= 5, out

@@ -11,6 +11,11 @@
 # and the energy target stopped adapting there, with link 2's apexes 0.2-0.7 rad short of
 # upright for seconds. That point fails 9 of 192 runs instead of 16; the rig's other top
 # points fail as often as before (docs/controller.md).
+# model_adapt_threshold 0.01 (default 0.05): theta3^2 / (theta1 theta2) is 0.62 here, 0.97
+# at theta3 +25 %, where det D = theta1 theta2 - theta3^2 moves 30 x as much as theta1: the
+# fits after the first adoption refine theta by 1-3 %, which is 30-90 % of det D. Counting
+# them, theta3 +25 % fails 6 of 192 runs at the top instead of 9 and 6 of 96 toward mid
+# instead of 10; the nominal rig adopts nothing (docs/controller.md).
 /**/controller:
   ros__parameters:
     energy_kp: 15.0
@@ -18,3 +23,4 @@
     energy_pump: 100.0
     energy_margin: 0.03
     energy_held_angle: 0.4
+    model_adapt_threshold: 0.01
