@@ -10,9 +10,9 @@
 # target; braking from 40 % over gets it out. theta +-12.5/25 % at the top, 96 runs per
 # point: 22 failed runs of 1920 instead of 54 (docs/benchmarks.md).
 # energy_whirl 1.5 (default 0, off): the same whirl with the total energy at its target, link 1
-# wandering saturated; the pump then works on link 2's excess. With it the same 1920 runs fail
-# 14 times instead of 22, and input lag 40 ms at the top 7 of 24 instead of 13. Not the
-# default: on kourtikakis2014 theta3 +25 % it fails 12 of 96 runs instead of 5.
+# wandering saturated; the pump then works on link 2's excess. Not the default: on
+# kourtikakis2014's near-singular theta3 +25 % it loses more runs than it saves (figures:
+# docs/controller.md, docs/benchmarks.md).
 /**/controller:
   ros__parameters:
     energy_margin: 0.003

@@ -9,13 +9,12 @@
 # energy_held_angle 0.4 (default 0.3): on a plant near singular (theta3 +25 %) link 1 answers
 # link 2's swing by 0.3-0.4 rad at its apexes, so with 0.3 the pump left its link-2 regulation
 # and the energy target stopped adapting there, with link 2's apexes 0.2-0.7 rad short of
-# upright for seconds. That point fails 9 of 192 runs instead of 16; the rig's other top
-# points fail as often as before (docs/controller.md).
+# upright for seconds (figures: docs/controller.md, docs/benchmarks.md).
 # model_adapt_threshold 0.01 (default 0.05): theta3^2 / (theta1 theta2) is 0.62 here, 0.97
 # at theta3 +25 %, where det D = theta1 theta2 - theta3^2 moves 30 x as much as theta1: the
-# fits after the first adoption refine theta by 1-3 %, which is 30-90 % of det D. Counting
-# them, theta3 +25 % fails 6 of 192 runs at the top instead of 9 and 6 of 96 toward mid
-# instead of 10; the nominal rig adopts nothing (docs/controller.md).
+# fits after the first adoption refine theta by 1-3 %, which is 30-90 % of det D, and the
+# default threshold would ignore them (figures: docs/controller.md "Online
+# re-identification").
 /**/controller:
   ros__parameters:
     energy_kp: 15.0
