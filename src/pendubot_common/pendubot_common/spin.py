@@ -6,8 +6,10 @@ EventsExecutor.spin() in rclpy 7.1 (Jazzy wheels) neither runs LifecycleNode tim
 returns on a signal. So the process owns SIGINT/SIGTERM: a signal only sets a flag, the
 executor spins in short slices until it is set, then the node's ``on_exit()`` (if it has
 one: send zero torque, disable the device, ...) runs before the node is destroyed.
-Every node process also gets the read-only parameter ``thread_priority`` (realtime.py), and
-discovers only this host unless the user opted in (``discovery_scope``).
+Every node process also gets the read-only parameter ``thread_priority`` (realtime.py),
+discovers only this host unless the user opted in (``discovery_scope``), and talks over UDP
+loopback rather than Fast DDS's shared memory unless the user chose the transports
+(``transport_scope``).
 """
 import os
 import signal
@@ -37,6 +39,51 @@ def discovery_scope(environ=os.environ):
             'supervisor and set parameters such as effort_limit. Use SROS2 enclaves and '
             'permissions, or an isolated domain, on a shared network (docs/interfaces.md, '
             '"Network exposure")')
+
+
+TRANSPORTS_ENV = 'FASTDDS_BUILTIN_TRANSPORTS'
+# a Fast DDS XML profile file (2.x reads FASTRTPS_, 3.x FASTDDS_): the user's own chooses
+# its transports itself
+PROFILE_ENVS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+LOOPBACK_PROFILE = os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                'fastdds_loopback.xml')
+
+
+def transport_scope(environ=os.environ):
+    """The node process's Fast DDS transports without shared memory. Must run after
+    ``discovery_scope`` and before rclpy.init; returns what it chose ('loopback', 'udp'), or
+    None where the user chose (an XML profile, FASTDDS_BUILTIN_TRANSPORTS, another rmw) or
+    discovery is OFF.
+
+    - LOCALHOST (the default): rmw_fastrtps would add a shared-memory and a UDP transport
+      itself, so the participant comes from ``fastdds_loopback.xml`` instead (UDPv4 bound
+      to 127.0.0.1, unicast discovery on the loopback: what LOCALHOST means), with
+      ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT so that the rmw takes the profile as it is;
+    - SUBNET / SYSTEM_DEFAULT (the user opened the rig to the network): Fast DDS's default
+      transports but shared memory (FASTDDS_BUILTIN_TRANSPORTS=UDPv4).
+
+    Why: the first message a participant sends to another participant's shared-memory port
+    opens the port and checks that its listeners are alive; a listener that has not run
+    since it last woke (a ``ros2`` command starting beside the graph) fails the check, and
+    the sender sleeps healthy_check_timeout_ms / 3 = 333 ms (Fast DDS 2.14,
+    SharedMemGlobal::Port::healthy_check) in whichever thread sent, holding the
+    participant's send lock: the sim's publish, the receive thread that delivers
+    joint_states. Over UDP nothing waits on the receiver (docs/interfaces.md, "Transport").
+    Other processes keep their transports: two participants use shared memory only if
+    both offer it."""
+    rmw = environ.get('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+    if rmw not in ('rmw_fastrtps_cpp', 'rmw_fastrtps_dynamic_cpp') or \
+            environ.get(TRANSPORTS_ENV) or any(environ.get(k) for k in PROFILE_ENVS):
+        return None
+    scope = environ.get(DISCOVERY_ENV, '').upper()
+    if scope == 'LOCALHOST':
+        environ[DISCOVERY_ENV] = 'SYSTEM_DEFAULT'
+        environ[PROFILE_ENVS[0]] = LOOPBACK_PROFILE
+        return 'loopback'
+    if scope in ('SUBNET', 'SYSTEM_DEFAULT'):
+        environ[TRANSPORTS_ENV] = 'UDPv4'
+        return 'udp'
+    return None
 
 
 def make_executor(kind: str = None):
@@ -110,6 +157,7 @@ def run_node(factory: Callable, args=None, name: str = None, executor: str = Non
     exposed = discovery_scope()
     if exposed:
         print(f'{name or "node"}: WARNING: {exposed}', file=sys.stderr, flush=True)
+    transport_scope()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
