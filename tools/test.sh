@@ -20,6 +20,8 @@ pass() {
 }
 
 pass -m "not process" -n 2 "$@"
+# the stock ros2 command for the process tests that use it (skipped where it cannot be had)
+bash tools/ros2-tools.sh || echo "[test] the stock ros2 tools did not install: their tests skip" >&2
 pass -m process "$@"
 if [ "$status" -eq 0 ] && [ "$empty" -eq 2 ]; then
     status=5
