@@ -76,3 +76,27 @@ def test_the_default_configuration_scores_about_one():
     from pendubot_tools.bench import quality
     row = quality.pure("quanser_mck", "top")
     assert row["score"] == pytest.approx(1.0, abs=0.15), row
+
+
+def test_soak_counts_over_the_balance_and_fails_on_any_dropout_gap_or_fault():
+    from pendubot_tools.bench import soak
+
+    # plant/status rows (wall, samples_starved, command_gap_max, commands_late) at 25 Hz;
+    # the controller entered balance at 10 s: counting starts at 11 s
+    plant = [(10.0 + 0.04 * k, 7 if k < 40 else 9, 0.006 if k != 60 else 0.012, 0)
+             for k in range(1 + 60 * 25)]
+    state = [(10.0 + 0.04 * k, "balance", 0.0006, 0.002) for k in range(1 + 60 * 25)]
+    fig = soak.analyse(plant, state, 10.0, 0.005)
+    assert fig["dropouts"] == 2 and abs(fig["balance_s"] - 59.0) < 0.05
+    assert abs(fig["worst_gap_periods"] - 2.4) < 1e-9
+    assert abs(fig["compute_max_ms"] - 2.0) < 1e-9 and fig["left_balance"] == 0
+    good = {"faults": [], "balanced": True}
+    v = soak.verdict(fig, good)
+    assert not v["ok"] and "2 torque dropouts" in v["problems"]
+    assert "a command gap of 2.4 periods" in v["problems"]
+    quiet = [(t, 9, 0.005, 0) for t, *_ in plant]
+    assert soak.verdict(soak.analyse(quiet, state, 10.0, 0.005), good)["ok"]
+    assert not soak.verdict(soak.analyse(quiet, state, 10.0, 0.005),
+                            {"faults": ["stale_joint_states: 0.2 s old"],
+                             "balanced": False})["ok"]
+    assert soak.analyse(quiet, state, None, 0.005) == {"balance_s": 0.0}

@@ -477,3 +477,19 @@ def test_a_live_estimator_retune_goes_on_from_the_estimate(change):
     after = next(x for t, x in xs if t >= t_change)
     assert max(abs(before[2]), abs(before[3])) > 3.0  # a swing-up, not rest
     assert abs(after[2] - before[2]) < 1.0 and abs(after[3] - before[3]) < 1.0, (before, after)
+
+
+def test_a_primed_slew_designs_nothing_and_gives_the_lazy_gains():
+    """GainScheduler.prime (the node's worker designs a slew's grid gains before it starts):
+    the slew then designs nothing, and its gains are the ones the slew would design."""
+    from pendubot_control.scheduling import GainScheduler
+    p = load_plant("block1996_energy")
+    path = [math.pi - 0.002 * k for k in range(80)]
+    lazy = GainScheduler(p, "lqrd", 0.005, [1, 1, 0, 0], 1.0)
+    expect = [lazy.gain(q, "up") for q in path]
+    primed = GainScheduler(p, "lqrd", 0.005, [1, 1, 0, 0], 1.0)
+    primed.prime(path[0], path[-1], "up")
+    designs = []
+    primed._design = lambda q1, branch: designs.append(q1)
+    assert [primed.gain(q, "up") for q in path] == expect
+    assert designs == []

@@ -112,6 +112,9 @@ def test_commands_and_parameters(graph):
     assert abs(last.effort) <= 10.0 * 0.48072 + 1e-9
     st = states[-1]
     assert st.mode == "balance" and st.period > 0 and st.compute_time > 0
+    # the step's compute time over the last steps: p50 <= p99 <= max, the newest within
+    p50, p99, mx = st.compute_stats
+    assert 0 < p50 <= p99 <= mx and st.compute_time <= mx and st.jobs_pending <= 2
     assert abs(st.x_setpoint[0] - math.pi) < 1e-9
     assert abs(st.effort - st.u * 0.48072) < 1e-9
     # the model in use is the parameter file's (block1996_energy), nothing adopted yet
@@ -152,21 +155,31 @@ def test_commands_and_parameters(graph):
     r = set_params([Parameter("plant", Parameter.Type.STRING, "quanser_mck")])
     assert not r[0].successful
 
-    # good setpoint through the parameter: visible in behaviour (state's x_setpoint)
-    # (state_rate 25 Hz: one state per 20 steps; a setpoint change is published at once,
-    # from the first step after it, so the first state after the set carries it)
+    # good setpoint through the parameter: visible in behaviour (state's x_setpoint) once
+    # built in the worker, a few steps on; until then the old setpoint holds (state_rate
+    # 25 Hz: one state per 20 steps, and one at once when the setpoint changes)
     r = set_params([Parameter("setpoint_q1", Parameter.Type.DOUBLE, math.pi + 0.1)])
     assert r[0].successful, r[0].reason
-    n0, k0 = len(states), k
-    for _ in range(50):
+    n0 = len(states)
+
+    def moved():
+        return any(abs(s.x_setpoint[0] - (math.pi + 0.1)) < 1e-9 for s in states[n0:])
+
+    for _ in range(2000):
         send(k)
         k += 1
         ex.spin_once(timeout_sec=0.003)
-    _spin_until(ex, lambda: len(states) > n0, 2)
-    first = states[n0]
-    assert (first.header.stamp.sec, first.header.stamp.nanosec) == (
-        1000 + k0 // 500, (k0 % 500) * 2_000_000)
-    for s in (first, states[-1]):
+        if moved():
+            break
+    assert moved(), "the setpoint's build was not installed within 2000 steps"
+    first = next(i for i in range(n0, len(states))
+                 if abs(states[i].x_setpoint[0] - (math.pi + 0.1)) < 1e-9)
+    assert all(abs(s.x_setpoint[0] - math.pi) < 1e-9 for s in states[n0:first])
+    for _ in range(30):
+        send(k)
+        k += 1
+        ex.spin_once(timeout_sec=0.003)
+    for s in (states[first], states[-1]):
         assert abs(s.x_setpoint[0] - (math.pi + 0.1)) < 1e-9
         assert abs(s.x_setpoint[1] + 0.1) < 1e-9
 
@@ -238,6 +251,16 @@ def test_trigger_sample_decimates_on_stamps_and_timer_repeats(graph):
         k += 1
         _spin_until(ex, lambda: False, 0.01)
     assert cmds, "no command"
+    def at_new_rate():
+        s = [c.header.stamp.sec + 1e-9 * c.header.stamp.nanosec for c in cmds[-3:]]
+        return len(s) == 3 and min(b - a for a, b in zip(s, s[1:])) >= 0.0375
+
+    end = time.monotonic() + 20  # the new rate takes effect once its build is in
+    while not at_new_rate() and time.monotonic() < end:
+        send(k)
+        k += 1
+        _spin_until(ex, lambda: False, 0.01)
+    assert at_new_rate(), "rate 20 Hz never took effect"
     del cmds[:]
     for _ in range(100):
         send(k)
@@ -373,3 +396,37 @@ def test_state_comes_at_state_rate_and_at_once_on_a_mode_change(graph):
     k = run(50, k)
     assert len(states) - n0 == len(cmds) - c0 and len(cmds) - c0 >= 45, (
         len(states) - n0, len(cmds) - c0)
+
+
+def test_a_change_whose_build_fails_goes_back_and_says_why(graph):
+    """Accepted when checked, built in the worker; a build that fails (a trajectory file
+    that does not exist) puts the values in use back and logs the reason; the worker and
+    the loop go on (the next change is built and takes effect)."""
+    from rclpy.parameter import Parameter
+
+    node, ex, proc = graph
+    client, set_params = _param_setter(node, ex)
+
+    def get(names):
+        fut = client.get_parameters(names)
+        assert _spin_until(ex, fut.done, 10)
+        return [v for v in fut.result().values]
+
+    # one parameter at a time (as `ros2 param set`): the method builds (the rig's shipped
+    # trajectory), the file does not
+    r = set_params([Parameter("swingup_method", Parameter.Type.STRING, "trajectory"),
+                    Parameter("trajectory_file", Parameter.Type.STRING, "/no/such/plan.json")])
+    assert all(x.successful for x in r), [x.reason for x in r]
+
+    def back():
+        v = get(["swingup_method", "trajectory_file"])
+        return v[0].string_value == "trajectory" and v[1].string_value == ""
+
+    assert _spin_until(ex, back, 20), [v.string_value for v in get(["swingup_method",
+                                                                     "trajectory_file"])]
+    r = set_params([Parameter("balance_R", Parameter.Type.DOUBLE, 3.0)])
+    assert r[0].successful and get(["balance_R"])[0].double_value == 3.0
+    proc.send_signal(signal.SIGINT)
+    out = proc.communicate(timeout=20)[0].decode(errors="replace")
+    assert "parameter change not built" in out and "/no/such/plan.json" in out, out[-2000:]
+    assert "back to trajectory_file = " in out and "swingup_method =" not in out, out[-2000:]

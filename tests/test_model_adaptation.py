@@ -3,6 +3,7 @@ controller's model_adapt): the fit itself, adoption only when the rig is not its
 file, what adoption changes, and the robustness points it wins (closed loop with the graph's
 timing, deterministic seeds)."""
 import math
+import time
 from concurrent.futures import Future
 from pathlib import Path
 
@@ -462,6 +463,73 @@ def test_offloaded_fit_runs_after_the_step_and_is_adopted_by_a_later_one():
     closed_loop.run(p, d, x0=(0.01, 0.0, 0.0, 0.0), T=2.5, plant_true=true, seed=3)
     assert d.ran >= 1 and ctl.adaptations == 0 and ctl.model is ctl.plant
     assert ctl.adapter.rejected >= 1 and "boom" in ctl.adapter.last_reason
+
+
+class _InWorker(_Deferred):
+    """The node's offload: each job in the worker process (pickled there and back), the
+    step after it waiting until it is done (so that the run is the in-process one's)."""
+
+    def __init__(self, ctl):
+        from pendubot_control.worker import Worker
+        super().__init__(ctl)
+        self.worker = Worker()
+        ctl.offload = self.offload
+
+    def offload(self, fn, *args):
+        job = self.worker.submit(fn, *args)
+        self.jobs.append(job)
+        return job
+
+    def step(self, *a, **kw):
+        r = self.ctl.step(*a, **kw)
+        while self.jobs:
+            job = self.jobs.pop(0)
+            deadline = time.monotonic() + 60.0
+            while not job.done():
+                assert time.monotonic() < deadline, "the worker did not answer"
+                time.sleep(0.001)
+            self.ran += 1
+        return r
+
+
+def test_fits_and_designs_in_the_worker_process_are_the_in_process_ones():
+    """The node's worker: the fit, the design on it and its adoption, bit for bit what the
+    same jobs give in the loop's own process, and the worker runs at nice 19."""
+    from pendubot_control.worker import info
+    p, true = _mismatched("kourtikakis2014", 2, -0.25)
+    runs = []
+    for make in (_Deferred, _InWorker):
+        ctl = _controller("kourtikakis2014", **PREVIOUS_ESTIMATOR)
+        d = make(ctl)
+        runs.append((closed_loop.run(p, d, x0=(0.01, 0.0, 0.0, 0.0), T=6.0, plant_true=true,
+                                     seed=3), ctl, d))
+    (a, ctl_a, _), (b, ctl_b, w) = runs
+    assert w.ran >= 2 and ctl_b.adaptations >= 1 and b["mode"][-1] == "balance"
+    assert ctl_b.adaptations == ctl_a.adaptations and ctl_b.model.theta == ctl_a.model.theta
+    assert np.array_equal(np.asarray(a["x"]), np.asarray(b["x"]))
+    job = w.worker.submit(info)
+    while not job.done():
+        time.sleep(0.001)
+    assert job.result()["nice"] == 19 and job.result()["pid"] == w.worker.proc.pid
+    w.worker.close()
+
+
+def test_a_dead_worker_fails_its_jobs():
+    from pendubot_control.worker import Worker, WorkerDied
+    w = Worker()
+    w.proc.kill()
+    w.proc.wait()
+    job = w.submit(math.sqrt, 4.0)
+    assert job.done() and isinstance(_raised(job.result), WorkerDied)
+    w.close()
+
+
+def _raised(fn):
+    try:
+        fn()
+    except Exception as exc:  # noqa: BLE001
+        return exc
+    return None
 
 
 def _wins(rig, criterion, level, runs, **cfg):

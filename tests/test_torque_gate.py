@@ -216,3 +216,22 @@ def test_report_names_the_state():
     r = g.report(0.002)
     assert r['torque_enabled'] == 'False' and r['gate_closed_reason'].startswith('fault: effort_limit')
     assert r['refused_effort_limit'] == '1'
+
+
+def test_samples_past_the_command_timeout_count_as_dropouts_and_gaps_are_measured():
+    g = open_gate()
+    for k in range(4):                      # a command per 5 ms sample: none starved
+        t = 0.005 * k
+        g.sample(t, T0 + t, [math.pi, 0.0])
+        assert g.command(t + 0.001, 0.5, T0 + t) is None
+    assert g.starved == 0 and abs(g.take_gap_max() - 0.005) < 1e-12
+    assert g.take_gap_max() == 0.0          # reset by the read
+    for k in range(4, 9):                   # the controller stalls 25 ms
+        t = 0.005 * k
+        g.sample(t, T0 + t, [math.pi, 0.0])
+    assert g.starved == 3                   # 0.025, 0.030, 0.035 s: past 12 ms
+    assert g.command(0.041, 0.5, T0 + 0.040) is None
+    assert abs(g.take_gap_max() - (0.041 - 0.016)) < 1e-12
+    g.enable(0.05, Enable(enabled=False, lease=LEASE))
+    g.sample(0.06, T0 + 0.06, [math.pi, 0.0])  # closed: zero torque, but no dropout
+    assert g.starved == 3

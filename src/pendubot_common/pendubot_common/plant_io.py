@@ -92,6 +92,8 @@ class PlantIO:
         m.commands_refused = sum(g.refused[k] for k in GATE_FAULTS)
         m.commands_late = g.refused[STALE_COMMAND]
         m.commands_foreign = g.refused[FOREIGN_COMMAND]
+        m.samples_starved = g.starved
+        m.command_gap_max = g.take_gap_max()
         self._fault = g.fault
         self.pub.publish(m)
 

@@ -37,6 +37,7 @@ does not excite theta, but a friction the model lacks drives the balance's own m
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -170,8 +171,30 @@ class ModelAdapter:
         a friction change counts as the share of the record's input work that the fitted
         friction dissipates beyond the model's (``friction_change``). ``friction_only``:
         theta held at ``model_theta``, the friction fitted alone (``energy_fit(theta=)``)."""
-        t, q, u = record
+        return self.count(*self.fitter().evaluate(record, model_theta, model_friction,
+                                                  friction_only))
+
+    def fitter(self) -> "ModelAdapter":
+        """A copy with the configuration and no record: what ``evaluate`` needs, small
+        enough to hand to another process with the record (``fit_job``)."""
+        c = copy.copy(self)
+        c._t, c._q1, c._q2, c._u = [], [], [], []
+        return c
+
+    def count(self, fit: Optional[Fit], reason: str) -> Optional[Fit]:
+        """Take a fit's outcome from ``evaluate`` into the counters and ``last_reason``."""
         self.fits += 1
+        if fit is None:
+            self.rejected += 1
+        self.last_reason = reason
+        return fit
+
+    def evaluate(self, record, model_theta: Sequence[float], model_friction=None,
+                 friction_only: bool = False) -> Tuple[Optional[Fit], str]:
+        """``fit``'s computation, changing nothing of this adapter but ``last_reason``:
+        (the fit or None, why not usable or not significant, '' otherwise)."""
+        t, q, u = record
+        self.last_reason = ""
         fit = None
         friction = self.friction or friction_only
         try:
@@ -209,11 +232,10 @@ class ModelAdapter:
                     change = 0.0
                 fit = Fit(tuple(float(v) for v in th), change, stats, len(t), fv, fc,
                           friction_only)
-        if fit is None:
-            self.rejected += 1
         if friction_only and self.last_reason:
             self.last_reason = f"friction alone (balance): {self.last_reason}"
-        return fit
+        return fit, self.last_reason
+
 
     def _predicts_better(self, run, th, model_theta, stats, fv=None, fc=None,
                          model_friction=None) -> bool:
@@ -251,6 +273,11 @@ class ModelAdapter:
                                 f"(position error {ratio:.2f} x)")
             return False
         return True
+
+
+def fit_job(fitter: ModelAdapter, record, model_theta, model_friction, friction_only: bool):
+    """The fit as a job for another process (``worker``): ``fitter.evaluate(...)``."""
+    return fitter.evaluate(record, model_theta, model_friction, friction_only)
 
 
 def energy_fit(t, q, u, gravity: float, window: float = 0.25, sg_window: float = 0.05,

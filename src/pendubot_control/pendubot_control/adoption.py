@@ -4,16 +4,26 @@ theta1..theta5 (with model_adapt_friction, the joints' friction too) to it
 design on a wanted fit and hand the build over to be installed.
 
 ``offload``: None = the fit and the design run inside the step that makes them due (the
-pure simulation); or a callable ``offload(fn, *args) -> Future`` (the node runs each after
-a step has published): the fit and then the design on it are two jobs, and a later step
-adopts the result. A build is adopted only if the configuration it was made from is still
-the one in use.
+pure simulation); or a callable ``offload(fn, *args) -> job`` with ``done()`` and
+``result()`` (the node's ``worker.Worker.submit``: another process): the fit and then the
+design on it are two jobs (``adaptation.fit_job``, ``design_job``), and a later step adopts
+the result. A build is adopted only if the configuration it was made from is still the one
+in use.
 """
 from __future__ import annotations
 
 from typing import Callable
 
-from .adaptation import ModelAdapter
+from .adaptation import ModelAdapter, fit_job
+
+
+def design_job(build: Callable, model, old):
+    """The build on a fitted ``model`` as a job for another process: (built, '') or (None,
+    why the design failed)."""
+    try:
+        return build(model, old.cfg, old), ""
+    except ValueError as exc:
+        return None, f"design on the fit failed: {exc}"
 
 
 class Adoption:
@@ -24,7 +34,7 @@ class Adoption:
         self.plant = plant               # the parameter file's
         self.adapter = ModelAdapter(plant)
         self.offload = None
-        self.job = None
+        self.job = None                  # (job, kind 'fit' | 'design', old, fit)
         self._build, self._current, self._adopt = build, current, adopt
 
     def configure(self, cfg) -> None:
@@ -42,54 +52,55 @@ class Adoption:
         finished job on."""
         ad = self.adapter
         ad.push(ts, q[0], q[1], u)
-        job = self.job
-        if job is not None:
+        if self.job is not None:
+            job, kind, old, fit = self.job
             if not job.done():
                 return
             self.job = None
             try:
                 result = job.result()
-            except Exception as exc:  # noqa: BLE001 - a failed fit changes nothing
-                ad.rejected += 1
-                ad.last_reason = f"fit failed: {type(exc).__name__}: {exc}"
+            except Exception as exc:  # noqa: BLE001 - a failed job changes nothing
+                ad.count(None, f"fit failed: {type(exc).__name__}: {exc}")
                 return
-            if len(result) == 2:  # a fit: the design on it is the second job
-                self._after_fit(*result, lambda *a: self.offload(self._design, *a))
+            if kind == "fit":
+                self._after_fit(ad.count(*result), old, self._offload_design)
             else:
-                self._outcome(*result)
+                nb, reason = result
+                if nb is None:
+                    ad.rejected += 1
+                    ad.last_reason = reason
+                self._outcome(fit, old, nb)
         elif (mode == "swingup" or (mode == "balance" and self.in_balance)) and ad.due(ts):
-            args = (ad.snapshot(), self._current(), mode == "balance")
+            old = self._current()
+            m = old.model
+            args = (ad.snapshot(), m.theta, (m.fv, m.fc), mode == "balance")
             if self.offload is None:
-                self._after_fit(*self._fit(*args), lambda *a: self._outcome(*self._design(*a)))
+                self._after_fit(ad.fit(*args), old, self._design_now)
             else:
-                # two jobs (fit, then the design): the node runs each after a step, so that
-                # no gap between steps holds the two together
-                self.job = self.offload(self._fit, *args)
+                self.job = (self.offload(fit_job, ad.fitter(), *args), "fit", old, None)
 
-    def _after_fit(self, fit, old, design) -> None:
-        """A finished fit: ``design(fit, old)`` (now, or as the second job; it returns the
-        job or None) if it is wanted, else the outcome 'nothing adopted'."""
+    def _after_fit(self, fit, old, design: Callable) -> None:
+        """A finished fit: ``design(fit, old)`` if it is wanted, else the outcome 'nothing
+        adopted'."""
         if (fit is not None and fit.change > old.cfg.model_adapt_threshold
                 and old is self._current()):
-            self.job = design(fit, old)
+            design(fit, old)
         else:
             self._outcome(fit, old, None)
 
-    def _fit(self, record, old, friction_only: bool = False):
-        """The fit (reads ``old``; changes nothing but the adapter's counters)."""
-        m = old.model
-        return self.adapter.fit(record, m.theta, (m.fv, m.fc), friction_only), old
+    def _model(self, fit):
+        return fit.plant(self.plant).replace(name=f"{self.plant.name}[adapted]")
 
-    def _design(self, fit, old):
-        """The build on the fitted model (reads ``old``; changes nothing in use)."""
-        model = fit.plant(self.plant).replace(name=f"{self.plant.name}[adapted]")
-        try:
-            nb = self._build(model, old.cfg, old)
-        except ValueError as exc:
-            self.adapter.last_reason = f"design on the fit failed: {exc}"
+    def _design_now(self, fit, old) -> None:
+        nb, reason = design_job(self._build, self._model(fit), old)
+        if nb is None:
+            self.adapter.last_reason = reason
             self.adapter.rejected += 1
-            return fit, old, None
-        return fit, old, nb
+        self._outcome(fit, old, nb)
+
+    def _offload_design(self, fit, old) -> None:
+        self.job = (self.offload(design_job, self._build, self._model(fit), old), "design",
+                    old, fit)
 
     def _outcome(self, fit, old, nb) -> None:
         adopted = nb is not None and old is self._current()  # (else the configuration changed)

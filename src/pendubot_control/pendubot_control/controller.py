@@ -34,7 +34,8 @@ from pendubot_model import Integrator, energy_top, total_scalar
 from . import laws, parameters
 from .adoption import Adoption
 from .balance import error, law
-from .laws.base import StepContext
+from .laws.balance import Setpoint
+from .laws.base import StepContext, rebuilt, same_value
 from .laws.trajectory import TRACKING_PHASES
 from .modes import MODES
 from .observer import Observer
@@ -47,6 +48,8 @@ ROLLOUT_RETRY = 0.02
 # trajectory's track (the TVLQR flies the trajectory to its end, where its gain is a
 # balance LQR: a catch half-way would step the input)
 NO_CATCH_PHASES = ("settle", "track")
+# the parameters that make the setpoint (checked when a change is asked for: ``target``)
+SETPOINT_KEYS = ("target", "setpoint_q1", "setpoint_branch", "setpoint_margin")
 
 
 @dataclass
@@ -74,13 +77,39 @@ class _Built:
         self.parts: Dict[str, Any] = laws.build_parts(
             laws.specs(), parameters.PARAMETERS.groups(), model, cfg,
             None if old is None else (old.model, old.cfg, old.parts))
+        self._derive()
+
+    def _derive(self) -> None:
         sp = self.parts["setpoint"]
         self.sp_q1, self.sp_branch, self.kind = sp.q1, sp.branch, sp.kind
         self.x_sp, self.u_eq = sp.x, sp.u_eq
         self.sched = self.parts["design"].sched
         self.K = self.parts["design"].K
         self.switch = self.parts["catch"]
-        self.Ts = 1.0 / cfg.rate
+        self.Ts = 1.0 / self.cfg.rate
+
+    def taken_over(self, old: "_Built") -> list:
+        """The names of the parts that are ``old``'s own (taken over, not rebuilt)."""
+        return [n for n, p in self.parts.items() if old.parts.get(n) is p]
+
+    def relink(self, old: "_Built", names) -> None:
+        """Take ``old``'s parts ``names`` (built elsewhere from a copy of ``old``, these
+        parts are copies: the live ones go on with their state)."""
+        for n in names:
+            self.parts[n] = old.parts[n]
+        self._derive()
+
+
+def build_job(model, cfg: ControllerConfig, old: Optional[_Built], slew=None):
+    """A configuration's build as a job for another process (``worker``): (built, the
+    names of the parts taken over from ``old``, for ``_Built.relink``), or ValueError.
+    ``slew`` = (q1 from, branch): the gains of the grid points from there to the new
+    setpoint are designed too (``GainScheduler.prime``), so that the slew designs
+    nothing in the loop."""
+    nb = _Built(model, cfg, old)
+    if slew is not None and slew[1] == nb.sp_branch:
+        nb.sched.prime(slew[0], nb.sp_q1, nb.sp_branch)
+    return nb, ([] if old is None else nb.taken_over(old))
 
 
 class PendubotController:
@@ -124,6 +153,11 @@ class PendubotController:
     @property
     def config(self) -> ControllerConfig:
         return self._b.cfg
+
+    @property
+    def built(self) -> _Built:
+        """The configuration in use with its parts (``build_job``'s ``old``)."""
+        return self._b
 
     @property
     def parts(self) -> Mapping[str, Any]:
@@ -212,22 +246,47 @@ class PendubotController:
         """Raise ValueError(reason) if ``update(changes)`` would be refused."""
         self._prepare(changes)
 
-    def _prepare(self, changes: Mapping[str, Any]) -> _Built:
+    def target(self, changes: Mapping[str, Any], cfg: Optional[ControllerConfig] = None):
+        """(model, configuration) that ``changes`` on ``cfg`` (default: the one in use) ask
+        for, checked without building anything (names, read-only, values, the cross-checks
+        and the setpoint's margin); ValueError(reason) if refused. A change's design is
+        checked only when built (``build_job``)."""
+        base = self._b.cfg if cfg is None else cfg
         specs = parameters.SPECS
         for k in changes:
             if k not in specs:
                 raise ValueError(f"unknown parameter {k!r}")
-            if specs[k].read_only and changes[k] != self._b.cfg[k]:
+            if specs[k].read_only and changes[k] != base[k]:
                 raise ValueError(f"{k}: read-only (fixed at start-up)")
-        cfg = self._b.cfg.replaced(changes)
+        cfg = base.replaced(changes)
         # switching the adaptation off goes back to the parameter file's plant
         model = self.model if cfg.model_adapt else self.plant
-        return _Built(model, cfg, self._b)
+        if any(not same_value(cfg[k], base[k]) for k in SETPOINT_KEYS):
+            Setpoint(model, cfg)  # ValueError(reason): uncontrollable, beyond u_max
+        return model, cfg
+
+    def needs_build(self, model, cfg: ControllerConfig) -> bool:
+        """Whether installing ``cfg`` on ``model`` builds any part anew (else it is a
+        matter of microseconds: ``build_job`` can run in the loop)."""
+        b = self._b
+        return bool(rebuilt(laws.specs(), parameters.PARAMETERS.groups(), model, cfg,
+                            (b.model, b.cfg, b.parts)))
+
+    def _prepare(self, changes: Mapping[str, Any]) -> _Built:
+        return _Built(*self.target(changes), self._b)
+
+    def slew_from(self):
+        """(q1, branch) of the setpoint in use, where a slew to a new setpoint starts."""
+        return self._cur_q1, self._b.sp_branch
 
     def update(self, changes: Mapping[str, Any]) -> None:
         """Validate ALL changes and apply them atomically, or raise ValueError(reason)
         leaving everything unchanged."""
-        nb = self._prepare(changes)
+        self.install(self._prepare(changes))
+
+    def install(self, nb: _Built) -> None:
+        """Put a configuration's build into use (``update``'s second half; the node builds
+        with ``build_job`` in its worker and installs at a step boundary)."""
         old = self._b
         self.observer.configure(nb.cfg, nb.model)
         if nb.model is not self.model:
@@ -237,7 +296,9 @@ class PendubotController:
         self.adoption.cancel()  # built on the old configuration
         self.adoption.configure(nb.cfg)
         if nb.sp_q1 != old.sp_q1 or nb.sp_branch != old.sp_branch or nb.sched is not old.sched:
-            if nb.cfg.setpoint_slew <= 0 or nb.sp_branch != old.sp_branch:
+            # a new scheduler while the setpoint holds (a retuned gain) takes effect at once
+            if nb.cfg.setpoint_slew <= 0 or nb.sp_branch != old.sp_branch \
+                    or self._cur_q1 == nb.sp_q1:
                 self._cur_q1 = nb.sp_q1
                 self._set_cur(nb.x_sp, nb.u_eq, nb.K)
 

@@ -24,20 +24,25 @@ Topics (docs/interfaces.md; QoS pendubot_common.qos):
 Services: controller/set_mode (SetMode), controller/set_setpoint (SetSetpoint; implemented
 as an atomic set of the parameters setpoint_q1/setpoint_branch, so they stay in sync).
 Nothing is published before the first joint sample. Executor and shutdown: pendubot_common.run_node
-(EventsExecutor, never multi-threaded). The model adaptation's fit and redesign
-(model_adapt; 5-15 ms of numpy/scipy each, a few times per swing-up) run right AFTER a step
-has published its command, the fit after one step and the design on it after a later one,
-and a later step adopts the result: no step's command waits for them, and no gap between
-two steps holds more than one of them (a worker thread would, under the GIL, delay the
-loop at unpredictable points).
+(EventsExecutor, never multi-threaded).
+
+Nothing heavy runs in the loop's thread (docs/controller.md, "Off the loop"): the model
+adaptation's fits and designs, the rebuild of a live parameter change (a gain design, a
+trajectory) and the gain scheduler's designs along a setpoint slew run in a worker process
+(``pendubot_control.worker``, nice 19), and the loop adopts each result at a step boundary.
+A parameter change is checked at once (names, ranges, the cross-checks, the setpoint's
+margin) and answered; it takes effect when built, a few to some tens of ms later. If the
+build fails (a design that does not exist), the parameters go back to the values in use and
+the node logs why.
 """
 from __future__ import annotations
 
 import math
 import sys
 import time
-from concurrent.futures import Future
 from typing import Any, Dict, List, Optional
+
+import numpy as np
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -50,12 +55,14 @@ from pendubot_msgs.msg import ControllerState, EffortCommand, TorqueEnable
 from pendubot_msgs.srv import SetMode, SetSetpoint
 
 from . import parameters
-from .controller import PendubotController
+from .controller import PendubotController, build_job
+from .laws.balance import Setpoint
 from .modes import MODE_IDS
 from .trigger import StepTrigger
+from .worker import Worker
 
-# deferred work (model adaptation) runs after a step only if that step's sample is younger
-DEFER_MAX_AGE = 0.01  # s
+STATS_WINDOW = 1000   # steps in controller/state.compute_stats
+JOB_POLL = 0.02       # s: builds are also taken on between steps at this period
 
 
 class ControllerNode(Node):
@@ -67,8 +74,13 @@ class ControllerNode(Node):
 
         self.plant = load_plant(values["plant"])
         self.ctl = PendubotController(self.plant, values)  # ValueError -> exit with reason
-        self._deferred: List = []  # (future, fn, args): work to run after this step
-        self.ctl.offload = self._defer
+        self.worker = Worker()
+        self.ctl.offload = self.worker.submit
+        self._wanted = (self.ctl.model, self.ctl.config)  # the newest configuration accepted
+        self._build = None       # (job, the build it starts from, its configuration)
+        self._rebuild = False    # another change came while a build ran
+        self._restoring = False  # the parameters go back after a failed build
+        self._compute = np.full(STATS_WINDOW, np.nan)
         self._adaptations = 0
         self._fits = 0
         self.add_on_set_parameters_callback(
@@ -89,6 +101,7 @@ class ControllerNode(Node):
         self.srv_sp = self.create_service(SetSetpoint, "controller/set_setpoint", self._srv_setpoint)
         self.timer = None
         self._make_timer()
+        self.create_timer(JOB_POLL, self._take_build)
         x_sp, u_eq = self.ctl.setpoint
         self.get_logger().info(
             f"plant {self.plant.name}, {self.ctl.config.rate:g} Hz, mode {self.ctl.mode}, "
@@ -99,11 +112,72 @@ class ControllerNode(Node):
 
     # -- parameters -----------------------------------------------------------------------
     def _apply(self, changes: Dict[str, Any]) -> None:
-        """Put checked changes into effect (ValueError(reason) refuses them all)."""
-        old = self._trigger_key()
-        self.ctl.update(changes)
-        if self._trigger_key() != old:
+        """Accept checked changes (ValueError(reason) refuses them all) and start their
+        build in the worker; ``_take_build`` installs it (module docstring)."""
+        if self._restoring:  # the values in use: nothing to build
+            return
+        self._wanted = self.ctl.target(changes, self._wanted[1])
+        self._start_build()
+
+    def _start_build(self) -> None:
+        if self._build is not None:
+            self._rebuild = True  # one build at a time; the next starts from the newest
+            return
+        model, cfg = self._wanted
+        if model is not self.ctl.model and model is not self.ctl.plant:
+            model = self.ctl.model  # adopted meanwhile: build on the model in use
+        old = self.ctl.built
+        if not self.ctl.needs_build(model, cfg):  # nothing to design: in effect at once
+            self._install(build_job(model, cfg, old)[0])
+            return
+        self._build = (self.worker.submit(build_job, model, cfg, old, self.ctl.slew_from()),
+                       old, cfg)
+
+    def _take_build(self) -> None:
+        """Install a finished build (at a step boundary: after a step, or from the timer)."""
+        if self._build is None:
+            return
+        job, old, cfg = self._build
+        if not job.done():
+            return
+        self._build = None
+        try:
+            nb, taken = job.result()
+        except Exception as exc:  # noqa: BLE001 - a refused design: back to the values in use
+            self._restore(f"{type(exc).__name__}: {exc}" if not isinstance(exc, ValueError)
+                          else str(exc))
+            return
+        if old is not self.ctl.built:  # a model was adopted meanwhile: build again on it
+            self._start_build()
+            return
+        nb.relink(old, taken)
+        self._install(nb)
+        if self._rebuild:
+            self._rebuild = False
+            self._start_build()
+
+    def _install(self, nb) -> None:
+        key = self._trigger_key()
+        self.ctl.install(nb)
+        if self._trigger_key() != key:
             self._make_timer()
+
+    def _restore(self, why: str) -> None:
+        """A build failed: the parameters go back to the configuration in use."""
+        cfg = self.ctl.config
+        back = [Parameter(k, self.get_parameter(k).type_, cfg[k])
+                for k, v in self._wanted[1].as_dict().items() if v != cfg[k]
+                and not (isinstance(v, float) and math.isnan(v) and math.isnan(cfg[k]))]
+        self._wanted = (self.ctl.model, cfg)
+        self._rebuild = False
+        self.get_logger().error(
+            f"parameter change not built ({why}): back to "
+            + ", ".join(f"{p.name} = {p.value}" for p in back))
+        self._restoring = True
+        try:
+            self.set_parameters(back)
+        finally:
+            self._restoring = False
 
     def _trigger_key(self):
         cfg = self.ctl.config
@@ -134,7 +208,8 @@ class ControllerNode(Node):
             Parameter("setpoint_q1", Parameter.Type.DOUBLE, float(req.q1)),
             Parameter("setpoint_branch", Parameter.Type.STRING, req.branch)])
         resp.success = bool(res.successful)
-        x_sp, u_eq = self.ctl.setpoint
+        sp = Setpoint(*self._wanted)  # accepted: the one being built (checked, cheap)
+        x_sp, u_eq = sp.x, sp.u_eq
         resp.message = res.reason if not res.successful else "ok"
         resp.x_setpoint = [float(v) for v in x_sp]
         resp.u_eq = float(u_eq)
@@ -205,16 +280,14 @@ class ControllerNode(Node):
             cmd.effort_next = [float(p.u * self.plant.input_gain) for p in plan]
             cmd.period = self.trigger.Ts
         self.pub_cmd.publish(cmd)
+        compute = time.perf_counter() - t0
+        self._compute[self._steps % STATS_WINDOW] = compute
         self._steps += 1 + len(plan)
         for res in [r] + plan:
             if self._state_is_due(t, res):
                 self._publish_state(res, stamp, res.u * self.plant.input_gain, period,
-                                    latency, t0)
-        # one deferred job, and only while the loop is on time: the sample just answered is
-        # fresh (a job stretches the next period by 5-15 ms; piled on a late sample on a
-        # loaded machine it could pass the supervisor's 50 ms staleness bound)
-        if self._deferred and self.get_clock().now().nanoseconds * 1e-9 - t < DEFER_MAX_AGE:
-            self._run_deferred()
+                                    latency, compute)
+        self._take_build()
 
     def _state_is_due(self, t: float, r) -> bool:
         """controller/state at state_rate on the step stamps, and at once on a change of
@@ -225,7 +298,15 @@ class ControllerNode(Node):
         changed, self._state_key = key != self._state_key, key
         return self._state_every.due(t, now=changed)
 
-    def _publish_state(self, r, stamp, effort, period, latency, t0) -> None:
+    def compute_stats(self) -> List[float]:
+        """p50, p99, max of the last STATS_WINDOW steps' compute time, s."""
+        c = self._compute[np.isfinite(self._compute)]
+        if not len(c):
+            return [0.0, 0.0, 0.0]
+        p50, p99 = np.percentile(c, (50.0, 99.0))
+        return [float(p50), float(p99), float(c.max())]
+
+    def _publish_state(self, r, stamp, effort, period, latency, compute) -> None:
         m = ControllerState()
         m.header.stamp = stamp
         m.mode_id = MODE_IDS[r.mode]
@@ -246,21 +327,13 @@ class ControllerNode(Node):
         m.period = float(period)
         m.latency = float(latency)
         m.step = self._steps
-        m.compute_time = time.perf_counter() - t0
+        m.compute_time = compute
+        m.compute_stats = self.compute_stats()
+        m.jobs_pending = self.worker.pending
         self.pub_state.publish(m)
 
-    def _defer(self, fn, *args) -> Future:
-        """ctl.offload: run fn(*args) once this step has published (see module docstring)."""
-        fut: Future = Future()
-        self._deferred.append((fut, fn, args))
-        return fut
-
-    def _run_deferred(self) -> None:
-        fut, fn, args = self._deferred.pop(0)
-        try:
-            fut.set_result(fn(*args))
-        except Exception as exc:  # noqa: BLE001 - reported by the step that adopts
-            fut.set_exception(exc)
+    def on_exit(self) -> None:
+        self.worker.close()
 
     def _log_adaptation(self) -> None:
         fit = self.ctl.adapted_fit

@@ -21,6 +21,7 @@ graph and the pure-sim identification tests drive the plant with the same signal
 """
 from __future__ import annotations
 
+import functools
 import math
 from typing import Callable
 
@@ -83,11 +84,24 @@ def signal(kind: str, amplitude: float = math.nan, *, u_max: float = THESIS_U_MA
     the excitation started."""
     _check(kind)
     a = default_amplitude(kind, u_max) if math.isnan(amplitude) else float(amplitude)
+    # partials, not closures: a built controller is handed between processes (pickled)
     if kind == "step":
-        return lambda t: step(t, a, t_on)
+        return functools.partial(_step_at, a=a, t_on=t_on)
     if kind == "sine":
-        return lambda t: sine(t, a, frequency)
-    return lambda t: chirp(t, a, f0, f1, chirp_duration)
+        return functools.partial(_sine_at, a=a, frequency=frequency)
+    return functools.partial(_chirp_at, a=a, f0=f0, f1=f1, duration=chirp_duration)
+
+
+def _step_at(t, a, t_on):
+    return step(t, a, t_on)
+
+
+def _sine_at(t, a, frequency):
+    return sine(t, a, frequency)
+
+
+def _chirp_at(t, a, f0, f1, duration):
+    return chirp(t, a, f0, f1, duration)
 
 
 def _check(kind: str) -> None:

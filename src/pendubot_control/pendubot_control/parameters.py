@@ -242,6 +242,12 @@ def defaults() -> Dict[str, Any]:
     return PARAMETERS.defaults()
 
 
+def _restore_config(values: Dict[str, Any]) -> "ControllerConfig":
+    cfg = object.__new__(ControllerConfig)
+    object.__setattr__(cfg, "_v", dict(values))
+    return cfg
+
+
 class ControllerConfig:
     """Validated flat configuration; keys exactly the node's parameter names.
 
@@ -266,12 +272,16 @@ class ControllerConfig:
 
     def __getattr__(self, name: str) -> Any:
         try:
-            return self._v[name]
-        except KeyError:
+            return object.__getattribute__(self, "_v")[name]
+        except (KeyError, AttributeError):
             raise AttributeError(name) from None
 
     def __setattr__(self, name, value):
         raise AttributeError("ControllerConfig is immutable; use replaced()")
+
+    def __reduce__(self):
+        # checked when it was made: handed to another process as it is
+        return (_restore_config, (self._v,))
 
     def __getitem__(self, name: str) -> Any:
         return self._v[name]

@@ -89,6 +89,15 @@ class GainScheduler:
         a, b = self._grid_gain(i, branch), self._grid_gain(i + 1, branch)
         return [(1 - w) * ka + w * kb for ka, kb in zip(a, b)]
 
+    def prime(self, q_from: float, q_to: float, branch: str) -> None:
+        """Design the grid gains a slew from q_from to q_to needs, in the order the slew
+        asks for them (``gain`` along the way), so that the slew itself designs nothing."""
+        if self.K_explicit is not None or not (math.isfinite(q_from) and math.isfinite(q_to)):
+            return
+        n = int(math.ceil(abs(q_to - q_from) / (0.5 * self.grid)))
+        for k in range(n + 1):
+            self.gain(q_from + (q_to - q_from) * k / max(n, 1), branch)
+
     def gain_at(self, q1: float, branch: str) -> list:
         """The gain designed exactly at q1; ValueError(reason) if the design fails."""
         try:

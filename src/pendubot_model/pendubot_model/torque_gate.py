@@ -111,6 +111,8 @@ class TorqueGate:
         r: 0 for r in GATE_FAULTS + (STALE_COMMAND, DISABLED, FOREIGN_COMMAND)})
     timeouts: int = 0
     lapses: int = 0                      # enables that ran out with no renewal
+    starved: int = 0                     # samples while open with the command timed out
+    gap_max: float = 0.0                 # longest gap between accepted commands (take_gap_max)
     _was_applying: bool = False
 
     def __post_init__(self):
@@ -136,6 +138,8 @@ class TorqueGate:
         self.sample_stamp = stamp
         if not self.open_at(t):
             return None
+        if self.cmd_time is not None and t - self.cmd_time > self.command_timeout + 1e-9:
+            self.starved += 1
         if len(position) < 2 or not all(math.isfinite(v) for v in position):
             return self._latch(NONFINITE_JOINT_STATES, f'position {list(position)}')
         g = self.grant
@@ -186,8 +190,15 @@ class TorqueGate:
                 return STALE_COMMAND
         self.effort_in_force = values
         self.period = float(period) if effort_next else 0.0
+        if self.cmd_time is not None:
+            self.gap_max = max(self.gap_max, t - self.cmd_time)
         self.cmd_time = t
         return None
+
+    def take_gap_max(self) -> float:
+        """The longest gap between two accepted commands since the last call (s), reset."""
+        g, self.gap_max = self.gap_max, 0.0
+        return g
 
     # -- output -------------------------------------------------------------------------
     def open_at(self, t: float) -> bool:

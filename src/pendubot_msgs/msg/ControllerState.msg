@@ -28,6 +28,8 @@ float64 u_unsaturated       # input the law asked for
 float64 effort              # u in N*m (what was published on the command topic)
 bool saturated
 float64 period              # measured time since the previous step, s
-float64 compute_time        # time spent in the step, s
+float64 compute_time        # time spent in the step, s (sample in to command out)
+float64[3] compute_stats    # p50, p99, max of compute_time over the last 1000 steps, s
+uint32 jobs_pending         # heavy jobs (fits, designs, rebuilds) running off the loop
 float64 latency             # receive time of the newest joint sample minus its stamp, s
 uint64 step                 # control steps since start

@@ -13,3 +13,7 @@ uint64 commands_foreign       # commands refused for a token that is not the ena
                               # start: ignored (the command in force stays), not a fault
 uint64 commands_late          # commands refused as late (answering a sample older than
                               # max_command_age) since start: counted, not a fault
+uint64 samples_starved        # samples taken while the gate was open but the newest command
+                              # older than command_timeout (zero torque: a torque dropout)
+float64 command_gap_max       # longest time between two accepted commands since the
+                              # previous status, s (0: fewer than two)

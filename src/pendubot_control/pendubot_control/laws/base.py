@@ -110,21 +110,38 @@ def build_parts(specs: Sequence[LawSpec], groups: Mapping[str, Sequence[str]], m
     have the same values, on the same model, needing no rebuilt part, is taken over as it
     is. Raises ValueError(reason) when a part cannot be built."""
     parts: Dict[str, Any] = {}
-    rebuilt = set()
+    old_parts = old[2] if old is not None else {}
+    for spec, names, rebuild, same_model, own_changed in _plan(specs, groups, model, cfg, old):
+        prev = old_parts.get(spec.name)
+        if not rebuild:
+            parts[spec.name] = prev
+            continue
+        ctx = BuildContext(model, Params(cfg, names, spec.name),
+                           {n: parts[n] for n in spec.needs}, prev, same_model, own_changed)
+        parts[spec.name] = spec.build(ctx)
+    return parts
+
+
+def rebuilt(specs: Sequence[LawSpec], groups: Mapping[str, Sequence[str]], model, cfg,
+            old: Tuple[Any, Any, Dict[str, Any]]) -> list:
+    """The names of the parts ``build_parts`` would build anew (the others it takes over),
+    decided without building anything."""
+    return [plan[0].name for plan in _plan(specs, groups, model, cfg, old) if plan[2]]
+
+
+def _plan(specs, groups, model, cfg, old):
+    """Per spec: (spec, its parameter names, rebuild?, same_model, own_changed)."""
+    rebuilt_names = set()
     old_model, old_cfg, old_parts = old if old is not None else (None, None, {})
     for spec in specs:
         names = [n for g in spec.groups for n in groups.get(g, ())]
         prev = old_parts.get(spec.name)
         same_model = prev is not None and old_model is model
         own_changed = not same_model or any(not same_value(old_cfg[n], cfg[n]) for n in names)
-        if prev is not None and not own_changed and not rebuilt.intersection(spec.needs):
-            parts[spec.name] = prev
-            continue
-        ctx = BuildContext(model, Params(cfg, names, spec.name),
-                           {n: parts[n] for n in spec.needs}, prev, same_model, own_changed)
-        parts[spec.name] = spec.build(ctx)
-        rebuilt.add(spec.name)
-    return parts
+        rebuild = prev is None or own_changed or bool(rebuilt_names.intersection(spec.needs))
+        if rebuild:
+            rebuilt_names.add(spec.name)
+        yield spec, names, rebuild, same_model, own_changed
 
 
 def same_value(a, b) -> bool:

@@ -1,4 +1,4 @@
-"""``pendubot bench {loop,sim,quality,robustness,timing,cpu,all}``: print tables; ``--json`` adds one
+"""``pendubot bench {loop,sim,quality,robustness,timing,cpu,soak,all}``: print tables; ``--json`` adds one
 JSON line (the full result). See docs/benchmarks.md."""
 from __future__ import annotations
 
@@ -172,6 +172,14 @@ def cmd_cpu(a) -> int:
     return 0 if not any(r.get("error") for r in res["rigs"]) else 1
 
 
+def cmd_soak(a) -> int:
+    from . import soak
+
+    res = soak.run(a.plant or list(soak.RIGS), a.conditions.split(","), a.duration)
+    _emit("soak", soak.table(res), res, a.json)
+    return 0 if all(r.get("ok") or r.get("skipped") for r in res["runs"]) else 1
+
+
 def cmd_all(a) -> int:
     rc = 0
     for argv in (["sim"], ["loop"], ["cpu"], ["quality"],
@@ -241,6 +249,12 @@ def main(argv=None) -> int:
                    help="graph runs per rig until one is in balance through its window")
     p.add_argument("--view", action="store_true",
                    help="with `up --view` and a Foxglove client subscribed to all of it")
+    p = add("soak", cmd_soak, "loop health over a long balance: torque dropouts, command "
+                              "gaps, compute time; quiet, one core busy, stock ros2 tools beside")
+    p.add_argument("--plant", action="append",
+                   help="rig (repeatable; default block1996_energy and kourtikakis2014)")
+    p.add_argument("--conditions", default="quiet,busy,tools")
+    p.add_argument("--duration", type=float, default=60.0, help="s of trial per run")
     p = add("all", cmd_all, "sim, loop, cpu, quality, robustness with defaults")
     p.add_argument("--plot-dir", default="runs/bench")
     a = ap.parse_args(argv)
