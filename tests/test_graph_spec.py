@@ -163,6 +163,18 @@ def test_launch_processes_are_ups_graph_plus_the_start_up_sequence():
         G.launch_processes(values, rig=False)
 
 
+def test_a_launch_files_namespace_goes_under_an_including_files():
+    assert G.within(None, 'rig1') == G.within('', '/rig1') == '/rig1'
+    assert G.within('/lab', 'rig1') == G.within('lab/', 'rig1/') == '/lab/rig1'
+    assert G.within('/lab', '/rig1') == '/rig1'     # absolute: stays
+    assert G.within('/lab', '') == '/lab' and G.within(None, '') == ''
+    values = {'plant': 'quanser_mck', 'target': 'top', 'namespace': 'rig1', 'autostart': 'false'}
+    procs = G.launch_processes(values, rig=False, outer_namespace='/lab')
+    assert procs[0].namespace == '/lab/rig1'
+    with pytest.raises(ValueError, match='namespace'):
+        G.within('/lab', 'rig-1')
+
+
 def test_the_view_is_the_last_process_in_the_rigs_namespace_and_a_subscriber():
     plain = G.rig_graph('block1996_energy', namespace='rig1')
     spec = G.rig_graph('block1996_energy', namespace='rig1', view=8766)

@@ -274,10 +274,21 @@ def launch_arguments(rig: bool) -> List[Tuple[str, str, str, Optional[Tuple[str,
             for a in LAUNCH_ARGUMENTS if rig or a.sim_default is not None]
 
 
-def launch_processes(values: Mapping[str, str], rig: bool,
-                     startup_timeout: float = 60.0) -> List[Process]:
+def within(outer: Optional[str], namespace: Optional[str]) -> str:
+    """``namespace`` under ``outer`` (the namespace an including launch file pushed, launch's
+    ``ros_namespace``), as ROS composes them: a relative one goes under it, an absolute one
+    (``/rig1``) stays as it is; in canonical form (``namespace_of``)."""
+    text = str(namespace or '').strip()
+    if not outer or text.startswith('/'):
+        return namespace_of(text)
+    return namespace_of(namespace_of(outer) + namespace_of(text))
+
+
+def launch_processes(values: Mapping[str, str], rig: bool, startup_timeout: float = 60.0,
+                     outer_namespace: Optional[str] = None) -> List[Process]:
     """What a launch file starts for its arguments' values (strings, as launch gives them):
-    ``rig_graph``'s processes, then with autostart the start-up sequence's process."""
+    ``rig_graph``'s processes, then with autostart the start-up sequence's process; the rig's
+    namespace is ``namespace`` under ``outer_namespace`` (``within``)."""
     def flag(name: str) -> bool:
         text = str(values.get(name, '')).strip().lower()
         if text not in ('true', 'false', '1', '0', 'yes', 'no'):
@@ -290,7 +301,7 @@ def launch_processes(values: Mapping[str, str], rig: bool,
     if view and not view.isdigit():
         raise ValueError(f'view:={view!r}: want a port number, or empty for no view')
     spec = rig_graph(str(values['plant']), str(values['target']), device,
-                     str(values.get('namespace') or ''),
+                     within(outer_namespace, values.get('namespace')),
                      record=bag_path(record) if record else None,
                      params_files=[f for f in [str(values.get('params_file') or '')] if f],
                      view=int(view) if view else None)

@@ -7,7 +7,12 @@ command line ``pendubot up`` gives it.
     def generate_launch_description():
         return launch_description(rig=False)
 
-Needs the ``launch`` package of a ROS install (imported when called).
+A launch file that includes these under a namespace of its own (launch_ros's
+``PushROSNamespace``, launch's ``ros_namespace``) puts the rig under it, nodes, recorder and
+start-up sequence alike. Why ``ExecuteProcess`` and not launch_ros's ``Node``: docs/lab.md.
+
+Needs the ``launch`` package of a ROS install (imported when called; ``pendubot up`` never
+imports this module).
 """
 from __future__ import annotations
 
@@ -24,8 +29,9 @@ def launch_description(rig: bool):
     def processes(context):
         from launch.actions import ExecuteProcess
         values = {name: context.launch_configurations[name] for name, *_ in declared}
+        outer = context.launch_configurations.get('ros_namespace')
         return [ExecuteProcess(cmd=p.argv(), name=p.name, output='screen')
-                for p in graph_spec.launch_processes(values, rig)]
+                for p in graph_spec.launch_processes(values, rig, outer_namespace=outer)]
 
     return LaunchDescription(
         [DeclareLaunchArgument(name, default_value=default, description=text,
