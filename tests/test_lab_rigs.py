@@ -1,8 +1,8 @@
 """Two rigs in one ROS domain (docs/lab.md), side by side: rigA as `pendubot up --namespace
 rigA --record` starts it, rigB as `ros2 launch pendubot_bringup sim.launch.py
 namespace:=rigB record:=... autostart:=true` starts it (the processes of
-graph_spec.launch_processes, the one-shot start_trial among them; `launch` itself is not
-installable here).
+graph_spec.launch_processes, the one-shot start_trial among them, started by the test;
+tests/test_stock_launch.py runs the launch files themselves with the stock `ros2 launch`).
 
 One graph serves every assertion: both rigs swing up and balance, each rig's parameters
 are its own, a setpoint sent to rigA by the graph tool with its namespace moves rigA and
