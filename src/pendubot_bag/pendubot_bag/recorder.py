@@ -242,6 +242,12 @@ class BagRecorder:
             destroy_under_deadline(
                 self.node, 0 if report['dropped'] == 0 and report['write_errors'] == 0 else 1,
                 'bag_recorder', shutdown=own_context)
+            if install_signal_handlers:
+                # stopped: a second SIGINT or SIGTERM (a terminal's Ctrl-C reaches this
+                # process and its launcher, which sends its own) must not kill it while
+                # the interpreter exits, which puts the default handlers back
+                for s in (signal.SIGINT, signal.SIGTERM):
+                    signal.signal(s, signal.SIG_IGN)
         return report
 
     def report(self):

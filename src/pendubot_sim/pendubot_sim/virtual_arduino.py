@@ -528,6 +528,11 @@ def main(args=None) -> int:
                 time.sleep(min(timeout, 0.001) if timeout > 0 else 0)
     finally:
         port.close()
+        # stopped: a second SIGINT or SIGTERM (a terminal's Ctrl-C reaches this process and
+        # its launcher, which sends its own) must not kill it while the interpreter exits,
+        # which puts the default handlers back
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, signal.SIG_IGN)
     return 0
 
 

@@ -1,0 +1,79 @@
+"""A terminal's Ctrl-C reaches a launched process twice: from the terminal (the whole
+foreground process group gets SIGINT) and from ``ros2 launch``, which sends its own SIGINT
+to each process on the first. A process must then exit cleanly (code 0) whenever the second
+one comes, also while the interpreter exits. Here: SIGINT, then SIGINT every millisecond
+until the process has exited.
+"""
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+
+from pendubot_bringup.paths import find_executable
+
+STOP_S = 30.0   # s a stop may take
+
+
+def _exe(package, name):
+    try:
+        return str(find_executable(package, name))
+    except FileNotFoundError as exc:
+        pytest.skip(str(exc))
+
+
+def stop_under_repeated_sigint(proc):
+    """SIGINT, then SIGINT every ms until ``proc`` exits; its exit code (None: not within
+    STOP_S)."""
+    deadline = time.monotonic() + STOP_S
+    while proc.poll() is None and time.monotonic() < deadline:
+        try:
+            proc.send_signal(signal.SIGINT)
+        except ProcessLookupError:
+            break
+        time.sleep(0.001)
+    try:
+        return proc.wait(timeout=5.0)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        return None
+
+
+def start_then_stop(cmd, log, ready, env=None):
+    """Start ``cmd`` (output to ``log``), wait until ``ready(log text)``, stop it under
+    repeated SIGINT; its exit code."""
+    with open(log, 'w') as out:
+        proc = subprocess.Popen(cmd, env=env, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        deadline = time.monotonic() + 60.0
+        while not ready(log.read_text()) and proc.poll() is None \
+                and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert ready(log.read_text()), log.read_text()
+        return stop_under_repeated_sigint(proc)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+
+
+@pytest.mark.process
+def test_the_virtual_arduino_exits_cleanly_under_a_second_sigint(tmp_path):
+    link, log = tmp_path / 'vdev', tmp_path / 'vdev.log'
+    code = start_then_stop([_exe('pendubot_sim', 'virtual_arduino'), '--plant',
+                            'block1996_energy', '--link', str(link)], log,
+                           lambda text: link.exists())
+    assert code == 0, (code, log.read_text()[-2000:])
+
+
+def test_the_bag_recorder_exits_cleanly_under_a_second_sigint(ros_env, tmp_path):
+    from pendubot_bag.reader import BagReader
+    log = tmp_path / 'rec.log'
+    code = start_then_stop([_exe('pendubot_bag', 'bag_recorder'), '-a', '-o',
+                            str(tmp_path / 'bag')], log, lambda text: 'recording to' in text,
+                           env=ros_env)
+    assert code == 0, (code, log.read_text()[-2000:])
+    assert BagReader(str(tmp_path / 'bag')).complete
+    assert os.path.isfile(tmp_path / 'bag' / 'metadata.yaml')
