@@ -90,11 +90,11 @@ def executables(procs):
     return out
 
 
-def ctrl_c(pgid_or_pid, popens, group):
-    """A Ctrl-C: SIGINT to the process (``group`` false: ``ros2 launch`` forwards it) or to
-    its process group (what a terminal does); returns the exit codes once all have exited,
-    None for one that has not within STOP_S."""
-    os.killpg(pgid_or_pid, signal.SIGINT) if group else os.kill(pgid_or_pid, signal.SIGINT)
+def ctrl_c(pid, popens, group):
+    """A Ctrl-C: SIGINT to the process ``pid`` alone or (``group``) to its process group, as
+    a terminal sends it; returns the exit codes of ``popens`` once all have exited, None for
+    one that has not within STOP_S."""
+    os.killpg(pid, signal.SIGINT) if group else os.kill(pid, signal.SIGINT)
     deadline = time.monotonic() + STOP_S
     codes = []
     for p in popens:
@@ -208,6 +208,7 @@ def test_ros2_launch_balances_under_its_namespace_records_and_stops_on_ctrl_c(
         procs = descendants(launch.pid)
         assert executables(procs) == {'bag_recorder', 'supervisor', 'controller',
                                       *plant_nodes}, procs
+        # the Ctrl-C: SIGINT to ros2 launch, which sends it on to each process
         codes = ctrl_c(launch.pid, [launch], group=False)
         left = survivors(procs)
     finally:
