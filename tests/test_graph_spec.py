@@ -253,3 +253,14 @@ def test_setup_installs_both_launch_files_and_the_start_up_entry_point():
     assert "glob('launch/*.py')" in text
     assert 'start_trial = pendubot_bringup.start_trial:main' in text
     assert {p.name for p in LAUNCH.glob('*.py')} >= {'sim.launch.py', 'rig.launch.py'}
+
+
+@pytest.mark.process
+def test_pendubot_up_imports_neither_launch_nor_launch_ros():
+    # the pip-only machine has neither: only the launch files (launch_actions) use launch
+    import subprocess
+    import sys
+    code = ("import sys, pendubot_bringup.up, pendubot_bringup.start_trial, pendubot_tools.cli; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('launch', 'launch_ros')))")
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.strip() == '[]', (r.stdout, r.stderr)
