@@ -4,11 +4,14 @@ not installed):
 
 - ``ros2 launch pendubot_bringup sim.launch.py`` and ``rig.launch.py device:=virtual``, each
   with ``namespace:=``, ``autostart:=true`` and ``record:=DIR``: every node runs under /NS,
-  the rig swings up and balances, a Ctrl-C (SIGINT to ``ros2 launch``) stops every process of
+  the rig swings up and balances (KEEP_S at the top), a Ctrl-C (SIGINT to ``ros2 launch``) stops every process of
   the launch cleanly, and the bag in DIR/bag is complete and holds the rig's joint_states;
 - README.md's ``ros2 run`` lines ("On a ROS 2 Jazzy install"), run exactly as written from
   the repository root: the three nodes swing up and balance by themselves, and a Ctrl-C in
   each terminal stops each cleanly;
+- the installed launch files, evaluated by ``launch`` without starting anything, give the
+  processes and command lines ``pendubot up`` starts (graph_spec), also under an including
+  launch file's namespace;
 - ``ros2 launch ... --show-args`` of both files gives the arguments and defaults of
   docs/lab.md's table, and the README names the sim's arguments.
 """
