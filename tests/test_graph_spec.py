@@ -163,6 +163,18 @@ def test_launch_processes_are_ups_graph_plus_the_start_up_sequence():
         G.launch_processes(values, rig=False)
 
 
+def test_a_launch_files_namespace_goes_under_an_including_files():
+    assert G.within(None, 'rig1') == G.within('', '/rig1') == '/rig1'
+    assert G.within('/lab', 'rig1') == G.within('lab/', 'rig1/') == '/lab/rig1'
+    assert G.within('/lab', '/rig1') == '/rig1'     # absolute: stays
+    assert G.within('/lab', '') == '/lab' and G.within(None, '') == ''
+    values = {'plant': 'quanser_mck', 'target': 'top', 'namespace': 'rig1', 'autostart': 'false'}
+    procs = G.launch_processes(values, rig=False, outer_namespace='/lab')
+    assert procs[0].namespace == '/lab/rig1'
+    with pytest.raises(ValueError, match='namespace'):
+        G.within('/lab', 'rig-1')
+
+
 def test_the_view_is_the_last_process_in_the_rigs_namespace_and_a_subscriber():
     plain = G.rig_graph('block1996_energy', namespace='rig1')
     spec = G.rig_graph('block1996_energy', namespace='rig1', view=8766)
@@ -241,3 +253,14 @@ def test_setup_installs_both_launch_files_and_the_start_up_entry_point():
     assert "glob('launch/*.py')" in text
     assert 'start_trial = pendubot_bringup.start_trial:main' in text
     assert {p.name for p in LAUNCH.glob('*.py')} >= {'sim.launch.py', 'rig.launch.py'}
+
+
+@pytest.mark.process
+def test_pendubot_up_imports_neither_launch_nor_launch_ros():
+    # the pip-only machine has neither: only the launch files (launch_actions) use launch
+    import subprocess
+    import sys
+    code = ("import sys, pendubot_bringup.up, pendubot_bringup.start_trial, pendubot_tools.cli; "
+            "print(sorted(m for m in sys.modules if m.split('.')[0] in ('launch', 'launch_ros')))")
+    r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stdout.strip() == '[]', (r.stdout, r.stderr)
