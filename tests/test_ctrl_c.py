@@ -77,3 +77,14 @@ def test_the_bag_recorder_exits_cleanly_under_a_second_sigint(ros_env, tmp_path)
     assert code == 0, (code, log.read_text()[-2000:])
     assert BagReader(str(tmp_path / 'bag')).complete
     assert os.path.isfile(tmp_path / 'bag' / 'metadata.yaml')
+
+
+@pytest.mark.parametrize('package,name', [('pendubot_sim', 'sim'),
+                                          ('pendubot_control', 'controller'),
+                                          ('pendubot_control', 'supervisor')])
+def test_a_node_exits_cleanly_under_a_second_sigint(ros_env, tmp_path, package, name):
+    """run_node's teardown, then the interpreter's exit, with SIGINT arriving all along."""
+    log = tmp_path / f'{name}.log'
+    code = start_then_stop([_exe(package, name), '--ros-args', '-p', 'thread_priority:=0'],
+                           log, lambda text: '[INFO]' in text, env=ros_env)
+    assert code == 0, (code, log.read_text()[-2000:])

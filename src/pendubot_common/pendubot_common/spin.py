@@ -193,8 +193,10 @@ def run_node(factory: Callable, args=None, name: str = None, executor: str = Non
             destroy_under_deadline(node, code, name or 'node')
         else:
             rclpy.try_shutdown()
-        for s, h in previous.items():
-            signal.signal(s, h)
+        # a node process ends here: a second Ctrl-C (a terminal's, after ros2 launch's own)
+        # must not turn into a KeyboardInterrupt while the interpreter exits
+        for s in previous:
+            signal.signal(s, signal.SIG_IGN)
     return code
 
 
