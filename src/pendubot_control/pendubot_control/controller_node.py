@@ -80,7 +80,8 @@ class ControllerNode(Node):
         self._build = None       # (job, the build it starts from, its configuration)
         self._rebuild = False    # another change came while a build ran
         self._restoring = False  # the parameters go back after a failed build
-        self._compute = np.full(STATS_WINDOW, np.nan)
+        self._compute = np.zeros(STATS_WINDOW)  # the last steps' compute times, s (a ring)
+        self._n_compute = 0
         self._adaptations = 0
         self._fits = 0
         self.add_on_set_parameters_callback(
@@ -281,7 +282,8 @@ class ControllerNode(Node):
             cmd.period = self.trigger.Ts
         self.pub_cmd.publish(cmd)
         compute = time.perf_counter() - t0
-        self._compute[self._steps % STATS_WINDOW] = compute
+        self._compute[self._n_compute % STATS_WINDOW] = compute
+        self._n_compute += 1
         self._steps += 1 + len(plan)
         for res in [r] + plan:
             if self._state_is_due(t, res):
@@ -299,12 +301,15 @@ class ControllerNode(Node):
         return self._state_every.due(t, now=changed)
 
     def compute_stats(self) -> List[float]:
-        """p50, p99, max of the last STATS_WINDOW steps' compute time, s."""
-        c = self._compute[np.isfinite(self._compute)]
-        if not len(c):
+        """p50, p99, max of the last STATS_WINDOW steps' compute time, s (order statistics
+        by np.partition: np.percentile costs ten times as much, at every state message)."""
+        c = self._compute[:min(self._n_compute, STATS_WINDOW)]
+        n = len(c)
+        if not n:
             return [0.0, 0.0, 0.0]
-        p50, p99 = np.percentile(c, (50.0, 99.0))
-        return [float(p50), float(p99), float(c.max())]
+        i50, i99 = (n - 1) // 2, min(n - 1, int(0.99 * (n - 1) + 0.5))
+        part = np.partition(c, (i50, i99, n - 1))
+        return [float(part[i50]), float(part[i99]), float(part[n - 1])]
 
     def _publish_state(self, r, stamp, effort, period, latency, compute) -> None:
         m = ControllerState()

@@ -361,6 +361,11 @@ def main(argv=None) -> int:
     if argv and argv[0] == "node":
         node_workaround(argv[1:])
         return 0
+    # the transport the graph's nodes use (run_node does the same): the pair it is held
+    # against must carry its traffic the same way
+    from pendubot_common.spin import discovery_scope, transport_scope
+    discovery_scope()
+    transport_scope()
     ap = argparse.ArgumentParser(prog="ros_probe")
     sub = ap.add_subparsers(dest="cmd", required=True)
     s = sub.add_parser("stimulus")
