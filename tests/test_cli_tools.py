@@ -66,3 +66,22 @@ def test_run_finds_installed_executables(ros_env):
     assert out.returncode == 2 and 'no executable' in out.stderr
     listing = pendubot(ros_env, 'run', 'pendubot_control')
     assert 'controller' in listing.stdout and 'supervisor' in listing.stdout
+
+
+@pytest.mark.parametrize('args, words', [
+    (['quality', '--no-ros', '--set', 'estimator=bogus'],
+     ['estimator: must be one of fd3, kalman, measured', "'bogus'"]),
+    (['robustness', '--set', 'balance_R=-1'], ['balance_R: -1.0 outside']),
+    (['timing', '--set', 'rate=500', '--set', 'nope=1'], ["unknown parameter 'nope'"]),
+    (['quality', '--no-ros', '--plants', 'block1996_energy', '--set', 'target=mid',
+      '--set', 'setpoint_q1=1.5708'], ['setpoint q1', 'uncontrollable'])])
+def test_bench_refuses_a_bad_set_before_it_runs(args, words):
+    # the controller's own checks (ControllerConfig, then PendubotController on each rig),
+    # once, before any run: one line naming the key and the reason, exit 2, nothing run
+    out = subprocess.run(PENDUBOT + ['bench', *args], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2, (out.returncode, out.stdout[-2000:], out.stderr[-2000:])
+    assert out.stdout == '', out.stdout[-2000:]
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f'pendubot bench {args[0]}: --set: '), lines
+    for w in words:
+        assert w in lines[0], (w, lines[0])

@@ -36,6 +36,40 @@ def _kv(items: List[str]) -> Dict:
     return out
 
 
+def _check_set(a) -> "str | None":
+    """Why the command's ``--set`` values are refused, or None: the configuration built once
+    up front for each rig the command runs, as the controller builds it (defaults, the
+    rig's overlay, the values; ``ControllerConfig`` checks names, types and ranges,
+    ``PendubotController`` what needs the model), so a bad value stops the command before
+    anything runs instead of failing every run that uses it."""
+    if not getattr(a, "set", None):
+        return None
+    from pendubot_control import PendubotController
+    from pendubot_control.parameters import ControllerConfig
+    from pendubot_model import load_plant
+
+    values = _kv(a.set)
+    try:
+        ControllerConfig(values)   # names, types, ranges: the same for every rig
+    except ValueError as exc:
+        return f"--set: {exc}"
+    rigs = [r for r in (getattr(a, "plants", "") or "").split(",") if r]
+    if not rigs:
+        from .robustness import SEED_RIGS
+
+        rigs = list(SEED_RIGS)
+    for rig in rigs:
+        try:
+            plant = load_plant(rig)
+        except Exception:  # noqa: BLE001 - a bad plant is the command's to report, not --set's
+            continue
+        try:
+            PendubotController(plant, ControllerConfig.for_plant(rig, values))
+        except ValueError as exc:
+            return f"--set: {exc}" + (f" (plant {rig})" if len(rigs) > 1 else "")
+    return None
+
+
 def _emit(name: str, text: str, result: Dict, as_json: bool) -> None:
     m = machine()
     print(f"== pendubot bench {name}  ({m['nproc']} x {m['cpu']}, Python {m['python']}, "
@@ -244,6 +278,10 @@ def main(argv=None) -> int:
     p = add("all", cmd_all, "sim, loop, cpu, quality, robustness with defaults")
     p.add_argument("--plot-dir", default="runs/bench")
     a = ap.parse_args(argv)
+    why = _check_set(a)
+    if why is not None:
+        print(f"pendubot bench {a.cmd}: {why}", file=sys.stderr)
+        return 2
     return a.fn(a)
 
 
