@@ -272,6 +272,44 @@ def test_a_foxglove_client_sees_the_arm(ros_env, tmp_path, request):
     assert cs.mode == 'swingup' and list(cs.x_setpoint) == [math.pi, 0.0, 0.0, 0.0]
 
 
+def test_a_client_that_unsubscribes_and_disconnects_costs_no_error(ros_env, tmp_path, request):
+    """A client that subscribes, unsubscribes and disconnects (what Foxglove does when a
+    panel closes or the window goes): the view handles each with no error in its log, and
+    serves the next client."""
+    from websockets.sync.client import connect
+
+    graph = Graph(env=ros_env, log_dir=tmp_path / 'logs')
+    request.addfinalizer(graph.stop)
+    view = graph.start('view', [str(find_executable('pendubot_bringup', 'view')), '--port', '0'])
+    port = _port_of(view)
+
+    def session(unsubscribe):
+        with connect(f'ws://127.0.0.1:{port}', subprotocols=[SUBPROTOCOL], max_size=None,
+                     max_queue=None, open_timeout=20) as ws:
+            channels = {}
+            end = time.time() + 20
+            while time.time() < end and '/joint_states' not in channels:
+                msg = json.loads(ws.recv(timeout=20))
+                if msg['op'] == 'advertise':
+                    channels.update({c['topic']: c['id'] for c in msg['channels']})
+            assert '/joint_states' in channels, channels
+            ws.send(json.dumps({'op': 'subscribe', 'subscriptions': [
+                {'id': 7, 'channelId': channels['/joint_states']},
+                {'id': 8, 'channelId': channels['/robot_description']}]}))
+            time.sleep(0.5)
+            if unsubscribe:
+                ws.send(json.dumps({'op': 'unsubscribe', 'subscriptionIds': [7]}))
+                time.sleep(0.5)
+        time.sleep(1.0)   # the server sees the close and drops the client's subscriptions
+
+    session(unsubscribe=True)
+    session(unsubscribe=False)
+    assert view.poll() is None, view.log_text()[-3000:]
+    graph.stop()
+    log = view.log_text()
+    assert 'Callback failed' not in log and 'Error' not in log, log[-3000:]
+
+
 def test_a_namespaced_rig_is_served_under_its_names(ros_env):
     """``--namespace rig2``: the view reads /rig2/... and serves the channels by those names."""
     import rclpy

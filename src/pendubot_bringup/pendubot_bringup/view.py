@@ -26,6 +26,7 @@ from typing import List, Optional
 import foxglove
 from foxglove.channels import FrameTransformsChannel
 from foxglove.messages import FrameTransform, FrameTransforms, Quaternion, Timestamp, Vector3
+from foxglove.websocket import ServerListener
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
@@ -70,6 +71,19 @@ def exposure_warning(host: str, port: int) -> Optional[str]:
             f'(ssh -L {port}:localhost:{port} HOST; docs/view.md)')
 
 
+class _Listener(ServerListener):
+    """The server's listener: the SDK calls every callback of the protocol (on_unsubscribe
+    at each unsubscribe and disconnect, ...), so it is a ServerListener, whose callbacks do
+    nothing unless overridden; a client's subscription to robot_description asks the view
+    to send it again."""
+
+    def __init__(self, subscribed):
+        self._subscribed = subscribed
+
+    def on_subscribe(self, client, channel):
+        self._subscribed(channel)
+
+
 class View(Node):
     """The node: a raw subscription to each of TOPICS, forwarded to a Foxglove channel of the
     same name, and the frame transforms from joint_states (decimated to ``tf_rate``)."""
@@ -83,7 +97,7 @@ class View(Node):
         self._resend = False
         try:
             self.server = foxglove.start_server(name='pendubot', host=host, port=port,
-                                                server_listener=self)
+                                                server_listener=_Listener(self._on_client_subscribe))
         except RuntimeError as exc:  # FoxgloveError: e.g. the port is taken
             raise ValueError(f'no Foxglove server on {host}:{port}: {exc}') from None
         warning = exposure_warning(host, self.server.port)
@@ -112,8 +126,8 @@ class View(Node):
     def _on_supervisor_status(self, data: bytes):
         self.channels['supervisor/status'].log(data)
 
-    def on_subscribe(self, client, channel):
-        """foxglove.websocket.ServerListener: a client subscribed to a channel."""
+    def _on_client_subscribe(self, channel):
+        """A client subscribed to a channel (on the server's thread)."""
         if channel.id == self.channels['robot_description'].id():
             self._resend = True
 
