@@ -1,6 +1,7 @@
 """The `pendubot param/topic/service/run` tools against a real node in another process."""
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -85,3 +86,53 @@ def test_bench_refuses_a_bad_set_before_it_runs(args, words):
     assert len(lines) == 1 and lines[0].startswith(f'pendubot bench {args[0]}: --set: '), lines
     for w in words:
         assert w in lines[0], (w, lines[0])
+
+
+RIG_TOPICS = ('joint_states', 'effort_command', 'supervisor/enable', 'plant/status',
+              'controller/state', 'supervisor/status', 'robot_description')
+RIG_SERVICES = ('supervisor/arm', 'supervisor/cycle_setpoint', 'controller/set_mode',
+                'controller/set_setpoint', 'sim/reset', 'sim/inject_nan')
+
+
+def test_listings_wait_for_discovery_to_settle(ros_env, tmp_path):
+    """Two namespaced rigs in one domain: `topic list` and `service list`, each a new
+    participant, list every name of both rigs, as a long-lived node in the graph sees them
+    (a listing after a fixed second missed whole rigs' topics)."""
+    import rclpy
+    from pendubot_bringup.graph import Graph, start_sim_graph
+
+    rigs = ('rigA', 'rigB')
+    topics = {f'/{ns}/{t}' for ns in rigs for t in RIG_TOPICS} | {'/diagnostics', '/rosout'}
+    services = {f'/{ns}/{s}' for ns in rigs for s in RIG_SERVICES}
+    graphs = [Graph(env=ros_env, log_dir=tmp_path / ns) for ns in rigs]
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('listing_oracle', context=ctx, start_parameter_services=False)
+    try:
+        for g, ns in zip(graphs, rigs):
+            start_sim_graph(g, 'block1996_energy', namespace=ns)
+        # the graph is up: a node that has been in it all along sees every name
+        end = time.time() + 90
+        while time.time() < end and not (
+                topics <= {n for n, _ in node.get_topic_names_and_types()}
+                and services <= {n for n, _ in node.get_service_names_and_types()}):
+            time.sleep(0.1)
+        seen = {n for n, _ in node.get_topic_names_and_types()}
+        assert topics <= seen, sorted(topics - seen)
+        assert not any(g.dead() for g in graphs), [g.dead() for g in graphs]
+
+        listed = pendubot(ros_env, 'topic', 'list', timeout=60)
+        assert listed.returncode == 0, listed.stderr
+        assert topics <= set(listed.stdout.split()), sorted(topics - set(listed.stdout.split()))
+        only_a = pendubot(ros_env, 'topic', 'list', '--namespace', 'rigA', timeout=60)
+        names = set(only_a.stdout.split())
+        assert {t for t in topics if t.startswith('/rigA/')} <= names and all(
+            n.startswith('/rigA/') for n in names), sorted(names)
+        listed = pendubot(ros_env, 'service', 'list', timeout=60)
+        assert listed.returncode == 0, listed.stderr
+        assert services <= set(listed.stdout.split()), sorted(services - set(listed.stdout.split()))
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        for g in graphs:
+            g.stop()

@@ -1,6 +1,7 @@
 """A short-lived rclpy node for command-line tools, and the names they take."""
 import contextlib
 import os
+import time
 
 
 def add_namespace_arg(parser, short: bool = True) -> None:
@@ -23,6 +24,34 @@ def under(name: str, namespace: str = '') -> bool:
     from pendubot_bringup.graph_spec import namespace_of
     ns = namespace_of(namespace)
     return not ns or name.startswith(ns + '/')
+
+
+#: a listing waits until discovery has found no new name for this long (s): a new
+#: participant learns the others' endpoints in bursts, with pauses of over a second
+#: between them on a busy machine
+SETTLE_S = 2.5
+#: the most a listing waits for that (s; the tools' ``--timeout``)
+LIST_TIMEOUT = 10.0
+
+
+def settled_names(node, listing, timeout: float = LIST_TIMEOUT, quiet: float = SETTLE_S) -> list:
+    """``listing()`` (``node.get_topic_names_and_types`` or the like: (name, types) pairs)
+    once discovery has settled, sorted: when no new name has come for ``quiet`` s, or
+    ``timeout`` s after the start, whichever is first. A listing taken at once, or after a
+    fixed second, misses what the new participant has not heard of yet (a whole rig's
+    topics, of several in a domain)."""
+    import rclpy
+    start = time.monotonic()
+    seen, grew = {name for name, _ in listing()}, start
+    while True:
+        now = time.monotonic()
+        if now - grew >= quiet or now - start >= timeout:
+            return sorted(listing())
+        rclpy.spin_once(node, timeout_sec=0.05)
+        names = {name for name, _ in listing()}
+        if not names <= seen:
+            seen |= names
+            grew = time.monotonic()
 
 
 @contextlib.contextmanager

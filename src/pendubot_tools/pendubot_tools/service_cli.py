@@ -12,7 +12,8 @@ import time
 
 import yaml
 
-from pendubot_tools.rosnode import add_namespace_arg, cli_node, full_name, under
+from pendubot_tools.rosnode import (LIST_TIMEOUT, add_namespace_arg, cli_node, full_name,
+                                    settled_names, under)
 from pendubot_tools.rosutil import fill, format_plain, import_type, to_plain
 
 
@@ -26,7 +27,9 @@ def main(argv=None) -> int:
     p.add_argument('service')
     p.add_argument('type', nargs='?', help='pkg/srv/Type (looked up in the graph if left out)')
     p.add_argument('request', nargs='?', default='{}', help='request fields as YAML')
-    parser.add_argument('--timeout', type=float, default=5.0)
+    parser.add_argument('--timeout', type=float, default=None,
+                        help='seconds to wait for the service (call: default 5) or, at most, '
+                             f'for discovery to settle (list: default {LIST_TIMEOUT:g})')
     for p in sub.choices.values():
         add_namespace_arg(p)
     args = parser.parse_args(argv)
@@ -34,13 +37,15 @@ def main(argv=None) -> int:
     import rclpy
     with cli_node('pendubot_service') as node:
         if args.verb == 'list':
-            rclpy.spin_once(node, timeout_sec=0.5)
-            for name, types in sorted(node.get_service_names_and_types()):
+            for name, types in settled_names(node, node.get_service_names_and_types,
+                                             LIST_TIMEOUT if args.timeout is None else args.timeout):
                 if not under(name, args.namespace):
                     continue
                 print(f'{name} [{", ".join(types)}]' if args.show_types else name)
             return 0
         name = full_name(args.service, args.namespace)
+        if args.timeout is None:
+            args.timeout = 5.0
         type_name, request_text = args.type, args.request
         if type_name and '/' not in type_name:  # only a request was given
             type_name, request_text = None, type_name

@@ -3,7 +3,8 @@ import argparse
 import sys
 import time
 
-from pendubot_tools.rosnode import add_namespace_arg, cli_node, full_name, under
+from pendubot_tools.rosnode import (LIST_TIMEOUT, add_namespace_arg, cli_node, full_name,
+                                    settled_names, under)
 from pendubot_tools.rosutil import format_plain, import_type, to_plain
 
 
@@ -42,16 +43,21 @@ def main(argv=None) -> int:
     p = sub.add_parser('hz', help='average rate')
     p.add_argument('topic')
     p.add_argument('--window', type=float, default=2.0, help='seconds to measure')
-    for p in sub.choices.values():
-        p.add_argument('--timeout', type=float, default=5.0, help='seconds to wait for the topic')
+    for verb, p in sub.choices.items():
+        if verb == 'list':
+            p.add_argument('--timeout', type=float, default=LIST_TIMEOUT,
+                           help='at most this many seconds for discovery to settle')
+        else:
+            p.add_argument('--timeout', type=float, default=5.0,
+                           help='seconds to wait for the topic')
         add_namespace_arg(p, short=False)   # -n is echo's --count, as in ros2 topic
     args = parser.parse_args(argv)
 
     import rclpy
     with cli_node('pendubot_topic') as node:
         if args.verb == 'list':
-            rclpy.spin_once(node, timeout_sec=min(args.timeout, 1.0))
-            for name, types in sorted(node.get_topic_names_and_types()):
+            for name, types in settled_names(node, node.get_topic_names_and_types,
+                                             args.timeout):
                 if not under(name, args.namespace):
                     continue
                 print(f'{name} [{", ".join(types)}]' if args.show_types else name)
