@@ -3,6 +3,7 @@ controller's model_adapt): the fit itself, adoption only when the rig is not its
 file, what adoption changes, and the robustness points it wins (closed loop with the graph's
 timing, deterministic seeds)."""
 import math
+import os
 import time
 from concurrent.futures import Future
 from pathlib import Path
@@ -494,7 +495,7 @@ class _InWorker(_Deferred):
 
 def test_fits_and_designs_in_the_worker_process_are_the_in_process_ones():
     """The node's worker: the fit, the design on it and its adoption, bit for bit what the
-    same jobs give in the loop's own process, and the worker runs at nice 19."""
+    same jobs give in the loop's own process, and the worker runs at normal scheduling."""
     from pendubot_control.worker import info
     p, true = _mismatched("kourtikakis2014", 2, -0.25)
     runs = []
@@ -510,7 +511,8 @@ def test_fits_and_designs_in_the_worker_process_are_the_in_process_ones():
     job = w.worker.submit(info)
     while not job.done():
         time.sleep(0.001)
-    assert job.result()["nice"] == 19 and job.result()["pid"] == w.worker.proc.pid
+    assert job.result()["nice"] == 0 and job.result()["policy"] == os.SCHED_OTHER
+    assert job.result()["pid"] == w.worker.proc.pid
     w.worker.close()
 
 

@@ -29,7 +29,7 @@ Nothing is published before the first joint sample. Executor and shutdown: pendu
 Nothing heavy runs in the loop's thread (docs/controller.md, "Off the loop"): the model
 adaptation's fits and designs, the rebuild of a live parameter change (a gain design, a
 trajectory) and the gain scheduler's designs along a setpoint slew run in a worker process
-(``pendubot_control.worker``, nice 19), and the loop adopts each result at a step boundary.
+(``pendubot_control.worker``, normal scheduling), and the loop adopts each result at a step boundary.
 A parameter change is checked at once (names, ranges, the cross-checks, the setpoint's
 margin) and answered; it takes effect when built, a few to some tens of ms later. If the
 build fails (a design that does not exist), the parameters go back to the values in use and

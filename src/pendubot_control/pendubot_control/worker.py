@@ -12,8 +12,10 @@ live parameter change and the gain scheduler's designs along a setpoint slew; th
 adopts each result at a step boundary. Why a process and not a thread: a job is 5-30 ms of
 numpy/scipy, mostly Python, and under the GIL a thread beside the loop would hold the
 interpreter for up to the switch interval each time the loop wants it, at every step of
-the job. The child runs at normal scheduling with nice 19 (``NICE``) even when the loop's
-process is SCHED_FIFO, so that it only takes CPU the loop leaves.
+the job. The child runs at normal scheduling (SCHED_OTHER, nice 0: ``NICE``) even when the
+loop's process is SCHED_FIFO: the loop preempts it, and it shares the rest of the machine
+as any program does (at nice 19 a busy core beside it left it 1.5 % of that core, and a
+30 ms build took seconds).
 
 The loop's side never waits: ``submit`` queues the job's bytes and writes what the pipe
 takes; ``done``/``poll`` write the rest and read the replies without blocking.
@@ -29,7 +31,7 @@ import traceback
 from collections import deque
 from typing import Any, Callable, Deque, Dict, Optional
 
-NICE = 19
+NICE = 0
 _HEADER = struct.Struct("<Q")
 
 
@@ -147,7 +149,8 @@ class Worker:
 
 
 def _lower_priority() -> None:
-    """Normal scheduling at nice NICE (a SCHED_FIFO parent's policy is inherited)."""
+    """Normal scheduling at nice NICE (a SCHED_FIFO parent's policy is inherited, and
+    its nice value)."""
     try:
         os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     except (AttributeError, OSError):
