@@ -37,8 +37,9 @@
     pfl_mid_kd: 4.85
     pfl_mid_amplitude: 1.4
     pfl_mid_frequency: 5.0
-    kick_duration: 0.0
+    kick_duration: 0.24
     kick_amplitude: 0.0
+    pfl_aim: true
     pfl_energy_ke: 0.0
     energy_kp: 60.0
     energy_kd: 8.0

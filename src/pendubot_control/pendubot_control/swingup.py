@@ -13,6 +13,9 @@ makes q1'' = v exactly (up to saturation and model error). Outer loops v:
     optionally preceded by an open-loop negative kick u = -kick_amplitude for kick_duration;
   - mid: q1d = 1.4 sin(5 t) for t < 2 pi / 5, then 0 (thesis -pi/2 + 1.4 sin 5t), Kp = 32,
     Kd = 4.85.
+  The law is an open-loop shot (link 1 follows the PD exactly), so its outcome is the energy
+  it leaves once link 1 has settled: ``aim_shot`` tunes the kick amplitude (top) or the sine
+  amplitude (mid) on the model so that this is the setpoint's energy (``shot_energy``).
   ``ke`` (pfl_energy_ke; 0 = the thesis law) adds the energy term ke (E_sp - E) / E_top q1'
   so that the open-loop shot need not deliver exactly the right energy. The final q1d is
   the setpoint's q1 lifted by 2 pi n to the copy reached counter-clockwise.
@@ -298,6 +301,70 @@ class PFLSwingup:
             gain = self.stall.update(t, E2, target, 'link2') if self.stall_boost else 1.0
             v -= gain * self.pump * pivot_pump(x, target - E2, self.pump_velocity)
         return pfl_input(self.k, x, v), qd
+
+
+def shot_energy(plant, pfl: "PFLSwingup", q1_final: float, rate: float, settle: float,
+                h_max: float = 1e-3) -> float:
+    """The total energy ``settle`` s after the open-loop part of ``pfl``'s shot (the kick and
+    the step toward top, the sine toward mid), flown from hanging at rest on ``plant`` at the
+    controller's ``rate`` (input held over each period, saturated at u_max; RK4 at <= h_max).
+    With link 1 settled at the setpoint and a frictionless elbow this is the energy link 2
+    keeps: the setpoint's energy puts it on its homoclinic orbit through upright."""
+    from pendubot_model import Integrator, total_scalar
+
+    Ts = 1.0 / rate
+    n = max(1, math.ceil(Ts / h_max - 1e-9))
+    step, h = Integrator(plant).step, Ts / n
+    x = (0.0, 0.0, 0.0, 0.0)
+    pfl.start(0.0, x, q1_final)
+    T = (pfl.kick_duration if pfl.kind == "top" else 2 * math.pi / pfl.w) + settle
+    for k in range(int(round(T * rate))):
+        u = pfl(k * Ts, x)[0]
+        for _ in range(n):
+            x = step(x, u, h)
+    return total_scalar(plant, x)
+
+
+def aim_shot(plant, pfl: "PFLSwingup", q1_final: float, E_sp: float, rate: float,
+             grid: int = 20, iterations: int = 24) -> Optional[float]:
+    """Aim the thesis shot (5.9 with its trajectories) so that it leaves the arm with the
+    setpoint's energy E_sp (``shot_energy``): toward top the kick's amplitude (its first
+    upward crossing of E_sp between 0 and u_max, for the configured kick_duration), toward
+    mid the sine's amplitude (the crossing nearest the configured one, within +-50 %). Block
+    tuned his shot on his rig by hand ("correct gains were found that swing the second link
+    slowly into its equilibrium position", ch. 5); this is the same tuning on the model.
+    Sets the amplitude on ``pfl`` and returns it, or None (``pfl`` unchanged) without a
+    crossing."""
+    top = pfl.kind == "top"
+    if top and pfl.kick_duration <= 0.0:
+        return None
+    attr = "kick_amplitude" if top else "A"
+    a0 = getattr(pfl, attr)
+    settle = 1.0 if top else 1.5
+
+    def miss(a: float) -> float:
+        setattr(pfl, attr, a)
+        return shot_energy(plant, pfl, q1_final, rate, settle) - E_sp
+
+    lo_a, hi_a = (0.0, plant.u_max) if top else (0.5 * a0, min(3.0, 1.5 * a0))
+    pts = [lo_a + (hi_a - lo_a) * i / grid for i in range(grid + 1)]
+    vals = [miss(a) for a in pts]
+    brackets = [(pts[i], pts[i + 1], vals[i]) for i in range(grid)
+                if (vals[i] < 0.0) != (vals[i + 1] < 0.0) and (not top or vals[i] < 0.0)]
+    if not brackets:
+        setattr(pfl, attr, a0)
+        return None
+    lo, hi, v_lo = (brackets[0] if top else
+                    min(brackets, key=lambda b: abs(0.5 * (b[0] + b[1]) - a0)))
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        if (miss(mid) < 0.0) == (v_lo < 0.0):
+            lo = mid
+        else:
+            hi = mid
+    setattr(pfl, attr, 0.5 * (lo + hi))
+    pfl.t0 = None
+    return 0.5 * (lo + hi)
 
 
 class EnergySwingup:

@@ -1,5 +1,8 @@
 """Swing-up by collocated partial feedback linearisation on the thesis trajectories
-(Block 5.3-5.9; ``swingup.PFLSwingup``), swing-up method ``pfl``.
+(Block 5.3-5.9; ``swingup.PFLSwingup``), swing-up method ``pfl``. Toward top the thesis's
+negative kick precedes the step; with ``pfl_aim`` the kick's amplitude (top) or the sine's
+(mid) is tuned on the model at build time so that the shot leaves the setpoint's energy
+(``swingup.aim_shot``: the thesis tuned its shot on its rig by hand).
 
 The trajectories start from hanging at rest: from anywhere else the law first settles the
 arm there (an energy law toward E = 0), then swings; a swing whose trajectory ended
@@ -11,9 +14,10 @@ from __future__ import annotations
 
 import math
 
+from pendubot_model import total_scalar
 from pendubot_model.paramspec import ParamSpec
 
-from ..swingup import EnergySwingup, PFLSwingup, lift_nearest
+from ..swingup import EnergySwingup, PFLSwingup, aim_shot, lift_nearest
 from .base import Law, LawSpec
 
 
@@ -34,11 +38,18 @@ PARAMS = (
        range=(0.0, 3.0, 0.0)),
     _P("pfl_mid_frequency", 5.0, "double", "mid trajectory w, rad/s (thesis 5)",
        range=(0.1, 50.0, 0.0)),
-    _P("kick_duration", 0.0, "double",
-       "open-loop negative kick before the top step trajectory, s (0 = none)",
+    _P("kick_duration", 0.24, "double",
+       "open-loop negative kick before the top step trajectory, s (0 = none; thesis ch. 5: "
+       "'a small open loop step that sent the link in the negative direction')",
        range=(0.0, 1.0, 0.0)),
     _P("kick_amplitude", 0.0, "double",
-       "kick input magnitude, plant unit (applied as -kick_amplitude)", range=(0.0, 1e3, 0.0)),
+       "kick input magnitude, plant unit (applied as -kick_amplitude; with pfl_aim the "
+       "aimed value replaces it)", range=(0.0, 1e3, 0.0)),
+    _P("pfl_aim", True, "bool",
+       "swingup_method pfl: aim the thesis shot on the model at build time so that it "
+       "leaves the arm with the setpoint's energy (top: the kick amplitude for "
+       "kick_duration; mid: the sine amplitude nearest pfl_mid_amplitude; "
+       "swingup.aim_shot); false: the configured values as they are"),
     _P("pfl_energy_ke", 0.0, "double",
        "PFL: energy-regulating term ke (E_sp - E)/E_top * dq1 added to the outer loop "
        "(0 = the thesis law exactly)", range=(0.0, 1e4, 0.0)),
@@ -106,7 +117,8 @@ class PFLLaw(Law):
 
 def build(ctx, *, mid_pump: bool = False) -> PFLLaw:
     """The law toward the setpoint's kind; ``mid_pump``: toward mid with the energy method's
-    energy term and link-2 pump (``energy`` group, see laws.energy)."""
+    energy term and link-2 pump (``energy`` group, see laws.energy). With ``pfl_aim`` and
+    ``swingup_method`` pfl the shot is aimed on the model (``swingup.aim_shot``)."""
     p, model, sp = ctx.params, ctx.model, ctx.parts["setpoint"]
     if sp.kind == "top":
         pfl = PFLSwingup(model, "top", p.pfl_top_kp, p.pfl_top_kd,
@@ -122,7 +134,9 @@ def build(ctx, *, mid_pump: bool = False) -> PFLLaw:
     else:
         pfl = PFLSwingup(model, "mid", p.pfl_mid_kp, p.pfl_mid_kd, p.pfl_mid_amplitude,
                          p.pfl_mid_frequency, ke=p.pfl_energy_ke)
+    if not mid_pump and p.pfl_aim and p.swingup_method == "pfl":
+        aim_shot(model, pfl, sp.q1, total_scalar(model, sp.x), p.rate)
     return PFLLaw(model, sp.q1, pfl)
 
 
-LAW = LawSpec("pfl", ("pfl",), build, needs=("setpoint",), params=PARAMS)
+LAW = LawSpec("pfl", ("pfl", "swingup", "rate"), build, needs=("setpoint",), params=PARAMS)
