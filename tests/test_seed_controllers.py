@@ -10,6 +10,12 @@ input_delay and measurement_delay 0, from hanging at rest or a few encoder count
   (link 2 gets 53 % of its upright energy), so it never reaches the top; Block tuned his shot
   on his rig, and added the negative kick. ``pfl_aim`` does that tuning on the model.
 
+* Ordaz-Oliver et al.'s sub-optimal law (seed 003, eq. 13-14; ``start_mode: suboptimal``)
+  with the paper's simulation gains (Q = diag(8, 11.5, 5, 5), R = 2.5, kE = 49.8) and its
+  experiment gains (Q = diag(6.87, 7.8, 4.5, 5.2), R = 2, kE = 12.5) on quanser_mck, with the
+  paper's +-9.5 N*m saturation. The law is implemented as derived (suboptimal.py); these
+  tests record that, on the published parameters, it cannot do what the paper reports.
+
 A swing-up shot flips with the last bits of floating point near the edge of its band, so
 each test asks for a fraction of several starts, well below what was measured.
 """
@@ -93,3 +99,68 @@ def test_pfl_mid_swings_up_and_catches():
     out = [_loop("block1996_energy", {"swingup_method": "pfl", "target": "mid",
                                       "catch_window_mid": "lqr"}, x0, 6.0) for x0 in STARTS]
     assert sum(ok for ok, _ in out) >= 4, out
+
+
+SUB_SIM = {"suboptimal_Q": [8.0, 11.5, 5.0, 5.0], "suboptimal_R": 2.5, "suboptimal_kE": 49.8}
+SUB_EXP = {"suboptimal_Q": [6.87, 7.8, 4.5, 5.2], "suboptimal_R": 2.0, "suboptimal_kE": 12.5}
+
+
+def _sub_loop(gains, x0, T, rate):
+    """The same loop in mode suboptimal at ``rate`` (RK4 at <= 1 ms): (held at the top at T,
+    the energy at T / E_top)."""
+    from pendubot_model import total_scalar
+
+    p = load_plant("quanser_mck")
+    cfg = {"input_delay": 0.0, "measurement_delay": 0.0, "rate": rate,
+           "start_mode": "suboptimal"}
+    cfg.update(gains)
+    ctl = PendubotController(p, ControllerConfig.for_plant("quanser_mck", cfg))
+    sim, Ts = Integrator(p), 1.0 / rate
+    n = max(1, math.ceil(Ts / 1e-3 - 1e-9))
+    x, t = tuple(x0), 0.0
+    for _ in range(int(round(T * rate))):
+        u = ctl.step(t, (x[0], x[1])).u
+        for _ in range(n):
+            x = sim.step(x, u, Ts / n)
+        t += Ts
+    held = (abs(math.remainder(x[0] - math.pi, 2 * math.pi)) < 0.05
+            and abs(math.remainder(x[1], 2 * math.pi)) < 0.05
+            and abs(x[2]) < 0.5 and abs(x[3]) < 0.5)
+    return held, total_scalar(p, x) / energy_top(p)
+
+
+@pytest.mark.parametrize("gains", [SUB_SIM, SUB_EXP], ids=["simulation", "experiment"])
+def test_suboptimal_riccati_gain_is_too_fast_for_500_hz(gains):
+    """Near the top (13) is the LQR u = -R^-1 B' P x (Proposition 2.1). On quanser_mck the
+    input is cheap (B ~ 1/det D, det D = 1.6e-6), and the paper's Q, R put a closed-loop pole
+    at -1853 rad/s (simulation gains; -2079 experiment): |p| Ts = 3.7 at 500 Hz, beyond the
+    2 a zero-order hold allows, so the sampled loop is unstable at the equilibrium itself
+    and falls from 0.01 rad off the top; at 2 kHz it holds."""
+    import numpy as np
+
+    from pendubot_model import linearize
+    from pendubot_control.design import zoh
+    from pendubot_control.suboptimal import SubOptimal
+
+    p = load_plant("quanser_mck")
+    sub = SubOptimal(p, (math.pi, 0.0, 0.0, 0.0), 0.0, gains["suboptimal_Q"],
+                     gains["suboptimal_R"], gains["suboptimal_kE"])
+    A, B = (np.asarray(m, float) for m in linearize(p, np.array([math.pi, 0, 0, 0]), 0.0)[:2])
+    K = sub.K_lqr.reshape(1, 4)
+    assert min(np.linalg.eigvals(A - B @ K).real) < -1500.0
+    for rate, stable in ((500.0, False), (2000.0, True)):
+        Ad, Bd = zoh(A, B.reshape(4, 1), 1.0 / rate)
+        assert (max(abs(np.linalg.eigvals(Ad - Bd @ K))) < 1.0) == stable
+    assert not _sub_loop(gains, (math.pi - 0.01, 0.01, 0.0, 0.0), 1.0, 500.0)[0]
+    assert _sub_loop(gains, (math.pi - 0.01, 0.01, 0.0, 0.0), 1.0, 2000.0)[0]
+
+
+@pytest.mark.parametrize("gains", [SUB_SIM, SUB_EXP], ids=["simulation", "experiment"])
+def test_suboptimal_does_not_swing_up_on_published_parameters(gains):
+    """Even where its balance holds (2 kHz), the law does not swing quanser_mck up within
+    the paper's 6 s: its input is saturated at +-9.5 N*m (53 x the gravity torque a4 g)
+    nearly all the time, and the arm whirls with 8-28 E_top at 6 s when measured (none of
+    these starts, nor of 8 starts at 500 Hz over 20 s, nor at 20 kHz, got to the top)."""
+    out = [_sub_loop(gains, (d, 0.0, 0.0, 0.0), 6.0, 2000.0) for d in (0.0, 0.01)]
+    assert not any(held for held, _ in out), out
+    assert all(E > 2.0 for _, E in out), out

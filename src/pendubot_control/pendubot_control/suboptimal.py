@@ -20,6 +20,9 @@ Typos fixed against the printed paper:
 * u_eq is added so the law also holds off the top (the paper's top has u_eq = 0).
 E~ = E(x) - E(x_eq) (energy zero hanging down). With E~ < 0 the first term is positive
 feedback on dq1 (pumps energy, dE/dt = u dq1); it vanishes at the equilibrium.
+On quanser_mck with the paper's gains the LQR of Proposition 2.1 has a pole near -1900 rad/s
+(too fast for a 500 Hz loop) and from hanging the law whirls the arm, saturated
+(docs/controller.md, "Ordaz-Oliver's sub-optimal law on quanser_mck").
 """
 from __future__ import annotations
 
