@@ -37,7 +37,7 @@
     pfl_mid_kd: 4.85
     pfl_mid_amplitude: 1.4
     pfl_mid_frequency: 5.0
-    kick_duration: 0.24
+    kick_duration: 0.4
     kick_amplitude: 0.0
     pfl_aim: true
     pfl_energy_ke: 0.0

@@ -73,20 +73,20 @@ def test_thesis_step_alone_leaves_too_little_energy():
 
 
 def test_aimed_kick_is_small_and_short():
-    """pfl_aim solves the kick's amplitude for the default 0.24 s so that the shot leaves
-    E_top (measured 4.04 V of the 10 V DAC: "a small open loop step", ch. 5)."""
+    """pfl_aim solves the kick's amplitude for the default 0.4 s so that the shot leaves
+    E_top (measured 2.47 V of the 10 V DAC: "a small open loop step", ch. 5)."""
     p = load_plant("block1996_energy")
     ctl = PendubotController(p, ControllerConfig.for_plant(
         "block1996_energy", {"swingup_method": "pfl", "input_delay": 0.0}))
     pfl = ctl.parts["pfl"].pfl
-    assert pfl.kick_duration == 0.24 and 3.0 < pfl.kick_amplitude < 5.0
+    assert pfl.kick_duration == 0.4 and 2.0 < pfl.kick_amplitude < 3.0
     E = shot_energy(p, pfl, math.pi, RATE, 1.0) / energy_top(p)
     assert E == pytest.approx(1.0, abs=1e-3)
 
 
 def test_pfl_top_swings_up_and_catches():
-    """Thesis gains, the aimed kick, then the step: caught at 0.77-0.79 s and balanced from
-    all 8 starts (and from 10 of 10 more offsets up to 0.03 rad) when measured."""
+    """Thesis gains, the aimed kick, then the step: caught at 0.90-0.91 s and balanced from
+    all 8 starts when measured."""
     out = [_loop("block1996_energy", {"swingup_method": "pfl"}, x0, 4.0) for x0 in STARTS]
     assert sum(ok for ok, _ in out) >= 6, out
     assert all(c < 1.5 for ok, c in out if ok), out

@@ -38,7 +38,7 @@ PARAMS = (
        range=(0.0, 3.0, 0.0)),
     _P("pfl_mid_frequency", 5.0, "double", "mid trajectory w, rad/s (thesis 5)",
        range=(0.1, 50.0, 0.0)),
-    _P("kick_duration", 0.24, "double",
+    _P("kick_duration", 0.4, "double",
        "open-loop negative kick before the top step trajectory, s (0 = none; thesis ch. 5: "
        "'a small open loop step that sent the link in the negative direction')",
        range=(0.0, 1.0, 0.0)),
