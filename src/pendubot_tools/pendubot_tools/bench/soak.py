@@ -91,6 +91,9 @@ class Load:
             self._thread.join(30.0)
         for p in list(self.procs):
             _signal(p, signal.SIGKILL if self.condition == "busy" else signal.SIGINT)
+        if self.condition == "tools":  # the daemon the commands started for the domain
+            subprocess.run([ros2_command(), "daemon", "stop"], env=self.env,
+                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, timeout=60)
 
 
 def _signal(p: subprocess.Popen, sig) -> None:
