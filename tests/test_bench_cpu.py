@@ -114,13 +114,13 @@ def test_measure_tree_covers_every_process_and_lists_the_gone():
 
 
 @pytest.mark.parametrize("rate,graph,pair,target,met", [
-    (200.0, 24.0, 10.0, 2.5, True),
-    (200.0, 25.0, 10.0, 2.5, True),      # the target itself is met
-    (200.0, 26.0, 10.0, 2.5, False),
-    (300.0, 25.0, 10.0, 2.5, True),      # up to 300 Hz the 2.5 target
-    (301.0, 25.0, 10.0, 1.6, False),
-    (1250.0, 64.0, 40.0, 1.6, True),
-    (1250.0, 70.0, 40.0, 1.6, False),
+    (200.0, 14.0, 10.0, 1.5, True),
+    (200.0, 15.0, 10.0, 1.5, True),      # the target itself is met
+    (200.0, 16.0, 10.0, 1.5, False),
+    (300.0, 15.0, 10.0, 1.5, True),      # up to 300 Hz the 1.5 target
+    (301.0, 15.0, 10.0, 1.2, False),
+    (1250.0, 48.0, 40.0, 1.2, True),
+    (1250.0, 50.0, 40.0, 1.2, False),
 ])
 def test_verdict(rate, graph, pair, target, met):
     v = cpu.verdict(graph, pair, rate)
@@ -132,7 +132,7 @@ def test_verdict(rate, graph, pair, target, met):
 def test_verdict_without_a_figure():
     for g, p in ((None, 10.0), (20.0, None), (20.0, 0.0), (math.nan, 10.0)):
         v = cpu.verdict(g, p, 200.0)
-        assert v["ratio"] is None and v["met"] is None and v["target"] == 2.5
+        assert v["ratio"] is None and v["met"] is None and v["target"] == 1.5
 
 
 def _rig(plant, rate, graph, pair, extra_nodes=(), error=None):
@@ -153,7 +153,7 @@ def _rig(plant, rate, graph, pair, extra_nodes=(), error=None):
 def test_table():
     res = {"skip_s": 5.0, "window_s": 8.0, "nproc": 2, "rigs": [
         _rig("block1996_energy", 200.0, 75.0, 20.0, [("bag_recorder", 4.0)]),
-        _rig("kourtikakis2014", 1250.0, 75.0, 50.0),
+        _rig("kourtikakis2014", 1250.0, 57.5, 50.0),
         {"plant": "nowhere", "rate": None, "error": "plant nowhere: no such file"},
         _rig("quanser_mck", 200.0, 75.0, 50.0, error="graph: not in balance through the window"),
     ]}
@@ -163,7 +163,7 @@ def test_table():
     block = next(l for l in lines if l.startswith("block1996_energy"))
     assert "75.0" in block and "20.0" in block and "3.75" in block and block.endswith("NOT MET")
     kour = next(l for l in lines if l.startswith("kourtikakis2014"))
-    assert "1250" in kour and "1.50" in kour and "<= 1.6" in kour and kour.endswith("| MET")
+    assert "1250" in kour and "1.15" in kour and "<= 1.2" in kour and kour.endswith("| MET")
     assert next(l for l in lines if l.startswith("nowhere")).split("| ", 2)[2].startswith("ERROR plant")
     q = next(l for l in lines if l.startswith("quanser_mck"))
     assert "ERROR graph: not in balance" in q and "MET" not in q

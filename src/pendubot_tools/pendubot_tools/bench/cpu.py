@@ -15,8 +15,8 @@ each in an isolated ROS domain of its own:
          ``ros_probe echo --mode event`` (an EventsExecutor node answering each sample with one
          EffortCommand, which the stimulus receives); CPU of both over a window as long.
 
-rate = 1 / plant.sample_period; ratio = graph / pair; target ratio <= 2.5 up to 300 Hz, else
-<= 1.6. ``pendubot up`` prints a summary when it ends: the window counts as in balance when the
+rate = 1 / plant.sample_period; ratio = graph / pair; target ratio <= 1.5 up to 300 Hz, else
+<= 1.2. ``pendubot up`` prints a summary when it ends: the window counts as in balance when the
 arm entered balance (``swingup_s``) no later than ``skip`` s into the trial and was still
 balanced at the end; otherwise the rig is an error row (its figures stay in the JSON).
 The other load on the machine during each window (busy CPU of /proc/stat minus the measured
@@ -48,7 +48,7 @@ SHUTDOWN_S = 60.0     # s to wait for `pendubot up` to stop its graph and print 
 # -- pure parts ------------------------------------------------------------------------
 def target_ratio(rate: float) -> float:
     """The graph/pair CPU ratio a rig must stay within, by its sample rate."""
-    return 2.5 if rate <= 300.0 else 1.6
+    return 1.5 if rate <= 300.0 else 1.2
 
 
 def verdict(graph_pct: Optional[float], pair_pct: Optional[float], rate: float) -> Dict:
