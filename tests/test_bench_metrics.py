@@ -100,3 +100,6 @@ def test_soak_counts_over_the_balance_and_fails_on_any_dropout_gap_or_fault():
                             {"faults": ["stale_joint_states: 0.2 s old"],
                              "balanced": False})["ok"]
     assert soak.analyse(quiet, state, None, 0.005) == {"balance_s": 0.0}
+    # the graph stopping: the controller's reports end, the plant's samples go on starved
+    stop = plant + [(70.0 + 0.04 * k, 9 + 5 * k, 0.0, 0) for k in range(1, 6)]
+    assert soak.analyse(stop, state, 10.0, 0.005)["dropouts"] == 2

@@ -15,7 +15,8 @@ loads the machine no more than a dashboard: ``plant/status`` (the plant's gate:
 = torque dropouts; ``command_gap_max``, the longest gap between two accepted commands),
 ``controller/state`` (mode; ``compute_stats``, the step's compute time p50/p99/max over the
 last 1000 steps) and ``pendubot up``'s summary (faults, balanced). Everything is counted
-over the balance: from 1 s after the controller entered it to the end.
+over the balance: from 1 s after the controller entered it to the controller's last report
+(the plant outlives the controller by a moment as the graph stops).
 
 Figures per run: dropouts per minute, the worst command gap in the rig's sample periods
 (the loop answers every sample: 1 is on time, 2 is one sample unanswered), the compute p99
@@ -168,7 +169,11 @@ def analyse(plant_rows: List, state_rows: List, balance_since: Optional[float],
     if balance_since is None:
         return {"balance_s": 0.0}
     t0 = balance_since + SETTLE_S
-    pl = [r for r in plant_rows if r[0] >= t0]
+    # up to the controller's last report: as `pendubot up` stops the graph, the plant
+    # outlives the controller by a moment, its gate open until the enable's lease runs out,
+    # and those samples are the stop, not dropouts
+    t1 = max((r[0] for r in state_rows), default=t0)
+    pl = [r for r in plant_rows if t0 <= r[0] <= t1]
     st = [r for r in state_rows if r[0] >= t0]
     if len(pl) < 2:
         return {"balance_s": 0.0}
