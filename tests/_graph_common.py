@@ -6,11 +6,22 @@ import subprocess
 import sys
 import time
 
+import pytest
 import rclpy  # noqa: E402
 
 from pendubot_bringup.graph import Graph, config_files  # noqa: E402,F401 - Graph re-exported
 from pendubot_common import make_executor, spin_for  # noqa: E402
 
+
+
+def executable_or_skip(package, name):
+    """The installed executable ``ros2 run PACKAGE NAME`` runs, or skip the test saying it
+    is not installed."""
+    from pendubot_bringup.paths import find_executable
+    try:
+        return str(find_executable(package, name))
+    except FileNotFoundError as exc:
+        pytest.skip(str(exc))
 
 
 def sec(stamp):

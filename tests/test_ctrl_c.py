@@ -11,16 +11,9 @@ import time
 
 import pytest
 
-from pendubot_bringup.paths import find_executable
+from _graph_common import executable_or_skip as _exe
 
 STOP_S = 30.0   # s a stop may take
-
-
-def _exe(package, name):
-    try:
-        return str(find_executable(package, name))
-    except FileNotFoundError as exc:
-        pytest.skip(str(exc))
 
 
 def stop_under_repeated_sigint(proc):

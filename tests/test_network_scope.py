@@ -30,11 +30,8 @@ def test_the_network_is_an_opt_in_with_a_warning(value):
 
 @pytest.mark.process
 def test_a_node_started_on_the_subnet_warns_before_anything_else(ros_env):
-    from pendubot_bringup.paths import find_executable
-    try:
-        exe = find_executable('pendubot_control', 'controller')
-    except FileNotFoundError as exc:
-        pytest.skip(str(exc))
+    from _graph_common import executable_or_skip
+    exe = executable_or_skip('pendubot_control', 'controller')
     env = dict(ros_env, **{DISCOVERY_ENV: 'SUBNET'})
     # a plant that does not exist: the node refuses to start (exit 2) right after the warning
     r = subprocess.run([str(exe), '--ros-args', '-p', 'plant:=no_such_plant'], env=env,

@@ -70,13 +70,9 @@ def _udp_addresses(pid):
 
 @pytest.mark.process
 def test_a_node_uses_no_shared_memory_and_only_the_loopback(ros_env):
-    from pendubot_bringup.paths import find_executable
-    from _graph_common import GraphProbe
-    try:
-        exe = find_executable('pendubot_sim', 'sim')
-    except FileNotFoundError as exc:
-        pytest.skip(str(exc))
-    sim = subprocess.Popen([str(exe), '--ros-args', '-p', 'require_enable:=false',
+    from _graph_common import GraphProbe, executable_or_skip
+    exe = executable_or_skip('pendubot_sim', 'sim')
+    sim = subprocess.Popen([exe, '--ros-args', '-p', 'require_enable:=false',
                             '-p', 'thread_priority:=0'], env=ros_env,
                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     probe = GraphProbe()  # this process: the rmw's LOCALHOST set-up, shared memory and UDP

@@ -60,16 +60,17 @@ class Adoption:
             try:
                 result = job.result()
             except Exception as exc:  # noqa: BLE001 - a failed job changes nothing
-                ad.count(None, f"fit failed: {type(exc).__name__}: {exc}")
+                why = f"{type(exc).__name__}: {exc}"
+                if kind == "fit":  # (the fit counts as made: in process it would have)
+                    ad.count(None, f"fit failed: {why}")
+                else:
+                    ad.rejected += 1
+                    ad.last_reason = f"design on the fit failed: {why}"
                 return
             if kind == "fit":
                 self._after_fit(ad.count(*result), old, self._offload_design)
             else:
-                nb, reason = result
-                if nb is None:
-                    ad.rejected += 1
-                    ad.last_reason = reason
-                self._outcome(fit, old, nb)
+                self._designed(fit, old, *result)
         elif (mode == "swingup" or (mode == "balance" and self.in_balance)) and ad.due(ts):
             old = self._current()
             m = old.model
@@ -92,10 +93,13 @@ class Adoption:
         return fit.plant(self.plant).replace(name=f"{self.plant.name}[adapted]")
 
     def _design_now(self, fit, old) -> None:
-        nb, reason = design_job(self._build, self._model(fit), old)
+        self._designed(fit, old, *design_job(self._build, self._model(fit), old))
+
+    def _designed(self, fit, old, nb, reason: str) -> None:
+        """A design's result (``design_job``'s: the build, or None and why not)."""
         if nb is None:
-            self.adapter.last_reason = reason
             self.adapter.rejected += 1
+            self.adapter.last_reason = reason
         self._outcome(fit, old, nb)
 
     def _offload_design(self, fit, old) -> None:

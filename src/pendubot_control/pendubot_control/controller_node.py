@@ -57,6 +57,7 @@ from pendubot_msgs.srv import SetMode, SetSetpoint
 from . import parameters
 from .controller import PendubotController, build_job
 from .laws.balance import Setpoint
+from .laws.base import same_value
 from .modes import MODE_IDS
 from .trigger import StepTrigger
 from .worker import Worker
@@ -77,7 +78,7 @@ class ControllerNode(Node):
         self.worker = Worker()
         self.ctl.offload = self.worker.submit
         self._wanted = (self.ctl.model, self.ctl.config)  # the newest configuration accepted
-        self._build = None       # (job, the build it starts from, its configuration)
+        self._build = None       # (job, the build it starts from)
         self._rebuild = False    # another change came while a build ran
         self._restoring = False  # the parameters go back after a failed build
         self._compute = np.zeros(STATS_WINDOW)  # the last steps' compute times, s (a ring)
@@ -132,13 +133,13 @@ class ControllerNode(Node):
             self._install(build_job(model, cfg, old)[0])
             return
         self._build = (self.worker.submit(build_job, model, cfg, old, self.ctl.slew_from()),
-                       old, cfg)
+                       old)
 
     def _take_build(self) -> None:
         """Install a finished build (at a step boundary: after a step, or from the timer)."""
         if self._build is None:
             return
-        job, old, cfg = self._build
+        job, old = self._build
         if not job.done():
             return
         self._build = None
@@ -167,8 +168,7 @@ class ControllerNode(Node):
         """A build failed: the parameters go back to the configuration in use."""
         cfg = self.ctl.config
         back = [Parameter(k, self.get_parameter(k).type_, cfg[k])
-                for k, v in self._wanted[1].as_dict().items() if v != cfg[k]
-                and not (isinstance(v, float) and math.isnan(v) and math.isnan(cfg[k]))]
+                for k, v in self._wanted[1].as_dict().items() if not same_value(v, cfg[k])]
         self._wanted = (self.ctl.model, cfg)
         self._rebuild = False
         self.get_logger().error(

@@ -138,7 +138,7 @@ class TorqueGate:
         self.sample_stamp = stamp
         if not self.open_at(t):
             return None
-        if self.cmd_time is not None and t - self.cmd_time > self.command_timeout + 1e-9:
+        if self.cmd_time is not None and not self._fresh(t):
             self.starved += 1
         if len(position) < 2 or not all(math.isfinite(v) for v in position):
             return self._latch(NONFINITE_JOINT_STATES, f'position {list(position)}')
@@ -215,8 +215,7 @@ class TorqueGate:
             self.grant, self.reason = None, 'enable lapsed (no renewal within its lease)'
             self.clear_command()
         is_open = self.open_at(t)
-        fresh = self.cmd_time is not None and t - self.cmd_time <= self.command_timeout + 1e-9
-        applying = is_open and fresh
+        applying = is_open and self.cmd_time is not None and self._fresh(t)
         if self._was_applying and not applying and is_open:
             self.timeouts += 1
         self._was_applying = applying
@@ -225,6 +224,10 @@ class TorqueGate:
         plan = self.effort_in_force
         k = int((t - self.cmd_time) / self.period + 1e-6) if self.period > 0 else 0
         return plan[min(k, len(plan) - 1)]
+
+    def _fresh(self, t: float) -> bool:
+        """The command in force (there is one) was received within command_timeout."""
+        return t - self.cmd_time <= self.command_timeout + 1e-9
 
     def closed_reason(self, t: float) -> str:
         """'' while open, else why not."""
