@@ -103,3 +103,13 @@ def test_soak_counts_over_the_balance_and_fails_on_any_dropout_gap_or_fault():
     # the graph stopping: the controller's reports end, the plant's samples go on starved
     stop = plant + [(70.0 + 0.04 * k, 9 + 5 * k, 0.0, 0) for k in range(1, 6)]
     assert soak.analyse(stop, state, 10.0, 0.005)["dropouts"] == 2
+
+
+def test_soak_counts_gaps_in_the_controllers_periods():
+    """A 200 Hz rig's controller (rate 500, trigger sample) answers each sample, with the
+    steps of its sample period: its period is the sample's. At 1250 Hz it steps at 500 Hz
+    (every 2 or 3 samples)."""
+    from pendubot_tools.bench import soak
+
+    assert soak.command_period("block1996_energy") == 0.005
+    assert abs(soak.command_period("kourtikakis2014") - 0.002) < 1e-12

@@ -267,6 +267,28 @@ def test_after_an_adopted_fit_the_next_is_due_one_period_on():
     assert ad.due(5.0)
 
 
+def test_the_record_keeps_the_horizon_in_order_and_ignores_samples_out_of_order():
+    """The record over many trims and growths: the samples of the last horizon (up to 1.2
+    horizons), oldest first, each row as pushed; a sample not later than the last is
+    ignored."""
+    ad = ModelAdapter(load_plant("kourtikakis2014"), horizon=5.0)
+    ts = np.arange(20000) * 0.0008
+    for k, t in enumerate(ts):
+        ad.push(t, 0.1 * k, -0.2 * k, 0.3 * k)
+        if k % 997 == 0:
+            ad.push(t, 1e9, 1e9, 1e9)   # same stamp again
+            ad.push(t - 0.1, 1e9, 1e9, 1e9)
+    t, q, u = ad.snapshot()
+    k = np.rint(t / 0.0008).astype(int)
+    assert np.all(np.diff(k) == 1) and k[-1] == len(ts) - 1
+    assert 5.0 - 1e-9 <= t[-1] - t[0] <= 6.0 + 1e-9 and ad.start == t[0]
+    assert np.array_equal(q[:, 0], 0.1 * k) and np.array_equal(q[:, 1], -0.2 * k)
+    assert np.array_equal(u, 0.3 * k)
+    assert q.flags["C_CONTIGUOUS"] and t.base is None  # a copy: later pushes leave it alone
+    ad.push(ts[-1] + 0.0008, 0.0, 0.0, 0.0)
+    assert ad.snapshot()[0][-1] > t[-1] and np.array_equal(u, 0.3 * k)
+
+
 def test_adapter_refuses_what_it_cannot_use():
     p = load_plant("block1996_energy")
     ad = ModelAdapter(p)
@@ -514,6 +536,35 @@ def test_fits_and_designs_in_the_worker_process_are_the_in_process_ones():
     assert job.result()["nice"] == 0 and job.result()["policy"] == os.SCHED_OTHER
     assert job.result()["pid"] == w.worker.proc.pid
     w.worker.close()
+
+
+class _PickleCounter:
+    pickled = 0
+
+    def __reduce__(self):  # counts here; the child unpickles a plain string
+        _PickleCounter.pickled += 1
+        return (str, ("pickled",))
+
+
+def test_a_worker_without_io_in_done_does_its_io_only_in_poll():
+    """The controller node's worker: submitting a job and asking whether it is done neither
+    pickles nor touches the pipe; ``poll`` (after the step's command) does both."""
+    from pendubot_control.worker import Worker
+    w = Worker(io_in_done=False)
+    try:
+        _PickleCounter.pickled = 0
+        job = w.submit(repr, _PickleCounter())
+        assert _PickleCounter.pickled == 0 and not job.done()
+        deadline = time.monotonic() + 60.0
+        time.sleep(0.2)
+        assert not job.done()  # the child has nothing yet
+        while not job.done():
+            assert time.monotonic() < deadline, "the worker did not answer"
+            w.poll()
+            time.sleep(0.001)
+        assert _PickleCounter.pickled == 1 and job.result() == "'pickled'"
+    finally:
+        w.close()
 
 
 def test_a_dead_worker_fails_its_jobs():

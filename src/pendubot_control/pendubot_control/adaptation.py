@@ -108,10 +108,10 @@ class ModelAdapter:
 
     def reset(self) -> None:
         """Forget the buffered record (a new swing-up starts)."""
-        self._t: list = []
-        self._q1: list = []
-        self._q2: list = []
-        self._u: list = []   # _u[k]: the input in force at t[k]
+        # rows (t, q1, q2, u in force at t) [_i0:_n]: a push writes a row, a snapshot copies
+        # a slice (lists turned into arrays at each snapshot cost the step 0.2-0.4 ms)
+        self._rec = np.empty((1024, 4))
+        self._i0 = self._n = 0
         self._next_fit = None
         self._backoff = 1.0  # x period: doubles after each fit that changes nothing
 
@@ -124,22 +124,26 @@ class ModelAdapter:
 
     def push(self, t: float, q1: float, q2: float, u: float) -> None:
         """A new sample at t (strictly later than the last one pushed, else ignored)."""
-        if self._t and t <= self._t[-1]:
+        r, n = self._rec, self._n
+        if n > self._i0 and t <= r[n - 1, 0]:
             return
-        self._t.append(t)
-        self._q1.append(q1)
-        self._q2.append(q2)
-        self._u.append(u)
+        if n == len(r):  # full: drop what is older than the horizon, or grow
+            keep = r[self._i0:n]
+            if len(keep) > len(r) // 2:
+                r = np.empty((2 * len(r), 4))
+            r[:len(keep)] = keep
+            self._rec, self._i0, n = r, 0, len(keep)
+        r[n] = (t, q1, q2, u)
+        self._n = n + 1
         if self._next_fit is None:
             self._next_fit = t + self.after
-        if t - self._t[0] > 1.2 * self.horizon:
-            i = next(i for i, ti in enumerate(self._t) if ti >= t - self.horizon)
-            del self._t[:i], self._q1[:i], self._q2[:i], self._u[:i]
+        if t - r[self._i0, 0] > 1.2 * self.horizon:
+            self._i0 += int(np.searchsorted(r[self._i0:self._n, 0], t - self.horizon))
 
     @property
     def start(self) -> Optional[float]:
         """The stamp of the record's first sample (None: the record is empty)."""
-        return self._t[0] if self._t else None
+        return float(self._rec[self._i0, 0]) if self._n > self._i0 else None
 
     def due(self, t: float) -> bool:
         return self._next_fit is not None and t >= self._next_fit
@@ -147,21 +151,19 @@ class ModelAdapter:
     def snapshot(self):
         """The buffered record as arrays (t, q (N, 2), u (N,) in force at each sample), for
         ``fit`` (which may then run on another thread); schedules the next fit."""
-        if self._next_fit is not None and self._t:
-            self._next_fit = self._t[-1] + self.period * self._backoff
-        t = np.array(self._t)
-        q = np.column_stack([self._q1, self._q2]) if self._t else np.zeros((0, 2))
-        u = np.array(self._u)
-        return t, q, u
+        if self._next_fit is not None and self._n > self._i0:
+            self._next_fit = float(self._rec[self._n - 1, 0]) + self.period * self._backoff
+        r = self._rec[self._i0:self._n]
+        return r[:, 0].copy(), r[:, 1:3].copy(), r[:, 3].copy()
 
     def outcome(self, adopted: bool) -> None:
         """What came of the last fit: after one that changed nothing the next waits twice as
         long (at most 8 periods), so a swing-up that goes on long costs little; after an
         adopted one the next is due one period on (the new model is worth checking)."""
         self._backoff = 1.0 if adopted else min(8.0, 2.0 * self._backoff)
-        if adopted and self._next_fit is not None and self._t:
+        if adopted and self._next_fit is not None and self._n > self._i0:
             # the next fit was scheduled with the old back-off
-            self._next_fit = min(self._next_fit, self._t[-1] + self.period)
+            self._next_fit = min(self._next_fit, float(self._rec[self._n - 1, 0]) + self.period)
 
     def fit(self, record, model_theta: Sequence[float], model_friction=None,
             friction_only: bool = False) -> Optional[Fit]:
@@ -178,7 +180,7 @@ class ModelAdapter:
         """A copy with the configuration and no record: what ``evaluate`` needs, small
         enough to hand to another process with the record (``fit_job``)."""
         c = copy.copy(self)
-        c._t, c._q1, c._q2, c._u = [], [], [], []
+        c._rec, c._i0, c._n = np.empty((0, 4)), 0, 0
         return c
 
     def count(self, fit: Optional[Fit], reason: str) -> Optional[Fit]:

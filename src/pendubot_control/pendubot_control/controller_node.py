@@ -30,6 +30,8 @@ Nothing heavy runs in the loop's thread (docs/controller.md, "Off the loop"): th
 adaptation's fits and designs, the rebuild of a live parameter change (a gain design, a
 trajectory) and the gain scheduler's designs along a setpoint slew run in a worker process
 (``pendubot_control.worker``, normal scheduling), and the loop adopts each result at a step boundary.
+The worker's I/O (pickling a job, the pipe, a reply) and the log lines of a step happen after
+the step's command is published.
 A parameter change is checked at once (names, ranges, the cross-checks, the setpoint's
 margin) and answered; it takes effect when built, a few to some tens of ms later. If the
 build fails (a design that does not exist), the parameters go back to the values in use and
@@ -75,7 +77,7 @@ class ControllerNode(Node):
 
         self.plant = load_plant(values["plant"])
         self.ctl = PendubotController(self.plant, values)  # ValueError -> exit with reason
-        self.worker = Worker()
+        self.worker = Worker(io_in_done=False)  # polled after each command (_poll_jobs)
         self.ctl.offload = self.worker.submit
         self._wanted = (self.ctl.model, self.ctl.config)  # the newest configuration accepted
         self._build = None       # (job, the build it starts from)
@@ -103,7 +105,7 @@ class ControllerNode(Node):
         self.srv_sp = self.create_service(SetSetpoint, "controller/set_setpoint", self._srv_setpoint)
         self.timer = None
         self._make_timer()
-        self.create_timer(JOB_POLL, self._take_build)
+        self.create_timer(JOB_POLL, self._poll_jobs)
         x_sp, u_eq = self.ctl.setpoint
         self.get_logger().info(
             f"plant {self.plant.name}, {self.ctl.config.rate:g} Hz, mode {self.ctl.mode}, "
@@ -263,15 +265,6 @@ class ControllerNode(Node):
         # sample (what steps between samples would compute) and sent with this command
         plan = [self.ctl.step(t, q, dq, t_now=now + off, u_applied=u_applied)
                 for off in self.trigger.fill_offsets()]
-        if self.ctl.adaptations != self._adaptations:
-            self._adaptations = self.ctl.adaptations
-            if self._adaptations:
-                self._log_adaptation()
-        ad = self.ctl.adapter
-        if ad.fits != self._fits:
-            self._fits = ad.fits
-            if ad.last_reason:  # refused, or significant but not adopted (why)
-                self.get_logger().info(f"model fit {ad.fits} not adopted: {ad.last_reason}")
         effort = r.u * self.plant.input_gain
         cmd = EffortCommand()
         cmd.header.stamp = stamp
@@ -289,7 +282,25 @@ class ControllerNode(Node):
             if self._state_is_due(t, res):
                 self._publish_state(res, stamp, res.u * self.plant.input_gain, period,
                                     latency, compute)
+        self._log_fits()
+        self._poll_jobs()
+
+    def _poll_jobs(self) -> None:
+        """The worker's I/O, then a finished build installed (after a step, or from the
+        timer between steps)."""
+        self.worker.poll()
         self._take_build()
+
+    def _log_fits(self) -> None:
+        if self.ctl.adaptations != self._adaptations:
+            self._adaptations = self.ctl.adaptations
+            if self._adaptations:
+                self._log_adaptation()
+        ad = self.ctl.adapter
+        if ad.fits != self._fits:
+            self._fits = ad.fits
+            if ad.last_reason:  # refused, or significant but not adopted (why)
+                self.get_logger().info(f"model fit {ad.fits} not adopted: {ad.last_reason}")
 
     def _state_is_due(self, t: float, r) -> bool:
         """controller/state at state_rate on the step stamps, and at once on a change of

@@ -17,8 +17,10 @@ loop's process is SCHED_FIFO: the loop preempts it, and it shares the rest of th
 as any program does (at nice 19 a busy core beside it left it 1.5 % of that core, and a
 30 ms build took seconds).
 
-The loop's side never waits: ``submit`` queues the job's bytes and writes what the pipe
-takes; ``done``/``poll`` write the rest and read the replies without blocking.
+The loop's side never waits: ``submit`` queues the job, ``poll`` pickles what is queued,
+writes what the pipe takes and reads the replies without blocking. With ``io_in_done``
+(default) ``done`` polls; the controller node makes it False and polls after each step's
+command is published, so no step's answer waits for pickling or the pipe.
 """
 from __future__ import annotations
 
@@ -41,7 +43,7 @@ class WorkerDied(RuntimeError):
 
 class Job:
     """One submitted job; ``done()`` and ``result()`` as concurrent.futures.Future's (but
-    ``done()`` also does the worker's I/O, and nothing ever blocks)."""
+    ``done()`` also does the worker's I/O when ``io_in_done``, and nothing ever blocks)."""
 
     __slots__ = ("_worker", "_state", "_value")
 
@@ -49,7 +51,7 @@ class Job:
         self._worker, self._state, self._value = worker, None, None
 
     def done(self) -> bool:
-        if self._state is None:
+        if self._state is None and self._worker.io_in_done:
             self._worker.poll()
         return self._state is not None
 
@@ -68,7 +70,7 @@ class Worker:
     """The child process and its pipes (see the module docstring). ``python``: the
     interpreter to run it with (default: this one)."""
 
-    def __init__(self, python: Optional[str] = None):
+    def __init__(self, python: Optional[str] = None, io_in_done: bool = True):
         env = dict(os.environ)
         env.pop("PYTHONSTARTUP", None)
         self.proc = subprocess.Popen(
@@ -76,6 +78,8 @@ class Worker:
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, close_fds=True)
         for f in (self.proc.stdin, self.proc.stdout):
             os.set_blocking(f.fileno(), False)
+        self.io_in_done = io_in_done
+        self._queued: Deque[tuple] = deque()  # (fn, args) submitted, not yet pickled
         self._out = bytearray()           # bytes still to write to the child
         self._in = bytearray()            # bytes read, not yet a whole reply
         self._jobs: Deque[Job] = deque()  # submitted, not answered, in order
@@ -87,11 +91,11 @@ class Worker:
         if self.proc.poll() is not None:
             job._set(False, WorkerDied(f"worker exited with {self.proc.returncode}"))
             return job
-        data = pickle.dumps((fn, args), protocol=pickle.HIGHEST_PROTOCOL)
-        self._out += _HEADER.pack(len(data)) + data
+        self._queued.append((fn, args))
         self._jobs.append(job)
         self.submitted += 1
-        self.poll()
+        if self.io_in_done:
+            self.poll()
         return job
 
     @property
@@ -99,7 +103,13 @@ class Worker:
         return len(self._jobs)
 
     def poll(self) -> None:
-        """Write what the pipe takes, read what the child sent, settle answered jobs."""
+        """Pickle the queued jobs, write what the pipe takes, read what the child sent,
+        settle answered jobs. Nothing to do (no job outstanding) costs nothing."""
+        if not self._jobs:
+            return
+        while self._queued:
+            data = pickle.dumps(self._queued.popleft(), protocol=pickle.HIGHEST_PROTOCOL)
+            self._out += _HEADER.pack(len(data)) + data
         if self._out:
             try:
                 n = os.write(self.proc.stdin.fileno(), self._out)

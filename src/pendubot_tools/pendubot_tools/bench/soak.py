@@ -18,10 +18,13 @@ last 1000 steps) and ``pendubot up``'s summary (faults, balanced). Everything is
 over the balance: from 1 s after the controller entered it to the controller's last report
 (the plant outlives the controller by a moment as the graph stops).
 
-Figures per run: dropouts per minute, the worst command gap in the rig's sample periods
-(the loop answers every sample: 1 is on time, 2 is one sample unanswered), the compute p99
-and max, faults (the supervisor's latch, the plant's late commands), balanced. A run passes
-with no dropout, no fault, a worst gap of at most 2 periods, and the arm balanced.
+Figures per run: dropouts per minute, the worst command gap in the controller's periods
+(``command_period``: 1 / rate, or the sample period where samples come slower and each
+command carries the steps of its sample period), the compute p99 and max, faults (the
+supervisor's latch, the plant's late commands), balanced. A run passes with no dropout, no
+fault, a worst gap of at most 2 periods, and the arm balanced. (At 1250 Hz samples and
+rate 500 a sample steps every 2 or 3 samples: commands 1.6 or 2.4 ms apart, 0.8 or 1.2
+periods, on time.)
 """
 from __future__ import annotations
 
@@ -163,8 +166,18 @@ class Monitor:
         rclpy.shutdown(context=self.ctx)
 
 
+def command_period(plant: str) -> float:
+    """The controller's period on rig ``plant`` as ``pendubot up`` runs it: the interval
+    its commands are due at (module docstring)."""
+    from pendubot_control.parameters import ControllerConfig
+    from pendubot_model import load_plant
+    cfg = ControllerConfig.for_plant(plant)
+    sample = load_plant(plant).sample_period
+    return sample if cfg.trigger == "sample" and sample > 1.0 / cfg.rate else 1.0 / cfg.rate
+
+
 def analyse(plant_rows: List, state_rows: List, balance_since: Optional[float],
-            sample_period: float) -> Dict:
+            period: float) -> Dict:
     """The figures over the balance (pure: the monitor's rows in, see module docstring)."""
     if balance_since is None:
         return {"balance_s": 0.0}
@@ -186,7 +199,7 @@ def analyse(plant_rows: List, state_rows: List, balance_since: Optional[float],
     left = [r[1] for r in st if r[1] != "balance"]
     return {"balance_s": 60.0 * minutes, "dropouts": starved,
             "dropouts_per_min": starved / minutes if minutes > 0 else math.nan,
-            "worst_gap_s": gap, "worst_gap_periods": gap / sample_period,
+            "worst_gap_s": gap, "worst_gap_periods": gap / period,
             "commands_late": late, "left_balance": len(left),
             "compute_p99_ms": 1e3 * max(p99) if p99 else math.nan,
             "compute_max_ms": 1e3 * max(mx) if mx else math.nan}
@@ -216,14 +229,12 @@ def verdict(fig: Dict, summary: Optional[Dict]) -> Dict:
 
 
 def run_one(plant: str, condition: str, duration: float, log_dir: str) -> Dict:
-    from pendubot_model import load_plant
-
     out: Dict = {"plant": plant, "condition": condition, "duration_s": duration}
     if condition == "tools" and ros2_command() is None:
         out["skipped"] = ("the stock ros2 tools are not installed (tools/ros2-tools.sh, from "
                           "../shared/ros2-tools)")
         return out
-    period = load_plant(plant).sample_period
+    period = command_period(plant)
     env = procs.isolated_env()
     log = os.path.join(log_dir, f"up_{plant}_{condition}.log")
     cmd = pendubot_command() + ["up", "--plant", plant, "--headless",
@@ -249,7 +260,7 @@ def run_one(plant: str, condition: str, duration: float, log_dir: str) -> Dict:
         mon.close()
     summary = _summary(_read(log))
     fig = analyse(mon.plant, mon.state, mon.balance_since, period)
-    out.update(fig, summary=summary, tool_cycles=load.cycles, sample_period=period, log=log)
+    out.update(fig, summary=summary, tool_cycles=load.cycles, command_period=period, log=log)
     out.update(verdict(fig, summary))
     return out
 
