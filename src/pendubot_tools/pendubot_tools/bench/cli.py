@@ -1,4 +1,4 @@
-"""``pendubot bench {loop,sim,quality,robustness,timing,cpu,soak,all}``: print tables; ``--json`` adds one
+"""``pendubot bench {loop,sim,quality,robustness,map,timing,cpu,soak,all}``: print tables; ``--json`` adds one
 JSON line (the full result). See docs/benchmarks.md."""
 from __future__ import annotations
 
@@ -156,7 +156,8 @@ def cmd_robustness(a) -> int:
     if a.criteria:
         kw["criteria"] = a.criteria.split(",")
     res = robustness.sweep(a.runs_per_point, a.workers, a.seconds, _kv(a.set),
-                           timing=a.timing, full_runs=a.full_runs, **kw)
+                           timing=a.timing, full_runs=a.full_runs, executor=a.executor,
+                           scheduler=a.scheduler, **kw)
     summary = robustness.summarise(res["results"])
     files = robustness.plot(summary, a.plot_dir) if a.plot_dir else []
     text = robustness_table(summary)
@@ -166,7 +167,8 @@ def cmd_robustness(a) -> int:
                  f"points: {'MET' if v['met'] else 'NOT MET'}"
                  + (f" ({'; '.join(v['fails'])})" if v["fails"] else "")
                  + f"; {v['failed_runs']} of {v['runs']} runs failed")
-    text += (f"\n{res['runs']} runs ({a.timing} timing) on {res['workers']} workers in "
+    text += (f"\n{res['runs']} runs ({a.timing} timing) on {res['workers']} workers "
+             f"({a.executor}) in "
              f"{res['wall_s']:.1f} s "
              f"(CPU {res['cpu_s']:.1f} s; target < 120 s: "
              f"{'MET' if res['wall_s'] < 120 else 'NOT MET'}); plots: {a.plot_dir or '-'}")
@@ -193,9 +195,55 @@ def cmd_timing(a) -> int:
     from . import timing
 
     res = timing.run(a.plants.split(","), [float(r) for r in a.rates.split(",")], a.runs,
-                     a.x0, a.jitter, a.trigger, a.workers, _kv(a.set))
+                     a.x0, a.jitter, a.trigger, a.workers, _kv(a.set), a.executor,
+                     a.scheduler)
     _emit("timing", timing.table(res), res, a.json)
     return 0 if all(r["ok"] for r in res["results"]) or not a.check else 1
+
+
+def cmd_map(a) -> int:
+    from . import robustmap
+
+    try:
+        x = robustmap.parse_axis(a.x)
+        y = robustmap.parse_axis(a.y) if a.y else None
+    except ValueError as exc:
+        print(f"pendubot bench map: {exc}", file=sys.stderr)
+        return 2
+    if a.compare and len(a.compare) != 2:
+        print("pendubot bench map: --compare takes exactly two configurations "
+              "(--compare K=V[,K=V...] --compare K=V[,K=V...])", file=sys.stderr)
+        return 2
+    common = _kv(a.set)
+    configs = [("", common)]
+    if a.compare:
+        configs = []
+        for c in a.compare:
+            cfg = dict(common)
+            cfg.update(_kv([kv for kv in c.split(",") if kv]))
+            configs.append((c, cfg))
+        for label, cfg in configs:
+            why = _check_set(argparse.Namespace(
+                set=[f"{k}={json.dumps(v)}" for k, v in cfg.items()], plants=a.plants))
+            if why is not None:
+                print(f"pendubot bench map: --compare {label}: {why}", file=sys.stderr)
+                return 2
+    res = robustmap.run(a.plants.split(","), a.targets.split(","), x, y, a.runs, a.seconds,
+                        configs, a.workers, a.executor, a.scheduler, a.timing)
+    files = robustmap.write(res, a.out_dir) if a.out_dir else []
+    text = robustmap.table(res) + f"\nfiles: {', '.join(files) or '-'}"
+    out = {"rows": robustmap.rows(res), "files": files, "wall_s": res["wall_s"],
+           "runs": len(res["results"]), "executor": a.executor}
+    _emit("map", text, out, a.json)
+    return 0
+
+
+def _executor_args(p) -> None:
+    p.add_argument("--executor", choices=("local", "dask"), default="local",
+                   help="local: a process pool of --workers (default); dask: a Dask "
+                        "cluster (a LocalCluster of --workers, or --scheduler's)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="a running Dask scheduler, e.g. tcp://10.0.0.5:8786 (--executor dask)")
 
 
 def cmd_cpu(a) -> int:
@@ -263,6 +311,28 @@ def main(argv=None) -> int:
     p.add_argument("--full-runs", action="store_true",
                    help="simulate every run to the end (by default a run that has settled "
                         "at its target for good ends there: perturb.Settled)")
+    _executor_args(p)
+    p = add("map", cmd_map, "robustness map: success fraction over a grid of one or two "
+                            "perturbations (pure, parallel; PNG, JSON, CSV)")
+    p.add_argument("--x", required=True, metavar="NAME=LO:HI:N",
+                   help="first axis, e.g. theta3=-30%%:30%%:13 (bench robustness's "
+                        "perturbations, or torque_limit)")
+    p.add_argument("--y", default=None, metavar="NAME=LO:HI:N",
+                   help="second axis, e.g. delay=0:40ms:9 (none: a curve)")
+    p.add_argument("--runs", type=int, default=4, help="seeded runs per cell")
+    p.add_argument("--plants", default="block1996_energy,kourtikakis2014,quanser_mck")
+    p.add_argument("--targets", default="top")
+    p.add_argument("--seconds", type=float, default=10.0)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--set", action="append", help="controller parameter KEY=VALUE (both "
+                                                  "configurations with --compare)")
+    p.add_argument("--compare", action="append", metavar="K=V[,K=V...]",
+                   help="twice: two controller configurations, mapped side by side with "
+                        "their difference")
+    p.add_argument("--timing", choices=("graph", "synchronous"), default="graph")
+    p.add_argument("--out-dir", default="runs/map", help="where the PNG/JSON/CSV go "
+                                                         "('' = none)")
+    _executor_args(p)
     p = add("timing", cmd_timing, "swing-up success under randomised graph timing (pure, parallel)")
     p.add_argument("--plants", default="block1996_energy,kourtikakis2014,quanser_mck")
     p.add_argument("--rates", default="200,500,1250")
@@ -273,6 +343,7 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--check", action="store_true", help="exit 1 unless every run passed")
     p.add_argument("--set", action="append", help="controller parameter KEY=VALUE")
+    _executor_args(p)
     p = add("cpu", cmd_cpu, "CPU of the whole `pendubot up` graph vs a bare rclpy pair")
     p.add_argument("--plant", action="append",
                    help="rig (repeatable; default block1996_energy and kourtikakis2014)")
@@ -292,6 +363,9 @@ def main(argv=None) -> int:
     p = add("all", cmd_all, "sim, loop, cpu, quality, robustness with defaults")
     p.add_argument("--plot-dir", default="runs/bench")
     a = ap.parse_args(argv)
+    if getattr(a, "scheduler", None) and a.executor != "dask":
+        print(f"pendubot bench {a.cmd}: --scheduler needs --executor dask", file=sys.stderr)
+        return 2
     why = _check_set(a)
     if why is not None:
         print(f"pendubot bench {a.cmd}: {why}", file=sys.stderr)

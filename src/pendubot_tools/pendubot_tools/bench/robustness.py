@@ -14,10 +14,10 @@ import os
 import random
 import time
 import zlib
-from concurrent.futures import ProcessPoolExecutor
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from . import perturb
+from .executor import run_jobs
 
 SEED_RIGS = ("block1996_energy", "kourtikakis2014", "quanser_mck")
 PHYSICAL_RIGS = ("kourtikakis2014_physical",)
@@ -62,18 +62,27 @@ def points(rigs: Sequence[str] = SEED_RIGS, targets: Sequence[str] = TARGETS,
 
 
 def make_perturbation(plant, criterion: str, level: float, rng: random.Random,
-                      T: float, phys=None) -> Tuple[perturb.Perturbation, Dict]:
-    """(Perturbation, controller-config overrides) for one point (pure given rng)."""
-    p = perturb.Perturbation()
-    extra: Dict = {}
+                      T: float, phys=None, p: Optional[perturb.Perturbation] = None,
+                      extra: Optional[Dict] = None) -> Tuple[perturb.Perturbation, Dict]:
+    """(Perturbation, controller-config overrides) for one point (pure given rng). With
+    ``p`` and ``extra`` (a map's second axis) the criterion is added to them: a plant
+    perturbation applies to the plant ``p`` already has, a physical one to ``phys`` as the
+    first left it (``phys`` is then the caller's copy, changed here)."""
+    p = perturb.Perturbation() if p is None else p
+    extra = {} if extra is None else extra
+    base = p.plant_true if p.plant_true is not None else plant
     if criterion in perturb.LUMPED_NAMES:
-        p.plant_true = perturb.perturb_lumped(plant, perturb.LUMPED_NAMES.index(criterion), level)
+        p.plant_true = perturb.perturb_lumped(base, perturb.LUMPED_NAMES.index(criterion), level)
     elif criterion in perturb.PHYSICAL_NAMES:
-        p.plant_true = perturb.perturb_physical(plant, phys, criterion, level)
+        p.plant_true = perturb.perturb_physical(base, phys, criterion, level)
+        phys[criterion] *= 1.0 + level
     elif criterion == "actuator":
         p.gain = 1.0 + level
     elif criterion == "friction":
-        p.plant_true = perturb.add_friction(plant, level)
+        p.plant_true = perturb.add_friction(base, level)
+    elif criterion == "torque_limit":  # a map's axis (robustmap.MAP_ONLY)
+        p.plant_true = base.replace(u_max=base.u_max * (1.0 + level),
+                                    name=f"{base.name}[u_max{level:+.0%}]")
     elif criterion == "vel_noise":
         p.vel_noise = level
         # the sensor's noise is on its datasheet: the controller is told (velocity_noise),
@@ -122,7 +131,19 @@ def run_point(job) -> Dict:
     rig, target, criterion, level, run_idx, T, base_cfg = job[:7]
     timing = job[7] if len(job) > 7 else "graph"
     settle_stop = job[8] if len(job) > 8 else True
-    seed = zlib.crc32(f"{rig}|{target}|{criterion}|{level}|{run_idx}".encode())
+    res = run_perturbed(rig, target, ((criterion, level),), run_idx, T, base_cfg, timing,
+                        settle_stop)
+    res.update(criterion=criterion, level=level)
+    return res
+
+
+def run_perturbed(rig: str, target: str, perturbations: Sequence[Tuple[str, float]],
+                  run_idx: int, T: float, base_cfg: Dict, timing: str = "graph",
+                  settle_stop: bool = True) -> Dict:
+    """One run under the ``perturbations`` (criterion, level), applied in order; its seed
+    is a function of the rig, target, perturbations and run index alone."""
+    key = "|".join(f"{c}|{lv}" for c, lv in perturbations)
+    seed = zlib.crc32(f"{rig}|{target}|{key}|{run_idx}".encode())
     rng = random.Random(seed)
     t0 = time.perf_counter()
     cfg = dict(base_cfg)
@@ -131,8 +152,11 @@ def run_point(job) -> Dict:
         from pendubot_model import load_plant
 
         plant = load_plant(rig)
-        phys = perturb.physical_params(rig) if criterion in perturb.PHYSICAL_NAMES else None
-        pert, extra = make_perturbation(plant, criterion, level, rng, T, phys)
+        phys = (perturb.physical_params(rig)
+                if any(c in perturb.PHYSICAL_NAMES for c, _ in perturbations) else None)
+        pert, extra = None, None
+        for criterion, level in perturbations:
+            pert, extra = make_perturbation(plant, criterion, level, rng, T, phys, pert, extra)
         cfg.update(extra)
         ctl = _controller(rig, cfg)
         x0 = (rng.gauss(0.0, 0.02), rng.gauss(0.0, 0.02), 0.0, 0.0)
@@ -145,7 +169,7 @@ def run_point(job) -> Dict:
         err = None
     except Exception as exc:  # a perturbed plant can be invalid (e.g. D not pos. def.)
         ok, xe, stopped, err = False, None, None, f"{type(exc).__name__}: {exc}"
-    return {"rig": rig, "target": target, "criterion": criterion, "level": level,
+    return {"rig": rig, "target": target, "perturbations": [list(v) for v in perturbations],
             "run": run_idx, "success": bool(ok), "x_end": list(xe) if xe else None,
             "settled_at": stopped, "error": err, "seconds": time.perf_counter() - t0}
 
@@ -153,23 +177,22 @@ def run_point(job) -> Dict:
 def sweep(runs_per_point: int = 2, workers: int = 2, T: float = 10.0,
           config: Optional[Dict] = None, rigs=SEED_RIGS, targets=TARGETS,
           physical_rigs=PHYSICAL_RIGS, criteria=None, timing: str = "graph",
-          full_runs: bool = False) -> Dict:
+          full_runs: bool = False, executor: str = "local",
+          scheduler: Optional[str] = None) -> Dict:
     """Every point ``runs_per_point`` times. A run that has ``perturb.Settled`` at its
-    target ends there unless ``full_runs`` (same outcomes, a fraction of the time)."""
+    target ends there unless ``full_runs`` (same outcomes, a fraction of the time).
+    ``executor``, ``scheduler``: where the runs go (``executor.run_jobs``)."""
     base = {"rate": 500.0}
     base.update(config or {})
     jobs = [(r, t, c, lv, i, T, base, timing, not full_runs)
             for (r, t, c, lv) in points(rigs, targets, physical_rigs, criteria)
             for i in range(runs_per_point)]
     t0 = time.perf_counter()
-    if workers <= 1:
-        results = [run_point(j) for j in jobs]
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            results = list(ex.map(run_point, jobs, chunksize=4))
+    results = run_jobs(run_point, jobs, workers, executor, scheduler, desc="robustness")
     wall = time.perf_counter() - t0
     return {"results": results, "wall_s": wall, "runs": len(jobs), "workers": workers,
             "config": base, "T": T, "timing": timing, "full_runs": full_runs,
+            "executor": executor,
             "settled_early": sum(r["settled_at"] is not None for r in results),
             "cpu_s": sum(r["seconds"] for r in results)}
 

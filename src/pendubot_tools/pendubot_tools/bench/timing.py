@@ -13,8 +13,9 @@ from __future__ import annotations
 
 import random
 import time
-from concurrent.futures import ProcessPoolExecutor
 from typing import Dict, List, Optional, Sequence
+
+from .executor import run_jobs
 
 RIGS = ("block1996_energy", "kourtikakis2014", "quanser_mck")
 
@@ -60,12 +61,12 @@ def _one(kw):
 
 def run(rigs: Sequence[str] = RIGS, rates: Sequence[float] = (200.0, 500.0, 1250.0),
         runs: int = 24, x0: float = 0.02, jitter: float = 0.001, trigger: str = "sample",
-        workers: int = 2, config: Optional[Dict] = None) -> Dict:
+        workers: int = 2, config: Optional[Dict] = None, executor: str = "local",
+        scheduler: Optional[str] = None) -> Dict:
     jobs = [dict(rig=rig, rate=float(rate), seed=s, x0=x0, jitter=jitter, trigger=trigger,
                  config=config) for rig in rigs for rate in rates for s in range(runs)]
     t0 = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers) as ex:
-        results = list(ex.map(_one, jobs, chunksize=4))
+    results = run_jobs(_one, jobs, workers, executor, scheduler, desc="timing")
     return {"results": results, "wall_s": time.perf_counter() - t0, "runs": len(results),
             "x0": x0, "jitter": jitter, "trigger": trigger, "config": config or {}}
 

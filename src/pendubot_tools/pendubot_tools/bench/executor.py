@@ -1,0 +1,103 @@
+"""Where a sweep's runs go: this machine's process pool, or a Dask cluster (pure; no ROS).
+
+    results = run_jobs(fn, jobs, workers=2)                        # local: a process pool
+    results = run_jobs(fn, jobs, executor="dask")                   # a LocalCluster here
+    results = run_jobs(fn, jobs, executor="dask", scheduler="tcp://head:8786")
+
+``fn`` is a module-level function of one picklable job, and the results come back in the
+order of ``jobs`` whatever ran where: a run is a function of its job alone (its seed is in
+the job), so the same jobs give the same results on either executor. ``local`` is
+``concurrent.futures.ProcessPoolExecutor`` (``workers`` <= 1: in this process). ``dask``
+submits the jobs in chunks to ``dask.distributed``: without ``scheduler`` to a
+``LocalCluster`` of ``workers`` processes of one thread each, started and stopped here;
+with it to that running cluster, whose workers must have this project installed (the same
+``.venv``, docs/benchmarks.md). A progress bar with an ETA (tqdm, on stderr) shows on a
+sweep that takes more than ``PROGRESS_DELAY`` s.
+"""
+from __future__ import annotations
+
+import sys
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Callable, List, Optional, Sequence
+
+EXECUTORS = ("local", "dask")
+PROGRESS_DELAY = 3.0  # s before the bar shows (a short sweep prints nothing)
+
+
+def _chunk(fn: Callable, jobs: Sequence) -> list:
+    return [fn(j) for j in jobs]
+
+
+def _chunks(jobs: Sequence, size: int) -> List[Sequence]:
+    return [jobs[i:i + size] for i in range(0, len(jobs), size)]
+
+
+def _bar(total: int, desc: str, progress: bool):
+    if not progress:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None
+    return tqdm(total=total, desc=desc, unit="run", file=sys.stderr, delay=PROGRESS_DELAY,
+                smoothing=0.1, dynamic_ncols=True)
+
+
+def run_jobs(fn: Callable, jobs: Sequence, workers: int = 2, executor: str = "local",
+             scheduler: Optional[str] = None, chunksize: int = 4, progress: bool = True,
+             desc: str = "sweep") -> list:
+    """``[fn(j) for j in jobs]``, computed on ``executor`` (module docstring)."""
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor: one of {', '.join(EXECUTORS)}; got {executor!r}")
+    if scheduler and executor != "dask":
+        raise ValueError("--scheduler needs --executor dask")
+    jobs = list(jobs)
+    chunks = _chunks(jobs, max(1, int(chunksize)))
+    out: List[Optional[list]] = [None] * len(chunks)
+    bar = _bar(len(jobs), desc, progress)
+    try:
+        if executor == "local" and workers <= 1:
+            for i, c in enumerate(chunks):
+                out[i] = _chunk(fn, c)
+                if bar is not None:
+                    bar.update(len(c))
+        elif executor == "local":
+            with ProcessPoolExecutor(max_workers=workers) as ex:
+                futs = {ex.submit(_chunk, fn, c): i for i, c in enumerate(chunks)}
+                for f in as_completed(futs):
+                    out[futs[f]] = f.result()
+                    if bar is not None:
+                        bar.update(len(chunks[futs[f]]))
+        else:
+            _run_dask(fn, chunks, out, workers, scheduler, bar)
+    finally:
+        if bar is not None:
+            bar.close()
+    return [r for c in out for r in c]
+
+
+def _run_dask(fn, chunks, out, workers: int, scheduler: Optional[str], bar) -> None:
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed as dask_completed
+    except ImportError as exc:  # pragma: no cover - dask is in requirements.txt
+        raise RuntimeError(f"--executor dask needs dask.distributed ({exc})") from exc
+    cluster = None
+    if scheduler:
+        client = Client(scheduler)
+    else:
+        cluster = LocalCluster(n_workers=max(1, int(workers)), threads_per_worker=1,
+                               processes=True, dashboard_address=None)
+        client = Client(cluster)
+    try:
+        # pure=False: every chunk is its own task even where two chunks' jobs are equal
+        futs = [client.submit(_chunk, fn, c, pure=False) for c in chunks]
+        index = {f.key: i for i, f in enumerate(futs)}
+        for f in dask_completed(futs):
+            i = index[f.key]
+            out[i] = f.result()
+            if bar is not None:
+                bar.update(len(chunks[i]))
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
