@@ -89,6 +89,8 @@
     suboptimal_Q: [8.0, 11.5, 5.0, 5.0]
     suboptimal_R: 2.5
     suboptimal_kE: 49.8
+    suboptimal_variant: 'paper'
+    suboptimal_linear_limit: .nan
     excitation_type: 'step'
     excitation_amplitude: .nan
     excitation_frequency: 7.7

@@ -27,7 +27,8 @@ def _ctl(**cfg):
     ("suboptimal_R", 3.0, {"suboptimal"}),
     ("dither_amplitude", 0.1, {"balance"}),
     ("excitation_frequency", 5.0, {"excitation"}),
-    ("balance_R", 2.0, {"design", "catch"}),            # the catch region is the gain's
+    ("balance_R", 2.0, {"design", "catch", "suboptimal"}),  # the catch region is the gain's;
+    # the nearest sub-optimal law reads balance_sampling_ratio
     ("catch_level", 5.0, {"catch"}),
     ("setpoint_q1", math.pi + 0.1, {"setpoint", "design", "catch", "suboptimal", "pfl",
                                     "energy", "lyapunov", "trajectory"}),

@@ -23,6 +23,17 @@ feedback on dq1 (pumps energy, dE/dt = u dq1); it vanishes at the equilibrium.
 On quanser_mck with the paper's gains the LQR of Proposition 2.1 has a pole near -1900 rad/s
 (too fast for a 500 Hz loop) and from hanging the law whirls the arm, saturated
 (docs/controller.md, "Ordaz-Oliver's sub-optimal law on quanser_mck").
+
+``variant="nearest"``: the nearest law that does swing quanser_mck up, (13)-(14) with three
+changes (docs/controller.md, "The nearest law"):
+
+* r11 raised to the least value whose Riccati closed loop has no pole faster than
+  ``max_pole`` (``design.bounded_R``, as the balance: 2 pi rate / balance_sampling_ratio);
+* E~ taken in units of E(x_eq) (the setpoint's energy above hanging), i.e. kE per E_top;
+* the P of (14) is not the Riccati solution but a P-bar of the paper's section 4.3 kind
+  (18): the entries (14) uses are solved from the LQR gain K = R^-1 B' P at x_eq (so
+  Proposition 2.1 holds) with the free ones p13 = p23 = p33 = 0, and the linear term
+  k(x) xb is limited to +-``linear_limit`` N*m (default (a4 + a5) g).
 """
 from __future__ import annotations
 
@@ -37,12 +48,47 @@ from pendubot_model import linearize, total_scalar
 from .balance import error
 
 
+VARIANTS = ("paper", "nearest")
+
+
+def p_bar(K, B, r: float) -> np.ndarray:
+    """A symmetric P-bar with R^-1 B' P-bar = K at x_eq (eq. 16, 19) whose entries p13, p23,
+    p33 are zero (the paper's (18) fixes p13, p24, p34 instead): p_j4 = r k_j / B2 (j = 1-3),
+    p44 = (r k4 - B1 p34) / B2; p11 = p22 = 100, p12 = 0 as the paper's. (14) then reads
+    k1j(x) = -d21(x) p_j4 / (r det D(x)) for j <= 3: the LQR gain scaled by the input's
+    reach to link 2, g2(x) / g2(x_eq) (Table III), positive for any q2 where a2 > a3, where
+    the Riccati P's k(x) changes sign a few tenths of a radian off q2 = 0."""
+    b1, b2 = float(B[2]), float(B[3])
+    P = np.zeros((4, 4))
+    P[0, 0] = P[1, 1] = 100.0
+    for j in range(3):
+        P[j, 3] = P[3, j] = r * K[j] / b2
+    P[3, 3] = (r * K[3] - b1 * P[2, 3]) / b2
+    return P
+
+
 class SubOptimal:
-    def __init__(self, plant, x_eq: Sequence[float], u_eq: float, Q, R: float, kE: float):
+    """Eq. (13)-(14) about (x_eq, u_eq) with Q (4 diagonal entries, project order), input
+    weight R = r11 and energy gain kE. ``variant`` "paper": P the Riccati solution, as
+    derived; "nearest": r11 raised until no closed-loop pole is faster than ``max_pole``
+    rad/s (None: R as given), E~ per E(x_eq), P = ``p_bar``, the linear term limited to
+    +-``linear_limit`` (None or nan: (theta4 + theta5) g)."""
+
+    def __init__(self, plant, x_eq: Sequence[float], u_eq: float, Q, R: float, kE: float,
+                 variant: str = "paper", max_pole: float | None = None,
+                 linear_limit: float | None = None):
+        if variant not in VARIANTS:
+            raise ValueError(f"variant: one of {VARIANTS}, got {variant!r}")
         self.plant = plant
+        self.variant = variant
         self.x_eq = [float(v) for v in x_eq]
         self.u_eq = float(u_eq)
         A, B = linearize(plant, np.asarray(self.x_eq), u_eq)
+        if variant == "nearest" and max_pole is not None:
+            from .design import design
+
+            R = float(design(plant, self.x_eq, u_eq, "lqr", Q=Q, R=R,
+                             max_pole=max_pole).R[0, 0])
         Qm = np.diag(np.asarray(Q, dtype=float))
         Rm = np.array([[float(R)]])
         self.P = scipy.linalg.solve_continuous_are(A, B, Qm, Rm)
@@ -51,11 +97,20 @@ class SubOptimal:
         self._th = plant.theta
         self.K_lqr = (np.linalg.solve(Rm, B.T @ self.P)).ravel()
         self.E_sp = self.energy(self.x_eq)
+        self.E_unit, self.limit = 1.0, math.inf
+        if variant == "nearest":
+            self.P = p_bar(self.K_lqr, np.asarray(B, dtype=float).ravel(), self.r)
+            if self.E_sp > 0.0:
+                self.E_unit = self.E_sp
+            th4, th5 = self._th[3:5]
+            self.limit = (float(linear_limit) if linear_limit is not None
+                          and math.isfinite(linear_limit) else (th4 + th5) * plant.gravity)
 
     def energy(self, x) -> float:
         return total_scalar(self.plant, x)
 
     def gains(self, x) -> list:
+        """(k11(x) .. k14(x)) of (14) with this law's P."""
         th1, th2, th3 = self._th[:3]
         c2 = math.cos(x[1])
         d11 = th1 + th2 + 2 * th3 * c2
@@ -66,9 +121,11 @@ class SubOptimal:
         return [(d22 * P[j, 2] - d12 * P[j, 3]) / (self.r * det) for j in range(4)]
 
     def __call__(self, x, E=None) -> float:
+        """u of (13) at state x (E: its energy, computed when None), not saturated."""
         e = error(x, self.x_eq)
         if E is None:
             E = self.energy(x)
         k = self.gains(x)
-        return (self.u_eq - self.kE * (E - self.E_sp) / self.r * x[2]
-                - sum(kj * ej for kj, ej in zip(k, e)))
+        lin = sum(kj * ej for kj, ej in zip(k, e))
+        lin = min(self.limit, max(-self.limit, lin))
+        return self.u_eq - self.kE * (E - self.E_sp) / (self.r * self.E_unit) * x[2] - lin
