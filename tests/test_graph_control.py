@@ -161,3 +161,17 @@ def test_ctrl_c_stops_up_cleanly(ros_env):
     s = json.loads([ln for ln in out.splitlines() if ln.strip()][-1])
     assert p.returncode == 0 and s['stop'] == 'interrupted' and not s['dead'], (s, err[-3000:])
     assert s['samples'] > 0, s
+
+
+def test_nearest_suboptimal_swings_up_in_the_graph(ros_env):
+    # seed 003's law, the nearest variant (docs/controller.md "The nearest law"), on
+    # quanser_mck from hanging: one non-switching law, so the controller never enters
+    # balance; the arm is at the top at the end (pure loop: 8 of 8 starts at 3.0-4.6 s)
+    s, err = run_up(['--plant', 'quanser_mck', '--duration', '10',
+                     '-p', 'controller.start_mode=suboptimal',
+                     '-p', 'controller.suboptimal_variant=nearest'], ros_env, 120)
+    assert not s['dead'], err[-3000:]
+    assert s['mode'] == 'suboptimal', json.dumps(s)
+    q1, q2 = s['final_q']
+    assert abs(math.remainder(q1 - math.pi, 2 * math.pi)) < 0.05, json.dumps(s)
+    assert abs(math.remainder(q2, 2 * math.pi)) < 0.05, json.dumps(s)

@@ -14,7 +14,10 @@ input_delay and measurement_delay 0, from hanging at rest or a few encoder count
   with the paper's simulation gains (Q = diag(8, 11.5, 5, 5), R = 2.5, kE = 49.8) and its
   experiment gains (Q = diag(6.87, 7.8, 4.5, 5.2), R = 2, kE = 12.5) on quanser_mck, with the
   paper's +-9.5 N*m saturation. The law is implemented as derived (suboptimal.py); these
-  tests record that, on the published parameters, it cannot do what the paper reports.
+  tests record that, on the published parameters, it cannot do what the paper reports; and
+  that the nearest law (``suboptimal_variant: nearest``: r11 to the sampling bound, kE per
+  E_top, a P-bar whose k(x) keeps its sign, the linear term limited) does, in the rig's
+  graph-timed loop (closed_loop.run).
 
 A swing-up shot flips with the last bits of floating point near the edge of its band, so
 each test asks for a fraction of several starts, well below what was measured.
@@ -164,3 +167,79 @@ def test_suboptimal_does_not_swing_up_on_published_parameters(gains):
     out = [_sub_loop(gains, (d, 0.0, 0.0, 0.0), 6.0, 2000.0) for d in (0.0, 0.01)]
     assert not any(held for held, _ in out), out
     assert all(E > 2.0 for _, E in out), out
+
+
+# The nearest law (suboptimal_variant: nearest, docs/controller.md "The nearest law"): the
+# paper's two gain sets transformed by one rule; the experiment set's energy gain kE / r11 is
+# a quarter of the simulation set's, and it needs half the linear limit.
+NEAREST = {"start_mode": "suboptimal", "suboptimal_variant": "nearest"}
+HALF_LIMIT = 0.5 * (0.0182 + 0.0065) * 9.81
+
+
+@pytest.mark.parametrize("gains", [SUB_SIM, SUB_EXP], ids=["simulation", "experiment"])
+def test_nearest_suboptimal_is_the_lqr_at_the_top_within_the_sampling_bound(gains):
+    """r11 raised to the balance's bound (fastest pole <= 2 pi 500 / 20 rad/s; 2.5 -> 352,
+    2 -> 355); the P-bar of (14) gives the LQR gain at the top (Proposition 2.1) and, for
+    q1, q2, dq1, that gain scaled by g2(x) / g2(x_eq) > 0 elsewhere."""
+    import numpy as np
+
+    from pendubot_control.suboptimal import SubOptimal
+
+    p = load_plant("quanser_mck")
+    top = (math.pi, 0.0, 0.0, 0.0)
+    args = (p, top, 0.0, gains["suboptimal_Q"], gains["suboptimal_R"], gains["suboptimal_kE"])
+    sub = SubOptimal(*args, variant="nearest", max_pole=2 * math.pi * RATE / 20)
+    paper = SubOptimal(*args)
+    assert 100 * paper.r < sub.r < 200 * paper.r
+    from pendubot_model import linearize
+
+    A, B = (np.asarray(m, float) for m in linearize(p, np.array(top), 0.0)[:2])
+    poles = np.linalg.eigvals(A - B.reshape(4, 1) @ sub.K_lqr.reshape(1, 4))
+    assert max(abs(poles)) <= 2 * math.pi * RATE / 20 * 1.001
+    assert np.allclose(sub.gains(top), sub.K_lqr, rtol=1e-9)
+    assert np.allclose(paper.gains(top), paper.K_lqr, rtol=1e-9)
+    th1, th2, th3 = p.theta[:3]
+    g2 = [-(th2 + th3 * math.cos(q2)) / (th1 * th2 - (th3 * math.cos(q2)) ** 2)
+          for q2 in (0.0, 1.0, math.pi)]
+    for q2, g in zip((1.0, math.pi), g2[1:]):
+        k = sub.gains((math.pi, q2, 0.0, 0.0))
+        assert np.allclose(k[:3], np.asarray(sub.K_lqr[:3]) * g / g2[0], rtol=1e-9)
+        # the Riccati P's (14) changes sign there (k11 from -59 to +1500 ... +28000)
+        assert paper.gains((math.pi, q2, 0.0, 0.0))[0] > 0 > paper.K_lqr[0]
+
+
+def _time_to_top(gains, x0, T):
+    """closed_loop.run (the rig's 200 Hz samples, 1.5 ms transport each way, the controller
+    at 500 Hz on the estimated state): the time from which the arm stays within 0.05 rad and
+    0.5 rad/s of the top up to T, or None."""
+    import numpy as np
+
+    from pendubot_control import closed_loop
+
+    p = load_plant("quanser_mck")
+    cfg = dict(NEAREST, **gains)
+    ctl = PendubotController(p, ControllerConfig.for_plant("quanser_mck", cfg))
+    r = closed_loop.run(p, ctl, x0=(x0[0], x0[1], 0.0, 0.0), T=T)
+    x, t = np.asarray(r["x"]), np.asarray(r["t"])
+    near = ((np.abs(np.remainder(x[:, 0], 2 * math.pi) - math.pi) < 0.05)
+            & (np.abs(np.remainder(x[:, 1] + math.pi, 2 * math.pi) - math.pi) < 0.05)
+            & (np.abs(x[:, 2]) < 0.5) & (np.abs(x[:, 3]) < 0.5))
+    if r["diverged"] or not near[-1]:
+        return None
+    i = len(near) - 1
+    while i > 0 and near[i - 1]:
+        i -= 1
+    return float(t[i])
+
+
+@pytest.mark.parametrize("gains,by_6,by_10", [
+    (SUB_SIM, 6, 7), (dict(SUB_EXP, suboptimal_linear_limit=HALF_LIMIT), 2, 4)],
+    ids=["simulation", "experiment"])
+def test_nearest_suboptimal_swings_up_within_6_s(gains, by_6, by_10):
+    """From hanging and 7 starts up to 0.02 rad off, the nearest law reaches the top and
+    stays. Measured on these and 12 more starts up to 0.03 rad off: simulation gains 20 of
+    20 at 2.5-6.1 s (19 within 6 s); experiment gains with half the limit 14 of 20 at
+    3.8-8.3 s (8 within 6 s), the paper's 3-6 s."""
+    out = [_time_to_top(gains, x0, 10.0) for x0 in STARTS]
+    assert sum(t is not None and t <= 6.0 for t in out) >= by_6, out
+    assert sum(t is not None for t in out) >= by_10, out
