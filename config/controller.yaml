@@ -79,6 +79,7 @@
     disturbance_compensation: 0.0
     disturbance_limit: 0.1
     balance_method: 'lqrd'
+    balance_bandwidth: .nan
     balance_Q: [1.0, 1.0, 0.5, 0.0]
     balance_R: .nan
     balance_sampling_ratio: 20.0

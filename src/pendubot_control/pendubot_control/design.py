@@ -12,6 +12,12 @@ Methods
            Block's thesis used (ch. 6) and reproduces its K_top / K_mid.
 - 'lqr':   continuous LQR.
 - 'place' / 'acker': continuous pole placement (control.place / control.acker).
+- 'butterworth' / 'bessel': the canonical placements of seed 002 (3.1.1): the poles of the
+           normalised 4th-order prototype (-3 dB at 1 rad/s: Butterworth on the unit circle,
+           Bessel scipy's ``norm='mag'``) scaled to ``bandwidth`` rad/s and placed by
+           Ackermann's formula K = gamma p*(A) (gamma the last row of the inverse
+           controllability matrix; seed 002 writes u = K x, hence its minus sign). Without a
+           bandwidth: the LQR design's, ``lqr_bandwidth``.
 
 For continuous designs with Ts given, K_discrete is the average-gain equivalent of
 Kourtikakis eq. (13) (Kleinman & Rao 1977):
@@ -31,7 +37,8 @@ from typing import Optional, Sequence
 import numpy as np
 import scipy.linalg
 
-METHODS = ("dlqr", "lqrd", "lqr", "place", "acker")
+CANONICAL = ("butterworth", "bessel")
+METHODS = ("dlqr", "lqrd", "lqr", "place", "acker") + CANONICAL
 # Block's thesis orders the state [q1, dq1, q2, dq2]; ours is [q1, q2, dq1, dq2].
 THESIS_TO_PROJECT = (0, 2, 1, 3)  # ours[i] = thesis[THESIS_TO_PROJECT[i]]
 
@@ -137,7 +144,8 @@ def _diag_or_matrix(M, n, name):
 def design(plant, x_eq, u_eq: float, method: str = "dlqr", Ts: Optional[float] = None,
            Q=None, R=None, poles: Optional[Sequence[complex]] = None,
            min_margin: float = 1e-3, exact_average: bool = True,
-           max_pole: Optional[float] = None, R_hint: Optional[float] = None) -> Design:
+           max_pole: Optional[float] = None, R_hint: Optional[float] = None,
+           bandwidth: Optional[float] = None) -> Design:
     """Design a balance gain K for u = u_eq - K (x - x_eq) at the equilibrium (x_eq, u_eq).
 
     Q (4 diagonal entries or 4x4, project state order; default identity) and R (default 1)
@@ -150,6 +158,9 @@ def design(plant, x_eq, u_eq: float, method: str = "dlqr", Ts: Optional[float] =
     max_pole (rad/s, LQR methods): when the design puts a closed-loop pole faster than this,
     R is raised until none is (``bounded_R``, starting from ``R_hint`` if given), as far as R
     can move them.
+
+    bandwidth (rad/s, butterworth/bessel): the prototype's; None or nan = ``lqr_bandwidth``
+    of the LQR design with Q, R (and max_pole) at the same equilibrium.
     """
     from pendubot_model import controllability_margin, linearize
 
@@ -164,6 +175,12 @@ def design(plant, x_eq, u_eq: float, method: str = "dlqr", Ts: Optional[float] =
     if Ts is not None and not Ts > 0:
         raise ValueError("Ts: must be positive")
     try:
+        if method in CANONICAL:
+            if bandwidth is None or math.isnan(bandwidth):
+                lqr = design(plant, x_eq, u_eq, "lqrd" if Ts else "lqr", Ts, Q, R,
+                             min_margin=min_margin, max_pole=max_pole, R_hint=R_hint)
+                bandwidth = lqr_bandwidth(lqr)
+            poles = canonical_poles(method, bandwidth)
         d = _design(A, B, x_eq, u_eq, method, Ts, Q, R, poles, exact_average)
         if max_pole is not None and d.R is not None and _fastest(d) > max_pole:
             d = bounded_R(lambda r: _design(A, B, x_eq, u_eq, method, Ts, Q, r, poles,
@@ -171,7 +188,7 @@ def design(plant, x_eq, u_eq: float, method: str = "dlqr", Ts: Optional[float] =
                           hint=R_hint)
         return d
     except (np.linalg.LinAlgError, ValueError) as exc:
-        if isinstance(exc, ValueError) and str(exc).split(":")[0] in ("Q", "R", "Ts", "poles"):
+        if isinstance(exc, ValueError) and str(exc).split(":")[0] in ("Q", "R", "Ts", "poles", "bandwidth"):
             raise
         raise ValueError(f"{method}: design failed at q = ({x_eq[0]:.4f}, {x_eq[1]:.4f}): {exc}") from exc
 
@@ -205,7 +222,7 @@ def _design(A, B, x_eq, u_eq, method, Ts, Q, R, poles, exact_average) -> Design:
             raise ValueError("poles: must all have negative real part")
         import control
 
-        fn = control.place if method == "place" else control.acker
+        fn = control.place if method == "place" else control.acker  # canonical: Ackermann
         K = np.real(np.asarray(fn(A, B, P), dtype=complex)).ravel()
     if K_discrete is None and Ts is not None:
         K_discrete = average_gain(A, B, K, Ts, exact=exact_average)
@@ -213,14 +230,41 @@ def _design(A, B, x_eq, u_eq, method, Ts, Q, R, poles, exact_average) -> Design:
                   method=method, Ts=Ts, Q=Qm, R=Rm, poles=P)
 
 
-def _fastest(d: Design) -> float:
-    """|s| of the fastest closed-loop pole, rad/s: of the sampled loop (log z / Ts) when
-    the design has a sampled gain."""
+def loop_poles(d: Design) -> np.ndarray:
+    """The closed-loop poles, rad/s: of the sampled loop (log z / Ts) when the design has a
+    sampled gain, else of A - B K."""
     if d.K_discrete is None or d.Ts is None:
-        return float(np.abs(d.closed_loop_poles()).max())
+        return d.closed_loop_poles()
     Ad, Bd = zoh(d.A, d.B, d.Ts)
     z = np.linalg.eigvals(Ad - Bd @ d.K_discrete.reshape(1, -1)).astype(complex)
-    return float(np.abs(np.log(z) / d.Ts).max())
+    return np.log(z) / d.Ts
+
+
+def _fastest(d: Design) -> float:
+    """|s| of the fastest closed-loop pole, rad/s (``loop_poles``)."""
+    return float(np.abs(loop_poles(d)).max())
+
+
+def canonical_poles(kind: str, bandwidth: float) -> np.ndarray:
+    """The 4 poles of the normalised 4th-order Butterworth or Bessel prototype (-3 dB at
+    1 rad/s) times ``bandwidth`` rad/s (seed 002, 3.1.1: "canonical placements")."""
+    from scipy.signal import besselap, buttap
+
+    if kind not in CANONICAL:
+        raise ValueError(f"kind: must be one of {CANONICAL}, got {kind!r}")
+    if not (math.isfinite(bandwidth) and bandwidth > 0):
+        raise ValueError(f"bandwidth: must be positive, got {bandwidth}")
+    proto = buttap(4)[1] if kind == "butterworth" else besselap(4, norm="mag")[1]
+    return bandwidth * np.asarray(proto, dtype=complex)
+
+
+def lqr_bandwidth(d: Design) -> float:
+    """The natural frequency of an LQR design's closed loop, |p1 p2 p3 p4|^(1/4) rad/s
+    (``loop_poles``): a 4th-order prototype of this bandwidth has the same constant term
+    of its characteristic polynomial, det(A - B K). Its slowest pole would not do: on the
+    seed rigs it is below the open loop's unstable pole at the top (block1996_energy 4.0
+    against 9.4 rad/s)."""
+    return float(np.prod(np.abs(loop_poles(d))) ** 0.25)
 
 
 def bounded_R(design_at, R: float, max_pole: float, span: float = 1e6,

@@ -43,8 +43,9 @@ class GainScheduler:
     def __init__(self, plant, method: str = "lqrd", Ts: Optional[float] = None, Q=None, R=None,
                  poles=None, margin: float = 0.35, grid: float = 0.01,
                  K_explicit: Optional[Sequence[float]] = None,
-                 max_pole: Optional[float] = None):
+                 max_pole: Optional[float] = None, bandwidth: Optional[float] = None):
         self.plant = plant
+        self.bandwidth = bandwidth  # butterworth / bessel (design); None or nan = automatic
         self.max_pole = max_pole
         self._R_used: Dict[str, float] = {}  # per branch: the R of the last bounded design
         self.method, self.Ts, self.Q, self.R, self.poles = method, Ts, Q, R, poles
@@ -57,7 +58,7 @@ class GainScheduler:
         x_eq, u_eq = equilibrium(self.plant, q1, branch)
         d = design(self.plant, x_eq, u_eq, method=self.method, Ts=self.Ts, Q=self.Q, R=self.R,
                    poles=self.poles, max_pole=self.max_pole,
-                   R_hint=self._R_used.get(branch))
+                   R_hint=self._R_used.get(branch), bandwidth=self.bandwidth)
         if d.R is not None and self.R is not None and float(d.R[0, 0]) != float(self.R):
             self._R_used[branch] = float(d.R[0, 0])
         K = d.K_discrete if d.K_discrete is not None else d.K

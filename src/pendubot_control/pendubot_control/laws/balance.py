@@ -62,8 +62,13 @@ PARAMS = (
        "bias the estimate runs up while the arm is held is not followed further)",
        range=(0.0, 1.0, 0.0)),
     _P("balance_method", "lqrd", "string",
-       "gain design: lqrd (thesis, continuous cost sampled), dlqr, lqr, place, acker",
-       choices=DESIGN_METHODS),
+       "gain design: lqrd (thesis, continuous cost sampled), dlqr, lqr, place, acker, "
+       "butterworth, bessel (seed 002 3.1.1: the 4th-order prototype's poles at "
+       "balance_bandwidth, by Ackermann)", choices=DESIGN_METHODS),
+    _P("balance_bandwidth", float("nan"), "double",
+       "butterworth/bessel: bandwidth of the prototype (-3 dB), rad/s; nan = automatic: the "
+       "natural frequency |p1 p2 p3 p4|^(1/4) of the LQR design (balance_Q, balance_R) at "
+       "each setpoint (7.4 rad/s on block1996_energy)", range=(1e-3, 1e4, 0.0), nan_ok=True),
     _P("balance_Q", [1.0, 1.0, 0.5, 0.0], "double_array",
        "LQR state weights, project order [q1, q2, dq1, dq2]: the thesis's diag(1,0,1,0) "
        "reordered ([1, 1, 0, 0]) plus 0.5 on dq1, which damps link 1's swing under mid "
@@ -135,6 +140,7 @@ class Design:
             self.sched = GainScheduler(model, method=p.balance_method, Ts=1.0 / p.rate,
                                        Q=p.balance_Q, R=auto_balance_R(model, p.balance_R),
                                        poles=poles, K_explicit=K_exp,
+                                       bandwidth=p.balance_bandwidth,
                                        max_pole=2 * math.pi * p.rate / ratio if ratio > 0 else None)
         self.K = self.sched.gain_at(sp.q1, sp.branch)
 
