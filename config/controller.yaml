@@ -60,6 +60,11 @@
     trajectory_R: 100.0
     trajectory_model_error: 0.1
     trajectory_rho: 10.0
+    noncollocated_kp: 100.0
+    noncollocated_kd: 16.0
+    noncollocated_amplitude: 0.4
+    noncollocated_margin: 0.0
+    noncollocated_ke: 2.0
     catch_window: 'lqr'
     catch_level: 6.0
     catch_angle: 0.6

@@ -30,8 +30,9 @@ def _ctl(**cfg):
     ("balance_R", 2.0, {"design", "catch"}),            # the catch region is the gain's
     ("catch_level", 5.0, {"catch"}),
     ("setpoint_q1", math.pi + 0.1, {"setpoint", "design", "catch", "suboptimal", "pfl",
-                                    "energy", "lyapunov", "trajectory"}),
+                                    "energy", "lyapunov", "trajectory", "noncollocated"}),
     ("trajectory_rho", 5.0, {"trajectory"}),
+    ("noncollocated_kp", 90.0, {"noncollocated"}),
     ("state_rate", 50.0, set()),
     ("estimator", "fd3", set()),
 ])

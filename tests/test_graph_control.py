@@ -30,6 +30,21 @@ def test_swingup_and_balance(ros_env, plant, target):
     assert s['swingup_s'] is not None and s['swingup_s'] <= 5.0, json.dumps(s)
 
 
+@pytest.mark.parametrize('plant,setting', [
+    ('quanser_mck', 'controller.balance_method=bessel'),          # seed 002 3.1.1
+    ('block1996_energy', 'controller.swingup_method=noncollocated'),  # seed 002 eq. 6
+])
+def test_seed002_methods_swing_up_and_balance(ros_env, plant, setting):
+    # the canonical (Bessel) balance gain after the default swing-up, and the non-collocated
+    # PFL swing-up with the default balance: each caught in the graph and held (pure loop:
+    # tests/test_canonical_poles.py, tests/test_noncollocated.py)
+    s, err = run_up(['--plant', plant, '--target', 'top', '--duration', '14', '-p', setting],
+                    ros_env, 150)
+    assert not s['dead'], err[-3000:]
+    assert s['balanced'], f'{json.dumps(s)}\n{err[-3000:]}'
+    assert s['swingup_s'] is not None and s['swingup_s'] <= 9.0, json.dumps(s)
+
+
 def test_graph_adapts_to_a_rig_that_is_not_its_parameter_file(ros_env, tmp_path):
     # the sim runs kourtikakis2014 with theta3 25 % low, the controller the parameter file:
     # the nominal balance cannot hold it (pure: tests/test_model_adaptation.py); the

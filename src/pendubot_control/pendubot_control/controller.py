@@ -46,8 +46,9 @@ from .scheduling import check_setpoint
 ROLLOUT_RETRY = 0.02
 # swing-up phases without the catch test: pfl's settle (draining to rest first) and
 # trajectory's track (the TVLQR flies the trajectory to its end, where its gain is a
-# balance LQR: a catch half-way would step the input)
-NO_CATCH_PHASES = ("settle", "track")
+# balance LQR: a catch half-way would step the input) and noncollocated's rise (link 1
+# coming up fast along its zero dynamics, inside the lqr region up to 1 rad off)
+NO_CATCH_PHASES = ("settle", "track", "rise")
 # the parameters that make the setpoint (checked when a change is asked for: ``target``)
 SETPOINT_KEYS = ("target", "setpoint_q1", "setpoint_branch", "setpoint_margin")
 
@@ -263,6 +264,9 @@ class PendubotController:
         model = self.model if cfg.model_adapt else self.plant
         if any(not same_value(cfg[k], base[k]) for k in SETPOINT_KEYS):
             Setpoint(model, cfg)  # ValueError(reason): uncontrollable, beyond u_max
+        check = laws.SWINGUP[cfg.swingup_method].check
+        if check is not None:
+            check(model, cfg)  # ValueError(reason): the method cannot work here
         return model, cfg
 
     def needs_build(self, model, cfg: ControllerConfig) -> bool:

@@ -164,7 +164,9 @@ CORE = (
        "pfl: collocated PFL + trajectory (thesis ch. 5); energy: PFL with an energy-pumping "
        "outer loop (Spong-style; toward mid: the thesis mid trajectory + energy term); "
        "lyapunov: Fantoni-Lozano-Spong 2000 energy law (experimental); trajectory: TVLQR "
-       "along an optimised trajectory, the energy method outside its funnel",
+       "along an optimised trajectory, the energy method outside its funnel; noncollocated: "
+       "non-collocated PFL of the elbow (seed 002 eq. 6) pumping link 1's zero dynamics, "
+       "refused without strong inertial coupling theta2 > theta3 (kourtikakis2014)",
        choices=("energy",)),  # (build_table: the registered methods)
 )
 

@@ -93,9 +93,8 @@ def pivot_pump(x: Sequence[float], err: float, velocity: float) -> float:
     return err * (1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
 
 
-def _collocated(k: tuple, x: Sequence[float]) -> Tuple[float, float, float]:
-    """(d_bar, h1, d12 h2 / d22) of the collocated reduction (thesis 5.6-5.9), so that
-    u = d_bar q1'' + h1 - d12 h2 / d22; k = pendubot_model.scalar_params(plant)."""
+def _rows(k: tuple, x: Sequence[float]) -> Tuple[float, float, float, float]:
+    """(d11, d12, h1, h2) of D q'' + h = [u, 0] (d22 = theta2); k = scalar_params(plant)."""
     th1, th2, th3, a, b, fv1, fv2, fc1, fc2, ieps = k
     q1, q2, dq1, dq2 = x
     c2 = math.cos(q2)
@@ -107,9 +106,26 @@ def _collocated(k: tuple, x: Sequence[float]) -> Tuple[float, float, float]:
         h1 += fc1 * math.tanh(dq1 * ieps)
     if fc2:
         h2 += fc2 * math.tanh(dq2 * ieps)
-    d11 = th1 + th2 + 2.0 * th3 * c2
-    d12 = th2 + th3 * c2
+    return th1 + th2 + 2.0 * th3 * c2, th2 + th3 * c2, h1, h2
+
+
+def _collocated(k: tuple, x: Sequence[float]) -> Tuple[float, float, float]:
+    """(d_bar, h1, d12 h2 / d22) of the collocated reduction (thesis 5.6-5.9), so that
+    u = d_bar q1'' + h1 - d12 h2 / d22; k = pendubot_model.scalar_params(plant)."""
+    d11, d12, h1, h2 = _rows(k, x)
+    th2 = k[1]
     return d11 - d12 * d12 / th2, h1, d12 * h2 / th2
+
+
+def noncollocated_input(k: tuple, x: Sequence[float], a2: float) -> float:
+    """Input giving q2'' = a2, the non-collocated partial feedback linearisation of seed 002
+    (eq. 6, its M = D, c + e = h): u = (d12 - d11 d22 / d12) a2 + h1 - d11 h2 / d12, and then
+    q1'' = -(h2 + d22 a2) / d12. Defined while d12 = theta2 + theta3 cos q2 != 0, for every
+    q2 iff theta2 > theta3 (strong inertial coupling, seed 002's a3 > a2);
+    k = pendubot_model.scalar_params(plant)."""
+    d11, d12, h1, h2 = _rows(k, x)
+    th2 = k[1]
+    return (d12 - d11 * th2 / d12) * a2 + h1 - d11 * h2 / d12
 
 
 def pfl_input(k: tuple, x: Sequence[float], v: float) -> float:

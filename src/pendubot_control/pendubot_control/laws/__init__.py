@@ -10,7 +10,8 @@ from __future__ import annotations
 
 from typing import Dict, Tuple
 
-from . import balance, catch, energy, excitation, lyapunov, pfl, suboptimal, trajectory
+from . import (balance, catch, energy, excitation, lyapunov, noncollocated, pfl, suboptimal,
+               trajectory)
 from .base import BuildContext, Law, LawSpec, Params, StepContext, build_parts
 
 PARTS: Tuple[LawSpec, ...] = (balance.SETPOINT, balance.DESIGN, catch.PART)
@@ -26,6 +27,7 @@ SWINGUP: Dict[str, LawSpec] = {
     "energy": energy.LAW,
     "lyapunov": lyapunov.LAW,
     "trajectory": trajectory.LAW,
+    "noncollocated": noncollocated.LAW,
 }
 
 __all__ = ["BuildContext", "Law", "LawSpec", "Params", "StepContext", "build_parts",

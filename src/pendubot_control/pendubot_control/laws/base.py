@@ -25,13 +25,16 @@ from typing import Any, Callable, Dict, Mapping, Optional, Sequence, Tuple
 class LawSpec:
     """A buildable part: ``groups`` are the parameter groups it is built from, ``needs``
     the parts (by name) whose results it uses; ``build(ctx) -> part``; ``params``: the
-    parameters its module adds to the controller's table (ParamSpec with their group)."""
+    parameters its module adds to the controller's table (ParamSpec with their group);
+    ``check(model, cfg)``: a swing-up method's ValueError(reason) where it cannot work,
+    asked when a configuration selecting it is asked for, before anything is built."""
 
     name: str
     groups: Tuple[str, ...]
     build: Callable[["BuildContext"], Any]
     needs: Tuple[str, ...] = ()
     params: Tuple[Any, ...] = ()
+    check: Optional[Callable[[Any, Any], None]] = None
 
 
 class Params:
