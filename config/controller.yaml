@@ -60,6 +60,11 @@
     trajectory_R: 100.0
     trajectory_model_error: 0.1
     trajectory_rho: 10.0
+    noncollocated_kp: 100.0
+    noncollocated_kd: 16.0
+    noncollocated_amplitude: 0.4
+    noncollocated_margin: 0.0
+    noncollocated_ke: 2.0
     catch_window: 'lqr'
     catch_level: 6.0
     catch_angle: 0.6
@@ -79,6 +84,7 @@
     disturbance_compensation: 0.0
     disturbance_limit: 0.1
     balance_method: 'lqrd'
+    balance_bandwidth: .nan
     balance_Q: [1.0, 1.0, 0.5, 0.0]
     balance_R: .nan
     balance_sampling_ratio: 20.0

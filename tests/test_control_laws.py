@@ -31,8 +31,9 @@ def _ctl(**cfg):
     # the nearest sub-optimal law reads balance_sampling_ratio
     ("catch_level", 5.0, {"catch"}),
     ("setpoint_q1", math.pi + 0.1, {"setpoint", "design", "catch", "suboptimal", "pfl",
-                                    "energy", "lyapunov", "trajectory"}),
+                                    "energy", "lyapunov", "trajectory", "noncollocated"}),
     ("trajectory_rho", 5.0, {"trajectory"}),
+    ("noncollocated_kp", 90.0, {"noncollocated"}),
     ("state_rate", 50.0, set()),
     ("estimator", "fd3", set()),
 ])
