@@ -86,6 +86,13 @@
     balance_poles_imag: [2.0, -2.0, 0.0, 0.0]
     balance_K: [0.0, 0.0, 0.0, 0.0]
     balance_K_convention: 'project'
+    observer_pole_factor: 3.0
+    observer_poles_real: [0.0, 0.0, 0.0, 0.0]
+    observer_poles_imag: [0.0, 0.0, 0.0, 0.0]
+    compensator_pole_factor: 2.0
+    compensator_delay: 0.0035
+    compensator_poles_real: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    compensator_poles_imag: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
     suboptimal_Q: [8.0, 11.5, 5.0, 5.0]
     suboptimal_R: 2.5
     suboptimal_kE: 49.8

@@ -39,6 +39,7 @@ from .laws.base import StepContext, rebuilt, same_value
 from .laws.trajectory import TRACKING_PHASES
 from .modes import MODES
 from .observer import Observer
+from .output_feedback import rollout
 from .parameters import ControllerConfig
 from .scheduling import check_setpoint
 
@@ -350,6 +351,11 @@ class PendubotController:
         obs = self.observer
         obs.estimate_disturbance(self._mode == "balance")
         obs.set_model_error(self._model_error())
+        # the output feedback at the setpoint in use (seed 002 sec. 3.1.2): the observers
+        # run on it in balance, the compensator is the balance law's
+        od = self._b.sched.output_at(self._cur_q1, self._b.sp_branch)
+        obs.linearise(od if self._mode == "balance" else None)
+        y = (t, q[0], q[1])
         ts, new = obs.sample(t, q, dq, u_applied)
         if new and self._b.cfg.model_adapt and self._mode in ("swingup", "balance"):
             self.adoption.sample(ts, q, obs.applied(ts, u_applied), self._mode)
@@ -366,7 +372,7 @@ class PendubotController:
         if self._t_mode is None:
             self._t_mode = t
         ctx = StepContext(self._t_mode, self._entries, x_sp, u_eq, K, error(x, x_sp), E, E_sp,
-                          self.E_top, obs.shoulder_disturbance(x))
+                          self.E_top, obs.shoulder_disturbance(x), y, od)
         u = self._dispatch(t, x, ctx, b)
         m = self.plant.u_max
         us = m if u > m else (-m if u < -m else u)
@@ -437,8 +443,10 @@ class PendubotController:
             return True
         if t < self._rollout_retry:
             return False
-        if b.switch.holds(self._integ, x, ctx.x_sp, ctx.u_eq, ctx.K, self.model.u_max, b.Ts,
-                          horizon):
+        comp = ctx.output.compensator if ctx.output is not None else None
+        if b.switch.holds(self._integ, x, ctx.x_sp, ctx.u_eq, ctx.K, self.model.u_max,
+                          b.Ts if comp is None else comp.Ts, horizon,
+                          control=None if comp is None else rollout(comp)):
             return True
         self._rollout_retry = t + ROLLOUT_RETRY
         return False

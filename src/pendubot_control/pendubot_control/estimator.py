@@ -26,6 +26,9 @@ per sample (a few microseconds in CPython) and robust: with use_model off it deg
 classic constant-velocity (white-acceleration) Kalman filter, i.e. a time-varying alpha-beta
 filter. The gain is recomputed from the actual sample interval, so a jittery timer is fine.
 
+``LuenbergerVelocity`` - seed 002's observers from the positions (full order, or reduced:
+the velocities only) in balance, the Kalman filter outside it (``output_feedback``).
+
 ``MeasuredVelocity`` - pass through velocities when the plant publishes them (sim with
 publish_velocity), falling back to the Kalman filter when a sample has none.
 
@@ -404,6 +407,48 @@ class MeasuredVelocity:
         return qe, dqe
 
 
+class LuenbergerVelocity(KalmanVelocity):
+    """Seed 002 sec. 3.1.2's observers (``output_feedback``): ``kind`` luenberger (full
+    order) or reduced (the velocities only, q as measured). In balance the controller gives
+    the design at the setpoint in use (``linearise``), and each sample is the model's
+    prediction from the estimate corrected with the observer's gain for that sample
+    interval; outside balance (``linearise(None)``: the swing-up, whose states are far from
+    any one linearisation) it is the Kalman filter, whose estimate the observer takes over
+    at the catch and hands back at a fall. The prediction always uses the model
+    (kalman_use_model concerns the Kalman filter only)."""
+
+    def __init__(self, plant, kind: str, accel_noise: float = 50.0, use_model: bool = True,
+                 model_error: float = 0.0, bias_noise: float = 0.0):
+        super().__init__(plant, accel_noise, use_model, model_error, bias_noise)
+        self.name = self.kind = kind
+        self.design = None
+
+    def linearise(self, design) -> None:
+        """The ``output_feedback.OutputDesign`` at the setpoint in use, or None."""
+        self.design = design
+
+    def update(self, t: float, q: Sequence[float], u_prev=0.0,
+               dq: Optional[Sequence[float]] = None, dq_var: float = 0.0):
+        d = self.design
+        if d is None or self._x is None or not t > self._t:
+            return super().update(t, q, u_prev, dq, dq_var)
+        x, t_prev = self._x, self._t
+        self._t = t
+        xm = predict(self._integ, x, t_prev, t, u_prev, self.h_max)
+        if xm is None:
+            xm = (x[0] + x[2] * (t - t_prev), x[1] + x[3] * (t - t_prev), x[2], x[3])
+        y1, y2 = wrap(q[0] - xm[0]), wrap(q[1] - xm[1])
+        L = d.observer.gain(self.kind, t - t_prev)
+        if self.kind == "reduced":   # q as measured (continuous), dq corrected
+            x[0], x[1] = xm[0] + y1, xm[1] + y2
+            x[2] = xm[2] + L[0, 0] * y1 + L[0, 1] * y2
+            x[3] = xm[3] + L[1, 0] * y1 + L[1, 1] * y2
+        else:
+            for i in range(4):
+                x[i] = xm[i] + L[i, 0] * y1 + L[i, 1] * y2
+        return (x[0], x[1]), (x[2], x[3])
+
+
 def make_estimator(kind: str, plant, accel_noise: float = 50.0, use_model: bool = True,
                    velocity_noise: float = 0.0, model_error: float = 0.0,
                    bias_noise: float = 0.0):
@@ -414,4 +459,7 @@ def make_estimator(kind: str, plant, accel_noise: float = 50.0, use_model: bool 
     if kind == "measured":
         return MeasuredVelocity(plant, accel_noise, use_model, velocity_noise, model_error,
                                 bias_noise)
-    raise ValueError(f"estimator: must be fd3, kalman or measured; got {kind!r}")
+    if kind in ("luenberger", "reduced"):
+        return LuenbergerVelocity(plant, kind, accel_noise, use_model, model_error, bias_noise)
+    raise ValueError(f"estimator: must be fd3, kalman, measured, luenberger or reduced; "
+                     f"got {kind!r}")

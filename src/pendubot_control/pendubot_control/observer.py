@@ -5,7 +5,8 @@ Three jobs, in this order on each step:
                   of the commands that may have been acting then (the supervisor held zero,
                   a device limit clipped it) corrects the input history since the previous
                   sample, and the prediction holds it until a sample agrees again;
-  estimation      the velocity estimator (``estimator`` group: fd3 | kalman | measured) on
+  estimation      the velocity estimator (``estimator`` group: fd3 | kalman | measured |
+                  luenberger | reduced) on
                   each new sample, at its time t - measurement_delay;
   prediction      delay compensation (``prediction`` group): the estimate at the sample time
                   predicted with the model in use and the input history to the time the
@@ -101,6 +102,13 @@ class Observer:
         qe, dqe = self.est.update(ts, q, self.hist, dq)
         self._x_meas = (qe[0], qe[1], dqe[0], dqe[1])
         return ts, True
+
+    def linearise(self, design) -> None:
+        """The output feedback at the setpoint in use (balance), or None: the observers of
+        estimator luenberger / reduced run on it (``LuenbergerVelocity``)."""
+        fn = getattr(self.est, "linearise", None)
+        if fn is not None:
+            fn(design)
 
     def estimate_disturbance(self, on: bool) -> None:
         """Run the estimator's bias state (the disturbance estimate) or not: the controller

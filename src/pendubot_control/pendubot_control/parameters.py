@@ -78,8 +78,11 @@ CORE = (
        range=(0.0, 10.0, 0.0)),
     _E("estimator", "kalman", "string",
        "velocity estimate from positions: fd3 (thesis 7.1-7.2), kalman (model-aided Kalman "
-       "filter), measured (use joint_states velocity when present, else kalman)",
-       choices=("fd3", "kalman", "measured")),
+       "filter), measured (use joint_states velocity when present, else kalman); luenberger "
+       "/ reduced: seed 002's full-order / reduced-order (velocities only) observer in "
+       "balance, placed at the setpoint (observer_pole_factor), the Kalman filter in the "
+       "swing-up (docs/controller.md 'Output feedback')",
+       choices=("fd3", "kalman", "measured", "luenberger", "reduced")),
     _E("kalman_accel_noise", 1.0, "double",
        "Kalman filter process noise floor: std of the acceleration the model misses at rest, "
        "rad/s^2 (with kalman_model_error 0.3 the balance input's roughness std(du) drops "

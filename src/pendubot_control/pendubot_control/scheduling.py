@@ -17,6 +17,7 @@ from typing import Dict, Optional, Sequence, Tuple
 from pendubot_model import equilibrium, wrap
 
 from .design import design
+from .output_feedback import METHOD as COMPENSATOR, REGULATOR_METHOD
 
 
 def check_setpoint(plant, q1: float, branch: str, margin: float):
@@ -38,13 +39,18 @@ def check_setpoint(plant, q1: float, branch: str, margin: float):
 
 
 class GainScheduler:
-    """Gains K(q1, branch) for u = u_eq - K (x - x_eq); explicit K overrides the design."""
+    """Gains K(q1, branch) for u = u_eq - K (x - x_eq); explicit K overrides the design.
+    ``output`` (an ``output_feedback.OutputFeedback``): the observers and (method
+    ``compensator``: the LQR of REGULATOR_METHOD, then the compensator, whose K_eff is the
+    gain) are designed with each gain, ``output_at``."""
 
     def __init__(self, plant, method: str = "lqrd", Ts: Optional[float] = None, Q=None, R=None,
                  poles=None, margin: float = 0.35, grid: float = 0.01,
                  K_explicit: Optional[Sequence[float]] = None,
-                 max_pole: Optional[float] = None):
+                 max_pole: Optional[float] = None, output=None):
         self.plant = plant
+        self.output = output
+        self._out: Dict[Tuple[float, str], object] = {}  # (q1, branch) -> OutputDesign
         self.max_pole = max_pole
         self._R_used: Dict[str, float] = {}  # per branch: the R of the last bounded design
         self.method, self.Ts, self.Q, self.R, self.poles = method, Ts, Q, R, poles
@@ -55,13 +61,38 @@ class GainScheduler:
 
     def _design(self, q1: float, branch: str) -> list:
         x_eq, u_eq = equilibrium(self.plant, q1, branch)
-        d = design(self.plant, x_eq, u_eq, method=self.method, Ts=self.Ts, Q=self.Q, R=self.R,
+        method = REGULATOR_METHOD if self.method == COMPENSATOR else self.method
+        d = design(self.plant, x_eq, u_eq, method=method, Ts=self.Ts, Q=self.Q, R=self.R,
                    poles=self.poles, max_pole=self.max_pole,
                    R_hint=self._R_used.get(branch))
         if d.R is not None and self.R is not None and float(d.R[0, 0]) != float(self.R):
             self._R_used[branch] = float(d.R[0, 0])
         K = d.K_discrete if d.K_discrete is not None else d.K
+        if self.output is not None:
+            od = self._out[(q1, branch)] = self.output.build(d.A, d.B, K, self.Ts)
+            if od.compensator is not None:
+                K = od.compensator.K_eff
         return [float(k) for k in K]
+
+    def output_at(self, q1: float, branch: str):
+        """The OutputDesign at q1 (designed exactly there with its gain, else at the
+        nearest grid point), or None without ``output``."""
+        if self.output is None:
+            return None
+        od = self._out.get((q1, branch))
+        if od is None:
+            if self.K_explicit is not None:
+                from pendubot_model import linearize
+
+                x_eq, _ = equilibrium(self.plant, q1, branch)
+                A, B = linearize(self.plant, x_eq)
+                od = self._out[(q1, branch)] = self.output.build(A, B, self.K_explicit,
+                                                                 self.Ts)
+                return od
+            i = round(q1 / self.grid)
+            self._grid_gain(i, branch)
+            od = self._out[(i * self.grid, branch)]
+        return od
 
     def exact(self, q1: float, branch: str) -> list:
         """Gain designed exactly at q1 (no cache)."""

@@ -90,12 +90,14 @@ class SwitchLogic:
         return self.P is None or self.cost(e) < self.level
 
     def holds(self, integ, x, x_sp, u_eq, K, u_max: float, Ts: float, horizon: float,
-              h_max: float = 0.002) -> bool:
+              h_max: float = 0.002, control=None) -> bool:
         """The catch check (``catch_rollout``): simulate the sampled, saturated balance law
         u = sat(u_eq - K e) on the model ``integ`` from x for ``horizon`` s. True if the
         angle errors never pass the fall-back bounds and the end state is inside the
-        unscaled level set (lqr; ``level / catch_level``) or within the angle window."""
-        Ts = max(Ts, h_max)  # at high rates a 2 ms hold is close enough, and 5x cheaper
+        unscaled level set (lqr; ``level / catch_level``) or within the angle window.
+        ``control(e) -> u - u_eq``: a dynamic law instead (the compensator), stepped at Ts."""
+        if control is None:
+            Ts = max(Ts, h_max)  # at high rates a 2 ms hold is close enough, and 5x cheaper
         n_sub = max(1, int(math.ceil(Ts / h_max - 1e-9)))
         h = Ts / n_sub
         step = integ.step
@@ -105,7 +107,7 @@ class SwitchLogic:
                 e = error(x, x_sp)
                 if self.has_fallen(e):
                     return False
-                u = law(u_eq, K, e)
+                u = law(u_eq, K, e) if control is None else u_eq + control(e)
                 u = u_max if u > u_max else (-u_max if u < -u_max else u)
                 for _ in range(n_sub):
                     x = step(x, u, h)

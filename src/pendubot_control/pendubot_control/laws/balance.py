@@ -14,8 +14,10 @@ from pendubot_model.paramspec import ParamSpec
 
 from ..balance import law, thesis_gain_to_project
 from ..design import METHODS as DESIGN_METHODS
+from ..output_feedback import METHOD as COMPENSATOR, CompensatorState
 from ..scheduling import GainScheduler, check_setpoint
 from ..switching import dither
+from . import output_feedback
 from .base import Law, LawSpec
 
 # gravity torque g0 (theta4 + theta5) of Block's energy-method parameters, V: the reference
@@ -62,8 +64,10 @@ PARAMS = (
        "bias the estimate runs up while the arm is held is not followed further)",
        range=(0.0, 1.0, 0.0)),
     _P("balance_method", "lqrd", "string",
-       "gain design: lqrd (thesis, continuous cost sampled), dlqr, lqr, place, acker",
-       choices=DESIGN_METHODS),
+       "gain design: lqrd (thesis, continuous cost sampled), dlqr, lqr, place, acker; "
+       "compensator: the SISO third-order compensator from q1 alone (seed 002 sec. 3.1.2, "
+       "compensator_poles; docs/controller.md 'Output feedback')",
+       choices=DESIGN_METHODS + (COMPENSATOR,)),
     _P("balance_Q", [1.0, 1.0, 0.5, 0.0], "double_array",
        "LQR state weights, project order [q1, q2, dq1, dq2]: the thesis's diag(1,0,1,0) "
        "reordered ([1, 1, 0, 0]) plus 0.5 on dq1, which damps link 1's swing under mid "
@@ -119,24 +123,30 @@ class Setpoint:
 
 
 class Design:
-    """The gain scheduler of balance_method and ``K``, the gain at the setpoint."""
+    """The gain scheduler of balance_method and ``K``, the gain at the setpoint (and the
+    output feedback designed with each gain: laws.output_feedback)."""
 
     def __init__(self, ctx):
         p, model, sp = ctx.params, ctx.model, ctx.parts["setpoint"]
-        if ctx.old is not None and not ctx.own_changed:
+        K_exp = None
+        if any(p.balance_K):
+            K_exp = (thesis_gain_to_project(p.balance_K)
+                     if p.balance_K_convention == "thesis" else list(p.balance_K))
+        poles = [complex(a, b) for a, b in zip(p.balance_poles_real, p.balance_poles_imag)]
+        ratio = p.balance_sampling_ratio
+        self.args = dict(method=p.balance_method, Ts=1.0 / p.rate, Q=p.balance_Q,
+                         R=auto_balance_R(model, p.balance_R), poles=poles, K_explicit=K_exp,
+                         max_pole=2 * math.pi * p.rate / ratio if ratio > 0 else None,
+                         output=output_feedback.spec(p, model))
+        if ctx.old is not None and ctx.same_model and ctx.old.args == self.args:
             self.sched = ctx.old.sched  # only the setpoint moved: keep the cached grid gains
         else:
-            K_exp = None
-            if any(p.balance_K):
-                K_exp = (thesis_gain_to_project(p.balance_K)
-                         if p.balance_K_convention == "thesis" else list(p.balance_K))
-            poles = [complex(a, b) for a, b in zip(p.balance_poles_real, p.balance_poles_imag)]
-            ratio = p.balance_sampling_ratio
-            self.sched = GainScheduler(model, method=p.balance_method, Ts=1.0 / p.rate,
-                                       Q=p.balance_Q, R=auto_balance_R(model, p.balance_R),
-                                       poles=poles, K_explicit=K_exp,
-                                       max_pole=2 * math.pi * p.rate / ratio if ratio > 0 else None)
+            self.sched = GainScheduler(model, **self.args)
         self.K = self.sched.gain_at(sp.q1, sp.branch)
+        # the observers' gains at the setpoint for the estimator's sample intervals, here
+        # (in the worker for a live change) rather than in the loop at the catch
+        self.output = self.sched.output_at(sp.q1, sp.branch)
+        self.output.observer.prepare(output_feedback.intervals(p.rate, model.sample_period))
 
 
 class Balance(Law):
@@ -163,11 +173,13 @@ class Balance(Law):
         self._ms = 0.0          # elbow speed^2 averaged over GATE_TAU
         self._t = None
         self.dithering = not self.gate
+        self.compensator = CompensatorState()
 
     def carry(self, old) -> None:
         if isinstance(old, Balance):
             self._entry, self._ms, self._t = old._entry, old._ms, old._t
             self.dithering = self.dithering or old.dithering
+            self.compensator = old.compensator
 
     def _gate(self, t: float, dq2: float, ctx) -> bool:
         """Whether the dither acts (dither_gate): open for good within this balance once
@@ -203,13 +215,19 @@ class Balance(Law):
         return self.fv1 * dq1 + self.fc1 * math.tanh(dq1 / self.v_c)
 
     def __call__(self, t, x_hat, ctx) -> float:
-        u = law(ctx.u_eq, ctx.K, ctx.e) + self.friction(x_hat[2]) + self.disturbance(ctx.disturbance)
+        comp = ctx.output.compensator if ctx.output is not None else None
+        if comp is None:
+            u = law(ctx.u_eq, ctx.K, ctx.e)
+        else:  # balance_method compensator: from the sampled q1 alone
+            u = ctx.u_eq + self.compensator.step(comp, ctx.y[0], math.remainder(
+                ctx.y[1] - ctx.x_sp[0], 2 * math.pi), ctx.e, ctx.entry)
+        u += self.friction(x_hat[2]) + self.disturbance(ctx.disturbance)
         if self.amplitude and self._gate(t, x_hat[3], ctx):
             u += dither(t, self.amplitude, self.frequency)
         return u
 
 
 SETPOINT = LawSpec("setpoint", ("setpoint",), lambda ctx: Setpoint(ctx.model, ctx.params))
-DESIGN = LawSpec("design", ("balance", "rate"), Design, needs=("setpoint",))
+DESIGN = LawSpec("design", ("balance", "rate", "output_feedback"), Design, needs=("setpoint",))
 LAW = LawSpec("balance", ("dither", "balance_friction"),
-              lambda ctx: Balance(ctx.model, ctx.params), params=PARAMS)
+              lambda ctx: Balance(ctx.model, ctx.params), params=PARAMS + output_feedback.PARAMS)

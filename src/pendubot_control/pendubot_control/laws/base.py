@@ -81,6 +81,8 @@ class StepContext:
     E_sp: float
     E_top: float
     disturbance: float = 0.0  # the shoulder torque the model misses (Observer), native unit
+    y: Sequence[float] = ()   # the newest sample (stamp, q1, q2), as measured
+    output: Any = None        # balance: the output feedback at the setpoint in use (OutputDesign)
 
 
 class Law:
