@@ -49,6 +49,33 @@ def test_acker_gives_K_discrete(capsys):
     assert data["u_eq"] == pytest.approx(0.151, abs=1e-3) and data["input_unit"] == "N*m"
 
 
+@pytest.mark.parametrize("plant, at", [("block1996_energy", "top"), ("quanser_mck", "mid")])
+def test_output_feedback(capsys, plant, at):
+    """Seed 002 sec. 3.1.2: the observers' gains, the compensator's coefficients and
+    closed-loop poles, P(s)'s poles and zeros (a right-half-plane zero at the up
+    configurations), printed and in the JSON."""
+    code, out, err = _run(capsys, ["--plant", plant, "--at", at, "--method", "compensator",
+                                   "--Ts", "0.002", "--json"])
+    assert code == 0, err
+    for text in ("P(s) = q1/u", "right-half-plane zero", "observer luenberger", "observer reduced",
+                 "G(s):", "sampled closed loop poles"):
+        assert text in out
+    of = json.loads(out.strip().splitlines()[-1])["output_feedback"]
+    assert of["rhp_zero"] > 0 and len(of["P_poles"]) == 4 and len(of["P_zeros"]) == 2
+    assert np.asarray(of["luenberger"]["L"]).shape == (4, 2)
+    assert np.asarray(of["reduced"]["L"]).shape == (2, 2)
+    c = of["compensator"]
+    assert len(c["b_s"]) == 4 and len(c["a_s"]) == 4 and c["a_s"][0] == 1.0
+    assert len(c["sampled_poles"]) == 7 and max(re for re, _ in c["sampled_poles"]) < 0
+    assert of["observability_margin_q"] > 1e-3 and of["observability_margin_q1"] > 1e-3
+
+
+def test_output_feedback_needs_Ts(capsys):
+    code, _, err = _run(capsys, ["--plant", "block1996_energy", "--at", "top", "--method", "lqr",
+                                 "--output-feedback"])
+    assert code == 2 and "--Ts" in err
+
+
 def test_no_json_flag(capsys):
     code, out, _ = _run(capsys, ["--plant", "block1996_energy", "--at", "mid", "--method", "lqr"])
     assert code == 0 and "K =" in out and not out.strip().splitlines()[-1].startswith("{")
