@@ -103,9 +103,14 @@ def check_poles(poles: Sequence[complex], n: int, name: str) -> np.ndarray:
 
 
 def sampled_poles(Ad, Bd, K, Ts: float) -> np.ndarray:
-    """The sampled loop's poles log(z) / Ts of Ad - Bd K (1/s)."""
+    """The sampled loop's poles log(z) / Ts of Ad - Bd K (1/s); a real z < 0 (a pole
+    beyond the Nyquist rate, which no real continuous pole samples to) as log |z| / Ts,
+    so that the set stays conjugate-closed."""
     z = np.linalg.eigvals(Ad - Bd @ np.asarray(K, float).reshape(1, -1)).astype(complex)
-    return np.log(z) / Ts
+    s = np.log(z)
+    real = np.abs(z.imag) <= 1e-12 * np.maximum(1.0, np.abs(z))
+    s[real] = np.log(np.abs(z[real]))
+    return s / Ts
 
 
 def _place(A, B, poles) -> np.ndarray:
