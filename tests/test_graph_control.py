@@ -30,6 +30,21 @@ def test_swingup_and_balance(ros_env, plant, target):
     assert s['swingup_s'] is not None and s['swingup_s'] <= 5.0, json.dumps(s)
 
 
+@pytest.mark.parametrize('plant,estimator', [
+    ('block1996_energy', 'luenberger'),
+    ('quanser_mck', 'reduced')])
+def test_output_feedback_observer_balances(ros_env, plant, estimator):
+    # seed 002 sec. 3.1.2: in balance the velocities come from the observer placed at the
+    # setpoint (the Kalman filter swings up); pure figures: tests/test_output_feedback.py.
+    # The q1 compensator has no graph test: it does not catch reliably in the graph
+    # (docs/controller.md 'Output feedback')
+    s, err = run_up(['--plant', plant, '--target', 'top', '--duration', '12',
+                     '-p', f'controller.estimator={estimator}'], ros_env, 120)
+    assert not s['dead'], err[-3000:]
+    assert s['balanced'], f'{json.dumps(s)}\n{err[-3000:]}'
+    assert s['swingup_s'] is not None and s['swingup_s'] <= 5.0, json.dumps(s)
+
+
 def test_graph_adapts_to_a_rig_that_is_not_its_parameter_file(ros_env, tmp_path):
     # the sim runs kourtikakis2014 with theta3 25 % low, the controller the parameter file:
     # the nominal balance cannot hold it (pure: tests/test_model_adaptation.py); the
