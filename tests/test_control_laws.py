@@ -27,13 +27,14 @@ def _ctl(**cfg):
     ("suboptimal_R", 3.0, {"suboptimal"}),
     ("dither_amplitude", 0.1, {"balance"}),
     ("excitation_frequency", 5.0, {"excitation"}),
-    ("balance_R", 2.0, {"design", "catch"}),            # the catch region is the gain's
+    ("balance_R", 2.0, {"design", "catch", "observers"}),  # the catch region is the gain's
     ("catch_level", 5.0, {"catch"}),
-    ("setpoint_q1", math.pi + 0.1, {"setpoint", "design", "catch", "suboptimal", "pfl",
-                                    "energy", "lyapunov", "trajectory"}),
+    ("setpoint_q1", math.pi + 0.1, {"setpoint", "design", "catch", "observers", "suboptimal",
+                                    "pfl", "energy", "lyapunov", "trajectory"}),
     ("trajectory_rho", 5.0, {"trajectory"}),
     ("state_rate", 50.0, set()),
-    ("estimator", "fd3", set()),
+    ("observer_pole_factor", 2.0, {"design", "catch", "observers"}),
+    ("estimator", "fd3", {"observers"}),                # (none: fd3 is not an observer)
 ])
 def test_live_change_rebuilds_only_its_group(name, value, rebuilt):
     ctl = _ctl()

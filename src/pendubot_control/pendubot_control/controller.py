@@ -110,6 +110,7 @@ def build_job(model, cfg: ControllerConfig, old: Optional[_Built], slew=None):
     nb = _Built(model, cfg, old)
     if slew is not None and slew[1] == nb.sp_branch:
         nb.sched.prime(slew[0], nb.sp_q1, nb.sp_branch)
+        nb.parts["observers"].prime(nb.sched)
     return nb, ([] if old is None else nb.taken_over(old))
 
 
@@ -353,8 +354,10 @@ class PendubotController:
         obs.set_model_error(self._model_error())
         # the output feedback at the setpoint in use (seed 002 sec. 3.1.2): the observers
         # run on it in balance, the compensator is the balance law's
-        od = self._b.sched.output_at(self._cur_q1, self._b.sp_branch)
-        obs.linearise(od if self._mode == "balance" else None)
+        b = self._b
+        od = b.sched.output_at(self._cur_q1, b.sp_branch)
+        obs.linearise(b.parts["observers"].at(b.sched, self._cur_q1, b.sp_branch)
+                      if self._mode == "balance" else None)
         y = (t, q[0], q[1])
         ts, new = obs.sample(t, q, dq, u_applied)
         if new and self._b.cfg.model_adapt and self._mode in ("swingup", "balance"):

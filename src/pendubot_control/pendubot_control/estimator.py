@@ -424,7 +424,7 @@ class LuenbergerVelocity(KalmanVelocity):
         self.design = None
 
     def linearise(self, design) -> None:
-        """The ``output_feedback.OutputDesign`` at the setpoint in use, or None."""
+        """The ``output_feedback.ObserverDesign`` at the setpoint in use, or None."""
         self.design = design
 
     def update(self, t: float, q: Sequence[float], u_prev=0.0,
@@ -438,7 +438,7 @@ class LuenbergerVelocity(KalmanVelocity):
         if xm is None:
             xm = (x[0] + x[2] * (t - t_prev), x[1] + x[3] * (t - t_prev), x[2], x[3])
         y1, y2 = wrap(q[0] - xm[0]), wrap(q[1] - xm[1])
-        L = d.observer.gain(self.kind, t - t_prev)
+        L = d.gain(self.kind, t - t_prev)
         if self.kind == "reduced":   # q as measured (continuous), dq corrected
             x[0], x[1] = xm[0] + y1, xm[1] + y2
             x[2] = xm[2] + L[0, 0] * y1 + L[0, 1] * y2

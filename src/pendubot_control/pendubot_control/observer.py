@@ -104,8 +104,8 @@ class Observer:
         return ts, True
 
     def linearise(self, design) -> None:
-        """The output feedback at the setpoint in use (balance), or None: the observers of
-        estimator luenberger / reduced run on it (``LuenbergerVelocity``)."""
+        """The observers' design at the setpoint in use (balance), or None: estimator
+        luenberger / reduced run on it (``LuenbergerVelocity``)."""
         fn = getattr(self.est, "linearise", None)
         if fn is not None:
             fn(design)

@@ -129,8 +129,8 @@ def _real_block(z: Sequence[complex]) -> np.ndarray:
 
 class ObserverDesign:
     """The observers at an equilibrium: continuous poles (``poles[kind]``) and the discrete
-    gains per sample interval (``gain(kind, dt)``), made for the intervals ``prepare`` gets (the
-    intervals the estimator will see) and for another interval only when it is more than
+    gains per sample interval (``gain(kind, dt)``), made for the intervals ``prepare``
+    gets (those the estimator will see) and for another interval only when it is more than
     INTERVAL_TOLERANCE off every one made (a dropped sample; stamps that jitter take the
     nearest). ``A``: the linearisation."""
 
@@ -405,8 +405,8 @@ class OutputFeedback:
     """How to design the output feedback at an equilibrium (the parameters of group
     ``output_feedback``): ``build(A, B, K, Ts)`` -> OutputDesign, on the linearisation
     (A, B) and the balance gain K of the sampled loop at Ts (1 / rate); ValueError(reason)
-    where it cannot be built. The observers' gains are made when first asked for
-    (``ObserverDesign.prepare``: the setpoint's with its build)."""
+    where it cannot be built. The observers' gains are made when asked for
+    (``ObserverDesign.prepare``: laws.output_feedback ``Observers``, with the build)."""
 
     observer_factor: float = 3.0
     observer_poles: Optional[tuple] = None

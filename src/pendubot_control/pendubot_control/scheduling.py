@@ -74,6 +74,10 @@ class GainScheduler:
                 K = od.compensator.K_eff
         return [float(k) for k in K]
 
+    def outputs(self) -> list:
+        """The OutputDesigns made so far."""
+        return list(self._out.values())
+
     def output_at(self, q1: float, branch: str):
         """The OutputDesign at q1 (designed exactly there with its gain, else at the
         nearest grid point), or None without ``output``."""

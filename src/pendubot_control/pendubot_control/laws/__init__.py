@@ -10,10 +10,12 @@ from __future__ import annotations
 
 from typing import Dict, Tuple
 
-from . import balance, catch, energy, excitation, lyapunov, pfl, suboptimal, trajectory
+from . import (balance, catch, energy, excitation, lyapunov, output_feedback, pfl, suboptimal,
+               trajectory)
 from .base import BuildContext, Law, LawSpec, Params, StepContext, build_parts
 
-PARTS: Tuple[LawSpec, ...] = (balance.SETPOINT, balance.DESIGN, catch.PART)
+PARTS: Tuple[LawSpec, ...] = (balance.SETPOINT, balance.DESIGN, catch.PART,
+                              output_feedback.PART)
 
 MODE_LAWS: Dict[str, LawSpec] = {
     "balance": balance.LAW,

@@ -143,10 +143,7 @@ class Design:
         else:
             self.sched = GainScheduler(model, **self.args)
         self.K = self.sched.gain_at(sp.q1, sp.branch)
-        # the observers' gains at the setpoint for the estimator's sample intervals, here
-        # (in the worker for a live change) rather than in the loop at the catch
         self.output = self.sched.output_at(sp.q1, sp.branch)
-        self.output.observer.prepare(output_feedback.intervals(p.rate, model.sample_period))
 
 
 class Balance(Law):
@@ -217,11 +214,11 @@ class Balance(Law):
     def __call__(self, t, x_hat, ctx) -> float:
         comp = ctx.output.compensator if ctx.output is not None else None
         if comp is None:
-            u = law(ctx.u_eq, ctx.K, ctx.e)
-        else:  # balance_method compensator: from the sampled q1 alone
+            u = (law(ctx.u_eq, ctx.K, ctx.e) + self.friction(x_hat[2])
+                 + self.disturbance(ctx.disturbance))
+        else:  # balance_method compensator: from the sampled q1 alone (no estimate)
             u = ctx.u_eq + self.compensator.step(comp, ctx.y[0], math.remainder(
                 ctx.y[1] - ctx.x_sp[0], 2 * math.pi), ctx.e, ctx.entry)
-        u += self.friction(x_hat[2]) + self.disturbance(ctx.disturbance)
         if self.amplitude and self._gate(t, x_hat[3], ctx):
             u += dither(t, self.amplitude, self.frequency)
         return u

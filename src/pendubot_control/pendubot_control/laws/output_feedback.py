@@ -9,7 +9,8 @@ import math
 
 from pendubot_model.paramspec import ParamSpec
 
-from ..output_feedback import METHOD, OutputFeedback
+from ..output_feedback import ESTIMATORS, METHOD, ObserverDesign, OutputFeedback
+from .base import LawSpec
 
 
 def _P(*a, **k) -> ParamSpec:
@@ -79,3 +80,39 @@ def spec(p, model) -> OutputFeedback:
                           p.balance_method == METHOD, p.compensator_pole_factor,
                           _poles(p.compensator_poles_real, p.compensator_poles_imag),
                           p.compensator_delay, max(1.0 / p.rate, model.sample_period))
+
+
+class Observers:
+    """The observers of ``estimator: luenberger | reduced`` at the setpoint, their gains made
+    for the estimator's sample intervals with the build (in the worker for a live change;
+    each placement of the full-order gain is a few ms, so not in the loop, nor in every
+    gain design when the estimator is not an observer). ``at(sched, q1, branch)``: the
+    ObserverDesign for the setpoint in use (a slewing setpoint: the scheduler's grid
+    design, whose gains ``prime`` makes along the slew), or None when the estimator is not
+    an observer."""
+
+    def __init__(self, ctx):
+        p, sp = ctx.params, ctx.parts["setpoint"]
+        self.q1, self.branch = sp.q1, sp.branch
+        self.intervals = intervals(p.rate, ctx.model.sample_period)
+        self.design = None
+        if p.estimator in ESTIMATORS:
+            od = ctx.parts["design"].output.observer
+            self.design = ObserverDesign(od.A, od.poles["luenberger"],
+                                         od.poles["reduced"]).prepare(self.intervals)
+
+    def at(self, sched, q1: float, branch: str):
+        if self.design is None:
+            return None
+        if q1 == self.q1 and branch == self.branch:
+            return self.design
+        return sched.output_at(q1, branch).observer
+
+    def prime(self, sched) -> None:
+        """Make the gains of the scheduler's grid designs (after ``GainScheduler.prime``)."""
+        if self.design is not None:
+            for od in sched.outputs():
+                od.observer.prepare(self.intervals)
+
+
+PART = LawSpec("observers", ("estimator", "rate"), Observers, needs=("setpoint", "design"))
