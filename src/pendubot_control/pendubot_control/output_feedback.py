@@ -14,13 +14,13 @@ cancellations, from y = q~1 alone. Two ways to balance without measured velociti
         (q^-, dq^-) = the prediction from (q, dq^) over dt
         dq^ = dq^- + L (q - q^-),  q^ = q         error e+ = (A22 - L A12) e
     Both gains are placed (``observer_gain``: on the dual, closed form for the reduced
-    one) on the ZOH linearisation at the setpoint; the prediction is the model's (at the setpoint it is
-    Ad x~ + Bd u~ to first order, so the error dynamics are the linear observer's, and the
-    input history between samples, the delays and the fill-in are the ones every estimator
-    gets). Poles: ``observer_pole_factor`` x the balance loop's closed-loop poles (the
-    sampled loop's, log z / Ts), or ``observer_poles`` given; discretised at the interval
-    between the samples the estimator is updated on (1 / rate, or the rig's sample period
-    where that is longer), cached per interval.
+    one) on the ZOH linearisation at the setpoint; the prediction is the model's (at the
+    setpoint it is Ad x~ + Bd u~ to first order, so the error dynamics are the linear
+    observer's, and the input history between samples, the delays and the fill-in are the
+    ones every estimator gets). Poles: ``observer_pole_factor`` x the balance loop's
+    closed-loop poles (the sampled loop's, log z / Ts), or ``observer_poles`` given;
+    discretised at the intervals between the samples the estimator is updated on (the
+    rig's sample period, or the decimated ones), cached per interval.
 
 (ii) the SISO dynamic compensator from y = q~1 alone, u~ = -G(s) y:
 
@@ -33,14 +33,13 @@ cancellations, from y = q~1 alone. Two ways to balance without measured velociti
     root (a pole-zero cancellation: the 'hidden' dynamics of the seed). At the up
     configurations (q1 + q2 = pi) H_e,22 = -a5 < 0, so N has a real zero in the right half
     plane (``rhp_zero``): P is non-minimum phase, and pole placement still stabilises.
-    G is realised in state space and discretised by Tustin at the interval between new
-    samples; ``Compensator`` checks the sampled closed loop (ZOH plant, the discrete
-    compensator) and gives the gain K_eff the compensator applies on the invariant subspace
-    of the 4 regulator poles (the catch test and region use it) and the map T from a state
-    estimate to the compensator state on that subspace (the hand-over at the catch).
-    Default poles: the balance LQR's 4 closed-loop poles and 3 observer poles,
-    ``observer_pole_factor`` x its fastest (a reduced-order observer of the 3 states q1
-    does not give, with K, is such a compensator).
+    ``Compensator`` solves the same on the ZOH-sampled plant (with the loop's delay as
+    input states) in the delta operator, checks the sampled closed loop, and gives the
+    gain K_eff the compensator applies on the invariant subspace of the regulator poles
+    (the catch test and region use it) and the map T from a state estimate to the
+    compensator state on that subspace (the hand-over at the catch). Default poles
+    (``compensator_poles``): the balance LQR's 4 closed-loop poles and
+    ``compensator_pole_factor`` x its 3 slowest.
 """
 from __future__ import annotations
 
@@ -58,7 +57,7 @@ C_Q = np.hstack([np.eye(2), np.zeros((2, 2))])   # y = q
 C_Q1 = np.array([[1.0, 0.0, 0.0, 0.0]])          # y = q1
 ESTIMATORS = ("luenberger", "reduced")
 # the delay's 2m poles by default: near deadbeat, z = DELAY_Z, 2 DELAY_Z, ... (distinct:
-# the hand-over's eigenvectors); faster or slower sets raise the gain on q1 by 10-100 x
+# the hand-over's eigenvectors); at 2-7 x the fastest pole the gain on q1 was 1.8-340 x
 DELAY_Z = 0.05
 COND_LIMIT = 1e15  # the Sylvester matrix (columns scaled) counts as singular beyond
 METHOD = "compensator"                            # balance_method of (ii)

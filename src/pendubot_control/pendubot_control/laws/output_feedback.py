@@ -20,7 +20,7 @@ def _P(*a, **k) -> ParamSpec:
 def _poles_params(prefix: str, n: int, what: str) -> tuple:
     """``<prefix>_real`` and ``<prefix>_imag``: n continuous poles given explicitly."""
     return (_P(f"{prefix}_real", [0.0] * n, "double_array", f"{what}: real parts of the {n} "
-               f"continuous poles, 1/s; all zeros = automatic (below)", length=(n,),
+               f"continuous poles, 1/s; all zeros = from the pole factor", length=(n,),
                range=(-1e4, 0.0, 0.0)),
             _P(f"{prefix}_imag", [0.0] * n, "double_array", f"imaginary parts of "
                f"{prefix}_real (complex poles in conjugate pairs)", length=(n,),
