@@ -166,8 +166,11 @@ def _loop(rig, values, x0, T=6.0):
 # measured (6 starts each): every observer case 6 of 6; the compensator 6 of 6 on
 # kourtikakis2014 toward mid, 4 of 6 at its top, and 0 of 6 on the 200 Hz rigs: there its
 # catches fall (docs/controller.md 'Output feedback'; the balance itself holds, next test)
+OTHER_RIGS = tuple(r for r in RIGS if r not in SEED_RIGS)  # measured 6 of 6 each, both targets
 CASES = ([(rig, t, {"estimator": e}, 5) for rig in SEED_RIGS for t in ("top", "mid")
           for e in ("luenberger", "reduced")]
+         + [(rig, t, {"estimator": e}, 5) for rig in OTHER_RIGS
+            for t, e in (("top", "luenberger"), ("mid", "reduced"))]
          + [("kourtikakis2014", "mid", {"balance_method": "compensator"}, 5),
             ("kourtikakis2014", "top", {"balance_method": "compensator"}, 3)])
 
