@@ -30,19 +30,24 @@ def test_swingup_and_balance(ros_env, plant, target):
     assert s['swingup_s'] is not None and s['swingup_s'] <= 5.0, json.dumps(s)
 
 
-@pytest.mark.parametrize('plant,setting', [
-    ('quanser_mck', 'controller.balance_method=bessel'),          # seed 002 3.1.1
-    ('block1996_energy', 'controller.swingup_method=noncollocated'),  # seed 002 eq. 6
+@pytest.mark.parametrize('plant,setting,catch_by', [
+    ('quanser_mck', 'controller.balance_method=bessel', 9.0),          # seed 002 3.1.1
+    ('block1996_energy', 'controller.swingup_method=noncollocated', 9.0),  # seed 002 eq. 6
+    ('block1996_energy', 'controller.estimator=luenberger', 5.0),      # seed 002 3.1.2
+    ('quanser_mck', 'controller.estimator=reduced', 5.0),
 ])
-def test_seed002_methods_swing_up_and_balance(ros_env, plant, setting):
-    # the canonical (Bessel) balance gain after the default swing-up, and the non-collocated
-    # PFL swing-up with the default balance: each caught in the graph and held (pure loop:
-    # tests/test_canonical_poles.py, tests/test_noncollocated.py)
+def test_seed002_methods_swing_up_and_balance(ros_env, plant, setting, catch_by):
+    # the canonical (Bessel) balance gain after the default swing-up; the non-collocated PFL
+    # swing-up with the default balance; in balance the velocities from the observer placed
+    # at the setpoint (the Kalman filter swings up): each caught in the graph and held (pure
+    # loop: tests/test_canonical_poles.py, tests/test_noncollocated.py,
+    # tests/test_output_feedback.py). The q1 compensator has no graph test: it does not
+    # catch reliably in the graph (docs/controller.md 'Output feedback')
     s, err = run_up(['--plant', plant, '--target', 'top', '--duration', '14', '-p', setting],
                     ros_env, 150)
     assert not s['dead'], err[-3000:]
     assert s['balanced'], f'{json.dumps(s)}\n{err[-3000:]}'
-    assert s['swingup_s'] is not None and s['swingup_s'] <= 9.0, json.dumps(s)
+    assert s['swingup_s'] is not None and s['swingup_s'] <= catch_by, json.dumps(s)
 
 
 def test_graph_adapts_to_a_rig_that_is_not_its_parameter_file(ros_env, tmp_path):

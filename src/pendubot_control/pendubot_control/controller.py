@@ -39,6 +39,7 @@ from .laws.base import StepContext, rebuilt, same_value
 from .laws.trajectory import TRACKING_PHASES
 from .modes import MODES
 from .observer import Observer
+from .output_feedback import rollout
 from .parameters import ControllerConfig
 from .scheduling import check_setpoint
 
@@ -110,6 +111,7 @@ def build_job(model, cfg: ControllerConfig, old: Optional[_Built], slew=None):
     nb = _Built(model, cfg, old)
     if slew is not None and slew[1] == nb.sp_branch:
         nb.sched.prime(slew[0], nb.sp_q1, nb.sp_branch)
+        nb.parts["observers"].prime(nb.sched)
     return nb, ([] if old is None else nb.taken_over(old))
 
 
@@ -354,6 +356,13 @@ class PendubotController:
         obs = self.observer
         obs.estimate_disturbance(self._mode == "balance")
         obs.set_model_error(self._model_error())
+        # the output feedback at the setpoint in use (seed 002 sec. 3.1.2): the observers
+        # run on it in balance, the compensator is the balance law's
+        b = self._b
+        od = b.sched.output_at(self._cur_q1, b.sp_branch)
+        obs.linearise(b.parts["observers"].at(b.sched, self._cur_q1, b.sp_branch)
+                      if self._mode == "balance" else None)
+        y = (t, q[0], q[1])
         ts, new = obs.sample(t, q, dq, u_applied)
         if new and self._b.cfg.model_adapt and self._mode in ("swingup", "balance"):
             self.adoption.sample(ts, q, obs.applied(ts, u_applied), self._mode)
@@ -370,7 +379,7 @@ class PendubotController:
         if self._t_mode is None:
             self._t_mode = t
         ctx = StepContext(self._t_mode, self._entries, x_sp, u_eq, K, error(x, x_sp), E, E_sp,
-                          self.E_top, obs.shoulder_disturbance(x))
+                          self.E_top, obs.shoulder_disturbance(x), y, od)
         u = self._dispatch(t, x, ctx, b)
         m = self.plant.u_max
         us = m if u > m else (-m if u < -m else u)
@@ -441,8 +450,10 @@ class PendubotController:
             return True
         if t < self._rollout_retry:
             return False
-        if b.switch.holds(self._integ, x, ctx.x_sp, ctx.u_eq, ctx.K, self.model.u_max, b.Ts,
-                          horizon):
+        comp = ctx.output.compensator if ctx.output is not None else None
+        if b.switch.holds(self._integ, x, ctx.x_sp, ctx.u_eq, ctx.K, self.model.u_max,
+                          b.Ts if comp is None else comp.Ts, horizon,
+                          control=None if comp is None else rollout(comp)):
             return True
         self._rollout_retry = t + ROLLOUT_RETRY
         return False
