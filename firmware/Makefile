@@ -6,9 +6,10 @@
 #   make avr         avr-gcc -mmcu=atmega2560 -Os -> build/pendubot.elf/.hex, print avr-size
 #   make cycles      worst-case cycle count of the sample ISR from avr-objdump (tools/isr_cycles.py)
 #   make flash       avrdude over the Arduino bootloader (PORT=/dev/ttyACM0)
+#   make emu         the emulated board (emu/board_emu.c over libsimavr) and the image it runs
 #
 # Debian/Ubuntu packages: gcc make (host-test); gcc-avr avr-libc binutils-avr (avr, cycles);
-# avrdude (flash only).
+# avrdude (flash only); simavr libsimavr-dev libsimavrparts1 pkg-config (emu).
 
 BUILD   ?= build
 CC      ?= gcc
@@ -29,7 +30,10 @@ PORT    ?= /dev/ttyACM0
 AVR_SRC := src/main.c src/device.c src/protocol.c src/hctl2032.c src/mcp4725.c src/uart.c
 AVR_HDR := $(wildcard src/*.h)
 
-.PHONY: all host-test host-test-san avr cycles flash clean
+EMU_CFLAGS ?= -std=gnu99 -O2 -g -Wall -Wextra -Werror
+EMU_PKG := $(shell pkg-config --cflags --libs simavr 2>/dev/null || echo -I/usr/include/simavr -lsimavr)
+
+.PHONY: all host-test host-test-san avr cycles flash emu clean
 all: host-test avr
 
 $(BUILD):
@@ -70,8 +74,13 @@ cycles: $(BUILD)/pendubot.lst
 flash: $(BUILD)/pendubot.hex
 	avrdude -p m2560 -c wiring -P $(PORT) -b 115200 -D -U flash:w:$<:i
 
+$(BUILD)/pendubot_emu: emu/board_emu.c | $(BUILD)
+	$(CC) $(EMU_CFLAGS) -o $@ emu/board_emu.c $(EMU_PKG) -lutil
+
+emu: $(BUILD)/pendubot_emu $(BUILD)/pendubot.elf
+
 # only what this Makefile builds: BUILD may be any folder (tests and CI pass an absolute one)
 clean:
-	rm -f $(addprefix $(BUILD)/,pendubot.elf pendubot.hex pendubot.lst test_protocol test_device)
+	rm -f $(addprefix $(BUILD)/,pendubot.elf pendubot.hex pendubot.lst test_protocol test_device pendubot_emu)
 	rm -rf $(BUILD)/san
 	-rmdir $(BUILD) 2>/dev/null || true

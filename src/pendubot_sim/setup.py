@@ -22,6 +22,7 @@ setup(
         'console_scripts': [
             'sim = pendubot_sim.sim_node:main',
             'virtual_arduino = pendubot_sim.virtual_arduino:main',
+            'emulated_board = pendubot_sim.emulated_board:main',
         ],
     },
 )

@@ -32,6 +32,12 @@ NODES = {
     'controller': ('pendubot_control', 'controller'),
 }
 DEFAULT_VDEV_LINK = '/tmp/pendubot-vdev'
+# a --device that is no serial path: the process (package, executable) that stands in for
+# the board on a pty, in front of the driver
+BOARD_STANDINS = {
+    'virtual': ('virtual_arduino', 'pendubot_sim'),   # the firmware's Python model
+    'emulated': ('emulated_board', 'pendubot_sim'),   # the firmware image on simavr
+}
 HANGING = (0.0, 0.0, 0.0, 0.0)
 START_MODE = 'swingup'   # what a trial switches the controller to (after it starts idle)
 
@@ -170,20 +176,22 @@ def rig_graph(plant: str, target: str = 'top', device: str = 'sim', namespace: s
 
     plant: a plant set name or file (every node's ``plant``); target: the controller's
     equilibrium; device: 'sim' (the simulator), 'virtual' (the virtual Arduino on a pty +
-    the driver) or a serial device path (the driver on the board); namespace: the rig's
+    the driver), 'emulated' (the firmware image in simavr on a pty + the driver) or a
+    serial device path (the driver on the board); namespace: the rig's
     (see module docstring); setpoints (with cycle_period, setpoint_step): q1 values the
     supervisor cycles through once balanced; record: a bag folder for the recorder;
     params: per-node overrides {'sim'|'driver'|'supervisor'|'controller': {name: value}}
     (the controller's ``start_mode`` is the trial's start mode: the node itself starts
-    idle); vdev_link: the virtual Arduino's pty link (default a unique /tmp path);
+    idle); vdev_link: the virtual or emulated board's pty link (default a unique /tmp
+    path); vdev_args: more arguments of that process;
     params_files: a rig's own params files, given to every node after config/ (a rig's
     identity: its driver's port, joint_sign, zero_pose, ...; keys ``/NS/driver`` or
     ``/**/driver``); view: serve the live view for Foxglove (``pendubot_bringup view``) on
     this port (0: its default port; None: no view); nodes: only these of the graph's
     processes (tests that play one node themselves).
 
-    Start order: the recorder (so that it hears the start), the plant (virtual Arduino,
-    then driver; or sim), supervisor, controller, the view."""
+    Start order: the recorder (so that it hears the start), the plant (virtual Arduino or
+    emulated board, then driver; or sim), supervisor, controller, the view."""
     ns = namespace_of(namespace)
     over = {name: dict((params or {}).get(name, {})) for name in NODES}
     start_mode = over['controller'].pop('start_mode', START_MODE)
@@ -202,9 +210,10 @@ def rig_graph(plant: str, target: str = 'top', device: str = 'sim', namespace: s
         procs.append(node('sim', {}))
         reset_to = tuple(float(v) for v in over['sim'].get('initial_state', HANGING))
     else:
-        if device == 'virtual':
+        if device in BOARD_STANDINS:
+            exe, pkg = BOARD_STANDINS[device]
             port = vdev_link or f'{DEFAULT_VDEV_LINK}-{uuid.uuid4().hex[:6]}'
-            procs.append(Process('virtual_arduino', 'pendubot_sim', 'virtual_arduino',
+            procs.append(Process(exe, pkg, exe,
                                  args=('--plant', plant, '--link', port, *vdev_args),
                                  node=False, ready_path=port))
         else:
@@ -250,7 +259,8 @@ LAUNCH_ARGUMENTS = (
                    'plant set: a config/plants name or a plant file (every node)'),
     LaunchArgument('target', 'top', 'top', "the controller's equilibrium", ('top', 'mid')),
     LaunchArgument('device', None, '/dev/ttyACM0',
-                   "the board's serial device, or 'virtual' (the virtual Arduino on a pty)"),
+                   "the board's serial device, 'virtual' (the virtual Arduino on a pty) or "
+                   "'emulated' (the firmware image in simavr on a pty)"),
     LaunchArgument('namespace', '', '',
                    "the rig's namespace: all its topics, services and parameters under /NS "
                    "('' = none); several rigs share a ROS domain this way"),

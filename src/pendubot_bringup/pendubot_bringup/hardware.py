@@ -1,8 +1,9 @@
-"""The device part of a graph: ``driver`` (+ ``virtual_arduino`` when there is no board) in
+"""The device part of a graph: ``driver`` (+ ``virtual_arduino`` or ``emulated_board`` when
+there is no board) in
 place of ``sim``, with the same supervisor and controller (docs/driver.md).
 
     from pendubot_bringup.hardware import add_device_args, start_device_graph
-    add_device_args(parser)                        # --device sim|virtual|/dev/ttyX, ...
+    add_device_args(parser)                        # --device sim|virtual|emulated|/dev/ttyX
     start_device_graph(graph, args.device, args.plant, args.target, args.setpoints,
                        controller_params=..., supervisor_params=...)
 
@@ -15,19 +16,21 @@ import os
 from typing import Mapping, Optional, Sequence
 
 from pendubot_bringup.graph import Graph, start_spec
-from pendubot_bringup.graph_spec import DEFAULT_VDEV_LINK as DEFAULT_LINK, rig_graph
+from pendubot_bringup.graph_spec import BOARD_STANDINS, DEFAULT_VDEV_LINK as DEFAULT_LINK, rig_graph
 
 
 def add_device_args(parser) -> None:
     """--device, --vdev-link, --vdev-arg for ``pendubot up`` / ``pendubot demo``."""
-    parser.add_argument('--device', default='sim', metavar='sim|virtual|/dev/ttyX',
+    parser.add_argument('--device', default='sim', metavar='sim|virtual|emulated|/dev/ttyX',
                         help='plant: the simulator (default), the virtual Arduino on a pty, '
-                             'or the serial device of the real board')
+                             'the firmware image in simavr on a pty (emulated), or the '
+                             'serial device of the real board')
     parser.add_argument('--vdev-link', default=None, metavar='PATH',
-                        help=f'symlink of the virtual Arduino pty (default: unique '
-                             f'{DEFAULT_LINK}-XXXX)')
+                        help=f'symlink of the virtual or emulated board\'s pty (default: '
+                             f'unique {DEFAULT_LINK}-XXXX)')
     parser.add_argument('--vdev-arg', action='append', default=[], metavar='ARG',
-                        help='extra virtual_arduino argument (repeatable), e.g. --vdev-arg=--corrupt=0.01')
+                        help='extra virtual_arduino / emulated_board argument (repeatable), '
+                             'e.g. --vdev-arg=--corrupt=0.01')
 
 
 def start_device_graph(graph: Graph, device: str, plant: str, target: str = 'top',
@@ -36,7 +39,8 @@ def start_device_graph(graph: Graph, device: str, plant: str, target: str = 'top
                        supervisor_params: Optional[Mapping] = None,
                        vdev_link: Optional[str] = None,
                        vdev_args: Sequence[str] = (), namespace: str = '') -> Graph:
-    """``device`` = 'virtual' (virtual_arduino + driver) or a serial path (driver only);
+    """``device`` = 'virtual' (virtual_arduino + driver), 'emulated' (emulated_board +
+    driver) or a serial path (driver only);
     then the supervisor and controller, as ``pendubot up`` starts them
     (``graph_spec.rig_graph``)."""
     if device == 'sim':
@@ -49,14 +53,16 @@ def start_device_graph(graph: Graph, device: str, plant: str, target: str = 'top
 
 
 def cleanup_link(graph: Graph) -> None:
-    """Remove a virtual Arduino link left behind by a killed child (normally it removes it)."""
-    c = graph.children.get('virtual_arduino')
-    if c is None:
-        return
-    try:
-        i = c.cmd.index('--link')
-        link = c.cmd[i + 1]
-        if os.path.islink(link) and not os.path.exists(link):
-            os.unlink(link)
-    except (ValueError, IndexError, OSError):
-        pass
+    """Remove a board stand-in's link left behind by a killed child (normally it removes
+    it)."""
+    for name, _ in BOARD_STANDINS.values():
+        c = graph.children.get(name)
+        if c is None:
+            continue
+        try:
+            i = c.cmd.index('--link')
+            link = c.cmd[i + 1]
+            if os.path.islink(link) and not os.path.exists(link):
+                os.unlink(link)
+        except (ValueError, IndexError, OSError):
+            pass

@@ -327,8 +327,8 @@ class Port:
         return self.master >= 0
 
 
-def parse_args(argv):
-    ap = argparse.ArgumentParser(prog="virtual_arduino", description=__doc__.splitlines()[0])
+def add_arm_args(ap) -> None:
+    """The arm behind a board stand-in (this one and emulated_board), and its pty link."""
     ap.add_argument("--plant", default="block1996_energy", help="plant set behind the device")
     ap.add_argument("--link", default=None, help="symlink to the pty slave, e.g. /tmp/pendubot-vdev")
     ap.add_argument("--kt", type=float, default=None, help="motor N*m/A (default: from the plant)")
@@ -337,6 +337,22 @@ def parse_args(argv):
                     help="encoder counts/rev after x4 (default: the plant's)")
     ap.add_argument("--joint-sign", type=int, nargs=2, default=[1, 1])
     ap.add_argument("--initial-state", type=float, nargs=4, default=[0.0, 0.0, 0.0, 0.0])
+
+
+def arm_of(a):
+    """(plant, kt, ka, counts_per_rev) for add_arm_args' arguments."""
+    from pendubot_model import load_plant
+    from pendubot_driver.link import SEED001_KA, SEED001_KT, gains_from_plant
+
+    plant = load_plant(a.plant)
+    kt, ka = gains_from_plant(plant, SEED001_KT, SEED001_KA)
+    return (plant, kt if a.kt is None else a.kt, ka if a.ka is None else a.ka,
+            a.cpr or plant.counts_per_rev)
+
+
+def parse_args(argv):
+    ap = argparse.ArgumentParser(prog="virtual_arduino", description=__doc__.splitlines()[0])
+    add_arm_args(ap)
     ap.add_argument("--corrupt", type=float, default=0.0, help="output byte corruption probability")
     ap.add_argument("--seed", type=int, default=None)
     ap.add_argument("--status-rate", type=float, default=0.0, help="STATUS lines per second (0: off)")
@@ -358,9 +374,6 @@ def parse_args(argv):
 
 def main(args=None) -> int:
     a = parse_args(sys.argv[1:] if args is None else args)
-    from pendubot_model import load_plant
-    from pendubot_driver.link import SEED001_KA, SEED001_KT, gains_from_plant
-
     if a.priority > 0:
         from pendubot_common.realtime import lock_memory, set_fifo
         why = set_fifo(a.priority)
@@ -369,13 +382,7 @@ def main(args=None) -> int:
         else:
             print(f"virtual_arduino: priority {a.priority}: {why}; normal scheduling",
                   file=sys.stderr, flush=True)
-    plant = load_plant(a.plant)
-    kt, ka = gains_from_plant(plant, SEED001_KT, SEED001_KA)
-    if a.kt is not None:
-        kt = a.kt
-    if a.ka is not None:
-        ka = a.ka
-    cpr = a.cpr or plant.counts_per_rev
+    plant, kt, ka, cpr = arm_of(a)
     dev = Device(plant, kt, ka, cpr, a.joint_sign, a.initial_state)
     rng = random.Random(a.seed)
     from pendubot_common.realtime import freeze_startup_objects
