@@ -1,5 +1,6 @@
-"""The full device graph: virtual Arduino + driver + supervisor + controller (real processes,
-real pty) swings up and balances at the top for block1996_energy, like the sim graph."""
+"""The full device graph: virtual Arduino (or the emulated board: the firmware image on
+simavr) + driver + supervisor + controller (real processes, real pty) swings up and balances
+at the top, like the sim graph."""
 import os
 import sys
 import time
@@ -20,8 +21,15 @@ from pendubot_bringup.graph import Graph, ros_env as graph_env  # noqa: E402
 from pendubot_bringup.hardware import cleanup_link, start_device_graph  # noqa: E402
 from pendubot_bringup.paths import find_executable  # noqa: E402
 
+import _emulated_common  # noqa: E402
 
-def test_driver_graph_balances(ros_env, tmp_path):
+
+@pytest.mark.parametrize('device,plant', [
+    ('virtual', 'block1996_energy'),
+    pytest.param('emulated', 'block1996_energy', marks=_emulated_common.needs_emulator),
+    pytest.param('emulated', 'kourtikakis2014', marks=_emulated_common.needs_emulator),
+])
+def test_driver_graph_balances(ros_env, tmp_path, device, plant):
     try:
         find_executable('pendubot_control', 'supervisor')
         find_executable('pendubot_control', 'controller')
@@ -35,8 +43,11 @@ def test_driver_graph_balances(ros_env, tmp_path):
         # operated as `pendubot up` operates a rig: the controller starts idle, the
         # supervisor is armed once the graph is connected (arming again if a process
         # stalled by the start-up load latched a stale_* fault), then the trial begins
-        start_device_graph(g, 'virtual', 'block1996_energy', 'top',
-                           vdev_link=str(tmp_path / 'vdev'),
+        vdev_args = ()
+        if device == 'emulated':   # built before: the graph waits 10 s for the board's pty
+            vdev_args = ('--build', str(_emulated_common.build(tmp_path / 'emu')))
+        start_device_graph(g, device, plant, 'top',
+                           vdev_link=str(tmp_path / 'vdev'), vdev_args=vdev_args,
                            controller_params={'start_mode': 'idle'},
                            supervisor_params={'arm_on_start': False})
         mon = Monitor(name='driver_graph_test')
@@ -59,7 +70,7 @@ def test_driver_graph_balances(ros_env, tmp_path):
             assert not g.dead(), _logs(g)
             if balanced_for >= 5.0:
                 break
-        s = mon.stats.summary('block1996_energy', 'top')
+        s = mon.stats.summary(plant, 'top')
         assert balanced_for >= 5.0, f'not balanced at the top for 5 s: {s} {said}\n{_logs(g)}'
         assert s['swingup_s'] is not None and s['mode'] == 'balance', s
     finally:
