@@ -121,10 +121,12 @@ def test_the_rig_graph_drives_the_board_and_resets_nothing():
         assert p.params_files[-1] == '/labs/rig2.yaml'
 
 
-def test_the_virtual_board_comes_up_before_the_driver_on_its_link():
-    spec = G.rig_graph('block1996_energy', device='virtual', vdev_link='/tmp/x-vdev')
-    assert spec.names() == ['virtual_arduino', 'driver', 'supervisor', 'controller']
-    v = spec['virtual_arduino']
+@pytest.mark.parametrize('device,board', [('virtual', 'virtual_arduino'),
+                                          ('emulated', 'emulated_board')])
+def test_the_board_stand_in_comes_up_before_the_driver_on_its_link(device, board):
+    spec = G.rig_graph('block1996_energy', device=device, vdev_link='/tmp/x-vdev')
+    assert spec.names() == [board, 'driver', 'supervisor', 'controller']
+    v = spec[board]
     assert not v.node and v.ready_path == '/tmp/x-vdev'
     assert v.argv(find)[1:] == ['--plant', 'block1996_energy', '--link', '/tmp/x-vdev']
     assert spec['driver'].params['port'] == '/tmp/x-vdev'
@@ -192,11 +194,13 @@ def test_the_view_is_the_last_process_in_the_rigs_namespace_and_a_subscriber():
         G.launch_processes(values, rig=False)
 
 
-def test_the_rig_launch_uses_the_device():
+@pytest.mark.parametrize('device,board', [('virtual', 'virtual_arduino'),
+                                          ('emulated', 'emulated_board')])
+def test_the_rig_launch_uses_the_device(device, board):
     values = {n: d for n, d, _, _ in G.launch_arguments(rig=True)}
-    values['device'] = 'virtual'
+    values['device'] = device
     names = [p.name for p in G.launch_processes(values, rig=True)]
-    assert names == ['virtual_arduino', 'driver', 'supervisor', 'controller']
+    assert names == [board, 'driver', 'supervisor', 'controller']
 
 
 def test_the_start_up_sequence_parses_its_own_arguments():

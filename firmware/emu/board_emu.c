@@ -11,9 +11,10 @@
  *   out  "Q <cycle>"                        the decoders latch: where is the arm?
  *   in   "C <count1> <count2> <supply mV> <dac nak> <dac hang>"  the answer to Q: encoder
  *        counts (x4, since start), and the injected conditions from now on
- *   out  "I <n> <max> <median> <max own> <median own> <lag us> <max lag us>"  once a
- *        second: the sample ISR's cycles (with and without the interrupts nested in it),
- *        and how far the emulated clock is (and was at most) behind the wall clock
+ *   out  "I <n> <max> <median> <max own> <median own> <lag us> <max lag us> <tx> <rx>"
+ *        once a second: the sample ISR's cycles (with and without the interrupts nested in
+ *        it), how far the emulated clock is (and was at most) behind the wall clock, and
+ *        the bytes the UART sent and received since power-up
  * Pacing: the emulated clock is held back to the wall clock (--no-pace: as fast as it runs).
  */
 #define _GNU_SOURCE
@@ -222,10 +223,12 @@ static uint8_t rx[4096];
 static size_t rx_n, rx_done;
 static uint8_t tx[8192];
 static size_t tx_n;
+static unsigned long long tx_total, rx_total;  /* bytes on the UART each way */
 
 static void uart_out(avr_irq_t *irq, uint32_t v, void *param)
 {
     (void)irq; (void)param;
+    tx_total++;
     if (tx_n < sizeof tx) tx[tx_n++] = (uint8_t)v;  /* else: nobody reads the pty */
 }
 
@@ -260,9 +263,11 @@ static void pty_poll(void)
         n = read(pty_fd, rx, sizeof rx);
         if (n > 0) rx_n = (size_t)n;
     }
-    while (uart_xon && rx_done < rx_n)
+    while (uart_xon && rx_done < rx_n) {
         avr_raise_irq(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT),
                       rx[rx_done++]);
+        rx_total++;
+    }
 }
 
 static const char *pty_link;
@@ -374,9 +379,9 @@ static int pct(const uint32_t *h, uint32_t n, double q)
 static void isr_report(void)
 {
     if (!isr_n) return;
-    fprintf(plant, "I %u %d %d %d %d %lld %lld\n", isr_n, pct(hist, isr_n, 0.99999),
+    fprintf(plant, "I %u %d %d %d %d %lld %lld %llu %llu\n", isr_n, pct(hist, isr_n, 0.99999),
             pct(hist, isr_n, 0.5), pct(hist_own, isr_n, 0.99999), pct(hist_own, isr_n, 0.5),
-            lag_ns / 1000, lag_max_ns / 1000);
+            lag_ns / 1000, lag_max_ns / 1000, tx_total, rx_total);
     fflush(plant);
 }
 

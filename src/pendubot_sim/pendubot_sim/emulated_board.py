@@ -14,7 +14,7 @@ that pty as it opens /dev/ttyACM0.
 Other lines on stdout: ``AMP <t> <0|1>`` when the amplifier enable pin changes (t: emulated
 seconds since power-up), ``ISR {json}`` once a second (the sample interrupt's cycles as the
 emulator counts them; how far the emulated clock is, and was at most, behind the wall clock:
-behind, it runs flat out until it has caught up),
+behind, it runs flat out until it has caught up; the bytes on the UART each way),
 ``STATUS {json}`` at --status-rate.
 
 Fault injection, in emulated seconds after power-up: --sag-at T --sag-for D (the 12 V supply
@@ -35,6 +35,7 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence, Tuple
 
+from pendubot_common.realtime import freeze_startup_objects
 from pendubot_driver import protocol as P
 from pendubot_model.encoder import encoder_count
 from pendubot_sim.virtual_arduino import add_arm_args, arm_of
@@ -138,11 +139,14 @@ def main(args=None) -> int:
     arm = Arm(*arm_of(a), a.joint_sign, a.initial_state)
     emu, elf = build(firmware_dir(a.firmware), a.build)
     if a.priority > 0:   # before the emulator starts: it inherits the policy
-        from pendubot_common.realtime import set_fifo
+        from pendubot_common.realtime import lock_memory, set_fifo
         why = set_fifo(a.priority)
-        if why is not None:
+        if why is None:
+            lock_memory()
+        else:
             print(f'emulated_board: priority {a.priority}: {why}; normal scheduling',
                   file=sys.stderr, flush=True)
+    freeze_startup_objects()
     cmd = [str(emu), '--elf', str(elf), *(['--link', a.link] if a.link else []),
            *(['--no-pace'] if a.no_pace else [])]
     board = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, bufsize=0)
@@ -191,13 +195,14 @@ def main(args=None) -> int:
                 if a.link:
                     say(f'LINK {a.link}')
             elif kind == b'I':
-                n, worst, typical, worst_own, typical_own, lag_us, lag_max_us = (
+                n, worst, typical, worst_own, typical_own, lag_us, lag_max_us, tx, rx = (
                     int(v) for v in f)
                 say('ISR ' + json.dumps({
                     't': round(arm.t, 3), 'wall': round(time.monotonic() - wall0, 3),
                     'isr_count': n, 'cycles_max': worst, 'cycles_median': typical,
                     'own_cycles_max': worst_own, 'own_cycles_median': typical_own,
-                    'lag_ms': lag_us / 1000, 'lag_max_ms': lag_max_us / 1000}))
+                    'lag_ms': lag_us / 1000, 'lag_max_ms': lag_max_us / 1000,
+                    'uart_tx_bytes': tx, 'uart_rx_bytes': rx}))
     except (BrokenPipeError, KeyboardInterrupt):
         pass
     finally:
