@@ -279,3 +279,18 @@ def test_virtual_arduino_follows_the_image(boards, link_to):
                                                                   e.t_us - t0), (i, m, e)
         assert abs(m.count1 - e.count1) <= 3 and abs(m.count2 - e.count2) <= 3, (i, m, e)
     assert abs(image[-1].count1) > 500   # it did swing
+
+
+def test_bad_input_is_refused_with_a_reason(build_dir, tmp_path):
+    import subprocess
+    import sys
+    emu = build_dir / 'pendubot_emu'
+    r = subprocess.run([str(emu), '--elf', str(tmp_path / 'none.elf')], capture_output=True,
+                       text=True, timeout=10)
+    assert r.returncode == 1 and 'cannot read the firmware elf' in r.stderr, r.stderr
+    r = subprocess.run([str(emu), '--baud', '9600'], capture_output=True, text=True, timeout=10)
+    assert r.returncode == 2 and 'usage' in r.stderr
+    r = subprocess.run([sys.executable, '-m', 'pendubot_sim.emulated_board', '--build',
+                        str(build_dir), '--supply', '30'], capture_output=True, text=True,
+                       timeout=30)
+    assert r.returncode == 2 and '--supply 30.0: want 0..20 V' in r.stderr, r.stderr

@@ -131,7 +131,12 @@ def parse_args(argv):
                          '(they stand for the hardware, as virtual_arduino does); 0 = normal')
     ap.add_argument('--firmware', default=None, help='the firmware folder (default: found)')
     ap.add_argument('--build', default=None, help='build folder (default: firmware/build)')
-    return ap.parse_args(argv)
+    a = ap.parse_args(argv)
+    for name in ('supply', 'sag_volts'):
+        v = getattr(a, name)
+        if not 0.0 <= v <= 20.0:   # the divider puts 5 V (the ADC's reference) at 20 V
+            ap.error(f'--{name.replace("_", "-")} {v}: want 0..20 V')
+    return a
 
 
 def main(args=None) -> int:
