@@ -3,8 +3,9 @@ modelled around it (firmware/emu) and pendubot_model's arm behind it, over a rea
 
 What only the image can show: it boots and streams frames the driver decodes, its DAC output
 moves the arm and its decoders follow it, the command watchdog, the supply cut-off and the
-DAC fault paths drop the amplifier-enable pin (the hardware cut-off) and report it, garbage
-on the UART does not stall sampling, and virtual_arduino (the Python model) follows it.
+DAC fault paths drop the amplifier-enable pin (the hardware cut-off) and report it, a dead
+sample timer resets the MCU through the AVR watchdog, garbage on the UART does not stall
+sampling, and virtual_arduino (the Python model) follows it.
 Device times are the image's own (SAMPLE.t_us), so the assertions hold on a loaded machine.
 """
 import math
@@ -221,6 +222,28 @@ def test_dac_fault_is_reported_and_the_amplifier_disabled(boards, link_to, fault
     assert link.request(P.Enable()).type == P.T_ACK
     link.until(lambda f: f.type == P.T_SAMPLE and enabled(f.msg)
                and not f.msg.flags & P.FLAG_DAC_FAULT)
+
+
+def test_a_dead_sample_timer_resets_the_mcu_through_the_avr_watchdog(boards, link_to):
+    """The sample timer's interrupt stops at 3 s with the output on: nothing pets the AVR
+    watchdog, which resets the MCU ~64 ms later (WDTO_60MS); the reset drops the amplifier
+    pin, and the image comes back from 0 with WDT_RESET in every sample, disabled. Until
+    the reset the DAC holds its last output: the window the hardware watchdog bounds."""
+    board = boards('--timer-stop-at', '3.0')
+    link = link_to(board)
+    _commanded(link, 1000, 1000, 1000, 10)
+    link.until(lambda f: f.type == P.T_SAMPLE and f.msg.flags & P.FLAG_WDT_RESET,
+               timeout=10, answer=HOLD)
+    s = link.samples()
+    before, after = s[-2], s[-1]
+    assert enabled(before) and before.out_mv == 1001
+    assert 2_990_000 < before.t_us <= 3_000_000 + PERIOD_US, before   # its last sample
+    assert after.t_us == PERIOD_US and not enabled(after) and after.out_mv == 0
+    assert after.flags == P.FLAG_SUPPLY_OK | P.FLAG_WDT_RESET
+    time.sleep(0.1)
+    (reset,) = [float(t) for t in board.kind('RESET')]
+    assert 0.055 <= reset - 3.0 <= 0.070, reset
+    assert board.amp()[-1] == (reset, False) and board.amp()[-2][1]
 
 
 def test_garbage_on_the_uart_does_not_stall_sampling(boards, link_to):

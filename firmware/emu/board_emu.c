@@ -9,8 +9,10 @@
  *   out  "P <pty path>"                     once, when the pty is open
  *   out  "U <cycle> <dac code> <amp on>"   from this cycle on the amplifier sees this
  *   out  "Q <cycle>"                        the decoders latch: where is the arm?
- *   in   "C <count1> <count2> <supply mV> <dac nak> <dac hang>"  the answer to Q: encoder
- *        counts (x4, since start), and the injected conditions from now on
+ *   in   "C <count1> <count2> <supply mV> <dac nak> <dac hang> <timer stop>"  the answer
+ *        to Q: encoder counts (x4, since start), and the injected conditions from now on
+ *        (timer stop: the sample timer's interrupt is switched off once, a dead timer)
+ *   out  "R <cycle>"                        the MCU was reset (its watchdog)
  *   out  "I <n> <max> <median> <max own> <median own> <lag us> <max lag us> <tx> <rx>"
  *        once a second: the sample ISR's cycles (with and without the interrupts nested in
  *        it), how far the emulated clock is (and was at most) behind the wall clock, and
@@ -53,6 +55,7 @@
 #define A_UBRR0L 0xc4u
 #define A_TWCR   0xbcu
 #define A_TWDR   0xbbu
+#define A_TIMSK1 0x6fu
 
 static avr_t *avr;
 static avr_twi_t *twi;
@@ -67,7 +70,7 @@ static struct {
     long long count[2];
     int valid;
 } latch;
-static int supply_mv = 12000, dac_nak, dac_hang;
+static int supply_mv = 12000, dac_nak, dac_hang, timer_stop;
 static int dac_code = 2048, amp_on = -1, sent_code = -1;
 
 static void die(const char *what)
@@ -85,14 +88,16 @@ static void supply_to_adc(void)
 static void plant_query(void)
 {
     char line[160];
-    int mv;
+    int mv, stop = 0;
     if (latch.valid && avr->cycle - latch.at < SAME_LATCH) return;
     fprintf(plant, "Q %llu\n", (unsigned long long)avr->cycle);
     fflush(plant);
     if (!fgets(line, sizeof line, stdin)) exit(0);  /* the plant is gone: so are we */
-    if (sscanf(line, "C %lld %lld %d %d %d", &latch.count[0], &latch.count[1], &mv, &dac_nak,
-               &dac_hang) != 5)
+    if (sscanf(line, "C %lld %lld %d %d %d %d", &latch.count[0], &latch.count[1], &mv,
+               &dac_nak, &dac_hang, &stop) != 6)
         die("bad answer from the plant");
+    if (stop && !timer_stop) avr->data[A_TIMSK1] &= (uint8_t)~(1u << 1);  /* OCIE1A */
+    timer_stop = stop;
     latch.at = avr->cycle;
     latch.valid = 1;
     if (mv != supply_mv) { supply_mv = mv; supply_to_adc(); }
@@ -424,6 +429,21 @@ static void notify(uint32_t ctl, int irq, avr_irq_notify_t fn, void *param)
     avr_irq_register_notify(avr_io_getirq(avr, ctl, irq), fn, param);
 }
 
+/* A reset (the AVR watchdog's) cancels every cycle timer and clears the I/O registers:
+ * poll the pty again, and the enable pin is an input now. */
+static void (*core_reset)(avr_t *);
+
+static void board_reset(avr_t *a)
+{
+    if (core_reset) core_reset(a);
+    avr_cycle_timer_register(a, POLL_CYCLES, poll_timer, NULL);
+    uart_xon = 1;
+    isr.active = isr.nested = 0;
+    fprintf(plant, "R %llu\n", (unsigned long long)a->cycle);
+    fflush(plant);
+    output_update();
+}
+
 static void amp_pin(avr_irq_t *irq, uint32_t v, void *param)
 {
     (void)irq; (void)v; (void)param;
@@ -482,6 +502,8 @@ int main(int argc, char **argv)
     clock_gettime(CLOCK_MONOTONIC, &t0);
     c0 = avr->cycle;
     avr_cycle_timer_register(avr, POLL_CYCLES, poll_timer, NULL);
+    core_reset = avr->reset;
+    avr->reset = board_reset;
     for (;;) {
         int state = avr_run(avr);
         if (state == cpu_Done || state == cpu_Crashed) die("the MCU stopped");

@@ -12,15 +12,17 @@ physics. Prints ``PTY <path>`` (and ``LINK <path>``) like virtual_arduino; the d
 that pty as it opens /dev/ttyACM0.
 
 Other lines on stdout: ``AMP <t> <0|1>`` when the amplifier enable pin changes (t: emulated
-seconds since power-up), ``ISR {json}`` once a second (the sample interrupt's cycles as the
-emulator counts them; how far the emulated clock is, and was at most, behind the wall clock:
-behind, it runs flat out until it has caught up; the bytes on the UART each way),
-``STATUS {json}`` at --status-rate.
+seconds since power-up), ``RESET <t>`` when the MCU is reset (by its watchdog), ``ISR
+{json}`` once a second (the sample interrupt's cycles as the emulator counts them; how far
+the emulated clock is, and was at most, behind the wall clock: behind, it runs flat out
+until it has caught up; the bytes on the UART each way), ``STATUS {json}`` at
+--status-rate.
 
 Fault injection, in emulated seconds after power-up: --sag-at T --sag-for D (the 12 V supply
 at --sag-volts), --dac-nak-at / --dac-nak-for (the MCP4725 acknowledges nothing),
---dac-hang-at / --dac-hang-for (it holds the bus: no transfer completes); SIGUSR2 toggles the
-sag.
+--dac-hang-at / --dac-hang-for (it holds the bus: no transfer completes), --timer-stop-at
+(the sample timer's interrupt is switched off: the AVR watchdog resets the MCU); SIGUSR2
+toggles the sag.
 """
 from __future__ import annotations
 
@@ -123,6 +125,9 @@ def parse_args(argv):
     ap.add_argument('--dac-nak-for', type=float, default=1.0)
     ap.add_argument('--dac-hang-at', type=float, default=-1.0)
     ap.add_argument('--dac-hang-for', type=float, default=1.0)
+    ap.add_argument('--timer-stop-at', type=float, default=-1.0,
+                    help='switch the sample timer\'s interrupt off at this time (a dead timer: '
+                         'the AVR watchdog resets the MCU)')
     ap.add_argument('--status-rate', type=float, default=0.0, help='STATUS lines per emulated s')
     ap.add_argument('--no-pace', action='store_true',
                     help='run the emulated clock as fast as it goes (not held to the wall clock)')
@@ -181,7 +186,8 @@ def main(args=None) -> int:
                 mv = int(round(1000 * (a.sag_volts if sag else a.supply)))
                 nak = int(window(a.dac_nak_at, a.dac_nak_for, t))
                 hang = int(window(a.dac_hang_at, a.dac_hang_for, t))
-                wr.write(b'C %d %d %d %d %d\n' % (c1, c2, mv, nak, hang))
+                stop = int(0 <= a.timer_stop_at <= t)
+                wr.write(b'C %d %d %d %d %d %d\n' % (c1, c2, mv, nak, hang, stop))
                 if a.status_rate > 0 and t >= next_status:
                     next_status = t + 1.0 / a.status_rate
                     say('STATUS ' + json.dumps({
@@ -195,6 +201,8 @@ def main(args=None) -> int:
                 if arm.on != amp:
                     amp = arm.on
                     say(f'AMP {t:.6f} {int(amp)}')
+            elif kind == b'R':
+                say(f'RESET {int(f[0]) / F_CPU:.6f}')
             elif kind == b'P':
                 say(f'PTY {f[0].decode()}')
                 if a.link:
