@@ -325,7 +325,8 @@ static long long now_ns(void)
     return (t.tv_sec - t0.tv_sec) * 1000000000LL + (t.tv_nsec - t0.tv_nsec);
 }
 
-static uint32_t hist[4096], hist_own[4096], isr_n;
+static uint32_t hist[4096], hist_own[4096], isr_n;  /* cycles of the sample ISR, clamped */
+static avr_cycle_count_t isr_max, own_max;
 static struct {
     int active, nested;
     avr_cycle_count_t start, nested_start, nested_total;
@@ -369,24 +370,26 @@ static void isr_probe(void)
         avr_cycle_count_t own = all - isr.nested_total;
         hist[all < 4095 ? all : 4095]++;
         hist_own[own < 4095 ? own : 4095]++;
+        if (all > isr_max) isr_max = all;
+        if (own > own_max) own_max = own;
         isr_n++;
         isr.active = 0;
     }
 }
 
-static int pct(const uint32_t *h, uint32_t n, double q)
+static int median(const uint32_t *h, uint32_t n)
 {
     uint32_t acc = 0;
-    for (int i = 0; i < 4096; i++) if ((acc += h[i]) > q * n) return i;
+    for (int i = 0; i < 4096; i++) if ((acc += h[i]) > n / 2) return i;
     return 4095;
 }
 
 static void isr_report(void)
 {
     if (!isr_n) return;
-    fprintf(plant, "I %u %d %d %d %d %lld %lld %llu %llu\n", isr_n, pct(hist, isr_n, 0.99999),
-            pct(hist, isr_n, 0.5), pct(hist_own, isr_n, 0.99999), pct(hist_own, isr_n, 0.5),
-            lag_ns / 1000, lag_max_ns / 1000, tx_total, rx_total);
+    fprintf(plant, "I %u %llu %d %llu %d %lld %lld %llu %llu\n", isr_n,
+            (unsigned long long)isr_max, median(hist, isr_n), (unsigned long long)own_max,
+            median(hist_own, isr_n), lag_ns / 1000, lag_max_ns / 1000, tx_total, rx_total);
     fflush(plant);
 }
 
