@@ -11,7 +11,8 @@ import uuid
 
 import pytest
 
-from _driver_common import Probe, device_time_base, start_driver, start_virtual
+from _driver_common import Proc, Probe, device_time_base, exe, start_driver, start_virtual
+from _emulated_common import build as build_emulator, needs_emulator
 
 pytest.importorskip('serial')
 pytest.importorskip('rclpy')
@@ -150,6 +151,41 @@ def test_device_watchdog_zeroes_output_when_host_stalls(ros_env, link, probe, pr
     assert probe.wait(lambda: int(probe.diag['watchdog_trips']) >= 1, 10), probe.diag
     assert probe.wait(lambda: va.last_status()['enabled'] and va.last_status()['out_mv'] != 0,
                       10), va.last_status()
+    probe.effort = None
+
+
+@needs_emulator
+def test_the_image_drops_the_amplifier_when_the_driver_stalls(ros_env, link, probe, procs,
+                                                               tmp_path):
+    """The same stall on the emulated board: the firmware image's command watchdog drops
+    the amplifier-enable pin (the arm then gets no torque); the driver, back, counts the
+    trip and re-enables, and torque flows again."""
+    emu = Proc([exe('pendubot_sim', 'emulated_board'), '--link', link, '--status-rate', '200',
+                '--build', str(build_emulator(tmp_path / 'emu'))], ros_env)
+    procs.append(emu)
+    assert emu.wait_line('LINK', 30), emu.log()
+    drv = start_driver(ros_env, link, auto_activate=True, watchdog_timeout=0.05)
+    procs.append(drv)
+    assert probe.wait(lambda: probe.diag and _active(probe), 20), drv.log()
+    probe.grant()
+    probe.effort = 0.05
+
+    def driven():
+        s = emu.last_status()
+        return s['amp'] and s['volts'] != 0
+    assert probe.wait(driven, 5), emu.last_status()
+    os.kill(drv.p.pid, signal.SIGSTOP)
+    try:
+        t_stop = time.monotonic()
+        assert probe.wait(lambda: not emu.last_status()['amp'], 2), (
+            [st for _, st in emu.status[-8:]], drv.log())
+        off = next(ts for (ts, st) in emu.status if ts >= t_stop and not st['amp'])
+        assert off - t_stop < 0.5
+        assert emu.last_status()['volts'] == 0
+    finally:
+        os.kill(drv.p.pid, signal.SIGCONT)
+    assert probe.wait(lambda: int(probe.diag['watchdog_trips']) >= 1, 10), probe.diag
+    assert probe.wait(driven, 10), emu.last_status()
     probe.effort = None
 
 
