@@ -11,6 +11,7 @@ import time
 
 import pytest
 
+import _emulated_common
 from _graph_common import executable_or_skip as _exe
 
 STOP_S = 30.0   # s a stop may take
@@ -53,12 +54,17 @@ def start_then_stop(cmd, log, ready, env=None):
 
 
 @pytest.mark.process
-def test_the_virtual_arduino_exits_cleanly_under_a_second_sigint(tmp_path):
+@pytest.mark.parametrize('board', ['virtual_arduino', pytest.param(
+    'emulated_board', marks=_emulated_common.needs_emulator)])
+def test_a_board_stand_in_exits_cleanly_under_a_second_sigint(tmp_path, board):
     link, log = tmp_path / 'vdev', tmp_path / 'vdev.log'
-    code = start_then_stop([_exe('pendubot_sim', 'virtual_arduino'), '--plant',
-                            'block1996_energy', '--link', str(link)], log,
-                           lambda text: link.exists())
+    more = []
+    if board == 'emulated_board':
+        more = ['--build', str(_emulated_common.build(tmp_path / 'emu'))]
+    code = start_then_stop([_exe('pendubot_sim', board), '--plant', 'block1996_energy',
+                            '--link', str(link), *more], log, lambda text: link.exists())
     assert code == 0, (code, log.read_text()[-2000:])
+    assert not link.exists() and not link.is_symlink()   # it took its link with it
 
 
 def test_the_bag_recorder_exits_cleanly_under_a_second_sigint(ros_env, tmp_path):
