@@ -106,8 +106,11 @@ def firmware_dir(given: Optional[str]) -> Path:
 def build(fw: Path, build_dir: Optional[str]) -> Tuple[Path, Path]:
     """``make -C firmware emu``: the harness and the image (up to date in well under 1 s)."""
     out = Path(build_dir) if build_dir else fw / 'build'
-    r = subprocess.run(['make', '-s', '-C', str(fw), 'emu', f'BUILD={out.resolve()}'],
-                       capture_output=True, text=True)
+    try:
+        r = subprocess.run(['make', '-s', '-C', str(fw), 'emu', f'BUILD={out.resolve()}'],
+                           capture_output=True, text=True)
+    except FileNotFoundError:
+        raise SystemExit('emulated_board: make is not installed') from None
     if r.returncode != 0:
         raise SystemExit('emulated_board: make -C firmware emu failed (needs gcc-avr, '
                          'avr-libc, simavr, libsimavr-dev):\n' + r.stdout + r.stderr)
