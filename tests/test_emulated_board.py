@@ -8,13 +8,16 @@ sample timer resets the MCU through the AVR watchdog, garbage on the UART does n
 sampling, and virtual_arduino (the Python model) follows it.
 Device times are the image's own (SAMPLE.t_us), so the assertions hold on a loaded machine.
 """
+import json
 import math
 import random
+import re
+import subprocess
 import time
 
 import pytest
 
-from _emulated_common import Board, build, needs_emulator
+from _emulated_common import FIRMWARE, Board, build, needs_emulator
 
 serial = pytest.importorskip('serial')
 
@@ -244,6 +247,23 @@ def test_a_dead_sample_timer_resets_the_mcu_through_the_avr_watchdog(boards, lin
     (reset,) = [float(t) for t in board.kind('RESET')]
     assert 0.055 <= reset - 3.0 <= 0.070, reset
     assert board.amp()[-1] == (reset, False) and board.amp()[-2][1]
+
+
+def test_the_sample_isr_stays_within_its_static_worst_case(boards, link_to, build_dir):
+    """The emulator's cycle counter over the sample ISR (vector to return, the interrupts
+    nested after its sei not counted), with a COMMAND per sample at 1.25 kHz, against
+    ``make cycles``' longest path over the disassembly."""
+    text = subprocess.run(['make', '-s', '-C', str(FIRMWARE), f'BUILD={build_dir}', 'cycles'],
+                          capture_output=True, text=True, timeout=120).stdout
+    worst = int(re.search(r'worst-case (\d+) cycles', text).group(1))
+    board = boards()
+    link = link_to(board)
+    _commanded(link, 1250, 1000, 1500, 1500)
+    n = len(board.kind('ISR'))
+    link.until(lambda f: len(board.kind('ISR')) > n, answer=HOLD)
+    isr = json.loads(board.kind('ISR')[-1])
+    assert isr['isr_count'] > 1500
+    assert worst / 2 < isr['own_cycles_median'] <= isr['own_cycles_max'] <= worst, (isr, text)
 
 
 def test_garbage_on_the_uart_does_not_stall_sampling(boards, link_to):
