@@ -86,7 +86,7 @@ class BagRecorder:
         self.write_errors = 0
         self._subs = {}
         self._header_types = {}
-        self._stop = threading.Event()
+        self._stop = False  # set by a signal: a plain flag (spin.run_node: why no lock)
         self._node_name = node_name
         self._use_events_executor = use_events_executor
         self._writer_thread = threading.Thread(target=self._writer_loop, name='bag_writer',
@@ -185,7 +185,7 @@ class BagRecorder:
 
     # ----------------------------------------------------------------- run
     def stop(self, *_):
-        self._stop.set()
+        self._stop = True
 
     def run(self, duration=None, install_signal_handlers=True, context=None, on_report=None):
         """Record until stopped (or ``duration`` s); returns the report. The bag is closed
@@ -220,7 +220,7 @@ class BagRecorder:
                  f'({"all topics" if self.all_topics else ", ".join(self.wanted)})')
         t_end = None if duration is None else time.monotonic() + duration
         try:
-            while not self._stop.is_set():
+            while not self._stop:
                 if t_end is not None and time.monotonic() >= t_end:
                     break
                 executor.spin_once(timeout_sec=0.1)

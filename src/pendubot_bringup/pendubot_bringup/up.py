@@ -20,7 +20,6 @@ import math
 import os
 import signal
 import sys
-import threading
 import time
 from typing import List, Optional
 
@@ -160,13 +159,13 @@ class Monitor:
         self.node.create_subscription(SupervisorStatus, 'supervisor/status', self._ss, rel)
         self.executor = make_executor()
         self.executor.add_node(self.node)
-        self._stop = threading.Event()
+        self._stop = False  # set by a signal: a plain flag (spin.run_node: why no lock)
 
     def request_stop(self, *_signal):
         """Ask the monitor to stop (a signal handler): the next spin raises KeyboardInterrupt
         between slices. A handler that raised at once could land inside rclpy's conversion
         of a message, where pybind11 turns it into a RuntimeError that names no signal."""
-        self._stop.set()
+        self._stop = True
 
     def call(self, srv_type, name: str, request, timeout: float = 5.0):
         """Call a service of the graph; returns the response or raises RuntimeError."""
@@ -305,7 +304,8 @@ class Monitor:
     def spin_for(self, seconds: float, until=None) -> bool:
         """Spin for up to ``seconds`` until ``until()``; KeyboardInterrupt once a stop was
         requested."""
-        stop = self._stop.is_set
+        def stop():
+            return self._stop
         done = spin_for(self.executor, seconds,
                         lambda: stop() or (until is not None and until()))
         if stop():

@@ -153,13 +153,17 @@ def run_node(factory: Callable, args=None, name: str = None, executor: str = Non
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
 
-    stop = threading.Event()
+    # a signal appends to a list, which takes no lock: a handler that waits for one (an
+    # Event's set) is entered again by the next signal while it waits, and Ctrl-C twice
+    # (SIGINT from the terminal and from ros2 launch, tests/test_ctrl_c.py: every ms) nested
+    # it to the recursion limit, which then broke the interpreter's exit
+    stop: list = []
     exposed = discovery_scope()
     if exposed:
         print(f'{name or "node"}: WARNING: {exposed}', file=sys.stderr, flush=True)
     transport_scope()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    previous = {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
+    previous = {s: signal.signal(s, lambda *_: stop.append(1)) for s in (signal.SIGINT, signal.SIGTERM)}
     node = None
     code = 0
     realtime = False
@@ -175,7 +179,7 @@ def run_node(factory: Callable, args=None, name: str = None, executor: str = Non
         ex = make_executor(executor)
         ex.add_node(node)
         never = rclpy.task.Future()
-        while not stop.is_set() and rclpy.ok():
+        while not stop and rclpy.ok():
             # a slice of spinning: one call handles every event in it, unlike spin_once
             ex.spin_until_future_complete(never, timeout_sec=slice_s)
     except (KeyboardInterrupt, ExternalShutdownException):

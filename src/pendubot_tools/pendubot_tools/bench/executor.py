@@ -11,8 +11,8 @@ the job), so the same jobs give the same results on either executor. ``local`` i
 submits the jobs in chunks to ``dask.distributed``: without ``scheduler`` to a
 ``LocalCluster`` of ``workers`` processes of one thread each, started and stopped here;
 with it to that running cluster, whose workers must have this project installed (the same
-``.venv``, docs/benchmarks.md). A progress bar with an ETA (tqdm, on stderr) shows on a
-sweep that takes more than ``PROGRESS_DELAY`` s.
+``.venv``, docs/benchmarks.md). A progress bar with an ETA (tqdm, on stderr when it is a
+terminal) shows on a sweep that takes more than ``PROGRESS_DELAY`` s.
 """
 from __future__ import annotations
 
@@ -39,8 +39,9 @@ def _bar(total: int, desc: str, progress: bool):
         from tqdm import tqdm
     except ImportError:
         return None
+    # disable=None: no bar where stderr is not a terminal (a log file, CI)
     return tqdm(total=total, desc=desc, unit="run", file=sys.stderr, delay=PROGRESS_DELAY,
-                smoothing=0.1, dynamic_ncols=True)
+                smoothing=0.1, dynamic_ncols=True, disable=None)
 
 
 def run_jobs(fn: Callable, jobs: Sequence, workers: int = 2, executor: str = "local",
