@@ -567,6 +567,32 @@ def test_a_worker_without_io_in_done_does_its_io_only_in_poll():
         w.close()
 
 
+def test_the_worker_outlives_a_ctrl_c_and_ends_with_its_parent():
+    """A terminal's Ctrl-C reaches the worker too: it goes on (the parent's teardown ends it
+    by closing its stdin) and says nothing."""
+    import signal
+    from pendubot_control.worker import Worker
+    w = Worker()
+    try:
+        job = w.submit(math.sqrt, 9.0)
+        deadline = time.monotonic() + 60.0
+        while not job.done():
+            assert time.monotonic() < deadline
+            time.sleep(0.001)
+        for _ in range(20):
+            w.proc.send_signal(signal.SIGINT)
+        time.sleep(0.2)
+        assert w.proc.poll() is None
+        job = w.submit(math.sqrt, 16.0)
+        while not job.done():
+            assert time.monotonic() < deadline
+            time.sleep(0.001)
+        assert job.result() == 4.0
+    finally:
+        w.close()
+    assert w.proc.returncode == 0
+
+
 def test_a_dead_worker_fails_its_jobs():
     from pendubot_control.worker import Worker, WorkerDied
     w = Worker()

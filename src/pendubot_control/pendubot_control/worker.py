@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import os
 import pickle
+import signal
 import struct
 import subprocess
 import sys
@@ -182,7 +183,10 @@ def _read_exact(f, n: int) -> Optional[bytes]:
 
 
 def main() -> int:
-    """The child: run each job from stdin, answer (ok, value) on stdout, until stdin ends."""
+    """The child: run each job from stdin, answer (ok, value) on stdout, until stdin ends.
+    A Ctrl-C reaches the whole process group: the child ignores SIGINT (its parent ends it
+    by closing stdin, after the parent's own teardown)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _lower_priority()
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
     sys.stdout = sys.stderr  # a job's prints must not corrupt the replies
