@@ -202,3 +202,23 @@ def test_compensator_holds_the_balance_with_the_graphs_timing(rig, target):
         held += (res["mode"][-1] == "balance"
                  and closed_loop.settled_time(res, xs, tol_dq=1.0, hold=0.5) is not None)
     assert held >= len(offsets) - 1, (rig, target, held)
+
+
+def test_an_explicit_gain_along_a_slew_designs_its_output_feedback_once_per_grid_point():
+    """balance_K given: the output feedback at the setpoint is designed exactly there, and a
+    slew's (``prime``) at the grid points, so that the steps of the slew design nothing and
+    the designs stay one per grid point, not one per step's q1."""
+    from pendubot_control.scheduling import GainScheduler
+    p = load_plant("block1996_energy")
+    K = GainScheduler(p, method="dlqr", Ts=0.002, R=auto_balance_R(p, math.nan)).gain_at(
+        math.pi, "up")
+    s = GainScheduler(p, Ts=0.002, K_explicit=K, output=of.OutputFeedback())
+    assert s.gain_at(math.pi, "up") == K
+    exact = s.output_at(math.pi, "up")
+    assert exact is s.output_at(math.pi, "up") and len(s.outputs()) == 1
+    s.prime(math.pi, math.pi + 0.1, "up")
+    made = len(s.outputs())
+    assert made == 12   # the exact one and the 11 grid points 3.14 .. 3.24
+    for k in range(1, 500):   # the steps of the slew: nothing new
+        s.output_at(math.pi + 0.1 * k / 500, "up")
+    assert len(s.outputs()) == made

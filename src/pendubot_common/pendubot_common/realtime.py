@@ -17,7 +17,7 @@ a priority to a sim running faster than real time on a small machine.
 from __future__ import annotations
 
 import os
-from typing import Optional
+from typing import Optional, Tuple
 
 PARAM = 'thread_priority'
 # config/<node>.yaml: the plant (sim) first, then the safety and I/O path, the controller last
@@ -119,6 +119,14 @@ def freeze_startup_objects() -> None:
     gc.freeze()
 
 
+def enter(priority: int) -> Tuple[Optional[str], Optional[str]]:
+    """SCHED_FIFO at ``priority`` for this process (``set_fifo``), then its memory locked
+    (``lock_memory``): (why FIFO was not applied, why memory was not locked), None for
+    done; memory is not locked without FIFO."""
+    why = set_fifo(priority)
+    return (why, None) if why is not None else (None, lock_memory())
+
+
 def apply_to_node(node) -> bool:
     """Declare ``thread_priority`` on the node (integer 0-99, read-only; a value from the
     params file or ``-p`` is picked up) and apply it to this process; log the outcome.
@@ -132,9 +140,8 @@ def apply_to_node(node) -> bool:
     prio = int(node.get_parameter(PARAM).value)
     if prio <= 0:
         return False
-    why = set_fifo(prio)
+    why, mem = enter(prio)
     if why is None:
-        mem = lock_memory()
         node.get_logger().info(f'{PARAM} {prio}: SCHED_FIFO for all threads of pid {os.getpid()}'
                                + (f' ({mem}: memory not locked)' if mem else ', memory locked'))
         return True

@@ -86,23 +86,33 @@ class GainScheduler:
         if self.output is None:
             return None
         od = self._out.get((q1, branch))
+        return od if od is not None else self._grid_output(round(q1 / self.grid), branch)
+
+    def _grid_output(self, i: int, branch: str):
+        key = (i * self.grid, branch)
+        od = self._out.get(key)
         if od is None:
             if self.K_explicit is not None:
-                from pendubot_model import linearize
-
-                x_eq, _ = equilibrium(self.plant, q1, branch)
-                A, B = linearize(self.plant, x_eq)
-                od = self._out[(q1, branch)] = self.output.build(A, B, self.K_explicit,
-                                                                 self.Ts)
-                return od
-            i = round(q1 / self.grid)
-            self._grid_gain(i, branch)
-            od = self._out[(i * self.grid, branch)]
+                self._explicit_output(key[0], branch)
+            else:
+                self._grid_gain(i, branch)
+            od = self._out[key]
         return od
 
+    def _explicit_output(self, q1: float, branch: str) -> None:
+        """The OutputDesign of the explicit gain at q1 (what ``_design`` makes with a
+        designed one)."""
+        from pendubot_model import linearize
+
+        x_eq, _ = equilibrium(self.plant, q1, branch)
+        A, B = linearize(self.plant, x_eq)
+        self._out[(q1, branch)] = self.output.build(A, B, self.K_explicit, self.Ts)
+
     def exact(self, q1: float, branch: str) -> list:
-        """Gain designed exactly at q1 (no cache)."""
+        """Gain designed exactly at q1 (no cache; with ``output`` its OutputDesign too)."""
         if self.K_explicit is not None:
+            if self.output is not None and (q1, branch) not in self._out:
+                self._explicit_output(q1, branch)
             return list(self.K_explicit)
         return self._design(q1, branch)
 
@@ -128,12 +138,19 @@ class GainScheduler:
 
     def prime(self, q_from: float, q_to: float, branch: str) -> None:
         """Design the grid gains a slew from q_from to q_to needs, in the order the slew
-        asks for them (``gain`` along the way), so that the slew itself designs nothing."""
-        if self.K_explicit is not None or not (math.isfinite(q_from) and math.isfinite(q_to)):
+        asks for them (``gain`` along the way; with an explicit gain the output feedback's
+        grid designs, which ``output_at`` takes), so that the slew itself designs nothing."""
+        if not (math.isfinite(q_from) and math.isfinite(q_to)):
+            return
+        if self.K_explicit is not None and self.output is None:
             return
         n = int(math.ceil(abs(q_to - q_from) / (0.5 * self.grid)))
         for k in range(n + 1):
-            self.gain(q_from + (q_to - q_from) * k / max(n, 1), branch)
+            q1 = q_from + (q_to - q_from) * k / max(n, 1)
+            if self.K_explicit is not None:  # the gain is given: its output feedback
+                self._grid_output(round(q1 / self.grid), branch)
+            else:
+                self.gain(q1, branch)
 
     def gain_at(self, q1: float, branch: str) -> list:
         """The gain designed exactly at q1; ValueError(reason) if the design fails."""

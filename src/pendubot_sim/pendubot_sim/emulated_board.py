@@ -152,11 +152,9 @@ def main(args=None) -> int:
     arm = Arm(*arm_of(a), a.joint_sign, a.initial_state)
     emu, elf = build(firmware_dir(a.firmware), a.build)
     if a.priority > 0:   # before the emulator starts: it inherits the policy
-        from pendubot_common.realtime import lock_memory, set_fifo
-        why = set_fifo(a.priority)
-        if why is None:
-            lock_memory()
-        else:
+        from pendubot_common.realtime import enter
+        why, _ = enter(a.priority)
+        if why is not None:
             print(f'emulated_board: priority {a.priority}: {why}; normal scheduling',
                   file=sys.stderr, flush=True)
     freeze_startup_objects()

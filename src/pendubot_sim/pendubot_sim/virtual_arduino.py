@@ -375,11 +375,9 @@ def parse_args(argv):
 def main(args=None) -> int:
     a = parse_args(sys.argv[1:] if args is None else args)
     if a.priority > 0:
-        from pendubot_common.realtime import lock_memory, set_fifo
-        why = set_fifo(a.priority)
-        if why is None:
-            lock_memory()
-        else:
+        from pendubot_common.realtime import enter
+        why, _ = enter(a.priority)
+        if why is not None:
             print(f"virtual_arduino: priority {a.priority}: {why}; normal scheduling",
                   file=sys.stderr, flush=True)
     plant, kt, ka, cpr = arm_of(a)
