@@ -113,3 +113,37 @@ def test_soak_counts_gaps_in_the_controllers_periods():
 
     assert soak.command_period("block1996_energy") == 0.005
     assert abs(soak.command_period("kourtikakis2014") - 0.002) < 1e-12
+
+
+def test_soak_puts_each_gap_over_the_limit_down_to_the_machine_the_sim_or_the_graph():
+    from pendubot_tools.bench import soak
+
+    # 25 Hz status rows, period 2 ms (limit 4 ms): gaps of 7 ms reported at 12.0, 13.0, 14.0 s
+    plant = [(10.0 + 0.04 * k, 0, 0.007 if k in (50, 75, 100) else 0.0024, 0)
+             for k in range(200)]
+    stalls = [(11.99, 0.0035), (13.5, 0.009),  # inside the first gap; far from any gap
+              (12.99, 0.001)]                  # inside the second, shorter than its 3 ms excess
+    sim_late = [(13.6, 0.0032)]   # the sim's report for the second before 13.6 s
+    a = soak.attribute(plant, 11.0, 18.0, 0.002, stalls, sim_late)
+    assert a["gaps_over_limit"] == 3
+    assert a["gap_causes"] == {"machine": 1, "sim": 1, "graph": 1}
+    assert abs(a["probe_worst_ms"] - 9.0) < 1e-9 and a["probe_stalls_over_1ms"] == 3
+    assert abs(a["sim_tick_late_max_ms"] - 3.2) < 1e-9
+    # outside [t0, t1] nothing counts
+    assert soak.attribute(plant, 14.5, 18.0, 0.002, stalls, sim_late)["gaps_over_limit"] == 0
+
+
+def test_jitter_probe_reports_its_late_wakeups_and_bins_every_one():
+    import io
+
+    from pendubot_tools.bench import jitter
+
+    out = io.StringIO()
+    s = jitter.probe(period=0.002, duration=0.3, threshold=0.0, out=out)  # every wake-up
+    stalls, summary = jitter.read(out.getvalue().splitlines())
+    assert summary == s and 0 < s["wakeups"] <= 150
+    assert sum(s["bins"].values()) == s["wakeups"] == len(stalls)
+    assert max(late for _, late in stalls) == s["worst_s"]
+    stalls, summary = jitter.read(['{"t": 5.0, "late": 0.002}', "noise",
+                                   '{"summary": true, "wakeups": 3, "worst_s": 0.002}'])
+    assert stalls == [(5.0, 0.002)] and summary["wakeups"] == 3

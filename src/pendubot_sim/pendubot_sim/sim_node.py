@@ -142,6 +142,7 @@ class SimNode(Node):
         self.nan_fired = False
         # statistics
         self.late_steps = 0             # steps integrated later than one tick after due
+        self.tick_late_max = 0.0        # s, the latest tick since the last diagnostics
         self.dropped_steps = 0          # steps skipped because the lag exceeded max_catchup
         self.commands_received = 0
         self._win = (time.monotonic(), 0, 0.0, 0, 0)   # wall, n, t, samples, dropped
@@ -195,6 +196,9 @@ class SimNode(Node):
                 self._begin_step()
             due = self.max_catchup_steps
         self.late_steps += max(0, due - self.pub_every)
+        if due > self.pub_every:
+            self.tick_late_max = max(self.tick_late_max,
+                                     (due - self.pub_every) * self.h / self.rtf)
         for _ in range(due):
             s.integrate()
             self._begin_step()
@@ -288,6 +292,7 @@ class SimNode(Node):
             'real_time_factor_achieved': f'{rtf:.4f}',
             'publish_rate_achieved': f'{pub_rate:.1f}',
             'late_steps': str(self.late_steps),
+            'tick_late_max_ms': f'{1e3 * self.tick_late_max:.2f}',
             'dropped_steps': str(self.dropped_steps),
             'commands_received': str(self.commands_received),
             'enables_received': str(self.io.enables_received),
@@ -296,6 +301,7 @@ class SimNode(Node):
             'x': '[' + ', '.join(f'{v:.4f}' for v in s.x) + ']',
         }
         st.values = [KeyValue(key=k, value=v) for k, v in kv.items()]
+        self.tick_late_max = 0.0
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.get_clock().now().to_msg()
         self.diag_pub.publish(arr)

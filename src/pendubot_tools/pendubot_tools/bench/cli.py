@@ -1,4 +1,4 @@
-"""``pendubot bench {loop,sim,quality,robustness,map,timing,cpu,soak,all}``: print tables; ``--json`` adds one
+"""``pendubot bench {loop,sim,quality,robustness,map,timing,cpu,soak,jitter,all}``: print tables; ``--json`` adds one
 JSON line (the full result). See docs/benchmarks.md."""
 from __future__ import annotations
 
@@ -257,9 +257,28 @@ def cmd_cpu(a) -> int:
 def cmd_soak(a) -> int:
     from . import soak
 
-    res = soak.run(a.plant or list(soak.RIGS), a.conditions.split(","), a.duration)
+    res = soak.run(a.plant or list(soak.RIGS), a.conditions.split(","), a.duration,
+                   not a.no_probe)
     _emit("soak", soak.table(res), res, a.json)
     return 0 if all(r.get("ok") or r.get("skipped") for r in res["runs"]) else 1
+
+
+def cmd_jitter(a) -> int:
+    import subprocess
+
+    from . import jitter
+
+    r = subprocess.run(jitter.command(a.priority, a.period, a.duration, a.threshold),
+                       capture_output=True, text=True, timeout=a.duration + 60)
+    stalls, summary = jitter.read(r.stdout.splitlines())
+    if summary is None:
+        print(f"pendubot bench jitter: the probe failed: {r.stderr.strip()[-500:]}",
+              file=sys.stderr)
+        return 1
+    summary.update(priority=a.priority, fifo=r.stderr.strip(),
+                   stalls_over_1ms=sum(1 for _, late in stalls if late >= 1e-3))
+    _emit("jitter", jitter.table(summary), summary, a.json)
+    return 0
 
 
 def cmd_all(a) -> int:
@@ -360,6 +379,15 @@ def main(argv=None) -> int:
                    help="rig (repeatable; default block1996_energy and kourtikakis2014)")
     p.add_argument("--conditions", default="quiet,busy,tools")
     p.add_argument("--duration", type=float, default=60.0, help="s of trial per run")
+    p.add_argument("--no-probe", action="store_true",
+                   help="without the jitter probe beside each run (bench jitter)")
+    p = add("jitter", cmd_jitter, "the machine's own wake-up latency: a SCHED_FIFO process "
+                                  "sleeping to deadlines, how late it wakes")
+    p.add_argument("--duration", type=float, default=60.0, help="s")
+    p.add_argument("--period", type=float, default=1e-3, help="s between deadlines")
+    p.add_argument("--priority", type=int, default=90, help="SCHED_FIFO priority (0: normal)")
+    p.add_argument("--threshold", type=float, default=0.5e-3,
+                   help="wake-ups later than this (s) are listed")
     p = add("all", cmd_all, "sim, loop, cpu, quality, robustness with defaults")
     p.add_argument("--plot-dir", default="runs/bench")
     a = ap.parse_args(argv)

@@ -25,6 +25,11 @@ supervisor's latch, the plant's late commands), balanced. A run passes with no d
 fault, a worst gap of at most 2 periods, and the arm balanced. (At 1250 Hz samples and
 rate 500 a sample steps every 2 or 3 samples: commands 1.6 or 2.4 ms apart, 0.8 or 1.2
 periods, on time.)
+
+Beside each run (unless ``--no-probe``) the jitter probe (``bench.jitter``) at a priority
+above the graph's records the machine's own stalls, and the monitor reads the sim's
+``tick_late_max_ms``; each gap over the limit is put down to the machine, the sim or the
+graph (``attribute``).
 """
 from __future__ import annotations
 
@@ -39,7 +44,7 @@ import threading
 import time
 from typing import Dict, List, Optional
 
-from . import procs
+from . import jitter, procs
 from .cpu import TRIAL_STARTED, _read, _summary, pendubot_command
 
 RIGS = ("block1996_energy", "kourtikakis2014")
@@ -123,6 +128,7 @@ class Monitor:
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.node import Node
         from pendubot_common import qos
+        from diagnostic_msgs.msg import DiagnosticArray
         from pendubot_msgs.msg import ControllerState, PlantStatus
 
         for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE"):
@@ -135,6 +141,8 @@ class Monitor:
         self.plant: List = []   # (wall, samples_starved, command_gap_max, commands_late)
         self.state: List = []   # (wall, mode, p99, max)
         self.balance_since: Optional[float] = None
+        self.sim_late: List = []  # (wall, the sim's latest tick over its report's window, s)
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
         self.node.create_subscription(PlantStatus, "plant/status", self._on_plant, qos.COMMAND)
         self.node.create_subscription(ControllerState, "controller/state", self._on_state,
                                       qos.COMMAND)
@@ -149,6 +157,12 @@ class Monitor:
     def _on_plant(self, m) -> None:
         self.plant.append((time.monotonic(), int(m.samples_starved), float(m.command_gap_max),
                            int(m.commands_late)))
+
+    def _on_diag(self, m) -> None:
+        for st in m.status:
+            for kv in st.values:
+                if kv.key == "tick_late_max_ms":
+                    self.sim_late.append((time.monotonic(), 1e-3 * float(kv.value)))
 
     def _on_state(self, m) -> None:
         now = time.monotonic()
@@ -205,6 +219,34 @@ def analyse(plant_rows: List, state_rows: List, balance_since: Optional[float],
             "compute_max_ms": 1e3 * max(mx) if mx else math.nan}
 
 
+def attribute(plant_rows: List, t0: float, t1: float, period: float, stalls: List,
+              sim_late: List, report_lag: float = 0.05) -> Dict:
+    """Where each command gap over the limit in [t0, t1] came from, by what was held up
+    inside it for at least the gap's excess over the limit: ``machine``, the jitter probe
+    (``bench.jitter``: nothing at its priority competes with it, so a stall of the probe is
+    the kernel's or the hypervisor's); else ``sim``, the sim's own tick (its diagnostics'
+    ``tick_late_max_ms``, reported each second for the second before); else ``graph``, the
+    controller or the transport between. Also the probe's worst wake-up over the balance."""
+    limit = MAX_GAP_PERIODS * period
+    rows = [r for r in plant_rows if t0 <= r[0] <= t1]
+    over = [(a[0] - b[2], b[0] + report_lag, b[2] - limit)
+            for a, b in zip(rows, rows[1:]) if b[2] > limit]
+    cause = {"machine": 0, "sim": 0, "graph": 0}
+    for lo, hi, need in over:
+        if any(lo <= t <= hi and late >= need for t, late in stalls):
+            cause["machine"] += 1
+        elif any(lo < t < hi + 1.0 and late >= need for t, late in sim_late):
+            cause["sim"] += 1
+        else:
+            cause["graph"] += 1
+    inside = [late for t, late in stalls if t0 <= t <= t1]
+    return {"probe_worst_ms": 1e3 * max(inside, default=0.0),
+            "probe_stalls_over_1ms": sum(1 for late in inside if late >= 1e-3),
+            "sim_tick_late_max_ms": 1e3 * max((late for t, late in sim_late if t0 <= t <= t1),
+                                              default=0.0),
+            "gaps_over_limit": len(over), "gap_causes": cause}
+
+
 def verdict(fig: Dict, summary: Optional[Dict]) -> Dict:
     problems = []
     if not fig.get("balance_s"):
@@ -228,7 +270,8 @@ def verdict(fig: Dict, summary: Optional[Dict]) -> Dict:
     return {"ok": not problems, "problems": problems}
 
 
-def run_one(plant: str, condition: str, duration: float, log_dir: str) -> Dict:
+def run_one(plant: str, condition: str, duration: float, log_dir: str,
+            with_probe: bool = True) -> Dict:
     out: Dict = {"plant": plant, "condition": condition, "duration_s": duration}
     if condition == "tools" and ros2_command() is None:
         out["skipped"] = ("the stock ros2 tools are not installed (tools/ros2-tools.sh, from "
@@ -242,6 +285,7 @@ def run_one(plant: str, condition: str, duration: float, log_dir: str) -> Dict:
     mon = Monitor(env)
     p = procs.start(cmd, env, log)
     load = Load(condition, env)
+    probe = None
     try:
         deadline = time.monotonic() + STARTUP_S
         while TRIAL_STARTED not in _read(log) and p.poll() is None \
@@ -250,6 +294,8 @@ def run_one(plant: str, condition: str, duration: float, log_dir: str) -> Dict:
         if TRIAL_STARTED not in _read(log):
             out["error"] = f"no trial start: {_read(log)[-300:].strip()}"
             return out
+        if with_probe:
+            probe = jitter.Probe()
         load.start()
         p.wait(duration + 5.0 + STARTUP_S)
     except subprocess.TimeoutExpired:
@@ -258,23 +304,32 @@ def run_one(plant: str, condition: str, duration: float, log_dir: str) -> Dict:
         load.stop()
         procs.stop(p)
         mon.close()
+        if probe is not None:
+            probe.stop()
     summary = _summary(_read(log))
     fig = analyse(mon.plant, mon.state, mon.balance_since, period)
+    if probe is not None and fig.get("balance_s"):
+        t1 = max(r[0] for r in mon.state)
+        fig.update(attribute(mon.plant, mon.balance_since + SETTLE_S, t1, period,
+                             probe.stalls, mon.sim_late))
+        if probe.error:
+            fig["probe_note"] = probe.error
     out.update(fig, summary=summary, tool_cycles=load.cycles, command_period=period, log=log)
     out.update(verdict(fig, summary))
     return out
 
 
-def run(plants: List[str], conditions: List[str], duration: float) -> Dict:
+def run(plants: List[str], conditions: List[str], duration: float,
+        with_probe: bool = True) -> Dict:
     log_dir = tempfile.mkdtemp(prefix="pendubot_bench_soak_")
-    rows = [run_one(p, c, duration, log_dir) for p in plants for c in conditions]
+    rows = [run_one(p, c, duration, log_dir, with_probe) for p in plants for c in conditions]
     return {"duration_s": duration, "log_dir": log_dir, "runs": rows}
 
 
 def table(res: Dict) -> str:
     lines = [f"soak: {res['duration_s']:g} s per run (logs {res['log_dir']})",
              f"{'rig':<18} {'load':<6} {'balance':>8} {'dropouts':>9} {'/min':>6} "
-             f"{'gap':>5} {'p99 ms':>7} {'max ms':>7}  verdict"]
+             f"{'gap':>5} {'p99 ms':>7} {'max ms':>7} {'floor':>6} {'over:m/s/g':>10}  verdict"]
     for r in res["runs"]:
         head = f"{r['plant']:<18} {r['condition']:<6}"
         if r.get("skipped") or r.get("error"):
@@ -287,8 +342,21 @@ def table(res: Dict) -> str:
         lines.append(
             f"{head} {r['balance_s']:>7.0f}s {r['dropouts']:>9d} {r['dropouts_per_min']:>6.2f} "
             f"{r['worst_gap_periods']:>5.2f} {r['compute_p99_ms']:>7.2f} "
-            f"{r['compute_max_ms']:>7.2f}  {'ok' if r['ok'] else '; '.join(r['problems'])}")
+            f"{r['compute_max_ms']:>7.2f} {_probe_cols(r)}  "
+            f"{'ok' if r['ok'] else '; '.join(r['problems'])}")
+    lines.append("floor: the jitter probe's worst wake-up in the balance (ms, SCHED_FIFO "
+                 f"{jitter.PRIORITY}); over:m/s/g: gaps over {MAX_GAP_PERIODS:g} periods, and "
+                 "of them those the machine, the sim's tick, or the graph accounts for")
     return "\n".join(lines)
+
+
+def _probe_cols(r: Dict) -> str:
+    if "probe_worst_ms" not in r:
+        return f"{'-':>6} {'-':>10}"
+    c = r["gap_causes"]
+    expl = f"{r['gaps_over_limit']}:{c['machine']}/{c['sim']}/{c['graph']}"
+    worst = f"{r['probe_worst_ms']:.2f}" if r["probe_worst_ms"] else f"<{1e3 * jitter.THRESHOLD:g}"
+    return f"{worst:>6} {expl:>10}"
 
 
 if __name__ == "__main__":
