@@ -33,7 +33,13 @@ changes (docs/controller.md, "The nearest law"):
 * the P of (14) is not the Riccati solution but a P-bar of the paper's section 4.3 kind
   (18): the entries (14) uses are solved from the LQR gain K = R^-1 B' P at x_eq (so
   Proposition 2.1 holds) with the free ones p13 = p23 = p33 = 0, and the linear term
-  k(x) xb is limited to +-``linear_limit`` N*m (default (a4 + a5) g).
+  k(x) xb is limited to +-``linear_limit`` N*m (default (a4 + a5) g);
+* and to +-P / |dq1| (``power_limit`` w = 9 (rad/s)^2: P = w kE / (r11 E(x_eq)), the energy
+  term's power at E~ = -E(x_eq) and |dq1| = sqrt(w)), so that the power the linear term
+  puts in, |k(x) xb dq1| <= P, is one the energy term removes at an energy error
+  |E~| / E(x_eq) = w / dq1^2: without it, with the experiment gains (kE / r11 a quarter of
+  the simulation set's) the saturated linear term, whose dq1 feedback is positive (k13 < 0),
+  pumps the arm to 1.5 E_top and it whirls for good.
 """
 from __future__ import annotations
 
@@ -72,11 +78,12 @@ class SubOptimal:
     weight R = r11 and energy gain kE. ``variant`` "paper": P the Riccati solution, as
     derived; "nearest": r11 raised until no closed-loop pole is faster than ``max_pole``
     rad/s (None: R as given), E~ per E(x_eq), P = ``p_bar``, the linear term limited to
-    +-``linear_limit`` (None or nan: (theta4 + theta5) g)."""
+    +-``linear_limit`` (None or nan: (theta4 + theta5) g) and to +-``power_limit`` kE /
+    (r11 E(x_eq) |dq1|) (``power_limit`` in (rad/s)^2; None, nan or inf: no such limit)."""
 
     def __init__(self, plant, x_eq: Sequence[float], u_eq: float, Q, R: float, kE: float,
                  variant: str = "paper", max_pole: float | None = None,
-                 linear_limit: float | None = None):
+                 linear_limit: float | None = None, power_limit: float | None = None):
         if variant not in VARIANTS:
             raise ValueError(f"variant: one of {VARIANTS}, got {variant!r}")
         self.plant = plant
@@ -97,7 +104,7 @@ class SubOptimal:
         self._th = plant.theta
         self.K_lqr = (np.linalg.solve(Rm, B.T @ self.P)).ravel()
         self.E_sp = self.energy(self.x_eq)
-        self.E_unit, self.limit = 1.0, math.inf
+        self.E_unit, self.limit, self.power = 1.0, math.inf, math.inf
         if variant == "nearest":
             self.P = p_bar(self.K_lqr, np.asarray(B, dtype=float).ravel(), self.r)
             if self.E_sp > 0.0:
@@ -105,6 +112,8 @@ class SubOptimal:
             th4, th5 = self._th[3:5]
             self.limit = (float(linear_limit) if linear_limit is not None
                           and math.isfinite(linear_limit) else (th4 + th5) * plant.gravity)
+            if power_limit is not None and math.isfinite(power_limit):
+                self.power = float(power_limit) * self.kE / (self.r * self.E_unit)
 
     def energy(self, x) -> float:
         return total_scalar(self.plant, x)
@@ -127,5 +136,8 @@ class SubOptimal:
             E = self.energy(x)
         k = self.gains(x)
         lin = sum(kj * ej for kj, ej in zip(k, e))
-        lin = min(self.limit, max(-self.limit, lin))
+        lim = self.limit
+        if self.power < math.inf and self.power < lim * abs(x[2]):
+            lim = self.power / abs(x[2])
+        lin = min(lim, max(-lim, lin))
         return self.u_eq - self.kE * (E - self.E_sp) / (self.r * self.E_unit) * x[2] - lin

@@ -30,6 +30,10 @@ PARAMS = (
     _P("suboptimal_linear_limit", float("nan"), "double",
        "nearest: limit of the linear term k(x) xb, plant unit; nan = the gravity torque "
        "(theta4 + theta5) g0", range=(0.0, 1e6, 0.0), nan_ok=True),
+    _P("suboptimal_power_limit", 9.0, "double",
+       "nearest: the linear term also limited to w kE / (r11 E_top |dq1|), i.e. its power to "
+       "the energy term's at E~ = -E_top and |dq1| = sqrt(w); w in (rad/s)^2; nan = no such "
+       "limit (docs/controller.md 'The nearest law')", range=(0.0, 1e6, 0.0), nan_ok=True),
 )
 
 
@@ -43,7 +47,8 @@ class SubOptimalLaw(Law):
             self.sub = SubOptimal(ctx.model, sp.x, sp.u_eq, p.suboptimal_Q, p.suboptimal_R,
                                   p.suboptimal_kE, variant=p.suboptimal_variant,
                                   max_pole=2 * math.pi * p.rate / ratio if ratio > 0 else None,
-                                  linear_limit=p.suboptimal_linear_limit)
+                                  linear_limit=p.suboptimal_linear_limit,
+                                  power_limit=p.suboptimal_power_limit)
         except Exception as exc:  # noqa: BLE001 - any Riccati failure refuses the change
             raise ValueError(f"suboptimal_Q/R: Riccati solution failed: {exc}") from exc
 
