@@ -104,7 +104,7 @@
     suboptimal_kE: 49.8
     suboptimal_variant: 'paper'
     suboptimal_linear_limit: .nan
-    suboptimal_power_limit: 9.0
+    suboptimal_power_limit: 19.0
     excitation_type: 'step'
     excitation_amplitude: .nan
     excitation_frequency: 7.7

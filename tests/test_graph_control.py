@@ -186,7 +186,7 @@ def test_ctrl_c_stops_up_cleanly(ros_env):
 def test_nearest_suboptimal_swings_up_in_the_graph(ros_env):
     # seed 003's law, the nearest variant (docs/controller.md "The nearest law"), on
     # quanser_mck from hanging: one non-switching law, so the controller never enters
-    # balance; the arm is at the top at the end (pure loop: 8 of 8 starts at 3.0-4.6 s)
+    # balance; the arm is at the top at the end (pure loop: 8 of 8 starts at 2.3-5.5 s)
     s, err = run_up(['--plant', 'quanser_mck', '--duration', '10',
                      '-p', 'controller.start_mode=suboptimal',
                      '-p', 'controller.suboptimal_variant=nearest'], ros_env, 120)

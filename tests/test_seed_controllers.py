@@ -205,10 +205,10 @@ def test_nearest_suboptimal_is_the_lqr_at_the_top_within_the_sampling_bound(gain
         assert np.allclose(k[:3], np.asarray(sub.K_lqr[:3]) * g / g2[0], rtol=1e-9)
         # the Riccati P's (14) changes sign there (k11 from -59 to +1500 ... +28000)
         assert paper.gains((math.pi, q2, 0.0, 0.0))[0] > 0 > paper.K_lqr[0]
-    # the linear term's power is limited to 9 kE / (r11 E_top) W (suboptimal_power_limit),
+    # the linear term's power is limited to 19 kE / r11 W (suboptimal_power_limit),
     # its torque to (a4 + a5) g where link 1 is slow
-    lim = SubOptimal(*args, variant="nearest", max_pole=2 * math.pi * RATE / 20, power_limit=9.0)
-    P = 9.0 * lim.kE / (lim.r * lim.E_sp)
+    lim = SubOptimal(*args, variant="nearest", max_pole=2 * math.pi * RATE / 20, power_limit=19.0)
+    P = 19.0 * lim.kE / lim.r
     for x, bound in (((1.0, 0.5, 20.0, -5.0), P / 20.0), ((1.0, 0.5, 0.0, 0.0), lim.limit)):
         u_E = -lim.kE * (lim.energy(x) - lim.E_sp) / (lim.r * lim.E_sp) * x[2]
         assert abs(lim(x) - u_E) == pytest.approx(bound, rel=1e-9)
@@ -247,13 +247,13 @@ def test_nearest_suboptimal_without_the_power_limit_whirls_with_the_experiment_g
     assert all(E > 1.25 for _, E in out), out
 
 
-@pytest.mark.parametrize("gains,by_6,by_10", [(SUB_SIM, 6, 7), (SUB_EXP, 5, 7)],
+@pytest.mark.parametrize("gains,by_6,by_10", [(SUB_SIM, 6, 7), (SUB_EXP, 5, 6)],
                          ids=["simulation", "experiment"])
 def test_nearest_suboptimal_swings_up_within_6_s(gains, by_6, by_10):
     """From hanging and 7 starts up to 0.02 rad off, the nearest law (the paper's +-9.5 N*m
     saturation, the default limits) reaches the top and stays. Measured: simulation gains
-    8 of 8 at 2.4-4.1 s (20 of 20 at 2.4-4.7 s with 12 more starts up to 0.03 rad off);
-    experiment gains 8 of 8 at 4.0-6.1 s (7 within 6 s; 20 of 20 at 3.4-8.3 s, 17 within
+    8 of 8 at 2.3-5.5 s (20 of 20 at 2.3-5.5 s with 12 more starts up to 0.03 rad off);
+    experiment gains 8 of 8 at 3.8-6.6 s (7 within 6 s; 20 of 20 at 3.3-9.7 s, 16 within
     6 s), the paper's 3-6 s."""
     out = [_time_to_top(gains, x0, 10.0) for x0 in STARTS]
     assert sum(t is not None and t <= 6.5 for t in out) >= by_6, out

@@ -24,7 +24,7 @@ On quanser_mck with the paper's gains the LQR of Proposition 2.1 has a pole near
 (too fast for a 500 Hz loop) and from hanging the law whirls the arm, saturated
 (docs/controller.md, "Ordaz-Oliver's sub-optimal law on quanser_mck").
 
-``variant="nearest"``: the nearest law that does swing quanser_mck up, (13)-(14) with three
+``variant="nearest"``: the nearest law that does swing quanser_mck up, (13)-(14) with these
 changes (docs/controller.md, "The nearest law"):
 
 * r11 raised to the least value whose Riccati closed loop has no pole faster than
@@ -34,7 +34,7 @@ changes (docs/controller.md, "The nearest law"):
   (18): the entries (14) uses are solved from the LQR gain K = R^-1 B' P at x_eq (so
   Proposition 2.1 holds) with the free ones p13 = p23 = p33 = 0, and the linear term
   k(x) xb is limited to +-``linear_limit`` N*m (default (a4 + a5) g);
-* and to +-P / |dq1| (``power_limit`` w = 9 (rad/s)^2: P = w kE / (r11 E(x_eq)), the energy
+* and to +-P / |dq1| (``power_limit`` w = 19 (rad/s)^2: P = w kE / r11, the energy
   term's power at E~ = -E(x_eq) and |dq1| = sqrt(w)), so that the power the linear term
   puts in, |k(x) xb dq1| <= P, is one the energy term removes at an energy error
   |E~| / E(x_eq) = w / dq1^2: without it, with the experiment gains (kE / r11 a quarter of
@@ -79,7 +79,7 @@ class SubOptimal:
     derived; "nearest": r11 raised until no closed-loop pole is faster than ``max_pole``
     rad/s (None: R as given), E~ per E(x_eq), P = ``p_bar``, the linear term limited to
     +-``linear_limit`` (None or nan: (theta4 + theta5) g) and to +-``power_limit`` kE /
-    (r11 E(x_eq) |dq1|) (``power_limit`` in (rad/s)^2; None, nan or inf: no such limit)."""
+    (r11 |dq1|) (``power_limit`` in (rad/s)^2; None, nan or inf: no such limit)."""
 
     def __init__(self, plant, x_eq: Sequence[float], u_eq: float, Q, R: float, kE: float,
                  variant: str = "paper", max_pole: float | None = None,
@@ -113,7 +113,7 @@ class SubOptimal:
             self.limit = (float(linear_limit) if linear_limit is not None
                           and math.isfinite(linear_limit) else (th4 + th5) * plant.gravity)
             if power_limit is not None and math.isfinite(power_limit):
-                self.power = float(power_limit) * self.kE / (self.r * self.E_unit)
+                self.power = float(power_limit) * self.kE / self.r
 
     def energy(self, x) -> float:
         return total_scalar(self.plant, x)

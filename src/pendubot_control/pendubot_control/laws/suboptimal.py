@@ -25,13 +25,14 @@ PARAMS = (
     _P("suboptimal_variant", "paper", "string",
        "paper: seed 003's eq. (13)-(14) as derived; nearest: the nearest law that swings "
        "quanser_mck up (r11 raised to the balance_sampling_ratio bound, E~ per E_top, P-bar "
-       "with p13 = p23 = p33 = 0, linear term limited; docs/controller.md 'The nearest law')",
+       "with p13 = p23 = p33 = 0, linear term limited in torque and power; docs/controller.md "
+       "'The nearest law')",
        choices=VARIANTS),
     _P("suboptimal_linear_limit", float("nan"), "double",
        "nearest: limit of the linear term k(x) xb, plant unit; nan = the gravity torque "
        "(theta4 + theta5) g0", range=(0.0, 1e6, 0.0), nan_ok=True),
-    _P("suboptimal_power_limit", 9.0, "double",
-       "nearest: the linear term also limited to w kE / (r11 E_top |dq1|), i.e. its power to "
+    _P("suboptimal_power_limit", 19.0, "double",
+       "nearest: the linear term also limited to w kE / (r11 |dq1|), i.e. its power to "
        "the energy term's at E~ = -E_top and |dq1| = sqrt(w); w in (rad/s)^2; nan = no such "
        "limit (docs/controller.md 'The nearest law')", range=(0.0, 1e6, 0.0), nan_ok=True),
 )
