@@ -275,7 +275,7 @@ def cmd_jitter(a) -> int:
         print(f"pendubot bench jitter: the probe failed: {r.stderr.strip()[-500:]}",
               file=sys.stderr)
         return 1
-    summary.update(priority=a.priority, fifo=r.stderr.strip(),
+    summary.update(priority=a.priority, fifo=r.stderr.strip(), late_wakeups=stalls,
                    stalls_over_1ms=sum(1 for _, late in stalls if late >= 1e-3))
     _emit("jitter", jitter.table(summary), summary, a.json)
     return 0
