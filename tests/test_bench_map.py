@@ -3,6 +3,7 @@ two perturbations in one run, the cells, the files, and the Dask executor giving
 pool's results."""
 import csv
 import json
+import os
 import random
 
 import pytest
@@ -108,3 +109,18 @@ def test_the_executor_keeps_the_jobs_order_and_refuses_a_scheduler_without_dask(
         executor.run_jobs(abs, jobs, scheduler="tcp://127.0.0.1:1")
     with pytest.raises(ValueError, match="one of local, dask"):
         executor.run_jobs(abs, jobs, executor="ray")
+
+
+def _env(name):
+    return os.environ.get(name)
+
+
+def test_the_pools_workers_start_with_a_single_threaded_blas(monkeypatch):
+    """The pool's workers get the BLAS thread variables at 1 where the caller left them
+    unset; the caller's own value stays, and the caller's environment is as it was after."""
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    monkeypatch.delenv("MKL_NUM_THREADS", raising=False)
+    got = executor.run_jobs(_env, list(executor.BLAS_THREADS), workers=2)
+    assert got == ["1", "3", "1"]
+    assert "OPENBLAS_NUM_THREADS" not in os.environ and os.environ["OMP_NUM_THREADS"] == "3"

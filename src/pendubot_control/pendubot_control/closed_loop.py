@@ -49,7 +49,7 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
         input_delay: float = INPUT_DELAY, phase: float = 0.0, extra_delay: float = 0.0,
         jitter: float = 0.0, drop: float = 0.0, seed: Optional[int] = None,
         actuator=None, velocity_noise: float = 0.0,
-        stop: Optional[Callable] = None):
+        stop: Optional[Callable] = None, record: bool = True):
     """Simulate T s (see the module docstring). ``events(t, ctl)`` is called before each
     control step (change setpoints, modes ...). ``plant_true`` (default plant) is the
     simulated plant, for model-mismatch runs. ``extra_delay``: a measurement delay NOT shown
@@ -62,7 +62,9 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
     True ends the run there (``stopped`` = t; the robustness bench's settled runs).
     Returns dict of arrays t (control step times), x (true state at each step), x_hat, u
     (commanded), mode; x_end (the state at T, or where the run diverged or stopped),
-    diverged, stopped (None unless ``stop`` ended it), T."""
+    diverged, stopped (None unless ``stop`` ended it), T. ``record=False`` (a sweep that
+    reads only the verdict): t and x are the plain lists (x of 4-tuples), x_hat, u and mode
+    None; the run is the same to the last bit."""
     import random
 
     rnd = random.Random(seed)
@@ -83,7 +85,8 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
     u_motor = 0.0              # what the actuator makes of the command in force
     si = 0                     # next sample to deliver
     latest = None
-    trig_key = (ctl.config.rate, ctl.config.trigger, ctl.config.fill_in)
+    trig_cfg = ctl.config
+    trig_key = (trig_cfg.rate, trig_cfg.trigger, trig_cfg.fill_in)
     trig = StepTrigger(*trig_key)
     k_tick = 1
     t_timer = phase + trig.Ts + late() if trig.mode == "timer" else math.inf
@@ -97,9 +100,10 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
         r = ctl.step(stamp, q, dq if measured_velocity else None, t_now=te, u_applied=ua)
         ts.append(te)
         X.append(plant_sim.x)
-        U.append(r.u)
-        XH.append(r.x_hat)
-        modes.append(r.mode)
+        if record:
+            U.append(r.u)
+            XH.append(r.x_hat)
+            modes.append(r.mode)
         if arr is None:
             arr = te + input_delay + late()
         last_arr = plant_sim.command(arr, r.u)
@@ -125,10 +129,13 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
                 break
             if events is not None:
                 events(te, ctl)
-            key = (ctl.config.rate, ctl.config.trigger, ctl.config.fill_in)
-            if key != trig_key:
-                trig_key, trig = key, StepTrigger(*key)
-                t_timer = te + trig.Ts if trig.mode == "timer" else math.inf
+            cfg = ctl.config
+            if cfg is not trig_cfg:  # a configuration is immutable: only a new one can differ
+                trig_cfg = cfg
+                key = (cfg.rate, cfg.trigger, cfg.fill_in)
+                if key != trig_key:
+                    trig_key, trig = key, StepTrigger(*key)
+                    t_timer = te + trig.Ts if trig.mode == "timer" else math.inf
             if t_s <= t_timer:
                 latest = s_val[si]
                 si += 1
@@ -162,6 +169,9 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
             break
     else:
         diverged = False
+    if not record:
+        return {"t": ts, "x": X, "x_hat": None, "u": None, "mode": None,
+                "x_end": plant_sim.x, "diverged": diverged, "stopped": stopped, "T": T}
     return {"t": np.array(ts), "x": np.array(X).reshape(-1, 4),
             "x_hat": np.array(XH).reshape(-1, 4), "u": np.array(U), "mode": modes,
             "x_end": plant_sim.x, "diverged": diverged, "stopped": stopped, "T": T}

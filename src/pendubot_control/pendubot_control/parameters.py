@@ -239,7 +239,9 @@ SPECS: Dict[str, ParamSpec] = PARAMETERS.by_name
 def rebuild() -> None:
     """Rebuild the table after a law was registered (``laws.register``)."""
     global PARAMETERS, SPECS
-    PARAMETERS = build_table()
+    table = build_table()
+    _check_names(table.by_name)
+    PARAMETERS = table
     SPECS = PARAMETERS.by_name
 
 
@@ -249,8 +251,23 @@ def defaults() -> Dict[str, Any]:
 
 def _restore_config(values: Dict[str, Any]) -> "ControllerConfig":
     cfg = object.__new__(ControllerConfig)
-    object.__setattr__(cfg, "_v", dict(values))
+    _fill(cfg, dict(values))
     return cfg
+
+
+def _fill(cfg: "ControllerConfig", values: Dict[str, Any]) -> None:
+    """The values, and each as an instance attribute (``cfg.rate`` is a dict lookup: the
+    controller reads a dozen of them on every step)."""
+    object.__setattr__(cfg, "_v", values)
+    cfg.__dict__.update(values)
+
+
+def _check_names(specs) -> None:
+    """A parameter must not shadow an attribute of ControllerConfig (its attributes are
+    the instance's)."""
+    clash = sorted(set(specs) & set(dir(ControllerConfig)))
+    if clash:
+        raise ValueError(f"parameter names clash with ControllerConfig: {', '.join(clash)}")
 
 
 class ControllerConfig:
@@ -261,7 +278,7 @@ class ControllerConfig:
     ``cfg.replaced(changes)`` returns a new validated config (self unchanged).
     """
 
-    __slots__ = ("_v",)
+    __slots__ = ("_v", "__dict__")
 
     def __init__(self, values: Optional[Mapping[str, Any]] = None):
         v = defaults()
@@ -273,13 +290,7 @@ class ControllerConfig:
         why = _cross_check(v)
         if why:
             raise ValueError(why)
-        object.__setattr__(self, "_v", v)
-
-    def __getattr__(self, name: str) -> Any:
-        try:
-            return object.__getattribute__(self, "_v")[name]
-        except (KeyError, AttributeError):
-            raise AttributeError(name) from None
+        _fill(self, v)
 
     def __setattr__(self, name, value):
         raise AttributeError("ControllerConfig is immutable; use replaced()")
@@ -312,6 +323,9 @@ class ControllerConfig:
         d.update(values or {})
         d["plant"] = name
         return cls(d)
+
+
+_check_names(SPECS)
 
 
 def overlay_path(name: str):

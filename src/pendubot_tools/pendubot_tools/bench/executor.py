@@ -13,15 +13,38 @@ submits the jobs in chunks to ``dask.distributed``: without ``scheduler`` to a
 with it to that running cluster, whose workers must have this project installed (the same
 ``.venv``, docs/benchmarks.md). A progress bar with an ETA (tqdm, on stderr when it is a
 terminal) shows on a sweep that takes more than ``PROGRESS_DELAY`` s.
+
+The pool's workers run their BLAS single-threaded (``BLAS_THREADS``, as dask's workers do
+by default): a run's linear algebra is on 4 x 4 matrices, which a BLAS runs on one thread
+anyway, and a BLAS's idle threads spinning beside the other workers' cost a third of a
+sweep's CPU on a 2-core machine. Set in the environment the workers start with, so where
+the calling process has loaded numpy already (it is then forked with its BLAS as loaded)
+it has no effect; a variable the caller set is left as it is.
 """
 from __future__ import annotations
 
+import contextlib
+import os
 import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Callable, List, Optional, Sequence
 
 EXECUTORS = ("local", "dask")
 PROGRESS_DELAY = 3.0  # s before the bar shows (a short sweep prints nothing)
+BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextlib.contextmanager
+def _single_threaded_blas():
+    """The BLAS thread variables at 1 where unset (module docstring), restored after."""
+    unset = [k for k in BLAS_THREADS if k not in os.environ]
+    for k in unset:
+        os.environ[k] = "1"
+    try:
+        yield
+    finally:
+        for k in unset:
+            os.environ.pop(k, None)
 
 
 def _chunk(fn: Callable, jobs: Sequence) -> list:
@@ -63,7 +86,7 @@ def run_jobs(fn: Callable, jobs: Sequence, workers: int = 2, executor: str = "lo
                 if bar is not None:
                     bar.update(len(c))
         elif executor == "local":
-            with ProcessPoolExecutor(max_workers=workers) as ex:
+            with _single_threaded_blas(), ProcessPoolExecutor(max_workers=workers) as ex:
                 futs = {ex.submit(_chunk, fn, c): i for i, c in enumerate(chunks)}
                 for f in as_completed(futs):
                     out[futs[f]] = f.result()

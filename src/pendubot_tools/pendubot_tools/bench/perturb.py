@@ -224,12 +224,13 @@ class Settled:
 
 
 def run(plant, ctl, pert: Perturbation, x0=(0.0, 0.0, 0.0, 0.0), T: float = 10.0,
-        h_max: float = 1e-3, seed: int = 0, timing: str = "graph", settle_stop: bool = False):
+        h_max: float = 1e-3, seed: int = 0, timing: str = "graph", settle_stop: bool = False,
+        record: bool = True):
     """Closed loop with the perturbation (``sim.run``; see the module docstring; timing
     'synchronous': ``sim.synchronous``, sampled at the controller rate without transport
     delays). ``settle_stop``: end the run once it has ``Settled`` at the controller's
     setpoint. Returns sim.run's dict (t, x, u, mode at each control step, x_end, diverged,
-    stopped, T)."""
+    stopped, T; ``record=False``: what ``success`` reads only, ``sim.run``'s)."""
     from pendubot_control import closed_loop as sim
 
     loop = {"graph": sim.run, "synchronous": sim.synchronous}[timing]
@@ -237,7 +238,7 @@ def run(plant, ctl, pert: Perturbation, x0=(0.0, 0.0, 0.0, 0.0), T: float = 10.0
     return loop(plant, ctl, x0=x0, T=T, h_max=h_max, plant_true=pert.plant_true,
                 measured_velocity=pert.vel_noise is not None,
                 velocity_noise=pert.vel_noise or 0.0, extra_delay=pert.delay, seed=seed,
-                actuator=PathActuator(pert, seed), stop=stop)
+                actuator=PathActuator(pert, seed), stop=stop, record=record)
 
 
 def success(res, x_sp, tol_q: float = 0.35, tol_dq: float = 1.0, hold: float = 0.5) -> bool:

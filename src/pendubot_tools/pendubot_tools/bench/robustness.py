@@ -107,18 +107,29 @@ def make_perturbation(plant, criterion: str, level: float, rng: random.Random,
 
 
 _CACHE: Dict = {}
+_PLANTS: Dict = {}
+
+
+def _plant(rig: str):
+    """The rig's plant file and its ``physical:`` block, read once per process (a Plant is
+    immutable; a sweep's runs read the same few files hundreds of times)."""
+    got = _PLANTS.get(rig)
+    if got is None:
+        from pendubot_model import load_plant
+
+        got = _PLANTS[rig] = (load_plant(rig), perturb.physical_params(rig))
+    return got
 
 
 def _controller(rig: str, cfg: Dict):
     from pendubot_control import PendubotController
-    from pendubot_model import load_plant
 
     key = (rig, tuple(sorted((k, repr(v)) for k, v in cfg.items())))
     ctl = _CACHE.get(key)
     if ctl is None:
         from pendubot_control.parameters import ControllerConfig
 
-        plant = load_plant(rig)
+        plant = _plant(rig)[0]
         # the configuration pendubot up runs: defaults, the per-plant overlay, then cfg
         ctl = PendubotController(plant, ControllerConfig.for_plant(rig, cfg))
         _CACHE[key] = ctl
@@ -149,11 +160,10 @@ def run_perturbed(rig: str, target: str, perturbations: Sequence[Tuple[str, floa
     cfg = dict(base_cfg)
     cfg["target"] = target
     try:
-        from pendubot_model import load_plant
-
-        plant = load_plant(rig)
-        phys = (perturb.physical_params(rig)
-                if any(c in perturb.PHYSICAL_NAMES for c, _ in perturbations) else None)
+        plant, phys = _plant(rig)
+        # make_perturbation scales its own copy of the physical parameters
+        phys = (dict(phys) if phys is not None and
+                any(c in perturb.PHYSICAL_NAMES for c, _ in perturbations) else None)
         pert, extra = None, None
         for criterion, level in perturbations:
             pert, extra = make_perturbation(plant, criterion, level, rng, T, phys, pert, extra)
@@ -161,7 +171,7 @@ def run_perturbed(rig: str, target: str, perturbations: Sequence[Tuple[str, floa
         ctl = _controller(rig, cfg)
         x0 = (rng.gauss(0.0, 0.02), rng.gauss(0.0, 0.02), 0.0, 0.0)
         res = perturb.run(plant, ctl, pert, x0=x0, T=T, seed=seed, timing=timing,
-                          settle_stop=settle_stop)
+                          settle_stop=settle_stop, record=False)
         x_sp = ctl.setpoint[0]
         ok = perturb.success(res, x_sp)
         xe = res["x_end"]
