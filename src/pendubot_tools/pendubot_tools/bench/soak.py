@@ -308,11 +308,13 @@ def run_one(plant: str, condition: str, duration: float, log_dir: str,
             probe.stop()
     summary = _summary(_read(log))
     fig = analyse(mon.plant, mon.state, mon.balance_since, period)
-    if probe is not None and fig.get("balance_s"):
+    if fig.get("balance_s"):
         t1 = max(r[0] for r in mon.state)
         fig.update(attribute(mon.plant, mon.balance_since + SETTLE_S, t1, period,
-                             probe.stalls, mon.sim_late))
-        if probe.error:
+                             probe.stalls if probe is not None else [], mon.sim_late))
+        if probe is None:
+            del fig["probe_worst_ms"], fig["probe_stalls_over_1ms"]
+        elif probe.error:
             fig["probe_note"] = probe.error
     out.update(fig, summary=summary, tool_cycles=load.cycles, command_period=period, log=log)
     out.update(verdict(fig, summary))
@@ -351,10 +353,12 @@ def table(res: Dict) -> str:
 
 
 def _probe_cols(r: Dict) -> str:
-    if "probe_worst_ms" not in r:
+    if "gap_causes" not in r:
         return f"{'-':>6} {'-':>10}"
     c = r["gap_causes"]
     expl = f"{r['gaps_over_limit']}:{c['machine']}/{c['sim']}/{c['graph']}"
+    if "probe_worst_ms" not in r:  # no probe: nothing is put down to the machine
+        return f"{'-':>6} {expl:>10}"
     worst = f"{r['probe_worst_ms']:.2f}" if r["probe_worst_ms"] else f"<{1e3 * jitter.THRESHOLD:g}"
     return f"{worst:>6} {expl:>10}"
 
