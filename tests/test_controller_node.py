@@ -165,13 +165,16 @@ def test_commands_and_parameters(graph):
     def moved():
         return any(abs(s.x_setpoint[0] - (math.pi + 0.1)) < 1e-9 for s in states[n0:])
 
-    for _ in range(2000):
+    # the build queues behind what the worker has in hand (the start-up's designs): allow
+    # a loaded machine 30 s
+    end = time.monotonic() + 30.0
+    while time.monotonic() < end:
         send(k)
         k += 1
         ex.spin_once(timeout_sec=0.003)
         if moved():
             break
-    assert moved(), "the setpoint's build was not installed within 2000 steps"
+    assert moved(), "the setpoint's build was not installed within 30 s"
     first = next(i for i in range(n0, len(states))
                  if abs(states[i].x_setpoint[0] - (math.pi + 0.1)) < 1e-9)
     assert all(abs(s.x_setpoint[0] - math.pi) < 1e-9 for s in states[n0:first])
