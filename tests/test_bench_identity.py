@@ -106,11 +106,15 @@ def swept(run):
 
 
 def machine():
-    """What decides a run's last bits: the CPU, Python and numpy."""
+    """What decides a run's last bits: the CPU, Python and numpy, and the SIMD extensions
+    numpy dispatches to (a virtual machine may name its CPU only "AMD EPYC", whatever the
+    generation under it)."""
+    from numpy._core._multiarray_umath import __cpu_features__
     from pendubot_tools.bench.cli import machine as record
 
     return {"machine": platform.machine(), "cpu": record()["cpu"],
-            "python": platform.python_version(), "numpy": np.__version__}
+            "python": platform.python_version(), "numpy": np.__version__,
+            "simd": sorted(k for k, on in __cpu_features__.items() if on)}
 
 
 def test_sweep_path_is_the_reference_path():
