@@ -131,6 +131,9 @@ def test_soak_puts_each_gap_over_the_limit_down_to_the_machine_the_sim_or_the_gr
     assert abs(a["sim_tick_late_max_ms"] - 3.2) < 1e-9
     # outside [t0, t1] nothing counts
     assert soak.attribute(plant, 14.5, 18.0, 0.002, stalls, sim_late)["gaps_over_limit"] == 0
+    # no probe: nothing is put down to the machine, and no floor is reported
+    b = soak.attribute(plant, 11.0, 18.0, 0.002, None, sim_late)
+    assert b["gap_causes"] == {"machine": 0, "sim": 1, "graph": 2} and "probe_worst_ms" not in b
 
 
 def test_jitter_probe_reports_its_late_wakeups_and_bins_every_one():

@@ -219,32 +219,35 @@ def analyse(plant_rows: List, state_rows: List, balance_since: Optional[float],
             "compute_max_ms": 1e3 * max(mx) if mx else math.nan}
 
 
-def attribute(plant_rows: List, t0: float, t1: float, period: float, stalls: List,
-              sim_late: List, report_lag: float = 0.05) -> Dict:
+def attribute(plant_rows: List, t0: float, t1: float, period: float,
+              stalls: Optional[List], sim_late: List, report_lag: float = 0.05) -> Dict:
     """Where each command gap over the limit in [t0, t1] came from, by what was held up
     inside it for at least the gap's excess over the limit: ``machine``, the jitter probe
     (``bench.jitter``: nothing at its priority competes with it, so a stall of the probe is
     the kernel's or the hypervisor's); else ``sim``, the sim's own tick (its diagnostics'
     ``tick_late_max_ms``, reported each second for the second before); else ``graph``, the
-    controller or the transport between. Also the probe's worst wake-up over the balance."""
+    controller or the transport between. Also the probe's worst wake-up over the balance.
+    ``stalls`` None: no probe ran, nothing is put down to the machine."""
     limit = MAX_GAP_PERIODS * period
     rows = [r for r in plant_rows if t0 <= r[0] <= t1]
     over = [(a[0] - b[2], b[0] + report_lag, b[2] - limit)
             for a, b in zip(rows, rows[1:]) if b[2] > limit]
     cause = {"machine": 0, "sim": 0, "graph": 0}
     for lo, hi, need in over:
-        if any(lo <= t <= hi and late >= need for t, late in stalls):
+        if any(lo <= t <= hi and late >= need for t, late in stalls or ()):
             cause["machine"] += 1
         elif any(lo < t < hi + 1.0 and late >= need for t, late in sim_late):
             cause["sim"] += 1
         else:
             cause["graph"] += 1
-    inside = [late for t, late in stalls if t0 <= t <= t1]
-    return {"probe_worst_ms": 1e3 * max(inside, default=0.0),
-            "probe_stalls_over_1ms": sum(1 for late in inside if late >= 1e-3),
-            "sim_tick_late_max_ms": 1e3 * max((late for t, late in sim_late if t0 <= t <= t1),
-                                              default=0.0),
-            "gaps_over_limit": len(over), "gap_causes": cause}
+    out = {"sim_tick_late_max_ms": 1e3 * max((late for t, late in sim_late if t0 <= t <= t1),
+                                             default=0.0),
+           "gaps_over_limit": len(over), "gap_causes": cause}
+    if stalls is not None:
+        inside = [late for t, late in stalls if t0 <= t <= t1]
+        out.update(probe_worst_ms=1e3 * max(inside, default=0.0),
+                   probe_stalls_over_1ms=sum(1 for late in inside if late >= 1e-3))
+    return out
 
 
 def verdict(fig: Dict, summary: Optional[Dict]) -> Dict:
@@ -311,10 +314,8 @@ def run_one(plant: str, condition: str, duration: float, log_dir: str,
     if fig.get("balance_s"):
         t1 = max(r[0] for r in mon.state)
         fig.update(attribute(mon.plant, mon.balance_since + SETTLE_S, t1, period,
-                             probe.stalls if probe is not None else [], mon.sim_late))
-        if probe is None:
-            del fig["probe_worst_ms"], fig["probe_stalls_over_1ms"]
-        elif probe.error:
+                             probe.stalls if probe is not None else None, mon.sim_late))
+        if probe is not None and probe.error:
             fig["probe_note"] = probe.error
     out.update(fig, summary=summary, tool_cycles=load.cycles, command_period=period, log=log)
     out.update(verdict(fig, summary))
