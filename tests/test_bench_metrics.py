@@ -150,3 +150,44 @@ def test_jitter_probe_reports_its_late_wakeups_and_bins_every_one():
     stalls, summary = jitter.read(['{"t": 5.0, "late": 0.002}', "noise",
                                    '{"summary": true, "wakeups": 3, "worst_s": 0.002}'])
     assert stalls == [(5.0, 0.002)] and summary["wakeups"] == 3
+
+
+def test_jitter_merges_the_cpus_probes():
+    from pendubot_tools.bench import jitter
+
+    def summary(cpu, worst, bins):
+        labels = [jitter.bin_label(i) for i in range(len(jitter.BINS_MS) + 1)]
+        return {"summary": True, "seconds": 10.0 + cpu, "period_s": 0.001,
+                "wakeups": sum(bins), "worst_s": worst, "worst_at_s": 3.0 + cpu, "cpu": cpu,
+                "bins": dict(zip(labels, bins))}
+
+    a = summary(0, 0.0021, [900, 50, 20, 10, 15, 5, 0])   # 20 wake-ups >= 1 ms, worst 2.1
+    b = summary(1, 0.0052, [950, 30, 10, 5, 3, 1, 1])     # 5 >= 1 ms, worst 5.2 ms
+    m = jitter.merge([a, b])
+    assert m["wakeups"] == 2000 and m["bins"]["<0.1ms"] == 1850 and m["bins"][">=4ms"] == 1
+    assert m["worst_s"] == 0.0052 and m["worst_cpu"] == 1 and m["worst_at_s"] == 4.0
+    assert [(c["cpu"], c["over_1ms"]) for c in m["per_cpu"]] == [(0, 20), (1, 5)]
+    assert jitter.over(a["bins"], 2.0) == 5 and jitter.over(b["bins"], 0.5) == 10
+    assert "CPU 1: worst 5.20 ms" in jitter.table(m)
+
+
+@pytest.mark.process
+def test_jitter_probes_one_pinned_to_each_cpu():
+    """bench jitter's probes: a child process per CPU, each pinned to its own (its summary's
+    affinity is that CPU alone), their late wake-ups merged in time order."""
+    import subprocess
+
+    from pendubot_tools.bench import jitter
+
+    on = jitter.cpus()
+    p = jitter.Probe(priority=0, period=0.002, duration=0.3, threshold=0.0)  # every wake-up
+    p.wait()
+    assert p.summary is not None, p.error
+    assert [c["cpu"] for c in p.summary["per_cpu"]] == on
+    assert p.summary["wakeups"] == len(p.stalls) > 50 * len(on)
+    assert [t for t, _ in p.stalls] == sorted(t for t, _ in p.stalls)
+    for c in on:
+        r = subprocess.run(jitter.command(0, 0.002, 0.1, 1.0, cpu=c), capture_output=True,
+                           text=True, timeout=60)
+        stalls, s = jitter.read(r.stdout.splitlines())
+        assert s["affinity"] == [c] and s["cpu"] == c and stalls == []

@@ -189,6 +189,9 @@ def _cut_at_3s(link, fault, ticks):
     n0 = len(link.frames)
     link.until(lambda f: f.type == P.T_SAMPLE and fault(f.msg), timeout=10, answer=HOLD)
     s = link.samples(n0)
+    # until() reads the link in batches: cut at the first sample with the fault, the ones
+    # after it in the same batch are not the cut
+    s = s[:next(i for i, x in enumerate(s) if fault(x)) + 1]
     assert s[0].t_us < 3_000_000, 'the board started too late for the fault at 3 s'
     assert all(enabled(x) for x in s[1:-1]), [x for x in s if not enabled(x)][:3]
     cut = s[-1]

@@ -264,19 +264,16 @@ def cmd_soak(a) -> int:
 
 
 def cmd_jitter(a) -> int:
-    import subprocess
-
     from . import jitter
 
-    r = subprocess.run(jitter.command(a.priority, a.period, a.duration, a.threshold),
-                       capture_output=True, text=True, timeout=a.duration + 60)
-    stalls, summary = jitter.read(r.stdout.splitlines())
-    if summary is None:
-        print(f"pendubot bench jitter: the probe failed: {r.stderr.strip()[-500:]}",
-              file=sys.stderr)
+    probe = jitter.Probe(a.priority, a.period, a.duration, a.threshold)
+    probe.wait()
+    if probe.summary is None:
+        print(f"pendubot bench jitter: the probe failed: {probe.error}", file=sys.stderr)
         return 1
-    summary.update(priority=a.priority, fifo=r.stderr.strip(), late_wakeups=stalls,
-                   stalls_over_1ms=sum(1 for _, late in stalls if late >= 1e-3))
+    summary = dict(probe.summary, priority=a.priority, fifo=probe.error or "",
+                   late_wakeups=probe.stalls,
+                   stalls_over_1ms=sum(1 for _, late in probe.stalls if late >= 1e-3))
     _emit("jitter", jitter.table(summary), summary, a.json)
     return 0
 

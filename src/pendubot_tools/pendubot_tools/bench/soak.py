@@ -26,8 +26,8 @@ fault, a worst gap of at most 2 periods, and the arm balanced. (At 1250 Hz sampl
 rate 500 a sample steps every 2 or 3 samples: commands 1.6 or 2.4 ms apart, 0.8 or 1.2
 periods, on time.)
 
-Beside each run (unless ``--no-probe``) the jitter probe (``bench.jitter``) at a priority
-above the graph's records the machine's own stalls, and the monitor reads the sim's
+Beside each run (unless ``--no-probe``) the jitter probes (``bench.jitter``, one pinned to
+each CPU) at a priority above the graph's record the machine's own stalls, and the monitor reads the sim's
 ``tick_late_max_ms``; each gap over the limit is put down to the machine, the sim or the
 graph (``attribute``).
 """
@@ -222,11 +222,12 @@ def analyse(plant_rows: List, state_rows: List, balance_since: Optional[float],
 def attribute(plant_rows: List, t0: float, t1: float, period: float,
               stalls: Optional[List], sim_late: List, report_lag: float = 0.05) -> Dict:
     """Where each command gap over the limit in [t0, t1] came from, by what was held up
-    inside it for at least the gap's excess over the limit: ``machine``, the jitter probe
-    (``bench.jitter``: nothing at its priority competes with it, so a stall of the probe is
-    the kernel's or the hypervisor's); else ``sim``, the sim's own tick (its diagnostics'
-    ``tick_late_max_ms``, reported each second for the second before); else ``graph``, the
-    controller or the transport between. Also the probe's worst wake-up over the balance.
+    inside it for at least the gap's excess over the limit: ``machine``, a jitter probe
+    (``bench.jitter``, one per CPU, their stalls merged: nothing at its priority competes
+    with it, so a stall of a probe is the kernel's or the hypervisor's); else ``sim``, the
+    sim's own tick (its diagnostics' ``tick_late_max_ms``, reported each second for the
+    second before); else ``graph``, the controller or the transport between. Also the
+    probes' worst wake-up over the balance.
     ``stalls`` None: no probe ran, nothing is put down to the machine."""
     limit = MAX_GAP_PERIODS * period
     rows = [r for r in plant_rows if t0 <= r[0] <= t1]
@@ -315,6 +316,8 @@ def run_one(plant: str, condition: str, duration: float, log_dir: str,
         t1 = max(r[0] for r in mon.state)
         fig.update(attribute(mon.plant, mon.balance_since + SETTLE_S, t1, period,
                              probe.stalls if probe is not None else None, mon.sim_late))
+        if probe is not None and probe.summary is not None:
+            fig["probe_per_cpu"] = probe.summary["per_cpu"]
         if probe is not None and probe.error:
             fig["probe_note"] = probe.error
     out.update(fig, summary=summary, tool_cycles=load.cycles, command_period=period, log=log)
@@ -347,8 +350,8 @@ def table(res: Dict) -> str:
             f"{r['worst_gap_periods']:>5.2f} {r['compute_p99_ms']:>7.2f} "
             f"{r['compute_max_ms']:>7.2f} {_probe_cols(r)}  "
             f"{'ok' if r['ok'] else '; '.join(r['problems'])}")
-    lines.append("floor: the jitter probe's worst wake-up in the balance (ms, SCHED_FIFO "
-                 f"{jitter.PRIORITY}); over:m/s/g: gaps over {MAX_GAP_PERIODS:g} periods, and "
+    lines.append("floor: the jitter probes' worst wake-up in the balance (ms, one per CPU at "
+                 f"SCHED_FIFO {jitter.PRIORITY}); over:m/s/g: gaps over {MAX_GAP_PERIODS:g} periods, and "
                  "of them those the machine, the sim's tick, or the graph accounts for")
     return "\n".join(lines)
 
