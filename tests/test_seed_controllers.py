@@ -256,5 +256,5 @@ def test_nearest_suboptimal_swings_up_within_6_s(gains, by_6, by_10):
     experiment gains 8 of 8 at 3.8-6.6 s (7 within 6 s; 20 of 20 at 3.3-9.7 s, 16 within
     6 s), the paper's 3-6 s."""
     out = [_time_to_top(gains, x0, 10.0) for x0 in STARTS]
-    assert sum(t is not None and t <= 6.5 for t in out) >= by_6, out
+    assert sum(t is not None and t <= 6.0 for t in out) >= by_6, out
     assert sum(t is not None for t in out) >= by_10, out
