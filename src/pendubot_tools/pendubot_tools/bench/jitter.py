@@ -182,8 +182,9 @@ class Probe:
 
 def table(s: Dict) -> str:
     bins = "  ".join(f"{k} {v}" for k, v in s["bins"].items())
-    each = "".join(f"\n  CPU {c['cpu']}: worst {1e3 * c['worst_s']:.2f} ms ({c['worst_at_s']:.1f} s in), "
-                   f"{c['over_1ms']} over 1 ms" for c in s.get("per_cpu", ()))
+    each = "".join(f"\n  CPU {c['cpu']}: worst {1e3 * c['worst_s']:.2f} ms "
+                   f"({c['worst_at_s']:.1f} s in), {c['over_1ms']} over 1 ms"
+                   for c in s.get("per_cpu", ()))
     where = f"on each of {len(s['per_cpu'])} CPUs " if s.get("per_cpu") else ""
     return (f"jitter: {s['wakeups']} wake-ups {1e3 * s['period_s']:g} ms apart {where}over "
             f"{s['seconds']:.0f} s at SCHED_FIFO {s.get('priority', PRIORITY)}\n"

@@ -27,9 +27,9 @@ rate 500 a sample steps every 2 or 3 samples: commands 1.6 or 2.4 ms apart, 0.8 
 periods, on time.)
 
 Beside each run (unless ``--no-probe``) the jitter probes (``bench.jitter``, one pinned to
-each CPU) at a priority above the graph's record the machine's own stalls, and the monitor reads the sim's
-``tick_late_max_ms``; each gap over the limit is put down to the machine, the sim or the
-graph (``attribute``).
+each CPU) at a priority above the graph's record the machine's own stalls, and the monitor
+reads the sim's ``tick_late_max_ms``; each gap over the limit is put down to the machine,
+the sim or the graph (``attribute``).
 """
 from __future__ import annotations
 
@@ -351,8 +351,9 @@ def table(res: Dict) -> str:
             f"{r['compute_max_ms']:>7.2f} {_probe_cols(r)}  "
             f"{'ok' if r['ok'] else '; '.join(r['problems'])}")
     lines.append("floor: the jitter probes' worst wake-up in the balance (ms, one per CPU at "
-                 f"SCHED_FIFO {jitter.PRIORITY}); over:m/s/g: gaps over {MAX_GAP_PERIODS:g} periods, and "
-                 "of them those the machine, the sim's tick, or the graph accounts for")
+                 f"SCHED_FIFO {jitter.PRIORITY}); over:m/s/g: gaps over {MAX_GAP_PERIODS:g} "
+                 "periods, and of them those the machine, the sim's tick, or the graph accounts "
+                 "for")
     return "\n".join(lines)
 
 
