@@ -129,6 +129,16 @@ def test_verdict(rate, graph, pair, target, met):
     assert v["met"] is met
 
 
+def test_the_verdict_is_the_median_round_never_the_more_flattering_one():
+    r = [{"ratio": 2.0}, {"ratio": 1.4}, {"ratio": 1.7}]
+    assert cpu.median_round(r) == 2
+    assert cpu.median_round(r[:2]) == 0          # two rounds: the upper of the middle pair
+    assert cpu.median_round([{"ratio": 1.2}]) == 0
+    # a round without a ratio (a graph that fell) is the worst, not left out
+    assert cpu.median_round([{"ratio": 1.3}, {"ratio": None}, {"ratio": 1.4}]) == 2
+    assert cpu.median_round([{"ratio": None}, {"ratio": 1.3}]) == 0
+
+
 def test_verdict_without_a_figure():
     for g, p in ((None, 10.0), (20.0, None), (20.0, 0.0), (math.nan, 10.0)):
         v = cpu.verdict(g, p, 200.0)
@@ -158,7 +168,9 @@ def test_table():
         _rig("quanser_mck", 200.0, 75.0, 50.0, error="graph: not in balance through the window"),
     ]}
     res["rigs"][1]["graph"]["failed_attempts"] = ["graph: not in balance"]
+    res["rigs"][1]["rounds"] = [{"ratio": 1.3}, {"ratio": 1.15}, {"ratio": None}]
     text = cpu.table(res)
+    assert "rounds (graph/pair, in turn; the median's figures shown): 1.30, 1.15, -" in text
     lines = text.splitlines()
     block = next(l for l in lines if l.startswith("block1996_energy"))
     assert "75.0" in block and "20.0" in block and "3.75" in block and block.endswith("NOT MET")

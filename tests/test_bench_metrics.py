@@ -134,6 +134,25 @@ def test_soak_puts_each_gap_over_the_limit_down_to_the_machine_the_sim_or_the_gr
     # no probe: nothing is put down to the machine, and no floor is reported
     b = soak.attribute(plant, 11.0, 18.0, 0.002, None, sim_late)
     assert b["gap_causes"] == {"machine": 0, "sim": 1, "graph": 2} and "probe_worst_ms" not in b
+    assert a["machine_storms"] == 0 == b["machine_storms"]
+
+
+def test_soak_puts_a_gap_inside_a_storm_of_short_stalls_down_to_the_machine():
+    """A vCPU run in slices: one CPU's probe wakes 1.4 ms late again and again inside a
+    7 ms gap (excess 3 ms), no single stall as long. Summed on that CPU they account for it;
+    the same stalls spread over two CPUs, each CPU's sum short of the excess, do not."""
+    from pendubot_tools.bench import soak
+
+    plant = [(10.0 + 0.04 * k, 0, 0.007 if k == 50 else 0.0024, 0) for k in range(100)]
+    storm = [(11.97 + 0.002 * i, 0.0014) for i in range(3)]
+    a = soak.attribute(plant, 11.0, 13.5, 0.002, storm, [], by_cpu={0: storm, 1: []})
+    assert a["gap_causes"] == {"machine": 1, "sim": 0, "graph": 0} and a["machine_storms"] == 1
+    split = {0: storm[:2], 1: storm[2:]}   # 2.8 ms and 1.4 ms: neither is 3 ms
+    b = soak.attribute(plant, 11.0, 13.5, 0.002, storm, [], by_cpu=split)
+    assert b["gap_causes"] == {"machine": 0, "sim": 0, "graph": 1} and b["machine_storms"] == 0
+    # without each CPU's stalls only a single long stall counts
+    c = soak.attribute(plant, 11.0, 13.5, 0.002, storm, [])
+    assert c["gap_causes"]["graph"] == 1
 
 
 def test_jitter_probe_reports_its_late_wakeups_and_bins_every_one():

@@ -281,35 +281,54 @@ def test_trigger_sample_decimates_on_stamps_and_timer_repeats(graph):
 
     # fill_in, samples (every 10 ms) slower than rate (200 Hz): every sample is answered by
     # ONE command that carries the step planned for 5 ms later (effort_next, period 1/rate)
+    def send_until(pred, what):
+        """Samples every 10 ms until a command after this call satisfies pred: a live change
+        takes effect once its build is in, which a loaded machine can hold for several
+        samples; returns the first sample index sent after it took effect."""
+        nonlocal k
+        n = len(cmds)
+        end = time.monotonic() + 20
+        while not any(pred(c) for c in cmds[n:]) and time.monotonic() < end:
+            send(k)
+            k += 1
+            _spin_until(ex, lambda: False, 0.01)
+        assert any(pred(c) for c in cmds[n:]), f"{what} never took effect"
+        return k
+
     r = set_params([Parameter("rate", Parameter.Type.DOUBLE, 200.0),
                     Parameter("fill_in", Parameter.Type.BOOL, True)])
     assert all(x.successful for x in r), [x.reason for x in r]
-    n0, k0 = len(cmds), k
+    k0 = send_until(lambda c: len(c.effort_next) > 0, "rate 200 Hz with fill_in")
+    n0 = len(cmds)
     for _ in range(30):
         send(k)
         k += 1
         _spin_until(ex, lambda: False, 0.01)
     last_sent = stamp_of(k - 1)
     _spin_until(ex, lambda: any(key(c) == last_sent for c in cmds[n0:]), 2.0)
-    filled = cmds[n0:]
+    # an answer to a sample sent before k0 may still land after n0
+    filled = [c for c in cmds[n0:] if key(c) >= stamp_of(k0)]
     answered = [key(c) for c in filled]
+    n_done = len(cmds)
     assert set(answered) <= {stamp_of(i) for i in range(k0, k)}, answered
     assert len(answered) == len(set(answered)) >= 25, answered   # one message per sample
     planned = [c for c in filled if len(c.effort_next)]
     assert len(planned) >= 20, [(len(c.effort_next), c.period) for c in filled]
     assert all(len(c.effort_next) == 1 and c.period == pytest.approx(0.005) for c in planned)
     _spin_until(ex, lambda: False, 0.3)
-    assert len(cmds) == n0 + len(filled), "a command without a new sample"
+    assert len(cmds) == n_done, "a command without a new sample"
     # fill_in false again: one input per sample, nothing planned
     r = set_params([Parameter("fill_in", Parameter.Type.BOOL, False)])
     assert r[0].successful, r[0].reason
+    k1 = send_until(lambda c: len(c.effort_next) == 0, "fill_in false")
     n1 = len(cmds)
     for _ in range(5):
         send(k)
         k += 1
         _spin_until(ex, lambda: False, 0.01)
     _spin_until(ex, lambda: len(cmds) >= n1 + 5, 2.0)
-    assert cmds[n1:] and all(len(c.effort_next) == 0 and c.period == 0.0 for c in cmds[n1:])
+    after = [c for c in cmds[n1:] if key(c) >= stamp_of(k1)]
+    assert after and all(len(c.effort_next) == 0 and c.period == 0.0 for c in after)
     last_sent = stamp_of(k - 1)
     n_stopped = len(cmds)
 

@@ -33,6 +33,7 @@ MODE_BALANCE = MODE_IDS['balance']
 BALANCED_TOL = 0.2   # rad, "within 0.2 rad of the setpoint"
 ARM_ATTEMPTS = 3     # arm calls before the trial (stale faults of start-up load)
 HOLD_S = 1.0         # s in balance within BALANCED_TOL for a setpoint to count as held
+RUN_SLICE = 0.2     # s spun per pass of the run loop: a stop or a dead child is seen within it
 
 
 def _wrap(a: float) -> float:
@@ -301,13 +302,13 @@ class Monitor:
         if self.keep:
             self.statuses.append(m)
 
-    def spin_for(self, seconds: float, until=None) -> bool:
-        """Spin for up to ``seconds`` until ``until()``; KeyboardInterrupt once a stop was
-        requested."""
+    def spin_for(self, seconds: float, until=None, slice_s: float = 0.01) -> bool:
+        """Spin for up to ``seconds`` until ``until()``, checked every ``slice_s``;
+        KeyboardInterrupt once a stop was requested."""
         def stop():
             return self._stop
         done = spin_for(self.executor, seconds,
-                        lambda: stop() or (until is not None and until()))
+                        lambda: stop() or (until is not None and until()), slice_s=slice_s)
         if stop():
             raise KeyboardInterrupt
         return done if until is not None else True
@@ -432,7 +433,9 @@ def run(args, log=None) -> dict:
         t_end = time.time() + args.duration if args.duration > 0 else math.inf
         next_print = time.time() + 1.0
         while time.time() < t_end:
-            mon.spin_for(0.05)
+            # one slice per pass: each slice costs the executor's set-up, and a 10 ms
+            # slicing was most of this process's CPU
+            mon.spin_for(max(0.0, min(RUN_SLICE, t_end - time.time())), slice_s=RUN_SLICE)
             nd = graph.newly_dead()
             if nd:
                 for n, rc in nd:

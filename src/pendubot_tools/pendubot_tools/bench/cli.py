@@ -249,7 +249,7 @@ def _executor_args(p) -> None:
 def cmd_cpu(a) -> int:
     from . import cpu
 
-    res = cpu.run(a.plant or list(cpu.RIGS), a.skip, a.window, a.attempts, a.view)
+    res = cpu.run(a.plant or list(cpu.RIGS), a.skip, a.window, a.attempts, a.view, a.repeat)
     _emit("cpu", cpu.table(res), res, a.json)
     return 0 if not any(r.get("error") for r in res["rigs"]) else 1
 
@@ -368,6 +368,9 @@ def main(argv=None) -> int:
     p.add_argument("--window", type=float, default=8.0, help="measurement window, s")
     p.add_argument("--attempts", type=int, default=1,
                    help="graph runs per rig until one is in balance through its window")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="rounds of graph then pair per rig; the median round's ratio is the "
+                        "verdict")
     p.add_argument("--view", action="store_true",
                    help="with `up --view` and a Foxglove client subscribed to all of it")
     p = add("soak", cmd_soak, "loop health over a long balance: torque dropouts, command "

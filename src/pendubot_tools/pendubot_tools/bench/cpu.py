@@ -1,7 +1,7 @@
 """CPU the whole node graph costs, against the least rclpy needs for the same traffic.
 
 Per rig, two measurements one after the other (never concurrently: the machine has 2 cores),
-each in an isolated ROS domain of its own:
+each in an isolated ROS domain of its own, ``repeat`` rounds of both in turn:
 
   graph  ``pendubot up --plant P --headless --duration D`` as a child process, exactly what a
          user runs. Once it logs that the trial started, skip ``skip`` s (the swing-up), then
@@ -20,7 +20,8 @@ rate = 1 / plant.sample_period; ratio = graph / pair; target ratio <= 1.5 up to 
 arm entered balance (``swingup_s``) no later than ``skip`` s into the trial and was still
 balanced at the end; otherwise the rig is an error row (its figures stay in the JSON).
 The other load on the machine during each window (busy CPU of /proc/stat minus the measured
-processes) is reported beside the figures: the pair in the same run is what keeps the ratio fair.
+processes) is reported beside the figures: the pair in the same round is what keeps the ratio
+fair, and the median round over several is what keeps it from one lucky or unlucky minute.
 """
 from __future__ import annotations
 
@@ -127,6 +128,9 @@ def table(res: Dict) -> str:
                          f"load {p.get('loadavg', [math.nan])[0]:.2f}")
         elif p.get("error"):
             lines.append(f"    pair ERROR {p['error'][:160]}")
+        if len(r.get("rounds") or []) > 1:
+            lines.append("    rounds (graph/pair, in turn; the median's figures shown): " + ", ".join(
+                "-" if x["ratio"] is None else f"{x['ratio']:.2f}" for x in r["rounds"]))
     return "\n".join(lines)
 
 
@@ -281,10 +285,22 @@ def run_pair(rate: float, window: float, log: str) -> Dict:
             "others_pct": _others_pct(0.0, res["machine_busy_s"], own, res["window_s"])}
 
 
+def median_round(rounds: List[Dict]) -> int:
+    """Index of the round whose ratio is the median of the rounds' (the upper of the two
+    middle ones for an even count: never the more flattering); a round without a ratio
+    counts as the worst."""
+    order = sorted(range(len(rounds)),
+                   key=lambda i: (rounds[i].get("ratio") is None, rounds[i].get("ratio") or 0.0))
+    return order[len(order) // 2]
+
+
 def bench_rig(plant: str, skip: float, window: float, log_dir: str, attempts: int = 1,
-              view: bool = False) -> Dict:
-    """Graph, then pair, of one rig. With ``attempts`` > 1 a graph run that failed or was not
-    in balance is run again (its errors kept in ``failed_attempts``), up to that many runs."""
+              view: bool = False, repeat: int = 1) -> Dict:
+    """Graph, then pair, of one rig, ``repeat`` rounds in turn (the machine's speed drifts
+    over minutes: each round's pair is measured beside its graph, and the figures shown are
+    the round with the median ratio, ``median_round``; every round's in ``rounds``). With
+    ``attempts`` > 1 a graph run that failed or was not in balance is run again (its errors
+    kept in ``failed_attempts``), up to that many runs per round."""
     from pendubot_model import load_plant
 
     out: Dict = {"plant": plant, "rate": None}
@@ -293,26 +309,37 @@ def bench_rig(plant: str, skip: float, window: float, log_dir: str, attempts: in
     except (OSError, ValueError, KeyError) as exc:
         out["error"] = f"plant {plant}: {exc}"
         return out
-    failed = []
-    for i in range(max(1, attempts)):
-        g = run_graph(plant, skip, window, os.path.join(log_dir, f"up_{plant}_{i + 1}.log"), view)
-        if "error" not in g or i + 1 == max(1, attempts):
-            break
-        failed.append(g["error"])
-    out["graph"] = g
-    g["failed_attempts"] = failed
-    out["pair"] = p = run_pair(rate, window, os.path.join(log_dir, f"echo_{plant}.log"))
-    out["verdict"] = verdict(g.get("total_pct"), p.get("total_pct"), rate)
-    errs = [f"graph: {g['error']}"] if "error" in g else []
-    errs += [f"pair: {p['error']}"] if "error" in p else []
-    if errs:
-        out["error"] = "; ".join(errs)
+    rounds = []
+    for k in range(max(1, repeat)):
+        failed = []
+        for i in range(max(1, attempts)):
+            log = os.path.join(log_dir, f"up_{plant}_r{k + 1}_{i + 1}.log")
+            g = run_graph(plant, skip, window, log, view)
+            if "error" not in g or i + 1 == max(1, attempts):
+                break
+            failed.append(g["error"])
+        g["failed_attempts"] = failed
+        p = run_pair(rate, window, os.path.join(log_dir, f"echo_{plant}_r{k + 1}.log"))
+        v = verdict(g.get("total_pct"), p.get("total_pct"), rate)
+        errs = [f"graph: {g['error']}"] if "error" in g else []
+        errs += [f"pair: {p['error']}"] if "error" in p else []
+        rounds.append({"graph": g, "pair": p, "verdict": v, "ratio": v["ratio"],
+                       "error": "; ".join(errs) or None})
+    errors = [f"round {k + 1}: {r['error']}" for k, r in enumerate(rounds) if r["error"]]
+    m = rounds[median_round(rounds)]
+    out.update(graph=m["graph"], pair=m["pair"], verdict=m["verdict"],
+               rounds=[{"graph_pct": r["graph"].get("total_pct"),
+                        "pair_pct": r["pair"].get("total_pct"), "ratio": r["ratio"],
+                        "error": r["error"]} for r in rounds])
+    if errors:
+        out["error"] = "; ".join(errors)
     return out
 
 
 def run(plants: List[str], skip: float = 5.0, window: float = 8.0, attempts: int = 1,
-        view: bool = False) -> Dict:
+        view: bool = False, repeat: int = 1) -> Dict:
     log_dir = tempfile.mkdtemp(prefix="pendubot_bench_cpu_")
     return {"skip_s": skip, "window_s": window, "log_dir": log_dir, "nproc": os.cpu_count(),
-            "attempts": attempts, "view": view,
-            "rigs": [bench_rig(p, skip, window, log_dir, attempts, view) for p in plants]}
+            "attempts": attempts, "view": view, "repeat": repeat,
+            "rigs": [bench_rig(p, skip, window, log_dir, attempts, view, repeat)
+                     for p in plants]}

@@ -134,8 +134,9 @@ class Probe:
     """The probes, one child process pinned to each CPU (``on``: default every CPU this
     process may use), for the length of a measurement (``bench soak``) or ``duration``
     (``bench jitter``). After ``stop()`` or ``wait()``: ``stalls``, every CPU's late
-    wake-ups in time order; ``summary``, ``merge`` of theirs; ``error``, what a probe said
-    on stderr (no SCHED_FIFO, memory not locked) or that it gave no summary."""
+    wake-ups in time order; ``by_cpu``, the same per CPU; ``summary``, ``merge`` of theirs;
+    ``error``, what a probe said on stderr (no SCHED_FIFO, memory not locked) or that it
+    gave no summary."""
 
     def __init__(self, priority: int = PRIORITY, period: float = PERIOD,
                  duration: float = math.inf, threshold: float = THRESHOLD,
@@ -147,6 +148,7 @@ class Probe:
                                     stdin=subprocess.DEVNULL, text=True, start_new_session=True)
                    for c in self.on]
         self.stalls: List[Tuple[float, float]] = []
+        self.by_cpu: Dict[int, List[Tuple[float, float]]] = {}
         self.summary: Optional[Dict] = None
         self.error: Optional[str] = None
 
@@ -169,6 +171,7 @@ class Probe:
                 out, err = p.communicate()
             stalls, summary = read(out.splitlines())
             self.stalls.extend(stalls)
+            self.by_cpu[c] = stalls
             if summary is None:
                 notes.append(f"probe on CPU {c} exited {p.returncode} without a summary")
             else:

@@ -220,30 +220,40 @@ def analyse(plant_rows: List, state_rows: List, balance_since: Optional[float],
 
 
 def attribute(plant_rows: List, t0: float, t1: float, period: float,
-              stalls: Optional[List], sim_late: List, report_lag: float = 0.05) -> Dict:
+              stalls: Optional[List], sim_late: List, report_lag: float = 0.05,
+              by_cpu: Optional[Dict[int, List]] = None) -> Dict:
     """Where each command gap over the limit in [t0, t1] came from, by what was held up
     inside it for at least the gap's excess over the limit: ``machine``, a jitter probe
     (``bench.jitter``, one per CPU, their stalls merged: nothing at its priority competes
-    with it, so a stall of a probe is the kernel's or the hypervisor's); else ``sim``, the
-    sim's own tick (its diagnostics' ``tick_late_max_ms``, reported each second for the
-    second before); else ``graph``, the controller or the transport between. Also the
-    probes' worst wake-up over the balance.
+    with it, so a stall of a probe is the kernel's or the hypervisor's), by one stall as
+    long, or (``by_cpu``, each CPU's stalls) by a storm, one CPU's late wake-ups inside the
+    gap summing to as much (a vCPU run in slices, each wake-up a millisecond or two late);
+    else ``sim``, the sim's own tick (its diagnostics' ``tick_late_max_ms``, reported each
+    second for the second before); else ``graph``, the controller or the transport between.
+    Also the probes' worst wake-up over the balance, and ``machine_storms``, the machine's
+    gaps that only a storm accounts for.
     ``stalls`` None: no probe ran, nothing is put down to the machine."""
     limit = MAX_GAP_PERIODS * period
     rows = [r for r in plant_rows if t0 <= r[0] <= t1]
     over = [(a[0] - b[2], b[0] + report_lag, b[2] - limit)
             for a, b in zip(rows, rows[1:]) if b[2] > limit]
     cause = {"machine": 0, "sim": 0, "graph": 0}
+    storms = 0
     for lo, hi, need in over:
         if any(lo <= t <= hi and late >= need for t, late in stalls or ()):
             cause["machine"] += 1
+        elif stalls is not None and by_cpu and max(
+                sum(late for t, late in each if lo <= t <= hi) for each in by_cpu.values()
+        ) >= need:
+            cause["machine"] += 1
+            storms += 1
         elif any(lo < t < hi + 1.0 and late >= need for t, late in sim_late):
             cause["sim"] += 1
         else:
             cause["graph"] += 1
     out = {"sim_tick_late_max_ms": 1e3 * max((late for t, late in sim_late if t0 <= t <= t1),
                                              default=0.0),
-           "gaps_over_limit": len(over), "gap_causes": cause}
+           "gaps_over_limit": len(over), "gap_causes": cause, "machine_storms": storms}
     if stalls is not None:
         inside = [late for t, late in stalls if t0 <= t <= t1]
         out.update(probe_worst_ms=1e3 * max(inside, default=0.0),
@@ -315,7 +325,8 @@ def run_one(plant: str, condition: str, duration: float, log_dir: str,
     if fig.get("balance_s"):
         t1 = max(r[0] for r in mon.state)
         fig.update(attribute(mon.plant, mon.balance_since + SETTLE_S, t1, period,
-                             probe.stalls if probe is not None else None, mon.sim_late))
+                             probe.stalls if probe is not None else None, mon.sim_late,
+                             by_cpu=probe.by_cpu if probe is not None else None))
         if probe is not None and probe.summary is not None:
             fig["probe_per_cpu"] = probe.summary["per_cpu"]
         if probe is not None and probe.error:
