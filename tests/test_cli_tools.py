@@ -75,7 +75,10 @@ def test_run_finds_installed_executables(ros_env):
     (['robustness', '--set', 'balance_R=-1'], ['balance_R: -1.0 outside']),
     (['timing', '--set', 'rate=500', '--set', 'nope=1'], ["unknown parameter 'nope'"]),
     (['quality', '--no-ros', '--plants', 'block1996_energy', '--set', 'target=mid',
-      '--set', 'setpoint_q1=1.5708'], ['setpoint q1', 'uncontrollable'])])
+      '--set', 'setpoint_q1=1.5708'], ['setpoint q1', 'uncontrollable']),
+    # refused toward mid only: checked at each target the command runs, not the rig's default
+    (['quality', '--no-ros', '--plants', 'block1996_energy', '--set',
+      'swingup_method=noncollocated'], ['toward the top only', '(target mid)'])])
 def test_bench_refuses_a_bad_set_before_it_runs(args, words):
     # the controller's own checks (ControllerConfig, then PendubotController on each rig),
     # once, before any run: one line naming the key and the reason, exit 2, nothing run

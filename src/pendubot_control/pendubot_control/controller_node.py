@@ -245,13 +245,15 @@ class ControllerNode(Node):
         now = self.get_clock().now().nanoseconds * 1e-9
         self._sample = (t, st, q, dq, now - t, u_applied)
         if self.trigger.sample(t):
-            self._step()
+            self._step(now)
 
     def _on_timer(self) -> None:
         if self._sample is not None and self.trigger.timer():
             self._step()
 
-    def _step(self) -> None:
+    def _step(self, now: float = None) -> None:
+        """One step on the newest sample; ``now``: the stamps' clock read as the sample
+        arrived (the callback that steps on it reads no second time)."""
         s = self._sample
         t0 = time.perf_counter()
         period = 0.0 if self._last_step_wall is None else t0 - self._last_step_wall
@@ -259,7 +261,8 @@ class ControllerNode(Node):
         t, stamp, q, dq, latency, u_applied = s
         # t_now on the stamps' clock: the library predicts the estimate from the sample time
         # to now + input_delay (delay compensation; also when no new sample arrived)
-        now = self.get_clock().now().nanoseconds * 1e-9
+        if now is None:
+            now = self.get_clock().now().nanoseconds * 1e-9
         r = self.ctl.step(t, q, dq, t_now=now, u_applied=u_applied)
         # fill_in: the steps of the rest of the sample period, planned now on the held
         # sample (what steps between samples would compute) and sent with this command

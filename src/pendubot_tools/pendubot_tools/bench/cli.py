@@ -38,10 +38,11 @@ def _kv(items: List[str]) -> Dict:
 
 def _check_set(a) -> "str | None":
     """Why the command's ``--set`` values are refused, or None: the configuration built once
-    up front for each rig the command runs, as the controller builds it (defaults, the
-    rig's overlay, the values; ``ControllerConfig`` checks names, types and ranges,
-    ``PendubotController`` what needs the model), so a bad value stops the command before
-    anything runs instead of failing every run that uses it."""
+    up front for each rig and target the command runs, as the controller builds it
+    (defaults, the rig's overlay, the target unless ``--set`` gives one, the values;
+    ``ControllerConfig`` checks names, types and ranges, ``PendubotController`` what needs
+    the model), so a bad value stops the command before anything runs instead of failing
+    every run that uses it."""
     if not getattr(a, "set", None):
         return None
     from pendubot_control import PendubotController
@@ -58,15 +59,25 @@ def _check_set(a) -> "str | None":
         from .robustness import SEED_RIGS
 
         rigs = list(SEED_RIGS)
+    targets = [None]
+    if hasattr(a, "targets") and "target" not in values:
+        from .robustness import TARGETS
+
+        # a bad --targets is the command's to report, not --set's
+        targets = [t for t in (a.targets or "").split(",") if t in TARGETS] or list(TARGETS)
     for rig in rigs:
         try:
             plant = load_plant(rig)
         except Exception:  # noqa: BLE001 - a bad plant is the command's to report, not --set's
             continue
-        try:
-            PendubotController(plant, ControllerConfig.for_plant(rig, values))
-        except ValueError as exc:
-            return f"--set: {exc}" + (f" (plant {rig})" if len(rigs) > 1 else "")
+        for target in targets:
+            each = values if target is None else {**values, "target": target}
+            try:
+                PendubotController(plant, ControllerConfig.for_plant(rig, each))
+            except ValueError as exc:
+                where = ([f"plant {rig}"] if len(rigs) > 1 else []) + \
+                    ([f"target {target}"] if len(targets) > 1 else [])
+                return f"--set: {exc}" + (f" ({', '.join(where)})" if where else "")
     return None
 
 
