@@ -248,22 +248,31 @@ def test_trigger_sample_decimates_on_stamps_and_timer_repeats(graph):
         return (c.header.stamp.sec, c.header.stamp.nanosec)
 
     k = 0
-    end = time.monotonic() + 20
-    while not cmds and time.monotonic() < end:  # discovery
-        send(k)
-        k += 1
-        _spin_until(ex, lambda: False, 0.01)
-    assert cmds, "no command"
+
+    def send_until(cond, failure):
+        """Samples every 10 ms until ``cond()`` (discovery; a live change, which takes
+        effect once its build is in, and a loaded machine can hold that for several
+        samples); returns the index of the first sample sent after it held."""
+        nonlocal k
+        end = time.monotonic() + 20
+        while not cond() and time.monotonic() < end:
+            send(k)
+            k += 1
+            _spin_until(ex, lambda: False, 0.01)
+        assert cond(), failure
+        return k
+
+    def new_command(pred):
+        """A condition: a command from now on satisfies pred."""
+        n = len(cmds)
+        return lambda: any(pred(c) for c in cmds[n:])
+
     def at_new_rate():
         s = [c.header.stamp.sec + 1e-9 * c.header.stamp.nanosec for c in cmds[-3:]]
         return len(s) == 3 and min(b - a for a, b in zip(s, s[1:])) >= 0.0375
 
-    end = time.monotonic() + 20  # the new rate takes effect once its build is in
-    while not at_new_rate() and time.monotonic() < end:
-        send(k)
-        k += 1
-        _spin_until(ex, lambda: False, 0.01)
-    assert at_new_rate(), "rate 20 Hz never took effect"
+    send_until(lambda: bool(cmds), "no command")
+    send_until(at_new_rate, "rate 20 Hz never took effect")
     del cmds[:]
     for _ in range(100):
         send(k)
@@ -281,24 +290,11 @@ def test_trigger_sample_decimates_on_stamps_and_timer_repeats(graph):
 
     # fill_in, samples (every 10 ms) slower than rate (200 Hz): every sample is answered by
     # ONE command that carries the step planned for 5 ms later (effort_next, period 1/rate)
-    def send_until(pred, what):
-        """Samples every 10 ms until a command after this call satisfies pred: a live change
-        takes effect once its build is in, which a loaded machine can hold for several
-        samples; returns the first sample index sent after it took effect."""
-        nonlocal k
-        n = len(cmds)
-        end = time.monotonic() + 20
-        while not any(pred(c) for c in cmds[n:]) and time.monotonic() < end:
-            send(k)
-            k += 1
-            _spin_until(ex, lambda: False, 0.01)
-        assert any(pred(c) for c in cmds[n:]), f"{what} never took effect"
-        return k
-
     r = set_params([Parameter("rate", Parameter.Type.DOUBLE, 200.0),
                     Parameter("fill_in", Parameter.Type.BOOL, True)])
     assert all(x.successful for x in r), [x.reason for x in r]
-    k0 = send_until(lambda c: len(c.effort_next) > 0, "rate 200 Hz with fill_in")
+    k0 = send_until(new_command(lambda c: len(c.effort_next) > 0),
+                    "rate 200 Hz with fill_in never took effect")
     n0 = len(cmds)
     for _ in range(30):
         send(k)
@@ -320,7 +316,8 @@ def test_trigger_sample_decimates_on_stamps_and_timer_repeats(graph):
     # fill_in false again: one input per sample, nothing planned
     r = set_params([Parameter("fill_in", Parameter.Type.BOOL, False)])
     assert r[0].successful, r[0].reason
-    k1 = send_until(lambda c: len(c.effort_next) == 0, "fill_in false")
+    k1 = send_until(new_command(lambda c: len(c.effort_next) == 0),
+                    "fill_in false never took effect")
     n1 = len(cmds)
     for _ in range(5):
         send(k)

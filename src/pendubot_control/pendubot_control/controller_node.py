@@ -251,7 +251,7 @@ class ControllerNode(Node):
         if self._sample is not None and self.trigger.timer():
             self._step()
 
-    def _step(self, now: float = None) -> None:
+    def _step(self, now: Optional[float] = None) -> None:
         """One step on the newest sample; ``now``: the stamps' clock read as the sample
         arrived (the callback that steps on it reads no second time)."""
         s = self._sample

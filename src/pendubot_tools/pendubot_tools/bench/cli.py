@@ -282,9 +282,10 @@ def cmd_jitter(a) -> int:
     if probe.summary is None:
         print(f"pendubot bench jitter: the probe failed: {probe.error}", file=sys.stderr)
         return 1
+    stalls = probe.stalls
     summary = dict(probe.summary, priority=a.priority, fifo=probe.error or "",
-                   late_wakeups=probe.stalls,
-                   stalls_over_1ms=sum(1 for _, late in probe.stalls if late >= 1e-3))
+                   late_wakeups=stalls,
+                   stalls_over_1ms=sum(1 for _, late in stalls if late >= 1e-3))
     _emit("jitter", jitter.table(summary), summary, a.json)
     return 0
 

@@ -147,10 +147,14 @@ class Probe:
                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                     stdin=subprocess.DEVNULL, text=True, start_new_session=True)
                    for c in self.on]
-        self.stalls: List[Tuple[float, float]] = []
         self.by_cpu: Dict[int, List[Tuple[float, float]]] = {}
         self.summary: Optional[Dict] = None
         self.error: Optional[str] = None
+
+    @property
+    def stalls(self) -> List[Tuple[float, float]]:
+        """Every CPU's late wake-ups, merged in time order."""
+        return sorted(x for each in self.by_cpu.values() for x in each)
 
     def stop(self) -> None:
         for p in self.ps:
@@ -170,14 +174,12 @@ class Probe:
                 p.kill()
                 out, err = p.communicate()
             stalls, summary = read(out.splitlines())
-            self.stalls.extend(stalls)
             self.by_cpu[c] = stalls
             if summary is None:
                 notes.append(f"probe on CPU {c} exited {p.returncode} without a summary")
             else:
                 summaries.append(summary)
             notes += [f"CPU {c}: {line}" for line in err.splitlines() if line.strip()][-2:]
-        self.stalls.sort()
         self.summary = merge(summaries) if summaries else None
         if notes:
             self.error = "; ".join(notes)
