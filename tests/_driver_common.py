@@ -10,7 +10,10 @@ import time
 
 import pytest
 
+from pendubot_common.realtime import PRIORITIES
+
 LIB = os.path.join(sys.prefix, 'lib')
+STANDIN = os.path.join(os.path.dirname(os.path.abspath(__file__)), 'nodes', 'standin.py')
 
 
 def exe(pkg, name):
@@ -21,9 +24,10 @@ def exe(pkg, name):
 
 
 class Proc:
-    def __init__(self, cmd, env):
+    def __init__(self, cmd, env, stdin=False):
         self.p = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                  stdin=subprocess.DEVNULL, text=True, start_new_session=True)
+                                  stdin=subprocess.PIPE if stdin else subprocess.DEVNULL,
+                                  text=True, start_new_session=True)
         self.lines = []
         self.status = []   # (monotonic, dict) from STATUS lines
         threading.Thread(target=self._pump, daemon=True).start()
@@ -114,15 +118,21 @@ ENABLE_DEFAULTS = dict(enabled=True, lease=0.3, effort_limit=1.0, max_command_ag
 
 class Probe:
     """In-test node: counts joint_states, keeps the driver's last diagnostics and its
-    plant/status, publishes effort_command and (standing in for the supervisor)
-    supervisor/enable, calls the lifecycle services."""
+    plant/status, calls the lifecycle services; ``effort``, ``grant()`` and ``withdraw()``
+    drive the stand-in for the controller and the supervisor (tests/nodes/standin.py), which
+    publishes effort_command at 500 Hz and supervisor/enable at 25 Hz.
+
+    The stand-in is its own process, as the loop's nodes are: in this one (pytest, the stock
+    ``ros2`` commands it starts) its commands paused for about 0.34 s every few seconds, past
+    the driver's command_timeout, and the device then rightly applied zero. This node keeps
+    the last joint_states message and the arrival times, not every message."""
 
     def __init__(self):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from lifecycle_msgs.srv import ChangeState, GetState
         from pendubot_common import qos
-        from pendubot_msgs.msg import EffortCommand, PlantStatus, TorqueEnable
+        from pendubot_msgs.msg import PlantStatus
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import JointState
 
@@ -130,25 +140,23 @@ class Probe:
         self.ctx = rclpy.Context()
         rclpy.init(context=self.ctx)
         self.node = rclpy.create_node('driver_test_probe', context=self.ctx)
-        self.js = []          # (monotonic, msg)
+        self.js_t = []        # monotonic arrival times
+        self.js_last = None
         self.diag = None
         self.lock = threading.Lock()
         self.node.create_subscription(JointState, 'joint_states', self._on_js, 50)
         self.node.create_subscription(DiagnosticArray, '/diagnostics', self._on_diag, 10)
         self.plant_status = []   # (monotonic, PlantStatus)
         self.node.create_subscription(PlantStatus, 'plant/status', self._on_status, qos.COMMAND)
-        self.pub = self.node.create_publisher(EffortCommand, 'effort_command', qos.COMMAND)
-        self.enable_pub = self.node.create_publisher(TorqueEnable, 'supervisor/enable',
-                                                     qos.ENABLE)
-        self.TorqueEnable = TorqueEnable
-        self.enable = None    # TorqueEnable fields, published at 25 Hz when not None
-        self.node.create_timer(0.04, self._tick_enable)
         self.cs = self.node.create_client(ChangeState, 'driver/change_state')
         self.gs = self.node.create_client(GetState, 'driver/get_state')
-        self.EffortCommand = EffortCommand
         self.ChangeState, self.GetState = ChangeState, GetState
-        self.effort = None    # published at 500 Hz when not None
-        self.node.create_timer(0.002, self._tick)
+        self._effort = None
+        self.enable = None    # the TorqueEnable fields the stand-in publishes, or None
+        self.standin = Proc([sys.executable, STANDIN, '--ros-args', '-p',
+                             f"thread_priority:={PRIORITIES['controller']}"],
+                            dict(os.environ), stdin=True)
+        assert self.standin.wait_line('READY', 30), self.standin.log()
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self.thread = threading.Thread(target=self._spin, daemon=True)
@@ -162,7 +170,8 @@ class Probe:
 
     def _on_js(self, msg):
         with self.lock:
-            self.js.append((time.monotonic(), msg))
+            self.js_t.append(time.monotonic())
+            self.js_last = msg
 
     def _on_diag(self, msg):
         for st in msg.status:
@@ -180,36 +189,57 @@ class Probe:
         """Publish an enable (ENABLE_DEFAULTS with ``fields``) at 25 Hz from now on, as the
         supervisor does; ``withdraw()`` stops publishing (the enable then lapses)."""
         self.enable = dict(ENABLE_DEFAULTS, **fields)
-        self._tick_enable()
+        self._tell(enable=self.enable)
 
     def withdraw(self):
         self.enable = None
+        self._tell(enable=None)
 
-    def _tick_enable(self):
-        e = self.enable
-        if e is not None:
-            m = self.TorqueEnable(**e)
-            m.header.stamp = self.node.get_clock().now().to_msg()
-            self.enable_pub.publish(m)
+    @property
+    def effort(self):
+        """The stand-in controller's command, N*m (published at 500 Hz), or None: none."""
+        return self._effort
+
+    @effort.setter
+    def effort(self, value):
+        self._effort = value
+        self._tell(effort=value)
+
+    def _tell(self, **what):
+        self.standin.p.stdin.write(json.dumps(what) + '\n')
+        self.standin.p.stdin.flush()
+
+    def standin_matched(self, timeout=30.0) -> bool:
+        """Until a reader (the driver) is matched to both of the stand-in's streams: a driver
+        just started may not have discovered it yet."""
+        def matched():
+            last = [ln for ln in self.standin.lines if ln.startswith('MATCHED ')]
+            return bool(last) and min(int(v) for v in last[-1].split()[1:]) >= 1
+        return self.wait(matched, timeout)
+
+    def standin_gaps(self, since: float):
+        """The stand-in's pauses over 8 ms after monotonic ``since`` (stops it: call last)."""
+        self.standin.stop()
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline:
+            for ln in self.standin.lines:
+                if ln.startswith('GAPS '):
+                    return [(round(a - since, 3), round(g, 3)) for a, g in json.loads(ln[5:])
+                            if a > since]
+            time.sleep(0.05)
+        return None
 
     def statuses(self):
         with self.lock:
             return [m for (_, m) in self.plant_status]
 
-    def _tick(self):
-        if self.effort is not None:
-            m = self.EffortCommand()
-            m.header.stamp = self.node.get_clock().now().to_msg()
-            m.effort = float(self.effort)
-            self.pub.publish(m)
-
     def count_js(self, t0, t1):
         with self.lock:
-            return sum(1 for (t, _) in self.js if t0 <= t < t1)
+            return sum(1 for t in self.js_t if t0 <= t < t1)
 
     def last_js(self):
         with self.lock:
-            return self.js[-1][1] if self.js else None
+            return self.js_last
 
     def wait(self, pred, timeout=10.0, period=0.02):
         deadline = time.monotonic() + timeout
@@ -250,8 +280,7 @@ class Probe:
         return self._call(self.gs, self.GetState.Request()).current_state.label
 
     def close(self):
-        self.effort = None
-        self.enable = None
+        self.standin.stop()
         self.ex.shutdown()
         self.node.destroy_node()
         self.rclpy.try_shutdown(context=self.ctx)

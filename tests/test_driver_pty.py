@@ -52,6 +52,7 @@ def _start_active(env, link, probe, procs, *va_args, **params):
     drv = start_driver(env, link, auto_activate=True, **params)
     procs.append(drv)
     assert probe.wait(lambda: probe.diag and _active(probe), 20), drv.log()
+    assert probe.standin_matched(), probe.standin.log()
     return va, drv
 
 

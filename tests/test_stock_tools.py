@@ -85,6 +85,7 @@ def test_lifecycle_of_the_driver(ros_env):
                 time.sleep(1.0)
             assert r.returncode == 0 and r.stdout.split()[0] == 'unconfigured', \
                 (_out(r), drv.log())
+            assert probe.standin_matched(), probe.standin.log()
             assert set(applied(time.monotonic())) == {0}
 
             t = set_('configure')
@@ -103,10 +104,9 @@ def test_lifecycle_of_the_driver(ros_env):
             t = set_('activate')
             assert get() == 'active'
             mv = applied(t)
-            # 0.3 N*m, positive; the stand-in controller is this test process at normal
-            # priority, so with a core busy its stream may pause past command_timeout and
-            # the device rightly applies zero for a moment: most samples, not the last
-            assert all(v >= 0 for v in mv) and sum(v > 0 for v in mv) >= len(mv) // 2, mv
+            # 0.3 N*m, every sample while active (a zero with a pause of the stand-in
+            # beside it would be the stand-in's, not the driver's)
+            assert all(v > 0 for v in mv), (mv, probe.standin_gaps(t))
             assert probe.wait(lambda: probe.last_js().effort[0] > 0.0, 5), probe.last_js()
 
             r = service_call(lambda *a: ros2(ros_env, *a, timeout=90), '/driver/rezero',
