@@ -113,6 +113,27 @@ def test_measure_tree_covers_every_process_and_lists_the_gone():
         p.wait()
 
 
+def test_measure_trees_measures_each_tree_over_the_same_window():
+    """Side by side: a busy tree and an idle one measured in one window, each its own
+    figure, and "others" is the machine minus both."""
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"], stdin=subprocess.DEVNULL)
+    idle = _spawn("sleep 5 & wait")
+    try:
+        _tree_when(idle.pid, 2)
+        t0 = time.monotonic()
+        b, i = cpu.measure_trees([busy.pid, idle.pid], 1.0)
+        assert 1.0 <= time.monotonic() - t0 < 3.0
+        assert b["window_s"] == i["window_s"] and b["others_pct"] == i["others_pct"]
+        assert b["total_pct"] > 30.0, b      # a core's worth, less what a loaded machine takes
+        assert i["total_pct"] < 5.0, i
+        assert {r["name"] for r in i["processes"]} == {cpu.LAUNCHER, "sleep 5"}
+    finally:
+        busy.kill()
+        busy.wait()
+        _kill_tree(procs.process_tree(idle.pid))
+        idle.wait()
+
+
 @pytest.mark.parametrize("rate,graph,pair,target,met", [
     (200.0, 14.0, 10.0, 1.5, True),
     (200.0, 15.0, 10.0, 1.5, True),      # the target itself is met
@@ -171,6 +192,11 @@ def test_table():
     res["rigs"][1]["rounds"] = [{"ratio": 1.3}, {"ratio": 1.15}, {"ratio": None}]
     text = cpu.table(res)
     assert "rounds (graph/pair, in turn; the median's figures shown): 1.30, 1.15, -" in text
+    side = cpu.table(dict(res, side_by_side=True))
+    assert "rounds (graph/pair, side by side, window by window; the median's figures " \
+        "shown): 1.30, 1.15, -" in side
+    res["rigs"][0]["pair"]["stimulus_rate"] = None   # side by side: no rates of its own
+    assert "pair: stimulus 10.0, echo 10.0; others" in cpu.table(res)
     lines = text.splitlines()
     block = next(l for l in lines if l.startswith("block1996_energy"))
     assert "75.0" in block and "20.0" in block and "3.75" in block and block.endswith("NOT MET")

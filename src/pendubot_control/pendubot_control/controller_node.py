@@ -65,7 +65,7 @@ from .trigger import StepTrigger
 from .worker import Worker
 
 STATS_WINDOW = 1000   # steps in controller/state.compute_stats
-JOB_POLL = 0.02       # s: builds are also taken on between steps at this period
+JOB_POLL = 0.02       # s: while a job is out, it is also polled between steps at this period
 
 
 class ControllerNode(Node):
@@ -78,7 +78,10 @@ class ControllerNode(Node):
         self.plant = load_plant(values["plant"])
         self.ctl = PendubotController(self.plant, values)  # ValueError -> exit with reason
         self.worker = Worker(io_in_done=False)  # polled after each command (_poll_jobs)
-        self.ctl.offload = self.worker.submit
+        self.ctl.offload = self._submit
+        # polls between steps only while a job is out (a timer costs a wake-up each period)
+        self._job_timer = self.create_timer(JOB_POLL, self._poll_jobs)
+        self._job_timer.cancel()
         self._wanted = (self.ctl.model, self.ctl.config)  # the newest configuration accepted
         self._build = None       # (job, the build it starts from)
         self._rebuild = False    # another change came while a build ran
@@ -105,7 +108,6 @@ class ControllerNode(Node):
         self.srv_sp = self.create_service(SetSetpoint, "controller/set_setpoint", self._srv_setpoint)
         self.timer = None
         self._make_timer()
-        self.create_timer(JOB_POLL, self._poll_jobs)
         x_sp, u_eq = self.ctl.setpoint
         self.get_logger().info(
             f"plant {self.plant.name}, {self.ctl.config.rate:g} Hz, mode {self.ctl.mode}, "
@@ -134,8 +136,7 @@ class ControllerNode(Node):
         if not self.ctl.needs_build(model, cfg):  # nothing to design: in effect at once
             self._install(build_job(model, cfg, old)[0])
             return
-        self._build = (self.worker.submit(build_job, model, cfg, old, self.ctl.slew_from()),
-                       old)
+        self._build = (self._submit(build_job, model, cfg, old, self.ctl.slew_from()), old)
 
     def _take_build(self) -> None:
         """Install a finished build (at a step boundary: after a step, or from the timer)."""
@@ -288,11 +289,20 @@ class ControllerNode(Node):
         self._log_fits()
         self._poll_jobs()
 
+    def _submit(self, fn, *args):
+        """A job for the worker; the poll timer runs until it is answered."""
+        job = self.worker.submit(fn, *args)
+        if self._job_timer.is_canceled():
+            self._job_timer.reset()
+        return job
+
     def _poll_jobs(self) -> None:
         """The worker's I/O, then a finished build installed (after a step, or from the
-        timer between steps)."""
+        timer between steps while a job is out)."""
         self.worker.poll()
         self._take_build()
+        if not self.worker.pending and not self._job_timer.is_canceled():
+            self._job_timer.cancel()
 
     def _log_fits(self) -> None:
         if self.ctl.adaptations != self._adaptations:

@@ -260,7 +260,11 @@ def _executor_args(p) -> None:
 def cmd_cpu(a) -> int:
     from . import cpu
 
-    res = cpu.run(a.plant or list(cpu.RIGS), a.skip, a.window, a.attempts, a.view, a.repeat)
+    if a.side_by_side and a.view:
+        print("bench cpu: --side-by-side and --view do not go together", file=sys.stderr)
+        return 2
+    res = cpu.run(a.plant or list(cpu.RIGS), a.skip, a.window, a.attempts, a.view, a.repeat,
+                  a.side_by_side)
     _emit("cpu", cpu.table(res), res, a.json)
     return 0 if not any(r.get("error") for r in res["rigs"]) else 1
 
@@ -383,6 +387,9 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=1,
                    help="rounds of graph then pair per rig; the median round's ratio is the "
                         "verdict")
+    p.add_argument("--side-by-side", action="store_true",
+                   help="graph and pair at the same time, --repeat windows each measuring both "
+                        "(the machine's drift cancels in the ratio)")
     p.add_argument("--view", action="store_true",
                    help="with `up --view` and a Foxglove client subscribed to all of it")
     p = add("soak", cmd_soak, "loop health over a long balance: torque dropouts, command "

@@ -1,7 +1,8 @@
 """CPU the whole node graph costs, against the least rclpy needs for the same traffic.
 
-Per rig, two measurements one after the other (never concurrently: the machine has 2 cores),
-each in an isolated ROS domain of its own, ``repeat`` rounds of both in turn:
+Per rig, two measurements, each in an isolated ROS domain of its own, ``repeat`` rounds of
+both in turn (with ``side_by_side``: both running at once, ``repeat`` windows back to back,
+each measuring both; see below):
 
   graph  ``pendubot up --plant P --headless --duration D`` as a child process, exactly what a
          user runs. Once it logs that the trial started, skip ``skip`` s (the swing-up), then
@@ -22,6 +23,12 @@ balanced at the end; otherwise the rig is an error row (its figures stay in the 
 The other load on the machine during each window (busy CPU of /proc/stat minus the measured
 processes) is reported beside the figures: the pair in the same round is what keeps the ratio
 fair, and the median round over several is what keeps it from one lucky or unlucky minute.
+
+``side_by_side``: this machine's speed drifts by a factor of two to three within minutes, so
+rounds in turn still scatter (ratios 1.1-2.0 for one rig in one run). Side by side, the graph
+and the pair run at the same time and every window measures both over the same seconds: a
+drift slows both alike and cancels in the ratio. The two compete for the cores (the graph
+at its real-time priority, the pair at normal), which a window in turn does not have.
 """
 from __future__ import annotations
 
@@ -122,14 +129,16 @@ def table(res: Dict) -> str:
         for i, why in enumerate(g.get("failed_attempts") or [], 1):
             lines.append(f"    graph attempt {i} failed (run again): {why[:140]}")
         if p.get("total_pct") is not None:
+            rates = ("" if p.get("stimulus_rate") is None else
+                     f"{p['stimulus_rate']:.1f} samples/s sent, {p['reply_rate']:.1f} replies/s; ")
             lines.append(f"    pair: stimulus {p['stimulus_pct']:.1f}, echo {p['echo_pct']:.1f}; "
-                         f"{p['stimulus_rate']:.1f} samples/s sent, {p['reply_rate']:.1f} "
-                         f"replies/s; others {pct(p.get('others_pct')).strip()}, "
+                         f"{rates}others {pct(p.get('others_pct')).strip()}, "
                          f"load {p.get('loadavg', [math.nan])[0]:.2f}")
         elif p.get("error"):
             lines.append(f"    pair ERROR {p['error'][:160]}")
         if len(r.get("rounds") or []) > 1:
-            lines.append("    rounds (graph/pair, in turn; the median's figures shown): " + ", ".join(
+            how = "side by side, window by window" if res.get("side_by_side") else "in turn"
+            lines.append(f"    rounds (graph/pair, {how}; the median's figures shown): " + ", ".join(
                 "-" if x["ratio"] is None else f"{x['ratio']:.2f}" for x in r["rounds"]))
     return "\n".join(lines)
 
@@ -143,29 +152,40 @@ def measure_tree(root: int, window: float) -> Dict:
     """CPU of every process in ``root``'s tree over ``window`` s: {"window_s", "processes":
     [{"pid", "name", "cpu_pct"}], "total_pct", "others_pct", "gone"}. A process that appears
     during the window counts with its whole CPU time; one that goes is listed in "gone"."""
-    pids0 = procs.process_tree(root)
-    names = label_processes(pids0, root)
+    return measure_trees([root], window)[0]
+
+
+def measure_trees(roots: List[int], window: float) -> List[Dict]:
+    """``measure_tree`` of each root over the same ``window`` s; "others" is the machine's
+    busy CPU minus all of them."""
+    pids0 = [procs.process_tree(r) for r in roots]
+    names = [label_processes(p, r) for p, r in zip(pids0, roots)]
     busy0 = procs.machine_busy_seconds()
-    c0 = {pid: procs.cpu_seconds(pid) for pid in pids0}
+    c0 = [{pid: procs.cpu_seconds(pid) for pid in p} for p in pids0]
     t0 = time.monotonic()
     time.sleep(window)
-    pids1 = procs.process_tree(root)
-    c1 = {pid: procs.cpu_seconds(pid) for pid in pids1}
+    pids1 = [procs.process_tree(r) for r in roots]
+    c1 = [{pid: procs.cpu_seconds(pid) for pid in p} for p in pids1]
     win = time.monotonic() - t0
     busy1 = procs.machine_busy_seconds()
-    names.update({pid: n for pid, n in label_processes(pids1, root).items() if pid not in names})
-    rows, gone = [], []
-    for pid in dict.fromkeys(pids0 + pids1):
-        end = c1.get(pid, math.nan)
-        start = c0.get(pid, 0.0)
-        if not (math.isfinite(end) and math.isfinite(start)):
-            gone.append(names[pid])
-            continue
-        rows.append({"pid": pid, "name": names[pid], "cpu_pct": 100.0 * (end - start) / win})
-    own = sum(r["cpu_pct"] for r in rows) * win / 100.0
-    return {"window_s": win, "processes": rows, "total_pct": sum(r["cpu_pct"] for r in rows),
-            "others_pct": _others_pct(busy0, busy1, own, win), "gone": gone,
-            "loadavg": list(os.getloadavg())}
+    out = []
+    for root, p0, p1, n, a, b in zip(roots, pids0, pids1, names, c0, c1):
+        n.update({pid: x for pid, x in label_processes(p1, root).items() if pid not in n})
+        rows, gone = [], []
+        for pid in dict.fromkeys(p0 + p1):
+            end = b.get(pid, math.nan)
+            start = a.get(pid, 0.0)
+            if not (math.isfinite(end) and math.isfinite(start)):
+                gone.append(n[pid])
+                continue
+            rows.append({"pid": pid, "name": n[pid], "cpu_pct": 100.0 * (end - start) / win})
+        out.append({"window_s": win, "processes": rows,
+                    "total_pct": sum(r["cpu_pct"] for r in rows), "gone": gone,
+                    "loadavg": list(os.getloadavg())})
+    own = sum(m["total_pct"] for m in out) * win / 100.0
+    for m in out:
+        m["others_pct"] = _others_pct(busy0, busy1, own, win)
+    return out
 
 
 def pendubot_command() -> List[str]:
@@ -194,11 +214,14 @@ def _summary(log_text: str) -> Optional[Dict]:
     return None
 
 
-def run_graph(plant: str, skip: float, window: float, log: str, view: bool = False) -> Dict:
+def run_graph(plant: str, skip: float, window: float, log: str, view: bool = False,
+              measure=None) -> Dict:
     """``pendubot up`` for ``skip + window + TAIL_S`` s of trial; the tree's CPU over the
     window from ``skip`` s after the trial start; {"error": ...} when it failed or the window
     was not in balance (with whatever was measured). ``view``: with ``--view`` and a client
-    subscribed to every channel of it through the window (``view_rates``: messages/s)."""
+    subscribed to every channel of it through the window (``view_rates``: messages/s).
+    ``measure(pid)``: instead of ``measure_tree(pid, window)``, the measurement over
+    ``window`` s of the launcher ``pid``'s tree (a dict as measure_tree's)."""
     env = procs.isolated_env()
     cmd = pendubot_command() + ["up", "--plant", plant, "--headless",
                                 "--duration", f"{skip + window + TAIL_S:g}"]
@@ -225,7 +248,7 @@ def run_graph(plant: str, skip: float, window: float, log: str, view: bool = Fal
             return out
         if client is not None:
             client.reset()
-        m = measure_tree(p.pid, window)
+        m = measure(p.pid) if measure is not None else measure_tree(p.pid, window)
         if client is not None:
             out["view_rates"] = client.rates()
             out["view_error"] = client.error
@@ -263,6 +286,64 @@ def run_graph(plant: str, skip: float, window: float, log: str, view: bool = Fal
     return out
 
 
+def _pair_figures(stim: float, ech: float, window: float, stimulus_rate: float,
+                  reply_rate: float, others: float, loadavg: List[float]) -> Dict:
+    return {"window_s": window, "stimulus_pct": stim, "echo_pct": ech, "total_pct": stim + ech,
+            "stimulus_rate": stimulus_rate, "reply_rate": reply_rate, "loadavg": loadavg,
+            "others_pct": others}
+
+
+def side_by_side(plant: str, rate: float, skip: float, window: float, repeat: int,
+                 log_dir: str) -> List[Dict]:
+    """The graph (``run_graph``) and the pair running at the same time, each in its own
+    domain; ``repeat`` windows back to back from ``skip`` s after the trial start, each
+    measuring both trees. Returns the rounds, one per window, as ``bench_rig``'s."""
+    env = procs.isolated_env()
+    total = skip + repeat * window
+    echo = procs.start(procs.python_module("pendubot_tools.bench.ros_probe", "echo",
+                                           "--mode", "event", "--reply-topic", "bench/echo"),
+                       env, os.path.join(log_dir, f"echo_{plant}_side.log"))
+    stim_log = os.path.join(log_dir, f"stimulus_{plant}_side.log")
+    stim = procs.start(procs.python_module(
+        "pendubot_tools.bench.ros_probe", "stimulus", "--rate", str(rate), "--seconds",
+        f"{total + STARTUP_S:g}", "--reply-topic", "bench/echo", "--pids", str(echo.pid)),
+        env, stim_log)
+    windows: List = []
+
+    def measure(pid: int) -> Dict:
+        for _ in range(repeat):
+            windows.append(measure_trees([pid, stim.pid, echo.pid], window))
+        return windows[0][0]
+
+    try:
+        g = run_graph(plant, skip, repeat * window, os.path.join(log_dir, f"up_{plant}_side.log"),
+                      measure=measure)
+    finally:
+        procs.stop(stim)
+        procs.stop(echo)
+    rounds = []
+    for gm, sm, em in windows:
+        gw = dict(g)
+        per_node: Dict[str, float] = {}
+        for row in gm["processes"]:
+            per_node[row["name"]] = per_node.get(row["name"], 0.0) + row["cpu_pct"]
+        gw.update(gm, per_node_pct=per_node)
+        # the rates: the stimulus reports them only for a window of its own
+        pair = _pair_figures(sm["total_pct"], em["total_pct"], sm["window_s"], None, None,
+                             gm["others_pct"], gm["loadavg"])
+        if sm["gone"] or em["gone"] or not sm["processes"] or not em["processes"]:
+            pair = {"error": "the pair ended during the window"}
+        v = verdict(gw.get("total_pct"), pair.get("total_pct"), rate)
+        errs = [f"graph: {g['error']}"] if "error" in g else []
+        errs += [f"pair: {pair['error']}"] if "error" in pair else []
+        rounds.append({"graph": gw, "pair": pair, "verdict": v, "ratio": v["ratio"],
+                       "error": "; ".join(errs) or None})
+    if not rounds:
+        rounds.append({"graph": g, "pair": {}, "verdict": verdict(None, None, rate),
+                       "ratio": None, "error": f"graph: {g.get('error', 'no window')}"})
+    return rounds
+
+
 def run_pair(rate: float, window: float, log: str) -> Dict:
     """The stimulus and the event echo for one ``window``: CPU of both (the stimulus measures
     itself and the echo over the same window)."""
@@ -279,10 +360,9 @@ def run_pair(rate: float, window: float, log: str) -> Dict:
     stim = 100.0 * res["cpu"][str(res["stimulus_pid"])]
     ech = 100.0 * res["cpu"][str(echo.pid)]
     own = (stim + ech) * res["window_s"] / 100.0
-    return {"window_s": res["window_s"], "stimulus_pct": stim, "echo_pct": ech,
-            "total_pct": stim + ech, "stimulus_rate": res["stimulus_rate"],
-            "reply_rate": res["reply_rate"], "loadavg": list(os.getloadavg()),
-            "others_pct": _others_pct(0.0, res["machine_busy_s"], own, res["window_s"])}
+    return _pair_figures(stim, ech, res["window_s"], res["stimulus_rate"], res["reply_rate"],
+                         _others_pct(0.0, res["machine_busy_s"], own, res["window_s"]),
+                         list(os.getloadavg()))
 
 
 def median_round(rounds: List[Dict]) -> int:
@@ -295,7 +375,7 @@ def median_round(rounds: List[Dict]) -> int:
 
 
 def bench_rig(plant: str, skip: float, window: float, log_dir: str, attempts: int = 1,
-              view: bool = False, repeat: int = 1) -> Dict:
+              view: bool = False, repeat: int = 1, side: bool = False) -> Dict:
     """Graph, then pair, of one rig, ``repeat`` rounds in turn (the machine's speed drifts
     over minutes: each round's pair is measured beside its graph, and the figures shown are
     the round with the median ratio, ``median_round``; every round's in ``rounds``). With
@@ -309,8 +389,8 @@ def bench_rig(plant: str, skip: float, window: float, log_dir: str, attempts: in
     except (OSError, ValueError, KeyError) as exc:
         out["error"] = f"plant {plant}: {exc}"
         return out
-    rounds = []
-    for k in range(max(1, repeat)):
+    rounds = side_by_side(plant, rate, skip, window, max(1, repeat), log_dir) if side else []
+    for k in range(0 if side else max(1, repeat)):
         failed = []
         for i in range(max(1, attempts)):
             log = os.path.join(log_dir, f"up_{plant}_r{k + 1}_{i + 1}.log")
@@ -337,9 +417,9 @@ def bench_rig(plant: str, skip: float, window: float, log_dir: str, attempts: in
 
 
 def run(plants: List[str], skip: float = 5.0, window: float = 8.0, attempts: int = 1,
-        view: bool = False, repeat: int = 1) -> Dict:
+        view: bool = False, repeat: int = 1, side: bool = False) -> Dict:
     log_dir = tempfile.mkdtemp(prefix="pendubot_bench_cpu_")
     return {"skip_s": skip, "window_s": window, "log_dir": log_dir, "nproc": os.cpu_count(),
-            "attempts": attempts, "view": view, "repeat": repeat,
-            "rigs": [bench_rig(p, skip, window, log_dir, attempts, view, repeat)
+            "attempts": attempts, "view": view, "repeat": repeat, "side_by_side": side,
+            "rigs": [bench_rig(p, skip, window, log_dir, attempts, view, repeat, side)
                      for p in plants]}
