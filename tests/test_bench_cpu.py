@@ -195,6 +195,10 @@ def test_table():
     side = cpu.table(dict(res, side_by_side=True))
     assert "rounds (graph/pair, side by side, window by window; the median's figures " \
         "shown): 1.30, 1.15, -" in side
+    assert "pair at normal scheduling" in text
+    rt = cpu.table(dict(res, pair_priorities=cpu.PAIR_PRIORITIES))
+    assert "pair at stimulus SCHED_FIFO 80, echo SCHED_FIFO 60 (the sim's and the " \
+        "controller's)" in rt
     res["rigs"][0]["pair"]["stimulus_rate"] = None   # side by side: no rates of its own
     assert "pair: stimulus 10.0, echo 10.0; others" in cpu.table(res)
     lines = text.splitlines()

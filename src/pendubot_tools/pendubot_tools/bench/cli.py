@@ -264,7 +264,7 @@ def cmd_cpu(a) -> int:
         print("bench cpu: --side-by-side and --view do not go together", file=sys.stderr)
         return 2
     res = cpu.run(a.plant or list(cpu.RIGS), a.skip, a.window, a.attempts, a.view, a.repeat,
-                  a.side_by_side)
+                  a.side_by_side, a.pair_normal)
     _emit("cpu", cpu.table(res), res, a.json)
     return 0 if not any(r.get("error") for r in res["rigs"]) else 1
 
@@ -390,6 +390,9 @@ def main(argv=None) -> int:
     p.add_argument("--side-by-side", action="store_true",
                    help="graph and pair at the same time, --repeat windows each measuring both "
                         "(the machine's drift cancels in the ratio)")
+    p.add_argument("--pair-normal", action="store_true",
+                   help="the pair at normal scheduling (default: at the sim's and the "
+                        "controller's SCHED_FIFO priorities where permitted, as the graph)")
     p.add_argument("--view", action="store_true",
                    help="with `up --view` and a Foxglove client subscribed to all of it")
     p = add("soak", cmd_soak, "loop health over a long balance: torque dropouts, command "

@@ -15,6 +15,12 @@ each measuring both; see below):
   pair   ``ros_probe stimulus`` (a timer node publishing JointState at the rig's rate) and
          ``ros_probe echo --mode event`` (an EventsExecutor node answering each sample with one
          EffortCommand, which the stimulus receives); CPU of both over a window as long.
+         Where the graph runs real-time (``pendubot up``'s default, when permitted) the pair
+         does too, each at the priority of the node it stands for (stimulus: the sim's,
+         echo: the controller's, ``PAIR_PRIORITIES``): SCHED_FIFO has a price of its own
+         (every wake-up preempts at once), 15-20 % of the graph's CPU here, and the least
+         rclpy needs for the same loop pays it too. ``pair_normal``: the pair at normal
+         scheduling (the graph still real-time).
 
 rate = 1 / plant.sample_period; ratio = graph / pair; target ratio <= 1.5 up to 300 Hz, else
 <= 1.2. ``pendubot up`` prints a summary when it ends: the window counts as in balance when the
@@ -42,12 +48,16 @@ import tempfile
 import time
 from typing import Dict, List, Optional
 
+from pendubot_common.realtime import PRIORITIES
+
 from . import procs
+from .ros_probe import PRIORITY_ENV
 
 RIGS = ("block1996_energy", "kourtikakis2014")
 LAUNCHER = "launcher/monitor"
 NODE_ORDER = ("sim", "controller", "supervisor", LAUNCHER, "view")
 TRIAL_STARTED = "[up] trial started"
+PAIR_PRIORITIES = {"stimulus": PRIORITIES["sim"], "echo": PRIORITIES["controller"]}
 TAIL_S = 2.0          # s of `pendubot up` run after the window (its end is not measured)
 STARTUP_S = 120.0     # s to wait for the trial to start (discovery on a loaded machine)
 SHUTDOWN_S = 60.0     # s to wait for `pendubot up` to stop its graph and print its summary
@@ -105,6 +115,9 @@ def table(res: Dict) -> str:
     lines = [f"windows {res['window_s']:g} s, graph window from {res['skip_s']:g} s after the "
              f"trial start; CPU in % of one core; 'others' = the rest of the machine's busy "
              f"CPU in the window (of {res.get('nproc', '?')} cores x 100 %)",
+             "pair at " + (", ".join(f"{k} SCHED_FIFO {v}" for k, v in res["pair_priorities"].items())
+                           + " (the sim's and the controller's)"
+                           if res.get("pair_priorities") else "normal scheduling"),
              "rig              |  rate Hz | graph % | pair % | graph/pair | target  | verdict"]
     for r in res["rigs"]:
         g, p, v = r.get("graph", {}), r.get("pair", {}), r.get("verdict", {})
@@ -144,6 +157,20 @@ def table(res: Dict) -> str:
 
 
 # -- measurements ----------------------------------------------------------------------
+def pair_priorities(pair_normal: bool = False) -> Optional[Dict[str, int]]:
+    """The pair's SCHED_FIFO priorities: the nodes' it stands for (``PAIR_PRIORITIES``) when
+    this machine permits real-time scheduling (so the graph has it), else None (normal)."""
+    from pendubot_common.realtime import permitted
+    if pair_normal or permitted(max(PAIR_PRIORITIES.values())) is not None:
+        return None
+    return dict(PAIR_PRIORITIES)
+
+
+def _env_at(env: Dict[str, str], prio: Optional[Dict[str, int]], who: str) -> Dict[str, str]:
+    """``env`` for the pair's ``who`` (stimulus, echo) at its priority (ros_probe sets it)."""
+    return dict(env, **{PRIORITY_ENV: str(prio[who])}) if prio else env
+
+
 def _others_pct(busy0: float, busy1: float, own_s: float, window: float) -> float:
     return 100.0 * max(0.0, busy1 - busy0 - own_s) / window
 
@@ -294,7 +321,7 @@ def _pair_figures(stim: float, ech: float, window: float, stimulus_rate: float,
 
 
 def side_by_side(plant: str, rate: float, skip: float, window: float, repeat: int,
-                 log_dir: str) -> List[Dict]:
+                 log_dir: str, prio: Optional[Dict[str, int]] = None) -> List[Dict]:
     """The graph (``run_graph``) and the pair running at the same time, each in its own
     domain; ``repeat`` windows back to back from ``skip`` s after the trial start, each
     measuring both trees. Returns the rounds, one per window, as ``bench_rig``'s."""
@@ -302,12 +329,12 @@ def side_by_side(plant: str, rate: float, skip: float, window: float, repeat: in
     total = skip + repeat * window
     echo = procs.start(procs.python_module("pendubot_tools.bench.ros_probe", "echo",
                                            "--mode", "event", "--reply-topic", "bench/echo"),
-                       env, os.path.join(log_dir, f"echo_{plant}_side.log"))
+                       _env_at(env, prio, "echo"), os.path.join(log_dir, f"echo_{plant}_side.log"))
     stim_log = os.path.join(log_dir, f"stimulus_{plant}_side.log")
     stim = procs.start(procs.python_module(
         "pendubot_tools.bench.ros_probe", "stimulus", "--rate", str(rate), "--seconds",
         f"{total + STARTUP_S:g}", "--reply-topic", "bench/echo", "--pids", str(echo.pid)),
-        env, stim_log)
+        _env_at(env, prio, "stimulus"), stim_log)
     windows: List = []
 
     def measure(pid: int) -> Dict:
@@ -344,15 +371,17 @@ def side_by_side(plant: str, rate: float, skip: float, window: float, repeat: in
     return rounds
 
 
-def run_pair(rate: float, window: float, log: str) -> Dict:
+def run_pair(rate: float, window: float, log: str,
+             prio: Optional[Dict[str, int]] = None) -> Dict:
     """The stimulus and the event echo for one ``window``: CPU of both (the stimulus measures
-    itself and the echo over the same window)."""
+    itself and the echo over the same window); ``prio``: their SCHED_FIFO priorities."""
     env = procs.isolated_env()
     echo = procs.start(procs.python_module("pendubot_tools.bench.ros_probe", "echo",
                                            "--mode", "event", "--reply-topic", "bench/echo"),
-                       env, log)
+                       _env_at(env, prio, "echo"), log)
     try:
-        res = procs.stimulus(env, rate, window, "bench/echo", [echo.pid])
+        res = procs.stimulus(_env_at(env, prio, "stimulus"), rate, window, "bench/echo",
+                             [echo.pid])
     finally:
         procs.stop(echo)
     if "error" in res:
@@ -375,7 +404,8 @@ def median_round(rounds: List[Dict]) -> int:
 
 
 def bench_rig(plant: str, skip: float, window: float, log_dir: str, attempts: int = 1,
-              view: bool = False, repeat: int = 1, side: bool = False) -> Dict:
+              view: bool = False, repeat: int = 1, side: bool = False,
+              prio: Optional[Dict[str, int]] = None) -> Dict:
     """Graph, then pair, of one rig, ``repeat`` rounds in turn (the machine's speed drifts
     over minutes: each round's pair is measured beside its graph, and the figures shown are
     the round with the median ratio, ``median_round``; every round's in ``rounds``). With
@@ -389,7 +419,8 @@ def bench_rig(plant: str, skip: float, window: float, log_dir: str, attempts: in
     except (OSError, ValueError, KeyError) as exc:
         out["error"] = f"plant {plant}: {exc}"
         return out
-    rounds = side_by_side(plant, rate, skip, window, max(1, repeat), log_dir) if side else []
+    rounds = side_by_side(plant, rate, skip, window, max(1, repeat), log_dir, prio) \
+        if side else []
     for k in range(0 if side else max(1, repeat)):
         failed = []
         for i in range(max(1, attempts)):
@@ -399,7 +430,7 @@ def bench_rig(plant: str, skip: float, window: float, log_dir: str, attempts: in
                 break
             failed.append(g["error"])
         g["failed_attempts"] = failed
-        p = run_pair(rate, window, os.path.join(log_dir, f"echo_{plant}_r{k + 1}.log"))
+        p = run_pair(rate, window, os.path.join(log_dir, f"echo_{plant}_r{k + 1}.log"), prio)
         v = verdict(g.get("total_pct"), p.get("total_pct"), rate)
         errs = [f"graph: {g['error']}"] if "error" in g else []
         errs += [f"pair: {p['error']}"] if "error" in p else []
@@ -417,9 +448,12 @@ def bench_rig(plant: str, skip: float, window: float, log_dir: str, attempts: in
 
 
 def run(plants: List[str], skip: float = 5.0, window: float = 8.0, attempts: int = 1,
-        view: bool = False, repeat: int = 1, side: bool = False) -> Dict:
+        view: bool = False, repeat: int = 1, side: bool = False,
+        pair_normal: bool = False) -> Dict:
     log_dir = tempfile.mkdtemp(prefix="pendubot_bench_cpu_")
+    prio = pair_priorities(pair_normal)
     return {"skip_s": skip, "window_s": window, "log_dir": log_dir, "nproc": os.cpu_count(),
             "attempts": attempts, "view": view, "repeat": repeat, "side_by_side": side,
-            "rigs": [bench_rig(p, skip, window, log_dir, attempts, view, repeat, side)
+            "pair_priorities": prio,
+            "rigs": [bench_rig(p, skip, window, log_dir, attempts, view, repeat, side, prio)
                      for p in plants]}
