@@ -129,13 +129,20 @@ class GraphProbe:
     def spin(self, seconds, until=None):
         return spin_for(self.executor, seconds, until, slice_s=0.005)
 
-    def call(self, srv_type, name, request, timeout=20.0):
+    def call(self, srv_type, name, request, timeout=20.0, attempts=3):
+        """Call a service and return its response. wait_for_service sees the client's
+        channels matched, but the server may not yet have matched the client's reply reader
+        (DDS discovery), and then drops its reply: so the request is sent again, up to
+        ``attempts`` times within ``timeout``. Every caller's request is one that may run
+        twice (arm, reset to a state, set a flag or a mode)."""
         cli = self.node.create_client(srv_type, name)
         assert cli.wait_for_service(timeout_sec=timeout), f'{name} not available'
-        fut = cli.call_async(request)
-        self.spin(timeout, until=fut.done)
-        assert fut.done(), f'{name}: no answer'
-        return fut.result()
+        futures = []
+        for _ in range(attempts):
+            futures.append(cli.call_async(request))
+            if self.spin(timeout / attempts, until=lambda: any(f.done() for f in futures)):
+                return next(f for f in futures if f.done()).result()
+        raise AssertionError(f'{name}: no answer to {attempts} requests in {timeout:g} s')
 
     def close(self):
         self.executor.remove_node(self.node)

@@ -74,9 +74,11 @@ def test_graph_adapts_to_a_rig_that_is_not_its_parameter_file(ros_env, tmp_path)
     assert adopted, err[-3000:]
     ratio = [float(v) for v in adopted[-1][1].split(',')]
     se3 = float(adopted[-1][2].split(',')[2]) / 100.0
-    # as accurate as the fit says (tests/test_model_adaptation.py: within 3 standard errors
-    # + 1 %), and within 10 % whatever it says (2-5 % in the runs seen)
-    assert abs(ratio[2] / 0.75 - 1.0) < min(0.10, 3.0 * se3 + 0.01), adopted
+    # within 10 % (2-5 % in the runs seen). Not "within 3 standard errors + 1 %": that holds
+    # in the pure loop (tests/test_model_adaptation.py), but the graph's timing (delivery
+    # jitter, a busy core) biases the fit by more than its standard errors carry (3.7 %
+    # against a 0.8 % standard error, seen with a core busy)
+    assert se3 > 0.0 and abs(ratio[2] / 0.75 - 1.0) < 0.10, adopted
 
 
 def test_setpoint_cycling(ros_env):
