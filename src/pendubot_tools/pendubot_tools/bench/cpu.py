@@ -33,8 +33,9 @@ fair, and the median round over several is what keeps it from one lucky or unluc
 ``side_by_side``: this machine's speed drifts by a factor of two to three within minutes, so
 rounds in turn still scatter (ratios 1.1-2.0 for one rig in one run). Side by side, the graph
 and the pair run at the same time and every window measures both over the same seconds: a
-drift slows both alike and cancels in the ratio. The two compete for the cores (the graph
-at its real-time priority, the pair at normal), which a window in turn does not have.
+drift slows both alike and cancels in the ratio. The two compete for the cores, which a
+window in turn does not have (the pair at the same priorities as in turn: the graph's
+nodes' where real-time scheduling is permitted, else normal).
 """
 from __future__ import annotations
 
@@ -279,10 +280,7 @@ def run_graph(plant: str, skip: float, window: float, log: str, view: bool = Fal
         if client is not None:
             out["view_rates"] = client.rates()
             out["view_error"] = client.error
-        per_node: Dict[str, float] = {}
-        for row in m["processes"]:
-            per_node[row["name"]] = per_node.get(row["name"], 0.0) + row["cpu_pct"]
-        out.update(m, per_node_pct=per_node)
+        out.update(m, per_node_pct=_per_node(m["processes"]))
         try:
             p.wait(skip + window + TAIL_S + SHUTDOWN_S)
         except subprocess.TimeoutExpired:
@@ -313,6 +311,30 @@ def run_graph(plant: str, skip: float, window: float, log: str, view: bool = Fal
     return out
 
 
+def _per_node(processes: List[Dict]) -> Dict[str, float]:
+    """{name: % of one core} of a measured tree's processes (a name that repeats sums)."""
+    per_node: Dict[str, float] = {}
+    for row in processes:
+        per_node[row["name"]] = per_node.get(row["name"], 0.0) + row["cpu_pct"]
+    return per_node
+
+
+def _round(g: Dict, p: Dict, rate: float) -> Dict:
+    """One round of a rig: its graph and pair figures, their verdict and the errors."""
+    v = verdict(g.get("total_pct"), p.get("total_pct"), rate)
+    errs = [f"graph: {g['error']}"] if "error" in g else []
+    errs += [f"pair: {p['error']}"] if "error" in p else []
+    return {"graph": g, "pair": p, "verdict": v, "ratio": v["ratio"],
+            "error": "; ".join(errs) or None}
+
+
+def _start_echo(env: Dict[str, str], prio: Optional[Dict[str, int]], log: str):
+    """The pair's event echo, answering on ``bench/echo``."""
+    return procs.start(procs.python_module("pendubot_tools.bench.ros_probe", "echo",
+                                           "--mode", "event", "--reply-topic", "bench/echo"),
+                       _env_at(env, prio, "echo"), log)
+
+
 def _pair_figures(stim: float, ech: float, window: float, stimulus_rate: float,
                   reply_rate: float, others: float, loadavg: List[float]) -> Dict:
     return {"window_s": window, "stimulus_pct": stim, "echo_pct": ech, "total_pct": stim + ech,
@@ -327,9 +349,7 @@ def side_by_side(plant: str, rate: float, skip: float, window: float, repeat: in
     measuring both trees. Returns the rounds, one per window, as ``bench_rig``'s."""
     env = procs.isolated_env()
     total = skip + repeat * window
-    echo = procs.start(procs.python_module("pendubot_tools.bench.ros_probe", "echo",
-                                           "--mode", "event", "--reply-topic", "bench/echo"),
-                       _env_at(env, prio, "echo"), os.path.join(log_dir, f"echo_{plant}_side.log"))
+    echo = _start_echo(env, prio, os.path.join(log_dir, f"echo_{plant}_side.log"))
     stim_log = os.path.join(log_dir, f"stimulus_{plant}_side.log")
     stim = procs.start(procs.python_module(
         "pendubot_tools.bench.ros_probe", "stimulus", "--rate", str(rate), "--seconds",
@@ -351,20 +371,15 @@ def side_by_side(plant: str, rate: float, skip: float, window: float, repeat: in
     rounds = []
     for gm, sm, em in windows:
         gw = dict(g)
-        per_node: Dict[str, float] = {}
-        for row in gm["processes"]:
-            per_node[row["name"]] = per_node.get(row["name"], 0.0) + row["cpu_pct"]
-        gw.update(gm, per_node_pct=per_node)
+        gw.update(gm, per_node_pct=_per_node(gm["processes"]))
+        if gm["gone"] and "error" not in g:  # run_graph checks the first window only
+            gw["error"] = f"processes gone during the window: {', '.join(gm['gone'])}"
         # the rates: the stimulus reports them only for a window of its own
         pair = _pair_figures(sm["total_pct"], em["total_pct"], sm["window_s"], None, None,
                              gm["others_pct"], gm["loadavg"])
         if sm["gone"] or em["gone"] or not sm["processes"] or not em["processes"]:
             pair = {"error": "the pair ended during the window"}
-        v = verdict(gw.get("total_pct"), pair.get("total_pct"), rate)
-        errs = [f"graph: {g['error']}"] if "error" in g else []
-        errs += [f"pair: {pair['error']}"] if "error" in pair else []
-        rounds.append({"graph": gw, "pair": pair, "verdict": v, "ratio": v["ratio"],
-                       "error": "; ".join(errs) or None})
+        rounds.append(_round(gw, pair, rate))
     if not rounds:
         rounds.append({"graph": g, "pair": {}, "verdict": verdict(None, None, rate),
                        "ratio": None, "error": f"graph: {g.get('error', 'no window')}"})
@@ -376,9 +391,7 @@ def run_pair(rate: float, window: float, log: str,
     """The stimulus and the event echo for one ``window``: CPU of both (the stimulus measures
     itself and the echo over the same window); ``prio``: their SCHED_FIFO priorities."""
     env = procs.isolated_env()
-    echo = procs.start(procs.python_module("pendubot_tools.bench.ros_probe", "echo",
-                                           "--mode", "event", "--reply-topic", "bench/echo"),
-                       _env_at(env, prio, "echo"), log)
+    echo = _start_echo(env, prio, log)
     try:
         res = procs.stimulus(_env_at(env, prio, "stimulus"), rate, window, "bench/echo",
                              [echo.pid])
@@ -431,11 +444,7 @@ def bench_rig(plant: str, skip: float, window: float, log_dir: str, attempts: in
             failed.append(g["error"])
         g["failed_attempts"] = failed
         p = run_pair(rate, window, os.path.join(log_dir, f"echo_{plant}_r{k + 1}.log"), prio)
-        v = verdict(g.get("total_pct"), p.get("total_pct"), rate)
-        errs = [f"graph: {g['error']}"] if "error" in g else []
-        errs += [f"pair: {p['error']}"] if "error" in p else []
-        rounds.append({"graph": g, "pair": p, "verdict": v, "ratio": v["ratio"],
-                       "error": "; ".join(errs) or None})
+        rounds.append(_round(g, p, rate))
     errors = [f"round {k + 1}: {r['error']}" for k, r in enumerate(rounds) if r["error"]]
     m = rounds[median_round(rounds)]
     out.update(graph=m["graph"], pair=m["pair"], verdict=m["verdict"],
