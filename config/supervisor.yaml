@@ -12,7 +12,7 @@
     arm_on_start: true            # the demo; false = call supervisor/arm
     watchdog_rate: 25.0           # Hz: staleness checks and the enable heartbeat
     enable_lease: 0.1             # s: no enable for this long -> the plant applies zero
-    status_rate: 20.0             # Hz
+    status_rate: 25.0             # Hz; = watchdog_rate: sent on the watchdog tick
     # setpoints: [2.8, 3.4, 3.0]  # q1 values (rad, floats); unset = no cycling (`pendubot up --setpoints`)
     setpoint_branch: up
     cycle_period: 0.0             # s in balance per setpoint; 0 = only supervisor/cycle_setpoint

@@ -268,3 +268,14 @@ def test_pendubot_up_imports_neither_launch_nor_launch_ros():
             "print(sorted(m for m in sys.modules if m.split('.')[0] in ('launch', 'launch_ros')))")
     r = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and r.stdout.strip() == '[]', (r.stdout, r.stderr)
+
+
+def test_up_takes_overrides_in_its_own_form_and_in_ros2s():
+    from pendubot_bringup.up import _extra_params
+    out = _extra_params(['controller.fill_in=false', 'controller.rate:=250',
+                         'sim.initial_state:=[0.1, 0, 0, 0]'])
+    assert out['controller'] == {'fill_in': False, 'rate': 250}
+    assert out['sim'] == {'initial_state': [0.1, 0, 0, 0]}
+    for bad in ('fill_in=false', 'view.x=1', 'controller.rate'):
+        with pytest.raises(SystemExit, match='want NODE.NAME=VALUE'):
+            _extra_params([bad])

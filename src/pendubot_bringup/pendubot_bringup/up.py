@@ -356,7 +356,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a rig's own params file, given to every node after config/ "
                         '(repeatable; docs/lab.md)')
     p.add_argument('-p', '--param', action='append', default=[], metavar='NODE.NAME=VALUE',
-                   help='extra parameter override, e.g. sim.publish_velocity=true (repeatable)')
+                   help='extra parameter override, e.g. sim.publish_velocity=true (or ros2\'s '
+                        'sim.publish_velocity:=true; repeatable)')
     p.add_argument('--view', nargs='?', type=int, const=True, metavar='PORT',
                    help="also serve the live view for Foxglove on ws://127.0.0.1:PORT "
                         "(`pendubot view`'s default port without PORT; docs/view.md)")
@@ -370,6 +371,7 @@ def _extra_params(items):
     for it in items:
         try:
             key, value = it.split('=', 1)
+            key = key[:-1] if key.endswith(':') else key  # ros2's NAME:=VALUE form too
             node, name = key.split('.', 1)
             out[node][name] = yaml.safe_load(value)
         except (ValueError, KeyError):

@@ -86,7 +86,9 @@ PARAMETERS = ParamTable('supervisor', (
               'the plant drops the torque enable this long after the newest one it received, '
               's: a dead supervisor means zero torque within it; >= 2 / watchdog_rate',
               range=(0.0, 1.0), lo_open=True),
-    ParamSpec('status_rate', 20.0, 'double', 'supervisor/status rate, Hz',
+    ParamSpec('status_rate', 25.0, 'double',
+              'supervisor/status rate, Hz (equal to watchdog_rate: sent on the watchdog tick, '
+              'no timer of its own)',
               range=(0.0, 1000.0), lo_open=True, read_only=True),
     ParamSpec('setpoints', None, 'double_array',
               'q1 values (rad, floats) to cycle through, on setpoint_branch; unset = no '
@@ -153,9 +155,13 @@ class SupervisorNode(Node):
         self.sp_client = self.create_client(SetSetpoint, 'controller/set_setpoint')
         self.add_on_set_parameters_callback(make_on_set(
             PARAMETERS, apply=self._apply_parameters, current=current_values(self, PARAMETERS)))
-        self.create_timer(1.0 / float(self._p('watchdog_rate')), self._watchdog)
-        self.create_timer(1.0 / float(self._p('status_rate')), self._publish_status)
-        self.create_timer(0.05, self._cycle_tick)
+        # one timer for the periodic work (every wake-up of a process costs CPU, a few hundred
+        # us here, more than the work): status on the watchdog tick when their rates agree
+        wd, st = float(self._p('watchdog_rate')), float(self._p('status_rate'))
+        self._status_on_tick = abs(wd - st) <= 1e-9 * wd
+        self.create_timer(1.0 / wd, self._tick)
+        if not self._status_on_tick:
+            self.create_timer(1.0 / st, self._publish_status)
         self.create_timer(1.0, self._publish_diagnostics)
         self._publish_enable()
         self.get_logger().info(
@@ -264,6 +270,14 @@ class SupervisorNode(Node):
             self._latched()
         else:
             self._enable_changed()
+
+    def _tick(self) -> None:
+        """The watchdog tick: staleness check and enable heartbeat, setpoint cycling, and
+        supervisor/status when its rate is the watchdog's."""
+        self._watchdog()
+        self._cycle_tick()
+        if self._status_on_tick:
+            self._publish_status()
 
     def _watchdog(self) -> None:
         if self.safety.check(self._now()):
