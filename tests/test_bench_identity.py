@@ -3,9 +3,10 @@
 A fixed set of short runs (every rig of the sweep, both targets, swing-up and balance,
 plant, input-path and measurement perturbations, a map's two axes, settle stop on and off)
 is run two ways in this process: the sweep's path (``robustness.run_perturbed``, which
-records only what its verdict reads) and the reference path (``perturb.run`` recording
-every control step, then the verdict from that record). Their final states, verdicts and
-settle times must agree to the last bit. ``tests/data/bench_identity.json`` holds the
+records only what its verdict reads, with the model's step compiled as the sweeps' workers
+run it, ``executor._chunk``) and the reference path (``perturb.run`` recording every
+control step, then the verdict from that record, the model in Python). Their final states,
+verdicts and settle times must agree to the last bit. ``tests/data/bench_identity.json`` holds the
 digests of the same runs as the code computed them on the machine it names
 (``python tests/test_bench_identity.py --write`` rewrites it); on that machine the runs
 must reproduce them too (another CPU or libm may round a last bit differently).
@@ -72,7 +73,15 @@ def _verdict(r):
 
 def reference(run):
     """The run on the reference path: every control step recorded, the verdict from the
-    record (as ``run_perturbed`` makes it), and a digest of the record."""
+    record (as ``run_perturbed`` makes it), and a digest of the record; the model in
+    Python."""
+    from pendubot_model.integrate import using_backend
+
+    with using_backend("python"):
+        return _reference(run)
+
+
+def _reference(run):
     rig, target, perts, idx, stop = run
     key = "|".join(f"{c}|{lv}" for c, lv in perts)
     seed = zlib.crc32(f"{rig}|{target}|{key}|{idx}".encode())
@@ -100,9 +109,18 @@ def reference(run):
     return verdict, h.hexdigest()
 
 
-def swept(run):
+def _swept(run):
     rig, target, perts, idx, stop = run
     return _verdict(rb.run_perturbed(rig, target, perts, idx, T, CFG, "graph", stop))
+
+
+def swept(run):
+    """The run as a sweep's worker runs it (its chunk, the model's step as ``auto``)."""
+    from pendubot_model.integrate import using_backend
+    from pendubot_tools.bench.executor import _chunk
+
+    with using_backend("python"):  # _chunk sets the worker's backend; this one goes back
+        return _chunk(_swept, [run], "auto")[0]
 
 
 def machine():
@@ -119,7 +137,8 @@ def machine():
 
 def test_sweep_path_is_the_reference_path():
     """Every run: the sweep's verdict and final state are the reference path's, bit for bit
-    (and on the machine of the stored digests, the stored ones)."""
+    (and on the machine of the stored digests, the stored ones). Where numba is installed
+    the sweep's path runs the model compiled."""
     stored = json.loads(DATA.read_text())
     same_machine = stored["machine"] == machine()
     for run in RUNS:
@@ -129,6 +148,26 @@ def test_sweep_path_is_the_reference_path():
             want = stored["runs"][_key(run)]
             assert ref == want["verdict"], _key(run)
             assert digest == want["record"], _key(run)
+
+
+def _backend(_job):
+    from pendubot_model.integrate import backend
+
+    return backend()
+
+
+def test_a_sweeps_worker_runs_the_compiled_model_where_numba_is():
+    """The chunk a worker runs sets the model's backend (``auto``: numba where it imports);
+    the sweep in this process leaves the backend as it found it."""
+    from pendubot_model.integrate import backend
+    from pendubot_tools.bench.executor import model_backend, run_jobs
+
+    want = model_backend("auto")
+    assert run_jobs(_backend, [0, 1], workers=1, progress=False) == [want, want]
+    assert run_jobs(_backend, [0], workers=1, progress=False, model="python") == ["python"]
+    assert backend() == "python"
+    with pytest.raises(ValueError, match="model: one of auto, python, numba"):
+        run_jobs(_backend, [0], workers=1, model="fast")
 
 
 def test_runs_cover_the_sweep():

@@ -129,3 +129,36 @@ def test_control_period_zoh():
     assert np.allclose(calls, np.arange(10) * 5e-3)
     with pytest.raises(ValueError, match="control_period"):
         simulate(p, [0, 0, 0, 0], lambda t, x: 0.0, T=0.01, h=1e-3, control_period=1.5e-3)
+
+
+@pytest.mark.parametrize("name", PLANTS)
+def test_compiled_step_is_the_python_step_to_the_last_bit(name):
+    """integrate.use_backend("numba"): the same rk4_scalar and f_scalar compiled; every
+    step, saturated or not, with and without Coulomb friction, gives the same floats."""
+    pytest.importorskip("numba")
+    import random
+
+    from pendubot_model import Integrator, integrate
+
+    p = load_plant(name)
+    rnd = random.Random(name)
+    cases = [((rnd.uniform(-7, 7), rnd.uniform(-7, 7), rnd.uniform(-30, 30),
+               rnd.uniform(-30, 30)), rnd.uniform(-2, 2) * p.u_max,
+              rnd.choice((1e-3, 2e-3, rnd.uniform(1e-5, 2e-3)))) for _ in range(20000)]
+    integ = Integrator(p)
+    with integrate.using_backend("python"):
+        ref = [integ.step(*c) for c in cases]
+    with integrate.using_backend("numba"):
+        assert integrate.backend() == "numba"
+        got = [integ.step(*c) for c in cases]
+    assert integrate.backend() == "python"
+    assert got == ref
+    assert any(abs(c[1]) > p.u_max for c in cases)  # the saturation ran too
+
+
+def test_an_unknown_backend_is_refused_and_changes_nothing():
+    from pendubot_model import integrate
+
+    with pytest.raises(ValueError, match="one of python, numba"):
+        integrate.use_backend("c")
+    assert integrate.backend() == "python"

@@ -2,9 +2,17 @@
 
 The hot path uses dynamics.f_scalar on plain floats (>= 100k steps/s in CPython); the
 numpy ``dynamics.f`` is the reference the tests compare it against.
+
+``rk4_scalar`` is the one definition of the step. ``use_backend("numba")`` (the sweeps'
+workers, pendubot_tools.bench.executor) runs that same function, and the ``f_scalar`` it
+calls, compiled by numba where numba is installed: IEEE arithmetic in the same order with
+no fused multiply-add (numba's default, no fast-math) and the same libm ``sin``/``cos`` as
+CPython's ``math``, so the same bits (tests/test_bench_identity.py runs the sweep's path
+compiled against the reference path in Python). ``"python"`` is the default everywhere.
 """
 from __future__ import annotations
 
+import contextlib
 from typing import Callable, Optional
 
 import numpy as np
@@ -12,11 +20,84 @@ import numpy as np
 from .dynamics import f_scalar, scalar_params
 from .params import Plant
 
+BACKENDS = ("python", "numba")
+
 
 def saturate(p: Plant, u: float) -> float:
     """Clip u to [-u_max, u_max] (native unit)."""
     m = p.u_max
     return m if u > m else (-m if u < -m else float(u))
+
+
+def rk4_scalar(k: tuple, m: float, q1: float, q2: float, w1: float, w2: float, u: float,
+               h: float) -> tuple:
+    """One RK4 step of x' = f(x, sat(u)) on plain floats: k = scalar_params(plant), m its
+    u_max (u clipped to [-m, m] and held over the step); returns (q1, q2, dq1, dq2)."""
+    if u > m:
+        u = m
+    elif u < -m:
+        u = -m
+    a1, a2 = f_scalar(k, q1, q2, w1, w2, u)
+    hh = 0.5 * h
+    b1, b2 = f_scalar(k, q1 + hh * w1, q2 + hh * w2, w1 + hh * a1, w2 + hh * a2, u)
+    v1, v2 = w1 + hh * a1, w2 + hh * a2
+    c1, c2 = f_scalar(k, q1 + hh * v1, q2 + hh * v2, w1 + hh * b1, w2 + hh * b2, u)
+    u1, u2 = w1 + hh * b1, w2 + hh * b2
+    s1, s2 = w1 + h * c1, w2 + h * c2
+    d1, d2 = f_scalar(k, q1 + h * u1, q2 + h * u2, s1, s2, u)
+    h6 = h / 6.0
+    return (q1 + h6 * (w1 + 2.0 * (v1 + u1) + s1),
+            q2 + h6 * (w2 + 2.0 * (v2 + u2) + s2),
+            w1 + h6 * (a1 + 2.0 * (b1 + c1) + d1),
+            w2 + h6 * (a2 + 2.0 * (b2 + c2) + d2))
+
+
+_backend = "python"
+_rk4 = rk4_scalar   # what Integrator.step runs: rk4_scalar or its compilation
+_compiled = None
+
+
+def _compile():
+    """rk4_scalar (and f_scalar inside it) compiled by numba in nopython mode; numba's
+    ImportError when it is not installed. Compiled once per process (about 0.6 s here): an
+    on-disk cache would not see an edit of dynamics.py, only of this file."""
+    global _compiled
+    if _compiled is None:
+        import numba
+        from numba.extending import register_jitable
+
+        register_jitable(f_scalar)  # f_scalar itself, callable from compiled code
+        _compiled = numba.njit(rk4_scalar)
+        _compiled((2.0, 1.0, 0.5, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0), 1.0, 0.0, 0.0, 0.0, 0.0,
+                  0.0, 1e-3)  # compile now
+    return _compiled
+
+
+def backend() -> str:
+    """The backend Integrator.step runs in this process."""
+    return _backend
+
+
+def use_backend(name: str) -> str:
+    """Run every Integrator's step in ``name`` (BACKENDS) in this process; returns the
+    backend in force before. ``numba`` raises ImportError where numba is missing."""
+    global _backend, _rk4
+    if name not in BACKENDS:
+        raise ValueError(f"backend {name!r}: one of {', '.join(BACKENDS)}")
+    before = _backend
+    _rk4 = _compile() if name == "numba" else rk4_scalar
+    _backend = name
+    return before
+
+
+@contextlib.contextmanager
+def using_backend(name: str):
+    """``use_backend(name)`` within the block, the previous backend after it."""
+    before = use_backend(name)
+    try:
+        yield
+    finally:
+        use_backend(before)
 
 
 class Integrator:
@@ -33,27 +114,9 @@ class Integrator:
         self._k = scalar_params(plant)
         self._umax = plant.u_max
 
-    def step(self, x, u: float, h: float, _f=f_scalar) -> tuple:
-        m = self._umax
-        if u > m:
-            u = m
-        elif u < -m:
-            u = -m
-        k = self._k
+    def step(self, x, u: float, h: float) -> tuple:
         q1, q2, w1, w2 = x
-        a1, a2 = _f(k, q1, q2, w1, w2, u)
-        hh = 0.5 * h
-        b1, b2 = _f(k, q1 + hh * w1, q2 + hh * w2, w1 + hh * a1, w2 + hh * a2, u)
-        v1, v2 = w1 + hh * a1, w2 + hh * a2
-        c1, c2 = _f(k, q1 + hh * v1, q2 + hh * v2, w1 + hh * b1, w2 + hh * b2, u)
-        u1, u2 = w1 + hh * b1, w2 + hh * b2
-        s1, s2 = w1 + h * c1, w2 + h * c2
-        d1, d2 = _f(k, q1 + h * u1, q2 + h * u2, s1, s2, u)
-        h6 = h / 6.0
-        return (q1 + h6 * (w1 + 2.0 * (v1 + u1) + s1),
-                q2 + h6 * (w2 + 2.0 * (v2 + u2) + s2),
-                w1 + h6 * (a1 + 2.0 * (b1 + c1) + d1),
-                w2 + h6 * (a2 + 2.0 * (b2 + c2) + d2))
+        return _rk4(self._k, self._umax, q1, q2, w1, w2, u, h)
 
 
 def rk4_step(p: Plant, x, u: float, h: float) -> np.ndarray:

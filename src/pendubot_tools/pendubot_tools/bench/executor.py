@@ -14,6 +14,11 @@ with it to that running cluster, whose workers must have this project installed 
 ``.venv``, docs/benchmarks.md). A progress bar with an ETA (tqdm, on stderr when it is a
 terminal) shows on a sweep that takes more than ``PROGRESS_DELAY`` s.
 
+Every chunk runs with the model's RK4 step compiled (``model="auto"``: numba where it is
+installed, ``pendubot_model.integrate.use_backend``), which changes no bit of a run and
+takes a sweep's run about 1.4 x faster; ``NUMBA_DISABLE_JIT=1`` in the environment runs it
+in Python. In this process (``workers`` <= 1) the backend goes back after the sweep.
+
 The pool's workers run their BLAS single-threaded (``BLAS_THREADS``, as dask's workers do
 by default): a run's linear algebra is on 4 x 4 matrices, which a BLAS runs on one thread
 anyway, and a BLAS's idle threads spinning beside the other workers' cost a third of a
@@ -47,7 +52,29 @@ def _single_threaded_blas():
             os.environ.pop(k, None)
 
 
-def _chunk(fn: Callable, jobs: Sequence) -> list:
+MODELS = ("auto", "python", "numba")
+
+
+def model_backend(model: str = "auto") -> str:
+    """The model backend ``model`` stands for on this machine: ``auto`` is numba where it
+    imports, else python."""
+    if model not in MODELS:
+        raise ValueError(f"model: one of {', '.join(MODELS)}; got {model!r}")
+    if model != "auto":
+        return model
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return "python"
+    return "numba"
+
+
+def _chunk(fn: Callable, jobs: Sequence, model: str = "python") -> list:
+    """The chunk's runs, the model's step in ``model`` (a worker without numba runs
+    ``auto`` in Python: the same results)."""
+    from pendubot_model import integrate
+
+    integrate.use_backend(model_backend(model))
     return [fn(j) for j in jobs]
 
 
@@ -69,8 +96,10 @@ def _bar(total: int, desc: str, progress: bool):
 
 def run_jobs(fn: Callable, jobs: Sequence, workers: int = 2, executor: str = "local",
              scheduler: Optional[str] = None, chunksize: int = 4, progress: bool = True,
-             desc: str = "sweep") -> list:
-    """``[fn(j) for j in jobs]``, computed on ``executor`` (module docstring)."""
+             desc: str = "sweep", model: str = "auto") -> list:
+    """``[fn(j) for j in jobs]``, computed on ``executor`` with the model's step in
+    ``model`` (MODELS; module docstring)."""
+    model_backend(model)  # a bad name fails here, not in a worker
     if executor not in EXECUTORS:
         raise ValueError(f"executor: one of {', '.join(EXECUTORS)}; got {executor!r}")
     if scheduler and executor != "dask":
@@ -81,26 +110,32 @@ def run_jobs(fn: Callable, jobs: Sequence, workers: int = 2, executor: str = "lo
     bar = _bar(len(jobs), desc, progress)
     try:
         if executor == "local" and workers <= 1:
-            for i, c in enumerate(chunks):
-                out[i] = _chunk(fn, c)
-                if bar is not None:
-                    bar.update(len(c))
+            from pendubot_model.integrate import backend, use_backend
+            before = backend()
+            try:
+                for i, c in enumerate(chunks):
+                    out[i] = _chunk(fn, c, model)
+                    if bar is not None:
+                        bar.update(len(c))
+            finally:
+                use_backend(before)
         elif executor == "local":
             with _single_threaded_blas(), ProcessPoolExecutor(max_workers=workers) as ex:
-                futs = {ex.submit(_chunk, fn, c): i for i, c in enumerate(chunks)}
+                futs = {ex.submit(_chunk, fn, c, model): i for i, c in enumerate(chunks)}
                 for f in as_completed(futs):
                     out[futs[f]] = f.result()
                     if bar is not None:
                         bar.update(len(chunks[futs[f]]))
         else:
-            _run_dask(fn, chunks, out, workers, scheduler, bar)
+            _run_dask(fn, chunks, out, workers, scheduler, bar, model)
     finally:
         if bar is not None:
             bar.close()
     return [r for c in out for r in c]
 
 
-def _run_dask(fn, chunks, out, workers: int, scheduler: Optional[str], bar) -> None:
+def _run_dask(fn, chunks, out, workers: int, scheduler: Optional[str], bar,
+              model: str = "auto") -> None:
     try:
         from dask.distributed import Client, LocalCluster, as_completed as dask_completed
     except ImportError as exc:  # pragma: no cover - dask is in requirements.txt
@@ -114,7 +149,7 @@ def _run_dask(fn, chunks, out, workers: int, scheduler: Optional[str], bar) -> N
         client = Client(cluster)
     try:
         # pure=False: every chunk is its own task even where two chunks' jobs are equal
-        futs = [client.submit(_chunk, fn, c, pure=False) for c in chunks]
+        futs = [client.submit(_chunk, fn, c, model, pure=False) for c in chunks]
         index = {f.key: i for i, f in enumerate(futs)}
         for f in dask_completed(futs):
             i = index[f.key]
