@@ -73,8 +73,23 @@ build() {
     ln -sf "../lib/pendubot_tools/pendubot" "$venv/bin/pendubot"
 }
 
+# the build is redone when a file under src/ (config/ through its links there) or the
+# venv's requirements changed: make lint then make test, as .ci/run runs them, build once
+build_stamp="$venv/.pendubot-build"
+build_wanted() {
+    (cd "$root" && find -L src -type f -not -path '*/__pycache__/*' -print0 | sort -z \
+        | xargs -0 sha256sum; cat "$stamp") | sha256sum | cut -d' ' -f1
+}
+
 make_venv
 [ "${1:-}" = venv ] && exit 0
 mkdir -p "$root/build"
+wanted=$(build_wanted)
+if [ -x "$venv/bin/pendubot" ] && [ -f "$build_stamp" ] && [ "$(cat "$build_stamp")" = "$wanted" ]; then
+    log "build up to date: $venv/bin/pendubot"
+    exit 0
+fi
+rm -f "$build_stamp"
 build
+echo "$wanted" > "$build_stamp"
 log "ready: $venv/bin/pendubot"
