@@ -13,6 +13,7 @@ import math
 import re
 import signal
 import subprocess
+import sys
 import threading
 import time
 import uuid
@@ -174,6 +175,18 @@ class Rig:
         return self.spin(timeout, until=lambda: held() or bool(self.graph.dead()))  \
             and not self.graph.dead()
 
+    def daemon_lists(self, names, seconds):
+        """Whether `ros2 node list` (the daemon's listing) shows every one of `names`
+        within `seconds`."""
+        deadline = time.monotonic() + seconds
+        while True:
+            listed = self.ros2('node', 'list', timeout=30.0).stdout.split()
+            if all(n in listed for n in names):
+                return True
+            if time.monotonic() > deadline:
+                return False
+            self.spin(1.0)
+
     def faults_total(self):
         self.spin(0.5)
         return self.mon.status.faults_total
@@ -231,6 +244,16 @@ def rig(tmp_path_factory):
         with Daemon(env):
             r = Rig(env, tmp_path_factory.mktemp('stock_tools') / 'logs')
             try:
+                nodes = [f'/{NS}/{n}' for n in ('sim', 'supervisor', 'controller')]
+                if not r.daemon_lists(nodes, 30.0):
+                    # a daemon once listed only this process's node for a whole module run,
+                    # while the graph ran and the monitor saw it; what a user does then
+                    print('the ros2 daemon does not list the graph after 30 s: restarting it',
+                          file=sys.stderr)
+                    ros2(env, 'daemon', 'stop', timeout=60.0)
+                    ros2(env, 'daemon', 'start', timeout=60.0, check=True)
+                    assert r.daemon_lists(nodes, 60.0), (
+                        f"the ros2 daemon does not list {nodes}, also after a restart")
                 yield r
             finally:
                 r.close()
