@@ -16,8 +16,9 @@ terminal) shows on a sweep that takes more than ``PROGRESS_DELAY`` s.
 
 Every chunk runs with the model's RK4 step compiled (``model="auto"``: numba where it is
 installed, ``pendubot_model.integrate.use_backend``), which changes no bit of a run and
-takes a sweep's run about 1.4 x faster; ``NUMBA_DISABLE_JIT=1`` in the environment runs it
-in Python. In this process (``workers`` <= 1) the backend goes back after the sweep.
+makes the default robustness sweep about 1.25 x faster (docs/benchmarks.md, "Throughput");
+``NUMBA_DISABLE_JIT=1`` in the environment runs it in Python. In this process
+(``workers`` <= 1) the backend goes back after the sweep.
 
 The pool's workers run their BLAS single-threaded (``BLAS_THREADS``, as dask's workers do
 by default): a run's linear algebra is on 4 x 4 matrices, which a BLAS runs on one thread
@@ -55,11 +56,15 @@ def _single_threaded_blas():
 MODELS = ("auto", "python", "numba")
 
 
+def _check_model(model: str) -> None:
+    if model not in MODELS:
+        raise ValueError(f"model: one of {', '.join(MODELS)}; got {model!r}")
+
+
 def model_backend(model: str = "auto") -> str:
     """The model backend ``model`` stands for on this machine: ``auto`` is numba where it
     imports, else python."""
-    if model not in MODELS:
-        raise ValueError(f"model: one of {', '.join(MODELS)}; got {model!r}")
+    _check_model(model)
     if model != "auto":
         return model
     try:
@@ -99,7 +104,7 @@ def run_jobs(fn: Callable, jobs: Sequence, workers: int = 2, executor: str = "lo
              desc: str = "sweep", model: str = "auto") -> list:
     """``[fn(j) for j in jobs]``, computed on ``executor`` with the model's step in
     ``model`` (MODELS; module docstring)."""
-    model_backend(model)  # a bad name fails here, not in a worker
+    _check_model(model)  # a bad name fails here, not in a worker (numba not imported here)
     if executor not in EXECUTORS:
         raise ValueError(f"executor: one of {', '.join(EXECUTORS)}; got {executor!r}")
     if scheduler and executor != "dask":
@@ -110,15 +115,12 @@ def run_jobs(fn: Callable, jobs: Sequence, workers: int = 2, executor: str = "lo
     bar = _bar(len(jobs), desc, progress)
     try:
         if executor == "local" and workers <= 1:
-            from pendubot_model.integrate import backend, use_backend
-            before = backend()
-            try:
+            from pendubot_model.integrate import backend, using_backend
+            with using_backend(backend()):  # _chunk sets it; the caller's goes back after
                 for i, c in enumerate(chunks):
                     out[i] = _chunk(fn, c, model)
                     if bar is not None:
                         bar.update(len(c))
-            finally:
-                use_backend(before)
         elif executor == "local":
             with _single_threaded_blas(), ProcessPoolExecutor(max_workers=workers) as ex:
                 futs = {ex.submit(_chunk, fn, c, model): i for i, c in enumerate(chunks)}
