@@ -20,6 +20,7 @@
     delay_compensation: true
     measurement_delay: 0.0
     input_delay: 0.002
+    command_latency: 0.0
     max_prediction: 0.1
     prediction_step: 0.002
     model_adapt: true

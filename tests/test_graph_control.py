@@ -185,6 +185,24 @@ def test_ctrl_c_stops_up_cleanly(ros_env):
     assert s['samples'] > 0, s
 
 
+def test_pfl_swings_up_kourtikakis2014_with_timed_commands(ros_env):
+    # the aimed PFL shot is sensitive to the step's timing on this rig; with the input acting
+    # 8 ms after its sample (command_latency) the graph-timed pure loop passes 31 of 32 runs
+    # (tests/test_timed_commands.py) and the graph caught in 10 of 10 runs, against 1 of 3
+    # acting on arrival (docs/controller.md 'Timed commands'). Asserted: 1 of up to 2 runs
+    outcomes = []
+    for _ in range(2):
+        s, err = run_up(['--plant', 'kourtikakis2014', '--target', 'top', '--duration', '10',
+                         '-p', 'controller.swingup_method=pfl',
+                         '-p', 'controller.command_latency=0.008'], ros_env, 120)
+        assert not s['dead'], err[-3000:]
+        outcomes.append(s)
+        if s['balanced'] and s['swingup_s'] is not None and s['swingup_s'] <= 5.0:
+            break
+    else:
+        pytest.fail(f'{json.dumps(outcomes)}\n{err[-3000:]}')
+
+
 def test_nearest_suboptimal_swings_up_in_the_graph(ros_env):
     # seed 003's law, the nearest variant (docs/controller.md "The nearest law"), on
     # quanser_mck from hanging: one non-switching law, so the controller never enters

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from _graph_common import Graph, GraphProbe, after, start, wait_zero
+from _graph_common import Graph, GraphProbe, after, sec, start, wait_zero
 
 from pendubot_model import load_plant
 from std_srvs.srv import SetBool
@@ -245,3 +245,36 @@ def test_up_arms_again_after_a_stale_fault_before_the_trial(graph, tnode):
     finally:
         graph.signal('sim', signal.SIGCONT)
         mon.close()
+
+
+def test_a_timed_command_acts_at_its_stamp_plus_act_delay(graph, tnode):
+    # a controller answering every 5 ms sample at once with act_delay 8 ms: each command
+    # acts from the first sample at or after stamp + 8 ms, two samples on, never earlier
+    # (acting on arrival it would show one sample on); the effort names the sample answered
+    from sensor_msgs.msg import JointState
+    from pendubot_common import qos
+    Ts = load_plant('block1996_energy').sample_period
+    start(graph, 'sim', {'plant': 'block1996_energy'})
+    wait_samples(tnode, graph)
+    tnode.enable(effort_limit=5.0)
+
+    def effort_for(stamp):
+        return 0.01 * (1 + round(stamp / Ts) % 9)
+
+    def answer(m):
+        c = tnode.EffortCommand()
+        c.header.stamp = m.header.stamp
+        c.effort = effort_for(sec(m.header.stamp))
+        c.act_delay = 0.008
+        c.token = tnode.token
+        tnode.eff_pub.publish(c)
+
+    tnode.node.create_subscription(JointState, 'joint_states', answer, qos.SENSOR)
+    n = len(tnode.js)
+    assert tnode.spin(20.0, until=lambda: len(tnode.js) >= n + 400)
+    shown = [(s, e[0]) for s, _, _, _, e in tnode.js[n + 20:]]
+    on_time = sum(1 for s, u in shown if u == pytest.approx(effort_for(s - 2 * Ts), abs=1e-9))
+    early = [(s, u) for s, u in shown if u == pytest.approx(effort_for(s - Ts), abs=1e-9)
+             or u == pytest.approx(effort_for(s), abs=1e-9)]
+    assert not early, early[:10]
+    assert on_time >= 0.9 * len(shown), (on_time, len(shown), shown[:20])

@@ -235,3 +235,51 @@ def test_samples_past_the_command_timeout_count_as_dropouts_and_gaps_are_measure
     g.enable(0.05, Enable(enabled=False, lease=LEASE))
     g.sample(0.06, T0 + 0.06, [math.pi, 0.0])  # closed: zero torque, but no dropout
     assert g.starved == 3
+
+
+def test_a_timed_command_acts_at_its_stamp_plus_act_delay_on_the_receive_clock():
+    # receive clock = stamp clock + 0.5 s here: the gate maps stamp + act_delay through its
+    # newest sample (received at 0.0, stamped T0)
+    g = TorqueGate(command_timeout=0.012)
+    g.enable(0.5, grant())
+    g.sample(0.5, T0, [math.pi, 0.0])
+    assert g.command(0.5015, 1.0, T0) is None            # on arrival
+    assert g.effort(0.502) == 1.0
+    g.sample(0.505, T0 + 0.005, [math.pi, 0.0])
+    # answers the sample at T0 + 0.005, arrives 2 ms after it, acts 8 ms after it
+    assert g.command(0.507, 2.0, T0 + 0.005, act_delay=0.008) is None
+    assert g.effort(0.508) == 1.0 and g.effort(0.5129) == 1.0   # the one before, meanwhile
+    assert g.effort(0.513) == 2.0 and g.effort(0.5185) == 2.0
+    # its freshness counts from its arrival (a dead controller: zero 12 ms after it)
+    assert g.effort(0.507 + 0.013) == 0.0
+
+
+def test_a_timed_command_arriving_after_its_time_acts_on_arrival_and_plans_keep_offsets():
+    g = open_gate()
+    # late: stamp + act_delay already past when it arrives
+    assert g.command(0.009, 1.0, T0, act_delay=0.004) is None and g.effort(0.009) == 1.0
+    # a plan: effort at T0 + 0.010, the next values 2 ms apart from there
+    g.sample(0.010, T0 + 0.010, [math.pi, 0.0])
+    assert g.command(0.012, 2.0, T0 + 0.010, (3.0, 4.0), 0.002, act_delay=0.006) is None
+    assert [g.effort(t) for t in (0.0155, 0.016, 0.018, 0.020, 0.0215)] == [1.0, 2.0, 3.0, 4.0, 4.0]
+
+
+def test_a_newer_timed_command_supersedes_the_older_ones_not_yet_acting():
+    g = open_gate()
+    assert g.command(0.001, 1.0, T0, act_delay=0.008) is None   # pending until 0.008
+    assert g.command(0.002, 2.0, T0, act_delay=0.004) is None   # earlier: replaces it
+    assert g.command(0.003, 3.0, T0, act_delay=0.006) is None   # after it: queued behind
+    assert [g.effort(t) for t in (0.0035, 0.004, 0.0055, 0.006, 0.009)] == [0.0, 2.0, 2.0, 3.0, 3.0]
+    # a disable drops what waits too
+    assert g.command(0.010, 5.0, T0, act_delay=0.012) is None
+    g.enable(0.011, Enable(enabled=False, lease=LEASE))
+    g.enable(0.0115, grant())
+    assert g.effort(0.0125) == 0.0
+
+
+@pytest.mark.parametrize('act_delay', [-0.001, 0.051, math.nan, math.inf])
+def test_a_bad_act_delay_latches_with_the_reason(act_delay):
+    g = open_gate()
+    assert g.command(0.001, 1.0, T0) is None
+    assert g.command(0.002, 1.0, T0, act_delay=act_delay) == G.BAD_COMMAND_STAMP
+    assert g.effort(0.002) == 0.0 and 'act_delay' in g.fault and 'max_command_age' in g.fault

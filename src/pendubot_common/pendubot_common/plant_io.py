@@ -30,7 +30,7 @@ def command_args(m: EffortCommand) -> tuple:
     """``TorqueGate.command``'s arguments after the receive time, from a command."""
     st = m.header.stamp
     return (float(m.effort), st.sec + 1e-9 * st.nanosec, tuple(m.effort_next), float(m.period),
-            int(m.token))
+            int(m.token), float(m.act_delay))
 
 
 class PlantIO:

@@ -14,7 +14,8 @@
   act at their offsets after its arrival) or on a free-running timer (ticks
   k / rate + ``phase``, on the LATEST sample that has arrived), with ``t_now`` = the step time;
 * its input reaches the plant ``input_delay`` s later and acts from the plant's first step
-  that starts at or after its arrival (zero-order hold until the next command), saturated
+  that starts at or after its arrival (with ``command_latency``, at or after the later of
+  its arrival and its ``t_act``: the gate's timed command) (zero-order hold until the next command), saturated
   at the rig's u_max (the driver's clamp; this is also the ``u_applied`` the next samples
   carry). The plant has no torque gate here (``HeldCommand``: no enable, no command
   timeout): the controller is its only input;
@@ -106,6 +107,8 @@ def run(plant, ctl, x0: Sequence[float] = (0.0, 0.0, 0.0, 0.0), T: float = 5.0,
             modes.append(r.mode)
         if arr is None:
             arr = te + input_delay + late()
+            if ctl.config.command_latency > 0:  # a timed command: the plant holds it till t_act
+                arr = max(arr, r.t_act)
         last_arr = plant_sim.command(arr, r.u)
         return stop is not None and stop(te, plant_sim.x, r.mode)
 

@@ -67,6 +67,7 @@ class StepResult:
     energy_setpoint: float
     phase: str = ""          # swingup sub-phase: swing | settle | kick ('' otherwise)
     energy_target: float = math.nan  # the energy the swing-up law drives to
+    t_act: float = math.nan  # when the input acts (stamps' clock): what the estimate predicts to
 
 
 class _Built:
@@ -216,6 +217,7 @@ class PendubotController:
         self.observer.reset()
         self._rollout_retry = -math.inf
         self._t_last = None
+        self._lead = None  # command_latency: t_act - t_now, set at each new sample
         self._cur_q1 = self._b.sp_q1  # slewing setpoint
         self._set_cur(self._b.x_sp, self._b.u_eq, self._b.K)
         self._enter(self._b.cfg.start_mode)
@@ -344,7 +346,10 @@ class PendubotController:
         effort / input_gain; None = unknown); see ``Observer``: the model-based estimate
         follows what the arm really got, not what was asked. Delay compensation
         (``delay_compensation``): the estimate at the sample time (t - measurement_delay)
-        is predicted to t_now + input_delay, when this step's input acts.
+        is predicted to t_now + input_delay, when this step's input acts; with
+        ``command_latency`` L > 0 to max(t_now + input_delay, t + L) at a new sample, and the
+        steps on it after (the fill-in, timer steps) keep that lead over t_now
+        (``StepResult.t_act``: the command's act_delay is t_act - t).
 
         ``dq`` (measured velocities) is used only by estimator ``measured``; with another
         estimator passing it is an error (ValueError), not silently ignored."""
@@ -368,7 +373,12 @@ class PendubotController:
             self.adoption.sample(ts, q, obs.applied(ts, u_applied), self._mode)
         b = self._b
         cfg = b.cfg
-        t_act = t_now + cfg.input_delay
+        if cfg.command_latency > 0:
+            if new or self._lead is None:
+                self._lead = max(cfg.input_delay, t + cfg.command_latency - t_now)
+            t_act = t_now + self._lead
+        else:
+            t_act = t_now + cfg.input_delay
         x = obs.estimate(ts, t_act)
         dt = 0.0 if self._t_last is None else max(0.0, t_now - self._t_last)
         self._t_last = t_now
@@ -390,7 +400,7 @@ class PendubotController:
         return StepResult(u=us, u_unsat=u, saturated=us != u, mode=self._mode, x_hat=x,
                           x_setpoint=tuple(x_sp), u_eq=u_eq, energy=E, energy_setpoint=E_sp,
                           phase=self._phase if self._mode == "swingup" else "",
-                          energy_target=E_target)
+                          energy_target=E_target, t_act=t_act)
 
     def _model_error(self) -> float:
         """The estimator's relative model error for this step: trajectory_model_error while

@@ -274,6 +274,8 @@ class ControllerNode(Node):
         cmd.header.stamp = stamp
         cmd.effort = float(effort)
         cmd.token = self._token
+        if self.ctl.config.command_latency > 0:
+            cmd.act_delay = max(0.0, r.t_act - t)
         if plan:
             cmd.effort_next = [float(p.u * self.plant.input_gain) for p in plan]
             cmd.period = self.trigger.Ts

@@ -114,6 +114,12 @@ CORE = (
     _D("input_delay", 0.002, "double",
        "expected time from a control step to its input acting on the plant, s (transport + "
        "the plant's next step: about 1-3 ms in the ROS graph)", range=(0.0, 0.5, 0.0)),
+    _D("command_latency", 0.0, "double",
+       "fixed time from a sample's stamp to the input answering it acting, s: each command "
+       "carries act_delay and the plant holds it until stamp + command_latency (on arrival "
+       "when later), and the delay compensation predicts to then; the transport's and the "
+       "scheduling's jitter leave the loop at the price of the latency (docs/controller.md "
+       "'Timed commands'); 0 = on arrival (step time + input_delay)", range=(0.0, 0.05, 0.0)),
     _D("max_prediction", 0.1, "double",
        "longest prediction horizon of the delay compensation, s (a stale stamp beyond it is "
        "not extrapolated further)", range=(0.0, 1.0, 0.0)),

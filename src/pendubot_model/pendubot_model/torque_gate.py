@@ -38,12 +38,20 @@ another token (``foreign_command``: a teleop node, another rig's controller, a b
 onto the live graph) is refused, counted and otherwise ignored: it neither acts nor zeroes the
 command in force, so a stray publisher can neither drive nor stop the arm.
 
+A command may carry an ``act_delay``: it then acts from its sample's stamp + act_delay (put
+on the receive clock by the newest sample's receive time and stamp), or on arrival if that
+is later, so that the time from a sample to the input answering it does not vary with the
+transport and the controller's scheduling (docs/interfaces.md, "Timed commands"). Until
+then the command before it stays in force; its freshness (``command_timeout``) counts from
+its arrival, as every command's.
+
 Times are seconds on the caller's receive clock (the sim's sim time, the driver's monotonic
 clock); stamps are seconds on the plant's sample-stamp clock. Efforts are N*m.
 """
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Dict, Optional, Sequence, Tuple
 
@@ -105,8 +113,10 @@ class TorqueGate:
     fault_arm_id: int = -1               # the arming it latched under
     effort_in_force: Tuple[float, ...] = (0.0,)   # the command in force and its plan
     period: float = 0.0                  # s between the planned values
-    cmd_time: Optional[float] = None     # receive time of the command in force
+    cmd_time: Optional[float] = None     # receive time of the newest accepted command
+    plan_time: Optional[float] = None    # when the command in force began to act
     sample_stamp: Optional[float] = None  # the plant's newest sample
+    sample_time: Optional[float] = None  # its receive time
     refused: Dict[str, int] = field(default_factory=lambda: {
         r: 0 for r in GATE_FAULTS + (STALE_COMMAND, DISABLED, FOREIGN_COMMAND)})
     timeouts: int = 0
@@ -114,6 +124,8 @@ class TorqueGate:
     starved: int = 0                     # samples while open with the command timed out
     gap_max: float = 0.0                 # longest gap between accepted commands (take_gap_max)
     _was_applying: bool = False
+    # accepted timed commands not acting yet: (start, values, period), starts increasing
+    _pending: deque = field(default_factory=deque)
 
     def __post_init__(self):
         if not (math.isfinite(self.command_timeout) and self.command_timeout > 0):
@@ -135,7 +147,7 @@ class TorqueGate:
     def sample(self, t: float, stamp: float, position: Sequence[float]) -> Optional[str]:
         """The plant took a sample at t: checks it while the gate is open (closed, there is
         nothing to protect and nothing latches); returns the violation, if any."""
-        self.sample_stamp = stamp
+        self.sample_stamp, self.sample_time = stamp, t
         if not self.open_at(t):
             return None
         if self.cmd_time is not None and not self._fresh(t):
@@ -152,10 +164,11 @@ class TorqueGate:
 
     def command(self, t: float, effort: float, stamp: Optional[float],
                 effort_next: Sequence[float] = (), period: float = 0.0,
-                token: int = 0) -> Optional[str]:
+                token: int = 0, act_delay: float = 0.0) -> Optional[str]:
         """A command received at t answering the sample stamped ``stamp``: ``effort`` from
-        t on, then each of ``effort_next`` ``period`` s after the one before (the inputs the
-        controller planned for the rest of the sample period). Returns None if accepted,
+        t on (``act_delay`` > 0: from ``stamp + act_delay``, if that is later), then each of
+        ``effort_next`` ``period`` s after the one before (the inputs the controller planned
+        for the rest of the sample period). Returns None if accepted,
         else the refusal: FOREIGN_COMMAND for a token that is not the enable's (nothing else
         changes), DISABLED while closed, STALE_COMMAND for a late answer, or the fault it
         latched; the command in force is zeroed in the last three. Every value is
@@ -172,8 +185,11 @@ class TorqueGate:
         bad = [v for v in values if not math.isfinite(v)]
         if bad or (effort_next and not (math.isfinite(period) and period > 0)):
             return self._latch(NONFINITE_COMMAND, f'{bad[0] if bad else f"period {period}"}')
-        limit = self.grant.effort_limit if self.grant is not None else math.inf
         age = self.grant.max_command_age if self.grant is not None else DEFAULT_MAX_COMMAND_AGE
+        if not 0.0 <= act_delay <= age:  # (NaN too)
+            return self._latch(BAD_COMMAND_STAMP,
+                               f'act_delay {act_delay:g} s outside [0, max_command_age {age:g}]')
+        limit = self.grant.effort_limit if self.grant is not None else math.inf
         peak = max(values, key=abs)
         if abs(peak) > limit:
             return self._latch(EFFORT_LIMIT, f'|{peak:.4g}| N*m > {limit:.4g}')
@@ -188,11 +204,20 @@ class TorqueGate:
                 self.refused[STALE_COMMAND] += 1
                 self.clear_command()
                 return STALE_COMMAND
-        self.effort_in_force = values
-        self.period = float(period) if effort_next else 0.0
         if self.cmd_time is not None:
             self.gap_max = max(self.gap_max, t - self.cmd_time)
         self.cmd_time = t
+        period = float(period) if effort_next else 0.0
+        start = t
+        if act_delay > 0 and self.sample_time is not None:
+            start = max(t, self.sample_time + (stamp + act_delay - self.sample_stamp))
+        pending = self._pending
+        while pending and pending[-1][0] >= start:  # superseded by this newer command
+            pending.pop()
+        if start > t:
+            pending.append((start, values, period))
+        else:
+            self.effort_in_force, self.period, self.plan_time = values, period, t
         return None
 
     def take_gap_max(self) -> float:
@@ -221,8 +246,11 @@ class TorqueGate:
         self._was_applying = applying
         if not applying:
             return 0.0
+        pending = self._pending
+        while pending and pending[0][0] <= t + 1e-9:
+            self.plan_time, self.effort_in_force, self.period = pending.popleft()
         plan = self.effort_in_force
-        k = int((t - self.cmd_time) / self.period + 1e-6) if self.period > 0 else 0
+        k = int((t - self.plan_time) / self.period + 1e-6) if self.period > 0 else 0
         return plan[min(k, len(plan) - 1)]
 
     def _fresh(self, t: float) -> bool:
@@ -259,4 +287,5 @@ class TorqueGate:
         plant)."""
         self.effort_in_force = (0.0,)
         self.period = 0.0
-        self.cmd_time = None
+        self.cmd_time = self.plan_time = None
+        self._pending.clear()
