@@ -75,6 +75,30 @@ def test_active_answers_every_sample_with_the_gates_effort():
     assert dev.out_mv == 0 and dev.commands == s.health.c.commands_sent + 1   # + the zero
 
 
+def test_a_timed_command_is_written_at_the_first_sample_at_or_after_its_time():
+    # the controller answers each 2 ms device sample at once with act_delay 5 ms (EffortCommand
+    # act_delay, the gate's timed command): the device gets each answer at the third sample
+    # after the one it answers (receive time >= 5 ms on), not at the next, and not earlier
+    rig = Rig()
+    rig.applying(EFFORT)
+    s, owner = rig.session, rig.owner
+    values = [0.05 * (1 + k) for k in range(7)]
+    seen = []   # (index of the sample, the value the device was given at it)
+
+    def answer(js, effort):
+        owner.answers.append((js.now, effort))
+        k = len(owner.answers)
+        seen.append((k, min(range(7), key=lambda i: abs(values[i] - effort))))
+        with s.glock:
+            s.gate.command(js.now, values[k % 7], js.stamp, act_delay=0.005)
+
+    owner.applied = answer
+    rig.run(0.3)
+    assert len(seen) > 100
+    # from the fourth on: the value answered three samples back (6 ms >= 5 ms)
+    assert all(i == (k - 3) % 7 for k, i in seen[4:]), seen[:12]
+
+
 def test_activate_fails_safe_while_the_supply_is_low():
     rig = Rig()
     rig.configure()
