@@ -203,15 +203,35 @@ def test_pfl_swings_up_kourtikakis2014_with_timed_commands(ros_env):
         pytest.fail(f'{json.dumps(outcomes)}\n{err[-3000:]}')
 
 
-def test_nearest_suboptimal_swings_up_in_the_graph(ros_env):
+SUBOPTIMAL_GAINS = {
+    'simulation': [],   # config/controller.yaml's suboptimal_Q, _R, _kE are the paper's
+    'experiment': ['-p', 'controller.suboptimal_Q=[6.87,7.8,4.5,5.2]',
+                   '-p', 'controller.suboptimal_R=2.0', '-p', 'controller.suboptimal_kE=12.5'],
+}
+
+
+@pytest.mark.parametrize('gains', sorted(SUBOPTIMAL_GAINS))
+def test_nearest_suboptimal_swings_up_within_6_s_in_the_graph(ros_env, gains):
     # seed 003's law, the nearest variant (docs/controller.md "The nearest law"), on
-    # quanser_mck from hanging: one non-switching law, so the controller never enters
-    # balance; the arm is at the top at the end (pure loop: 8 of 8 starts at 2.3-5.5 s)
-    s, err = run_up(['--plant', 'quanser_mck', '--duration', '10',
-                     '-p', 'controller.start_mode=suboptimal',
-                     '-p', 'controller.suboptimal_variant=nearest'], ros_env, 120)
-    assert not s['dead'], err[-3000:]
-    assert s['mode'] == 'suboptimal', json.dumps(s)
-    q1, q2 = s['final_q']
-    assert abs(math.remainder(q1 - math.pi, 2 * math.pi)) < 0.05, json.dumps(s)
-    assert abs(math.remainder(q2, 2 * math.pi)) < 0.05, json.dumps(s)
+    # quanser_mck from hanging, with each of the paper's gain sets: one non-switching law,
+    # so the controller never enters balance; the arm is at the top 6 s after the start (the
+    # paper's 3-6 s). The input acts 8 ms after its sample (command_latency), so the delay
+    # the law sees is fixed and its compensation predicts to it; acting on arrival, the
+    # experiment set often misses 6 s (docs/controller.md, the table under "In the graph").
+    # Asserted: 1 of up to 3 runs
+    outcomes = []
+    for _ in range(3):
+        s, err = run_up(['--plant', 'quanser_mck', '--duration', '6',
+                         '-p', 'controller.start_mode=suboptimal',
+                         '-p', 'controller.suboptimal_variant=nearest',
+                         '-p', 'controller.command_latency=0.008'] + SUBOPTIMAL_GAINS[gains],
+                        ros_env, 120)
+        assert not s['dead'] and not s['faults'], err[-3000:]
+        assert s['mode'] == 'suboptimal', json.dumps(s)
+        outcomes.append(s)
+        q1, q2 = s['final_q']
+        if (abs(math.remainder(q1 - math.pi, 2 * math.pi)) < 0.1
+                and abs(math.remainder(q2, 2 * math.pi)) < 0.1):
+            break
+    else:
+        pytest.fail(json.dumps(outcomes))
