@@ -2,6 +2,7 @@
   ros__parameters:
     plant: 'block1996_energy'
     rate: 500.0
+    model_backend: 'python'   # the RK4 step; auto = compiled by numba where installed
     trigger: 'sample'
     fill_in: true
     state_rate: 25.0

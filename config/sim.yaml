@@ -14,5 +14,6 @@
     inject_nan_at: -1.0           # s of sim time; < 0 = no fault injection
     status_rate: 25.0             # Hz, plant/status
     diagnostics_period: 1.0       # s
+    model_backend: python         # the RK4 step; auto = compiled by numba where installed
     publish_robot_description: true   # the URDF on robot_description (docs/description.md)
     thread_priority: 80           # SCHED_FIFO where permitted (docs/parameters.md); 0 = normal

@@ -159,6 +159,50 @@ def test_compiled_step_is_the_python_step_to_the_last_bit(name):
 def test_an_unknown_backend_is_refused_and_changes_nothing():
     from pendubot_model import integrate
 
-    with pytest.raises(ValueError, match="one of python, numba"):
+    with pytest.raises(ValueError, match="one of auto, python, numba"):
         integrate.use_backend("c")
     assert integrate.backend() == "python"
+    assert integrate.resolve_backend("python") == "python"
+
+
+COMPILE = ("import sys; from pendubot_model import integrate; f = integrate._compile(); "
+           "print(sum(f.stats.cache_hits.values()), f.stats.cache_path)")
+
+
+def test_the_compiled_step_is_kept_on_disk_per_version_of_its_sources(tmp_path):
+    """The first process compiles into $PENDUBOT_CACHE_DIR/numba/<hash>, the next loads it;
+    the folder's name changes with an edit of dynamics.py (numba's own cache would miss
+    it: it keys on the file of the compiled function alone); where the folder cannot be
+    made, the step is compiled in memory."""
+    pytest.importorskip("numba")
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    from pendubot_model import integrate
+
+    def compile_in_a_process(cache):
+        env = dict(os.environ, PENDUBOT_CACHE_DIR=str(cache))
+        out = subprocess.run([sys.executable, "-c", COMPILE], env=env, capture_output=True,
+                             text=True, timeout=120)
+        assert out.returncode == 0, out.stderr
+        hits, path = out.stdout.split()
+        return int(hits), path
+
+    hits, path = compile_in_a_process(tmp_path / "c")
+    assert hits == 0 and path.startswith(str(tmp_path / "c" / "numba")), path
+    assert any(p.suffix == ".nbc" for p in (tmp_path / "c").rglob("*"))
+    assert compile_in_a_process(tmp_path / "c") == (1, path)
+    (tmp_path / "file").write_text("")
+    assert compile_in_a_process(tmp_path / "file") == (0, "None")
+
+    src = tmp_path / "src"
+    src.mkdir()
+    here = os.path.dirname(integrate.__file__)
+    for name in ("integrate.py", "dynamics.py"):
+        shutil.copy(os.path.join(here, name), src / name)
+    assert integrate.cache_dir(src) == integrate.cache_dir()
+    with open(src / "dynamics.py", "a") as fh:
+        fh.write("\n# an edit\n")
+    assert integrate.cache_dir(src) != integrate.cache_dir()

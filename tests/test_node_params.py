@@ -274,7 +274,9 @@ def test_sim_params(ros_env, probe, procs):
     from pendubot_msgs.msg import EffortCommand, PlantStatus
     from sensor_msgs.msg import JointState
 
-    sim = start_node(ros_env, 'pendubot_sim', 'sim', procs)
+    # the model's step compiled where numba is installed (the same bits, pendubot_model): the
+    # behaviour below runs on it
+    sim = start_node(ros_env, 'pendubot_sim', 'sim', procs, 'model_backend:=auto')
     assert probe.get('sim', 'command_timeout') == 0.012, sim.log()
     d = probe.describe('sim', 'command_timeout')
     assert d.floating_point_range[0].to_value == 0.05 and d.description
@@ -287,6 +289,9 @@ def test_sim_params(ros_env, probe, procs):
     refused(probe, 'sim', 'plant', 'quanser_mck', 'read-only')
     refused(probe, 'sim', 'require_enable', False, 'read-only')
     refused(probe, 'sim', 'inject_nan_at', math.nan)
+    from pendubot_model.integrate import resolve_backend
+    assert f'model {resolve_backend("auto")}' in sim.log(), sim.log()
+    refused(probe, 'sim', 'model_backend', 'python', 'read-only')
 
     # behaviour: one command is applied for command_timeout of sim time, then zero (under an
     # enable from the test, standing in for the supervisor; each command stamped with the
@@ -489,6 +494,8 @@ def test_controller_params(ros_env, probe, procs):
     r = probe.set('controller', 'setpoint_q1', math.pi / 2)     # the pure controller's check
     assert not r.successful and 'uncontrollable' in r.reason, r.reason
     refused(probe, 'controller', 'plant', 'quanser_mck')
+    refused(probe, 'controller', 'model_backend', 'numba', 'read-only')
+    assert 'model python' in ctl.log(), ctl.log()                   # the default
     accepted(probe, 'controller', 'energy_kp', 61.0)
     accepted(probe, 'controller', 'energy_kd', 9, expect=9.0)          # integer -> double
     assert ctl.p.poll() is None, ctl.log()

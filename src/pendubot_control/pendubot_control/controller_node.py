@@ -73,9 +73,10 @@ class ControllerNode(Node):
         super().__init__("controller", **kwargs)
         table = parameters.PARAMETERS
         values = declare_all(self, table)  # ValueError -> exit with the reason
-        from pendubot_model import load_plant
+        from pendubot_model import integrate, load_plant
 
         self.plant = load_plant(values["plant"])
+        integrate.use_backend(values["model_backend"])
         self.ctl = PendubotController(self.plant, values)  # ValueError -> exit with reason
         self.worker = Worker(io_in_done=False)  # polled after each command (_poll_jobs)
         self.ctl.offload = self._submit
@@ -111,7 +112,8 @@ class ControllerNode(Node):
         x_sp, u_eq = self.ctl.setpoint
         self.get_logger().info(
             f"plant {self.plant.name}, {self.ctl.config.rate:g} Hz, mode {self.ctl.mode}, "
-            f"setpoint {[round(v, 4) for v in x_sp]}, u_eq {u_eq:.4f} {self.plant.input_unit}")
+            f"setpoint {[round(v, 4) for v in x_sp]}, u_eq {u_eq:.4f} {self.plant.input_unit}, "
+            f"model {integrate.backend()}")
 
     def _on_enable(self, msg) -> None:
         self._token = int(msg.command_token)

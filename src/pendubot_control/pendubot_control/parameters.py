@@ -21,6 +21,7 @@ import math
 from dataclasses import replace
 from typing import Any, Dict, Mapping, Optional
 
+from pendubot_model.integrate import backend_parameter
 from pendubot_model.paramspec import ParamSpec, ParamTable, coerce, node_section
 
 from . import laws
@@ -48,6 +49,7 @@ CORE = (
     _R("rate", 500.0, "double",
        "control rate, Hz (200, 500, 1250 tested); changing it live re-creates the timer and "
        "redesigns the discrete gains", range=(20.0, 2000.0, 0.0)),
+    backend_parameter(group="loop"),
     _L("trigger", "sample", "string",
        "when a step runs: sample = on each new joint sample (decimated to rate), timer = "
        "free-running timer at rate (pendubot_control.trigger)", choices=("sample", "timer")),

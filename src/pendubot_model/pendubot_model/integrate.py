@@ -8,19 +8,32 @@ workers, pendubot_tools.bench.executor) runs that same function, and the ``f_sca
 calls, compiled by numba where numba is installed: IEEE arithmetic in the same order with
 no fused multiply-add (numba's default, no fast-math) and the same libm ``sin``/``cos`` as
 CPython's ``math``, so the same bits (tests/test_bench_identity.py runs the sweep's path
-compiled against the reference path in Python). ``"python"`` is the default everywhere.
+compiled against the reference path in Python). ``"python"`` is this module's default; the
+sim and controller nodes (their read-only ``model_backend``, default ``python``) and the
+sweeps' workers (``auto``) choose with ``resolve_backend``.
+
+The compilation is kept on disk (numba's cache) in a folder named by a hash of this file,
+dynamics.py and numba's version, under ``$PENDUBOT_CACHE_DIR`` (default
+``~/.cache/pendubot``), so an edit of either source compiles anew; a process that finds it
+loads it in about 0.6 s instead of compiling for 1.3 s. Where that folder cannot be
+written the step is compiled in memory.
 """
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import os
+from pathlib import Path
 from typing import Callable, Optional
 
 import numpy as np
 
 from .dynamics import f_scalar, scalar_params
 from .params import Plant
+from .paramspec import ParamSpec
 
 BACKENDS = ("python", "numba")
+CHOICES = ("auto",) + BACKENDS   # auto: numba where it imports, else python
 
 
 def saturate(p: Plant, u: float) -> float:
@@ -57,19 +70,46 @@ _rk4 = rk4_scalar   # what Integrator.step runs: rk4_scalar or its compilation
 _compiled = None
 
 
+def cache_dir(sources: Optional[Path] = None) -> Path:
+    """Where the compiled step is kept: a folder per version of the sources (integrate.py
+    and dynamics.py in ``sources``, default this package's) and of numba."""
+    import numba
+
+    here = Path(sources) if sources is not None else Path(__file__).resolve().parent
+    h = hashlib.sha256(numba.__version__.encode())
+    for name in ("integrate.py", "dynamics.py"):
+        h.update((here / name).read_bytes())
+    base = os.environ.get("PENDUBOT_CACHE_DIR") or os.path.join(
+        os.path.expanduser("~"), ".cache", "pendubot")
+    return Path(base) / "numba" / h.hexdigest()[:16]
+
+
 def _compile():
-    """rk4_scalar (and f_scalar inside it) compiled by numba in nopython mode; numba's
-    ImportError when it is not installed. Compiled once per process (about 0.6 s here): an
-    on-disk cache would not see an edit of dynamics.py, only of this file."""
+    """rk4_scalar (and f_scalar inside it) compiled by numba in nopython mode, from numba's
+    cache in ``cache_dir()`` when it is there (numba's own cache keys on this file alone
+    and would not see an edit of dynamics.py); numba's ImportError when it is not
+    installed. Once per process."""
     global _compiled
     if _compiled is None:
         import numba
         from numba.extending import register_jitable
 
         register_jitable(f_scalar)  # f_scalar itself, callable from compiled code
-        _compiled = numba.njit(rk4_scalar)
-        _compiled((2.0, 1.0, 0.5, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0), 1.0, 0.0, 0.0, 0.0, 0.0,
-                  0.0, 1e-3)  # compile now
+        args = ((2.0, 1.0, 0.5, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0), 1.0, 0.0, 0.0, 0.0, 0.0,
+                0.0, 1e-3)
+        before = numba.config.CACHE_DIR
+        try:
+            d = cache_dir()
+            d.mkdir(parents=True, exist_ok=True)
+            numba.config.CACHE_DIR = str(d)  # read when the dispatcher is made
+            fn = numba.njit(cache=True)(rk4_scalar)
+            fn(*args)  # compile, or load, now
+        except (OSError, RuntimeError):  # no writable cache: compiled in memory
+            fn = numba.njit(rk4_scalar)
+            fn(*args)
+        finally:
+            numba.config.CACHE_DIR = before
+        _compiled = fn
     return _compiled
 
 
@@ -78,16 +118,41 @@ def backend() -> str:
     return _backend
 
 
+def resolve_backend(name: str = "auto") -> str:
+    """The backend ``name`` (CHOICES) stands for on this machine: ``auto`` is numba where it
+    imports, else python."""
+    if name not in CHOICES:
+        raise ValueError(f"backend {name!r}: one of {', '.join(CHOICES)}")
+    if name != "auto":
+        return name
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return "python"
+    return "numba"
+
+
 def use_backend(name: str) -> str:
-    """Run every Integrator's step in ``name`` (BACKENDS) in this process; returns the
-    backend in force before. ``numba`` raises ImportError where numba is missing."""
+    """Run every Integrator's step in ``name`` (BACKENDS, or ``auto``) in this process;
+    returns the backend in force before. ``numba`` raises ImportError where numba is
+    missing."""
     global _backend, _rk4
-    if name not in BACKENDS:
-        raise ValueError(f"backend {name!r}: one of {', '.join(BACKENDS)}")
+    name = resolve_backend(name)
     before = _backend
     _rk4 = _compile() if name == "numba" else rk4_scalar
     _backend = name
     return before
+
+
+def backend_parameter(**kw) -> ParamSpec:
+    """The read-only ``model_backend`` of a node that integrates the model in its loop (the
+    sim's plant, the controller's estimator and prediction): ``use_backend`` at start-up,
+    the same bits either way. ``kw``: more ParamSpec fields (the controller's group)."""
+    return ParamSpec("model_backend", "python", "string",
+                     "the model's RK4 step: python, numba, or auto (numba where it is "
+                     "installed, else python); the same results (compiled, a step costs a "
+                     "quarter, and start-up about 1 s more)",
+                     choices=CHOICES, read_only=True, **kw)
 
 
 @contextlib.contextmanager

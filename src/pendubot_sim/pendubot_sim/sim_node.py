@@ -38,7 +38,7 @@ from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
-from pendubot_model import TorqueGate, load_plant
+from pendubot_model import TorqueGate, integrate, load_plant
 from pendubot_model.plant_stepper import PlantStepper
 
 JOINT_NAMES = ['shoulder', 'elbow']
@@ -93,6 +93,7 @@ PARAMETERS = ParamTable('sim', (
               'latches a fault)', range=(0.0, MAX_RATE), lo_open=True, read_only=True),
     ParamSpec('diagnostics_period', 1.0, 'double', '/diagnostics period, s (wall)',
               range=(0.0, 60.0), lo_open=True, read_only=True),
+    integrate.backend_parameter(),
     DESCRIPTION,
 ), check=_rtf_needs_clock)
 
@@ -114,6 +115,7 @@ class SimNode(Node):
         values = declare_all(self, PARAMETERS)  # ValueError(reason): exit 2
         gp = values.__getitem__
         self.plant = load_plant(gp('plant'))
+        integrate.use_backend(gp('model_backend'))
         publish_rate = float(gp('publish_rate')) or 1.0 / self.plant.sample_period
         step_rate = float(gp('step_rate')) or auto_step_rate(publish_rate)
         self.rtf = float(gp('real_time_factor'))
@@ -170,7 +172,7 @@ class SimNode(Node):
         self.create_timer(float(gp("diagnostics_period")), self._publish_diagnostics, clock=self._loop_clock)
         self.get_logger().info(
             f'plant {self.plant.name}: step {step_rate:g} Hz, joint_states {self.publish_rate:g} Hz, '
-            f'command_timeout {self.command_timeout * 1e3:g} ms, '
+            f'command_timeout {self.command_timeout * 1e3:g} ms, model {integrate.backend()}, '
             + ('gated by supervisor/enable, ' if self.gate.require_enable else 'NO enable gate, ')
             + (f'/clock at x{self.rtf:g}' if self.publish_clock else 'real time'))
 

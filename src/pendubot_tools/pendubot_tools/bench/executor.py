@@ -53,7 +53,7 @@ def _single_threaded_blas():
             os.environ.pop(k, None)
 
 
-MODELS = ("auto", "python", "numba")
+MODELS = ("auto", "python", "numba")  # pendubot_model.integrate.CHOICES
 
 
 def _check_model(model: str) -> None:
@@ -65,13 +65,9 @@ def model_backend(model: str = "auto") -> str:
     """The model backend ``model`` stands for on this machine: ``auto`` is numba where it
     imports, else python."""
     _check_model(model)
-    if model != "auto":
-        return model
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        return "python"
-    return "numba"
+    from pendubot_model.integrate import resolve_backend
+
+    return resolve_backend(model)
 
 
 def _chunk(fn: Callable, jobs: Sequence, model: str = "python") -> list:
