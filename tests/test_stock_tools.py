@@ -455,10 +455,17 @@ def test_every_documented_service(rig):
     r = call('supervisor/arm', '{data: false}')
     assert r['success'] and r['message'], r
     assert rig.spin(5.0, until=lambda: not rig.mon.status.armed), rig.why()
-    r = call('sim/reset', f'{{x: [{math.pi}, 0.0, 0.0, 0.0]}}')
+    # re-armed from hanging at rest, swinging up: a reset to the upright rest would fall
+    # (from the last bits, within about 4 s) while the next `ros2 service call` starts
+    r = call('sim/reset', '{x: [0.0, 0.0, 0.0, 0.0]}')
     assert r['success'] and 'reset' in r['message'], r
+    r = call('controller/set_mode', '{mode: swingup}')
+    assert r['success'], r
     r = call('supervisor/arm', '{data: true}')
     assert r['success'] and r['message'], r
     assert rig.spin(10.0, until=lambda: rig.mon.status.armed and not rig.mon.status.fault), \
         rig.why()
+    # the controller dropped the NaN samples (its estimate never took them): it swings up
+    # and balances again
+    assert rig.balanced_for(2.0, 30.0), rig.why()
     assert called == set(docs), sorted(set(docs) - called)

@@ -352,7 +352,10 @@ class PendubotController:
         (``StepResult.t_act``: the command's act_delay is t_act - t).
 
         ``dq`` (measured velocities) is used only by estimator ``measured``; with another
-        estimator passing it is an error (ValueError), not silently ignored."""
+        estimator passing it is an error (ValueError), not silently ignored. A sample with a
+        non-finite position or velocity is dropped and counted (``Observer.sample``); while
+        there is no estimate (none yet, or the last good sample more than max_prediction
+        back) the input is 0 and x_hat nan."""
         if dq is not None and self._b.cfg.estimator != "measured":
             raise ValueError(f"dq: given, but estimator {self._b.cfg.estimator!r} estimates the "
                              "velocities from q; pass dq=None, or set estimator: measured")
@@ -380,6 +383,9 @@ class PendubotController:
         else:
             t_act = t_now + cfg.input_delay
         x = obs.estimate(ts, t_act)
+        known = x is not None  # else no input: the samples are non-finite (Observer.sample)
+        if not known:
+            x = (math.nan,) * 4
         dt = 0.0 if self._t_last is None else max(0.0, t_now - self._t_last)
         self._t_last = t_now
         self._slew(dt)
@@ -390,7 +396,7 @@ class PendubotController:
             self._t_mode = t
         ctx = StepContext(self._t_mode, self._entries, x_sp, u_eq, K, error(x, x_sp), E, E_sp,
                           self.E_top, obs.shoulder_disturbance(x), y, od)
-        u = self._dispatch(t, x, ctx, b)
+        u = self._dispatch(t, x, ctx, b) if known else math.nan
         m = self.plant.u_max
         us = m if u > m else (-m if u < -m else u)
         if not math.isfinite(us):

@@ -97,6 +97,7 @@ class ControllerNode(Node):
         self._idx: Optional[tuple] = None
         self._names: Optional[List[str]] = None
         self._steps = 0
+        self._rejected = 0  # observer.rejected last reported
         self._last_step_wall: Optional[float] = None
         self._state_every = StampDecimator()  # controller/state at state_rate on the stamps
         self._state_key = None          # (mode, setpoint) of the last one published
@@ -267,6 +268,11 @@ class ControllerNode(Node):
         if now is None:
             now = self.get_clock().now().nanoseconds * 1e-9
         r = self.ctl.step(t, q, dq, t_now=now, u_applied=u_applied)
+        if self.ctl.observer.rejected != self._rejected:
+            self._rejected = self.ctl.observer.rejected
+            self.get_logger().warn(
+                f"joint sample with a non-finite position or velocity dropped "
+                f"({self._rejected} so far)", throttle_duration_sec=1.0)
         # fill_in: the steps of the rest of the sample period, planned now on the held
         # sample (what steps between samples would compute) and sent with this command
         plan = [self.ctl.step(t, q, dq, t_now=now + off, u_applied=u_applied)

@@ -7,7 +7,8 @@ Three jobs, in this order on each step:
                   sample, and the prediction holds it until a sample agrees again;
   estimation      the velocity estimator (``estimator`` group: fd3 | kalman | measured |
                   luenberger | reduced) on
-                  each new sample, at its time t - measurement_delay;
+                  each new sample, at its time t - measurement_delay (a sample with a
+                  non-finite position or velocity is dropped and counted, ``rejected``);
   prediction      delay compensation (``prediction`` group): the estimate at the sample time
                   predicted with the model in use and the input history to the time the
                   step's input acts (t_now + input_delay).
@@ -28,6 +29,10 @@ APPLIED_TOLERANCE = 0.02
 APPLIED_WINDOW = 0.005
 
 
+def _finite(v) -> bool:
+    return all(math.isfinite(a) for a in v)
+
+
 class Observer:
     """``sample`` each step's joint sample, ``estimate`` the state when the input acts,
     ``push`` the input sent. ``estimator_params``: the names of the estimator group."""
@@ -37,6 +42,7 @@ class Observer:
         self.hist = InputHistory()       # inputs as applied (corrected by u_applied)
         self.cmd_hist = InputHistory()   # inputs as commanded
         self._est_params = tuple(estimator_params)
+        self.rejected = 0  # samples dropped for a non-finite position or velocity (ever)
         self.cfg = None
         self.est = None
         self.configure(cfg, model)
@@ -75,6 +81,7 @@ class Observer:
         self.hist.reset()
         self.cmd_hist.reset()
         self.applied_corrections = 0
+        self._invalid = False  # the newest sample was dropped (none filtered since)
         self._u_held = None  # input the plant reports while commands do not reach it
         self.t_sample = None  # stamp of the last sample filtered
         self._x_meas = None   # estimate at that sample's time
@@ -82,11 +89,24 @@ class Observer:
 
     def sample(self, t: float, q, dq, u_applied: Optional[float]) -> Tuple[float, bool]:
         """(ts, new): the sample's time t - measurement_delay, and whether it is new (an
-        older or repeated stamp is not filtered again)."""
+        older or repeated stamp is not filtered again). A sample with a non-finite position
+        (or given velocity) is dropped: (the last filtered sample's ts, False), ``rejected``
+        counts it, and the estimate is predicted from the last good sample while that is
+        within ``max_prediction`` (``estimate``). The first good sample more than
+        ``max_prediction`` after the last restarts the estimator from it, as a new one."""
         cfg = self.cfg
         ts = t - cfg.measurement_delay
         if self.t_sample is not None and t <= self.t_sample:
             return ts, False
+        if not _finite(q) or (dq is not None and not _finite(dq)):
+            self.rejected += 1
+            self._invalid = True
+            return (ts if self.t_sample is None else self.t_sample - cfg.measurement_delay), False
+        if self._invalid:
+            self._invalid = False
+            if self.t_sample is not None and t - self.t_sample > cfg.max_prediction:
+                self.est.reset()
+                self.t_sample = None
         if u_applied is not None and self.t_sample is not None and math.isfinite(u_applied):
             tol = APPLIED_TOLERANCE * self.plant.u_max
             t_prev = self.t_sample - cfg.measurement_delay
@@ -131,9 +151,13 @@ class Observer:
         return self.hist.value(ts)
 
     def estimate(self, ts: float, t_act: float):
-        """The state at t_act (delay compensation on), else at the sample time ts."""
+        """The state at t_act (delay compensation on), else at the sample time ts; None
+        with no good sample yet, or when the newest samples were dropped (``sample``) and
+        the last good one is more than ``max_prediction`` before t_act."""
         x = self._x_meas
         cfg = self.cfg
+        if x is None or (self._invalid and t_act - ts > cfg.max_prediction):
+            return None
         if not cfg.delay_compensation:
             return x
         t1 = min(t_act, ts + cfg.max_prediction)
