@@ -593,6 +593,38 @@ def test_the_worker_outlives_a_ctrl_c_and_ends_with_its_parent():
     assert w.proc.returncode == 0
 
 
+def test_the_worker_loads_its_preload_before_the_first_job():
+    """The controller node's worker imports the jobs' modules as it starts (its first job,
+    a design or a fit, does not wait 1.5 s for scipy); without preload they are not
+    imported."""
+    from pendubot_control.worker import Worker
+    probe = "'pendubot_control.controller' in __import__('sys').modules"
+    for preload, loaded in (((), False), (("pendubot_control.controller",), True)):
+        w = Worker(preload=preload)
+        try:
+            job = w.submit(eval, probe)
+            deadline = time.monotonic() + 60.0
+            while not job.done():
+                assert time.monotonic() < deadline
+                time.sleep(0.001)
+            assert job.result() is loaded, preload
+        finally:
+            w.close()
+
+
+def test_closing_a_worker_with_a_job_out_ends_it_at_once():
+    """A node's teardown does not wait for a job whose answer nobody will read (a first
+    design still running kept the controller's exit 1.5 s)."""
+    from pendubot_control.worker import Worker
+    w = Worker()
+    job = w.submit(time.sleep, 120.0)
+    w.poll()
+    t0 = time.monotonic()
+    w.close(timeout=40.0)  # what an idle child gets to end at the end of its input
+    assert time.monotonic() - t0 < 20.0 and w.proc.returncode is not None
+    assert job.done() and _raised(job.result) is not None
+
+
 def test_a_dead_worker_fails_its_jobs():
     from pendubot_control.worker import Worker, WorkerDied
     w = Worker()

@@ -78,7 +78,8 @@ class ControllerNode(Node):
         self.plant = load_plant(values["plant"])
         integrate.use_backend(values["model_backend"])
         self.ctl = PendubotController(self.plant, values)  # ValueError -> exit with reason
-        self.worker = Worker(io_in_done=False)  # polled after each command (_poll_jobs)
+        # polled after each command (_poll_jobs); the child loads the jobs' modules at once
+        self.worker = Worker(io_in_done=False, preload=("pendubot_control.controller",))
         self.ctl.offload = self._submit
         # polls between steps only while a job is out (a timer costs a wake-up each period)
         self._job_timer = self.create_timer(JOB_POLL, self._poll_jobs)

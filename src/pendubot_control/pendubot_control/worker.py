@@ -1,7 +1,7 @@
 """Heavy work off the control loop: a child process that runs jobs one at a time (pure; no
 ROS).
 
-    w = Worker()                       # starts ``python -m pendubot_control.worker``
+    w = Worker(preload=("pendubot_control.controller",))  # python -m pendubot_control.worker
     job = w.submit(fn, *args)          # fn, args and the result picklable
     ...
     if job.done():                     # never blocks: reads what the child has sent
@@ -32,7 +32,7 @@ import subprocess
 import sys
 import traceback
 from collections import deque
-from typing import Any, Callable, Deque, Dict, Optional
+from typing import Any, Callable, Deque, Dict, Optional, Sequence
 
 NICE = 0
 _HEADER = struct.Struct("<Q")
@@ -69,13 +69,16 @@ class Job:
 
 class Worker:
     """The child process and its pipes (see the module docstring). ``python``: the
-    interpreter to run it with (default: this one)."""
+    interpreter to run it with (default: this one). ``preload``: modules the child imports
+    as it starts, before it reads a job, so that the first job does not wait for them (the
+    controller's jobs need scipy: about 1.5 s of imports here)."""
 
-    def __init__(self, python: Optional[str] = None, io_in_done: bool = True):
+    def __init__(self, python: Optional[str] = None, io_in_done: bool = True,
+                 preload: Sequence[str] = ()):
         env = dict(os.environ)
         env.pop("PYTHONSTARTUP", None)
         self.proc = subprocess.Popen(
-            [python or sys.executable, "-m", "pendubot_control.worker"],
+            [python or sys.executable, "-m", "pendubot_control.worker", *preload],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, close_fds=True)
         for f in (self.proc.stdin, self.proc.stdout):
             os.set_blocking(f.fileno(), False)
@@ -147,10 +150,14 @@ class Worker:
             self._jobs.popleft()._set(False, WorkerDied(f"worker exited with {rc}"))
 
     def close(self, timeout: float = 2.0) -> None:
+        """End the child: at the end of its input when it is idle (up to ``timeout`` s),
+        at once when a job is still out (its answer would not be read)."""
         try:
             self.proc.stdin.close()
         except OSError:
             pass
+        if self._jobs and self.proc.poll() is None:
+            self.proc.kill()
         try:
             self.proc.wait(timeout)
         except subprocess.TimeoutExpired:
@@ -188,6 +195,10 @@ def main() -> int:
     by closing stdin, after the parent's own teardown)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _lower_priority()
+    import importlib
+
+    for name in sys.argv[1:]:  # Worker(preload=)
+        importlib.import_module(name)
     stdin, stdout = sys.stdin.buffer, sys.stdout.buffer
     sys.stdout = sys.stderr  # a job's prints must not corrupt the replies
     while True:
