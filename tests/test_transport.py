@@ -12,7 +12,8 @@ import subprocess
 import pytest
 
 from pendubot_common.spin import (DISCOVERY_ENV, LOOPBACK_PROFILE, PROFILE_ENVS,
-                                  TRANSPORTS_ENV, discovery_scope, transport_scope)
+                                  TRANSPORTS_ENV, discovery_scope, participant_scope,
+                                  transport_scope)
 
 
 def test_localhost_becomes_the_loopback_profile():
@@ -45,6 +46,31 @@ def test_the_users_choice_is_left_alone(choice):
     env = {DISCOVERY_ENV: 'LOCALHOST', **choice}
     before = dict(env)
     assert transport_scope(env) is None
+    assert env == before
+
+
+def test_the_loopback_profile_announces_a_new_participant_for_two_seconds():
+    """The graph's processes start together under load: 20 announcements 0.1 s apart (Fast
+    DDS's default 5 let a peer miss them and find the node only 3 s later)."""
+    import xml.etree.ElementTree as ET
+    ns = {'d': 'http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles'}
+    ia = ET.parse(LOOPBACK_PROFILE).find('.//d:builtin/d:discovery_config/'
+                                         'd:initialAnnouncements', ns)
+    period = ia.find('d:period', ns)
+    assert int(ia.find('d:count', ns).text) == 20
+    assert int(period.find('d:sec', ns).text) + 1e-9 * int(period.find('d:nanosec', ns).text) \
+        == 0.1
+
+
+@pytest.mark.parametrize('before', [{}, {DISCOVERY_ENV: 'LOCALHOST', 'OTHER': '1'}])
+def test_a_tools_participant_gets_the_graphs_scope_and_its_children_do_not(before):
+    """pendubot up's monitor, the CLI tools, the bag recorder and player: the scope holds
+    while their participant is made, and the environment their children inherit is the
+    one before."""
+    env = dict(before)
+    with participant_scope(env) as exposed:
+        assert exposed is None
+        assert env[DISCOVERY_ENV] == 'SYSTEM_DEFAULT' and env[PROFILE_ENVS[0]] == LOOPBACK_PROFILE
     assert env == before
 
 

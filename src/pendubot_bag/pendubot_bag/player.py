@@ -114,15 +114,17 @@ class BagPlayer:
         ``pendubot_common.destroy_under_deadline`` (the process exits if it hangs)."""
         import rclpy
         from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from pendubot_common.spin import participant_scope
         own = False
-        if not rclpy.ok():
-            rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-            own = True
+        with participant_scope():  # the graph's transport and discovery (spin.run_node)
+            if not rclpy.ok():
+                rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+                own = True
+            node = rclpy.create_node(self.node_name, enable_rosout=False,
+                                     start_parameter_services=False)
         if install_signal_handlers:
             signal.signal(signal.SIGINT, self.stop)
             signal.signal(signal.SIGTERM, self.stop)
-        node = rclpy.create_node(self.node_name, enable_rosout=False,
-                                 start_parameter_services=False)
         try:
             pubs = self._make_publishers(node)
             clock_pub = None

@@ -193,16 +193,18 @@ class BagRecorder:
         under ``pendubot_common.destroy_under_deadline`` (the process exits if it hangs)."""
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
+        from pendubot_common.spin import participant_scope
         own_context = False
-        if context is None and not rclpy.ok():
-            rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-            own_context = True
+        with participant_scope():  # the graph's transport and discovery (spin.run_node)
+            if context is None and not rclpy.ok():
+                rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+                own_context = True
+            self.node = rclpy.create_node(self._node_name, namespace=self.namespace or None,
+                                          enable_rosout=False, start_parameter_services=False)
         if install_signal_handlers:
             signal.signal(signal.SIGINT, self.stop)
             signal.signal(signal.SIGTERM, self.stop)
         self._skipped = set()
-        self.node = rclpy.create_node(self._node_name, namespace=self.namespace or None,
-                                      enable_rosout=False, start_parameter_services=False)
         executor = None
         if self._use_events_executor:
             try:

@@ -143,11 +143,13 @@ class Monitor:
         from pendubot_msgs.msg import SupervisorStatus
         from sensor_msgs.msg import JointState
         self.rclpy = rclpy
-        if init:
-            rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
+        from pendubot_common.spin import participant_scope
+        with participant_scope():  # the nodes' transport and discovery (spin.run_node)
+            if init:
+                rclpy.init(args=None, signal_handler_options=SignalHandlerOptions.NO)
+            self.node = Node(f'{name}_{os.getpid()}', namespace=namespace_of(namespace) or '/',
+                             start_parameter_services=False)
         self._owns = init
-        self.node = Node(f'{name}_{os.getpid()}', namespace=namespace_of(namespace) or '/',
-                         start_parameter_services=False)
         self.stats = RunStats()
         self.status = None
         self.statuses_seen = 0

@@ -19,6 +19,16 @@
         <useBuiltinTransports>false</useBuiltinTransports>
         <userTransports><transport_id>pendubot_udp_loopback</transport_id></userTransports>
         <builtin>
+          <discovery_config>
+            <!-- a new participant announces itself for 2 s (Fast DDS: 5 in 0.5 s): the
+                 graph's processes start at once and load for a second or two, and a peer
+                 that missed the first announcements found it only at the next periodic
+                 one, 3 s later -->
+            <initialAnnouncements>
+              <count>20</count>
+              <period><sec>0</sec><nanosec>100000000</nanosec></period>
+            </initialAnnouncements>
+          </discovery_config>
           <!-- a unicast locator: no multicast discovery locator is created -->
           <metatrafficUnicastLocatorList>
             <locator><udpv4><address>127.0.0.1</address></udpv4></locator>

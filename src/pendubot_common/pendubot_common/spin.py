@@ -11,6 +11,7 @@ discovers only this host unless the user opted in (``discovery_scope``), and tal
 loopback rather than Fast DDS's shared memory unless the user chose the transports
 (``transport_scope``).
 """
+import contextlib
 import os
 import signal
 import sys
@@ -84,6 +85,29 @@ def transport_scope(environ=os.environ):
         environ[TRANSPORTS_ENV] = 'UDPv4'
         return 'udp'
     return None
+
+
+@contextlib.contextmanager
+def participant_scope(environ=os.environ):
+    """``discovery_scope`` and ``transport_scope`` for the DDS participant made inside the
+    block (rclpy.init and the first node), then the environment as it was: for a process
+    that is not a node process of its own but talks to the graph (``pendubot up``'s monitor,
+    the CLI tools, a bag recorder or player), whose children must not inherit the choice.
+    A participant with Fast DDS's defaults beside the graph's loopback ones discovered a
+    new node up to 3 s late (the next periodic announcement). Yields the warning of
+    ``discovery_scope`` (or None)."""
+    keys = (DISCOVERY_ENV, TRANSPORTS_ENV) + PROFILE_ENVS
+    before = {k: environ.get(k) for k in keys}
+    exposed = discovery_scope(environ)
+    transport_scope(environ)
+    try:
+        yield exposed
+    finally:
+        for k, v in before.items():
+            if v is None:
+                environ.pop(k, None)
+            else:
+                environ[k] = v
 
 
 def make_executor(kind: str = None):
