@@ -78,12 +78,22 @@ class Link:
                     return f
         raise AssertionError(f'timed out; last frames {self.frames[-5:]}')
 
-    def request(self, msg, timeout=5.0, answer=None):
-        """Send and wait for its ACK / NAK (or PONG)."""
-        seq = self.send(msg)
-        return self.until(lambda f: f.type in (P.T_ACK, P.T_NAK, P.T_PONG)
-                          and getattr(f.msg, 'acked_seq', getattr(f.msg, 'rejected_seq', seq))
-                          == seq, timeout, answer)
+    def request(self, msg, timeout=5.0, answer=None, retry=0.5):
+        """Send and wait for its ACK / NAK (or PONG). The firmware drops a reply its TX ring
+        has no room for (device.c: "the host times out and retries"; a test process held up
+        on a loaded machine lets the samples fill it), so a request unanswered for `retry` s
+        is sent again under a new seq, as the driver does, until `timeout`."""
+        deadline = time.monotonic() + timeout
+        while True:
+            seq = self.send(msg)
+            try:
+                return self.until(
+                    lambda f, seq=seq: f.type in (P.T_ACK, P.T_NAK, P.T_PONG)
+                    and getattr(f.msg, 'acked_seq', getattr(f.msg, 'rejected_seq', seq)) == seq,
+                    max(0.0, min(retry, deadline - time.monotonic())), answer)
+            except AssertionError:
+                if time.monotonic() >= deadline:
+                    raise
 
     def samples(self, since=0):
         return [f.msg for f in self.frames[since:] if f.type == P.T_SAMPLE]
