@@ -1,5 +1,5 @@
-"""``pendubot bench {loop,sim,quality,robustness,map,timing,cpu,soak,jitter,all}``: print tables; ``--json`` adds one
-JSON line (the full result). See docs/benchmarks.md."""
+"""``pendubot bench {loop,sim,quality,robustness,map,timing,cpu,soak,jitter,startup,all}``:
+print tables; ``--json`` adds one JSON line (the full result). See docs/benchmarks.md."""
 from __future__ import annotations
 
 import argparse
@@ -294,6 +294,14 @@ def cmd_jitter(a) -> int:
     return 0
 
 
+def cmd_startup(a) -> int:
+    from . import startup
+
+    res = startup.run(a.plant or ["block1996_energy"], a.repeat, a.duration)
+    _emit("startup", startup.table(res), res, a.json)
+    return 0 if not any("error" in r for r in res["runs"]) else 1
+
+
 def cmd_all(a) -> int:
     rc = 0
     for argv in (["sim"], ["loop"], ["cpu"], ["quality"],
@@ -410,6 +418,11 @@ def main(argv=None) -> int:
     p.add_argument("--priority", type=int, default=90, help="SCHED_FIFO priority (0: normal)")
     p.add_argument("--threshold", type=float, default=0.5e-3,
                    help="wake-ups later than this (s) are listed")
+    p = add("startup", cmd_startup, "how long pendubot up takes to start a trial and to "
+                                    "stop after it")
+    p.add_argument("--plant", action="append", help="rig (repeatable; default block1996_energy)")
+    p.add_argument("--repeat", type=int, default=5, help="runs per rig")
+    p.add_argument("--duration", type=float, default=1.0, help="s of trial per run")
     p = add("all", cmd_all, "sim, loop, cpu, quality, robustness with defaults")
     p.add_argument("--plot-dir", default="runs/bench")
     a = ap.parse_args(argv)
