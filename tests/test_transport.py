@@ -64,7 +64,7 @@ def test_the_loopback_profile_announces_a_new_participant_for_two_seconds():
 
 @pytest.mark.parametrize('before', [{}, {DISCOVERY_ENV: 'LOCALHOST', 'OTHER': '1'}])
 def test_a_tools_participant_gets_the_graphs_scope_and_its_children_do_not(before):
-    """pendubot up's monitor, the CLI tools, the bag recorder and player: the scope holds
+    """pendubot up's monitor, the bag recorder and player: the scope holds
     while their participant is made, and the environment their children inherit is the
     one before."""
     env = dict(before)

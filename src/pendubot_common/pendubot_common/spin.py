@@ -92,7 +92,7 @@ def participant_scope(environ=os.environ):
     """``discovery_scope`` and ``transport_scope`` for the DDS participant made inside the
     block (rclpy.init and the first node), then the environment as it was: for a process
     that is not a node process of its own but talks to the graph (``pendubot up``'s monitor,
-    the CLI tools, a bag recorder or player), whose children must not inherit the choice.
+    a bag recorder or player), whose children must not inherit the choice.
     A participant with Fast DDS's defaults beside the graph's loopback ones discovered a
     new node up to 3 s late (the next periodic announcement). Yields the warning of
     ``discovery_scope`` (or None)."""

@@ -59,10 +59,8 @@ def cli_node(name: str):
     """rclpy initialised, one node named ``name_<pid>``; torn down on exit."""
     import rclpy
     from rclpy.node import Node
-    from pendubot_common.spin import participant_scope
-    with participant_scope():  # the graph's transport and discovery (spin.run_node)
-        rclpy.init(args=None)
-        node = Node(f'{name}_{os.getpid()}', start_parameter_services=False)
+    rclpy.init(args=None)
+    node = Node(f'{name}_{os.getpid()}', start_parameter_services=False)
     try:
         yield node
     finally:
