@@ -27,9 +27,10 @@ def under(name: str, namespace: str = '') -> bool:
 
 
 #: a listing waits until discovery has found no new name for this long (s): a new
-#: participant learns the others' endpoints in bursts, with pauses of over a second
-#: between them on a busy machine
-SETTLE_S = 2.5
+#: participant learns the others' endpoints in bursts, and an announcement it missed comes
+#: again only with Fast DDS's next periodic announcement or heartbeat, 3 s on (at 2.5 s a
+#: listing beside two rigs missed one sim's robot_description)
+SETTLE_S = 3.5
 #: the most a listing waits for that (s; the tools' ``--timeout``)
 LIST_TIMEOUT = 10.0
 
